@@ -1,0 +1,538 @@
+//! The landmark complex: an abstract simplicial complex over landmark ids.
+//!
+//! An observation of landmarks `{a, b, c, ...}` adds the simplex and all of its
+//! faces up to dimension [`LandmarkComplex::max_dim`] (2 by default: vertices,
+//! edges, triangles). Every simplex that becomes new is appended to a change
+//! log; the log's length is the complex's *version*. A replica that applies
+//! the [`Delta`] after its own version reaches exactly the source's state,
+//! which is how agents keep their local copy in step with the server.
+//!
+//! Cost of an insertion of `k` distinct landmarks is `O(k^3)` hash look-ups
+//! (the number of faces up to dimension 2), never `O(2^k)`.
+
+use std::collections::HashSet;
+use std::hash::{BuildHasherDefault, Hasher};
+
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+/// A landmark's integer id.
+pub type LandmarkId = u32;
+
+/// Largest landmark id accepted anywhere (ids fit in a signed 32-bit integer,
+/// so other tools and SQLite see the same number).
+pub const MAX_LANDMARK_ID: LandmarkId = i32::MAX as LandmarkId;
+
+/// Most landmarks one observation may hold. A 15 m sensor over the densest
+/// default map sees about 6; 64 leaves room for denser maps while bounding an
+/// insertion to C(64, 3) = 41,664 triangles.
+pub const MAX_OBSERVATION_LANDMARKS: usize = 64;
+
+/// Highest simplex dimension the complex stores explicitly.
+pub const MAX_DIM: usize = 2;
+
+/// Errors from building or updating a complex.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum ComplexError {
+    #[error("an observation holds at most {max} landmarks, this one holds {got}")]
+    TooManyLandmarks { got: usize, max: usize },
+    #[error("landmark id {0} is out of range (0..={MAX_LANDMARK_ID})")]
+    IdOutOfRange(u64),
+    #[error("the dimension cap must be 0, 1 or 2, got {0}")]
+    BadDimension(usize),
+    #[error("delta starts at version {from} but this replica is at version {have}: changes are missing")]
+    Gap { from: u64, have: u64 },
+    #[error("delta is inconsistent: it claims versions {from}..{to} but carries {carried} simplices")]
+    BadDelta { from: u64, to: u64, carried: usize },
+    #[error("a simplex must hold 1 to 3 distinct landmark ids, got {0:?}")]
+    BadSimplex(Vec<u64>),
+}
+
+/// A simplex of dimension 0, 1 or 2 with its vertex ids sorted ascending.
+///
+/// On the wire a simplex is its sorted id tuple: `[3]`, `[3, 7]`, `[3, 7, 9]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Simplex {
+    Vertex(LandmarkId),
+    Edge(LandmarkId, LandmarkId),
+    Triangle(LandmarkId, LandmarkId, LandmarkId),
+}
+
+impl Simplex {
+    /// Builds a simplex from 1 to 3 distinct ids in any order.
+    pub fn from_ids(ids: &[LandmarkId]) -> Result<Self, ComplexError> {
+        let mut v = ids.to_vec();
+        v.sort_unstable();
+        let bad = || ComplexError::BadSimplex(ids.iter().map(|&i| u64::from(i)).collect());
+        if v.windows(2).any(|w| w[0] == w[1]) {
+            return Err(bad());
+        }
+        if let Some(&id) = v.iter().find(|&&id| id > MAX_LANDMARK_ID) {
+            return Err(ComplexError::IdOutOfRange(u64::from(id)));
+        }
+        match v.as_slice() {
+            [a] => Ok(Simplex::Vertex(*a)),
+            [a, b] => Ok(Simplex::Edge(*a, *b)),
+            [a, b, c] => Ok(Simplex::Triangle(*a, *b, *c)),
+            _ => Err(bad()),
+        }
+    }
+
+    /// 0 for a vertex, 1 for an edge, 2 for a triangle.
+    pub fn dim(&self) -> usize {
+        match self {
+            Simplex::Vertex(_) => 0,
+            Simplex::Edge(..) => 1,
+            Simplex::Triangle(..) => 2,
+        }
+    }
+
+    /// The sorted vertex ids.
+    pub fn ids(&self) -> Vec<LandmarkId> {
+        match *self {
+            Simplex::Vertex(a) => vec![a],
+            Simplex::Edge(a, b) => vec![a, b],
+            Simplex::Triangle(a, b, c) => vec![a, b, c],
+        }
+    }
+
+    /// The proper faces of dimension one lower (empty for a vertex).
+    pub fn facets(&self) -> Vec<Simplex> {
+        match *self {
+            Simplex::Vertex(_) => vec![],
+            Simplex::Edge(a, b) => vec![Simplex::Vertex(a), Simplex::Vertex(b)],
+            Simplex::Triangle(a, b, c) => {
+                vec![Simplex::Edge(a, b), Simplex::Edge(a, c), Simplex::Edge(b, c)]
+            }
+        }
+    }
+}
+
+impl Serialize for Simplex {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        match *self {
+            Simplex::Vertex(a) => [a].serialize(serializer),
+            Simplex::Edge(a, b) => [a, b].serialize(serializer),
+            Simplex::Triangle(a, b, c) => [a, b, c].serialize(serializer),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Simplex {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let ids = Vec::<LandmarkId>::deserialize(deserializer)?;
+        Simplex::from_ids(&ids).map_err(serde::de::Error::custom)
+    }
+}
+
+/// FxHash-style hasher: simplices are a few small integers, and the default
+/// SipHash costs more than the rest of an insertion put together.
+#[derive(Default, Clone, Copy)]
+pub struct IdHasher(u64);
+
+impl Hasher for IdHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+    fn write_u8(&mut self, i: u8) {
+        self.write_u64(u64::from(i));
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.write_u64(u64::from(i));
+    }
+    fn write_isize(&mut self, i: isize) {
+        self.write_u64(i as u64);
+    }
+    fn write_usize(&mut self, i: usize) {
+        self.write_u64(i as u64);
+    }
+    fn write_u64(&mut self, i: u64) {
+        self.0 = (self.0.rotate_left(5) ^ i).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+/// A hash set keyed with [`IdHasher`].
+pub type IdSet<T> = HashSet<T, BuildHasherDefault<IdHasher>>;
+
+/// What one observation newly added, per dimension.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Added {
+    /// `new[k]` = number of k-simplices this observation added.
+    pub new: [u64; 3],
+}
+
+impl Added {
+    /// True when the observation added nothing.
+    pub fn is_empty(&self) -> bool {
+        self.new == [0; 3]
+    }
+}
+
+impl std::ops::AddAssign for Added {
+    fn add_assign(&mut self, rhs: Self) {
+        for k in 0..3 {
+            self.new[k] += rhs.new[k];
+        }
+    }
+}
+
+/// The changes between two versions of a complex: the simplices appended to
+/// the change log after version `from`, up to version `to`, in log order.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Delta {
+    pub from: u64,
+    pub to: u64,
+    pub simplices: Vec<Simplex>,
+}
+
+/// The landmark complex with its change log and its curve.
+#[derive(Clone, Debug)]
+pub struct LandmarkComplex {
+    /// Faces above this dimension are not stored (0, 1 or 2).
+    max_dim: usize,
+    /// Membership test for every stored simplex.
+    members: IdSet<Simplex>,
+    /// Every stored simplex in the order it became new; `log.len()` is the version.
+    log: Vec<Simplex>,
+    /// Number of stored simplices per dimension.
+    counts: [u64; 3],
+    /// `curve[i]` = counts after observation `i + 1` (the paper's x-axis).
+    curve: Vec<[u64; 3]>,
+}
+
+impl Default for LandmarkComplex {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl PartialEq for LandmarkComplex {
+    /// Two complexes are equal when they hold the same simplices, whatever
+    /// order they were inserted in.
+    fn eq(&self, other: &Self) -> bool {
+        self.members == other.members
+    }
+}
+
+impl LandmarkComplex {
+    /// An empty complex storing faces up to dimension 2.
+    pub fn new() -> Self {
+        Self::with_max_dim(MAX_DIM).expect("2 is a valid dimension")
+    }
+
+    /// An empty complex storing faces up to `max_dim` (0, 1 or 2).
+    pub fn with_max_dim(max_dim: usize) -> Result<Self, ComplexError> {
+        if max_dim > MAX_DIM {
+            return Err(ComplexError::BadDimension(max_dim));
+        }
+        Ok(Self {
+            max_dim,
+            members: IdSet::default(),
+            log: Vec::new(),
+            counts: [0; 3],
+            curve: Vec::new(),
+        })
+    }
+
+    /// The dimension cap.
+    pub fn max_dim(&self) -> usize {
+        self.max_dim
+    }
+
+    /// The version: the number of simplices ever added.
+    pub fn version(&self) -> u64 {
+        self.log.len() as u64
+    }
+
+    /// Stored simplices per dimension.
+    pub fn counts(&self) -> [u64; 3] {
+        self.counts
+    }
+
+    /// Observations inserted so far (including ones that added nothing).
+    pub fn observations(&self) -> u64 {
+        self.curve.len() as u64
+    }
+
+    /// Counts after each observation: `curve()[i]` is after observation `i + 1`.
+    pub fn curve(&self) -> &[[u64; 3]] {
+        &self.curve
+    }
+
+    /// True when the simplex is stored.
+    pub fn contains(&self, simplex: &Simplex) -> bool {
+        self.members.contains(simplex)
+    }
+
+    /// True when the landmark is a stored vertex.
+    pub fn contains_vertex(&self, id: LandmarkId) -> bool {
+        self.members.contains(&Simplex::Vertex(id))
+    }
+
+    /// Every stored simplex in log order.
+    pub fn simplices(&self) -> &[Simplex] {
+        &self.log
+    }
+
+    /// Stored simplices of one dimension, sorted.
+    pub fn simplices_of_dim(&self, dim: usize) -> Vec<Simplex> {
+        let mut out: Vec<Simplex> = self.log.iter().copied().filter(|s| s.dim() == dim).collect();
+        out.sort_unstable();
+        out
+    }
+
+    /// Checks an observation without changing anything; returns its sorted,
+    /// de-duplicated ids.
+    pub fn validate_observation(landmarks: &[LandmarkId]) -> Result<Vec<LandmarkId>, ComplexError> {
+        if let Some(&id) = landmarks.iter().find(|&&id| id > MAX_LANDMARK_ID) {
+            return Err(ComplexError::IdOutOfRange(u64::from(id)));
+        }
+        let mut ids = landmarks.to_vec();
+        ids.sort_unstable();
+        ids.dedup();
+        if ids.len() > MAX_OBSERVATION_LANDMARKS {
+            return Err(ComplexError::TooManyLandmarks { got: ids.len(), max: MAX_OBSERVATION_LANDMARKS });
+        }
+        Ok(ids)
+    }
+
+    /// Inserts one observation (a set of landmark ids; duplicates are ignored,
+    /// an empty set is a valid observation that adds nothing) with all of its
+    /// faces up to the dimension cap. Returns what became new.
+    pub fn insert_observation(&mut self, landmarks: &[LandmarkId]) -> Result<Added, ComplexError> {
+        let ids = Self::validate_observation(landmarks)?;
+        let mut added = Added::default();
+        let k = ids.len();
+        for i in 0..k {
+            self.add(Simplex::Vertex(ids[i]), &mut added);
+        }
+        if self.max_dim >= 1 {
+            for i in 0..k {
+                for j in i + 1..k {
+                    self.add(Simplex::Edge(ids[i], ids[j]), &mut added);
+                }
+            }
+        }
+        if self.max_dim >= 2 {
+            for i in 0..k {
+                for j in i + 1..k {
+                    for l in j + 1..k {
+                        self.add(Simplex::Triangle(ids[i], ids[j], ids[l]), &mut added);
+                    }
+                }
+            }
+        }
+        self.curve.push(self.counts);
+        Ok(added)
+    }
+
+    fn add(&mut self, simplex: Simplex, added: &mut Added) {
+        if self.members.insert(simplex) {
+            self.log.push(simplex);
+            self.counts[simplex.dim()] += 1;
+            added.new[simplex.dim()] += 1;
+        }
+    }
+
+    /// The changes after version `since` (clamped to the current version).
+    pub fn delta_since(&self, since: u64) -> Delta {
+        let to = self.version();
+        let from = since.min(to);
+        Delta { from, to, simplices: self.log[from as usize..].to_vec() }
+    }
+
+    /// Applies a delta from the source to this replica. Overlap with what the
+    /// replica already has is skipped; a delta that starts after the
+    /// replica's version is refused (changes would be missing).
+    ///
+    /// A replica fed only through deltas has the same log as its source, so
+    /// its version means the same thing. The curve is not replicated.
+    pub fn apply_delta(&mut self, delta: &Delta) -> Result<Added, ComplexError> {
+        let have = self.version();
+        if delta.to < delta.from || (delta.to - delta.from) as usize != delta.simplices.len() {
+            return Err(ComplexError::BadDelta {
+                from: delta.from,
+                to: delta.to,
+                carried: delta.simplices.len(),
+            });
+        }
+        if delta.from > have {
+            return Err(ComplexError::Gap { from: delta.from, have });
+        }
+        let skip = (have - delta.from) as usize;
+        let mut added = Added::default();
+        for simplex in delta.simplices.iter().skip(skip) {
+            if simplex.dim() <= self.max_dim {
+                self.add(*simplex, &mut added);
+            }
+        }
+        Ok(added)
+    }
+
+    /// True when every stored simplex has all of its faces stored.
+    pub fn is_closed_under_faces(&self) -> bool {
+        self.log.iter().all(|s| s.facets().iter().all(|f| self.members.contains(f)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn a_triangle_observation_adds_all_faces() {
+        let mut c = LandmarkComplex::new();
+        let added = c.insert_observation(&[9, 3, 7]).unwrap();
+        assert_eq!(added.new, [3, 3, 1]);
+        assert_eq!(c.counts(), [3, 3, 1]);
+        assert!(c.contains(&Simplex::Triangle(3, 7, 9)));
+        assert!(c.contains(&Simplex::Edge(3, 9)));
+        assert_eq!(c.version(), 7);
+        assert_eq!(c.observations(), 1);
+    }
+
+    #[test]
+    fn faces_of_large_observations_stop_at_dimension_two() {
+        let mut c = LandmarkComplex::new();
+        let ids: Vec<u32> = (0..10).collect();
+        let added = c.insert_observation(&ids).unwrap();
+        assert_eq!(added.new, [10, 45, 120]);
+    }
+
+    #[test]
+    fn dimension_cap_is_a_parameter() {
+        let mut c = LandmarkComplex::with_max_dim(1).unwrap();
+        assert_eq!(c.insert_observation(&[1, 2, 3]).unwrap().new, [3, 3, 0]);
+        assert_eq!(LandmarkComplex::with_max_dim(3).unwrap_err(), ComplexError::BadDimension(3));
+    }
+
+    #[test]
+    fn duplicates_inside_an_observation_are_ignored_and_empty_counts() {
+        let mut c = LandmarkComplex::new();
+        assert_eq!(c.insert_observation(&[4, 4, 4]).unwrap().new, [1, 0, 0]);
+        assert!(c.insert_observation(&[]).unwrap().is_empty());
+        assert_eq!(c.observations(), 2);
+        assert_eq!(c.curve(), &[[1, 0, 0], [1, 0, 0]]);
+    }
+
+    #[test]
+    fn bad_observations_are_refused_and_change_nothing() {
+        let mut c = LandmarkComplex::new();
+        let too_many: Vec<u32> = (0..65).collect();
+        assert_eq!(
+            c.insert_observation(&too_many).unwrap_err(),
+            ComplexError::TooManyLandmarks { got: 65, max: 64 }
+        );
+        assert_eq!(c.insert_observation(&[1, u32::MAX]).unwrap_err(), ComplexError::IdOutOfRange(u64::from(u32::MAX)));
+        assert_eq!(c.version(), 0);
+        assert_eq!(c.observations(), 0);
+    }
+
+    #[test]
+    fn simplices_serialize_as_sorted_tuples() {
+        let s = Simplex::from_ids(&[5, 1]).unwrap();
+        assert_eq!(serde_json::to_string(&s).unwrap(), "[1,5]");
+        let back: Simplex = serde_json::from_str("[9,2,4]").unwrap();
+        assert_eq!(back, Simplex::Triangle(2, 4, 9));
+        assert!(serde_json::from_str::<Simplex>("[1,1]").is_err());
+        assert!(serde_json::from_str::<Simplex>("[]").is_err());
+        assert!(serde_json::from_str::<Simplex>("[1,2,3,4]").is_err());
+    }
+
+    #[test]
+    fn a_delta_with_a_gap_is_refused() {
+        let mut source = LandmarkComplex::new();
+        source.insert_observation(&[1, 2]).unwrap();
+        source.insert_observation(&[3, 4]).unwrap();
+        let mut replica = LandmarkComplex::new();
+        let late = source.delta_since(3);
+        assert_eq!(replica.apply_delta(&late).unwrap_err(), ComplexError::Gap { from: 3, have: 0 });
+        let mut forged = source.delta_since(0);
+        forged.simplices.pop();
+        assert!(matches!(replica.apply_delta(&forged), Err(ComplexError::BadDelta { .. })));
+        replica.apply_delta(&source.delta_since(0)).unwrap();
+        assert_eq!(replica, source);
+        // Overlapping deltas are harmless.
+        replica.apply_delta(&source.delta_since(1)).unwrap();
+        assert_eq!(replica.version(), source.version());
+    }
+
+    fn observations() -> impl Strategy<Value = Vec<Vec<u32>>> {
+        prop::collection::vec(prop::collection::vec(0u32..40, 0..8), 0..30)
+    }
+
+    proptest! {
+        #[test]
+        fn final_complex_is_independent_of_insertion_order(obs in observations(), seed in any::<u64>()) {
+            let mut a = LandmarkComplex::new();
+            for o in &obs { a.insert_observation(o).unwrap(); }
+            let mut shuffled = obs.clone();
+            // Deterministic shuffle from the seed.
+            let mut state = seed | 1;
+            for i in (1..shuffled.len()).rev() {
+                state ^= state << 13; state ^= state >> 7; state ^= state << 17;
+                shuffled.swap(i, (state % (i as u64 + 1)) as usize);
+            }
+            let mut b = LandmarkComplex::new();
+            for o in &shuffled { b.insert_observation(o).unwrap(); }
+            prop_assert_eq!(&a, &b);
+            prop_assert_eq!(a.counts(), b.counts());
+            prop_assert_eq!(a.version(), b.version());
+        }
+
+        #[test]
+        fn replica_plus_deltas_equals_source(obs in observations(), cuts in prop::collection::vec(any::<prop::sample::Index>(), 0..5)) {
+            let mut source = LandmarkComplex::new();
+            let mut replica = LandmarkComplex::new();
+            let mut sync_points: Vec<usize> = cuts.iter().map(|c| c.index(obs.len() + 1)).collect();
+            sync_points.sort_unstable();
+            for (i, o) in obs.iter().enumerate() {
+                if sync_points.contains(&i) {
+                    replica.apply_delta(&source.delta_since(replica.version())).unwrap();
+                }
+                source.insert_observation(o).unwrap();
+            }
+            replica.apply_delta(&source.delta_since(replica.version())).unwrap();
+            prop_assert_eq!(&replica, &source);
+            prop_assert_eq!(replica.simplices(), source.simplices());
+            prop_assert_eq!(replica.counts(), source.counts());
+        }
+
+        #[test]
+        fn reinsertion_changes_nothing(obs in observations()) {
+            let mut c = LandmarkComplex::new();
+            for o in &obs { c.insert_observation(o).unwrap(); }
+            let before = c.clone();
+            for o in &obs {
+                prop_assert!(c.insert_observation(o).unwrap().is_empty());
+            }
+            prop_assert_eq!(&c, &before);
+            prop_assert_eq!(c.version(), before.version());
+        }
+
+        #[test]
+        fn every_stored_simplex_has_all_its_faces(obs in observations()) {
+            let mut c = LandmarkComplex::new();
+            for o in &obs { c.insert_observation(o).unwrap(); }
+            prop_assert!(c.is_closed_under_faces());
+            let total: u64 = c.counts().iter().sum();
+            prop_assert_eq!(total, c.version());
+        }
+
+        #[test]
+        fn curve_never_decreases(obs in observations()) {
+            let mut c = LandmarkComplex::new();
+            for o in &obs { c.insert_observation(o).unwrap(); }
+            prop_assert_eq!(c.curve().len(), obs.len());
+            for w in c.curve().windows(2) {
+                for k in 0..3 { prop_assert!(w[0][k] <= w[1][k]); }
+            }
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Sensor scan and the shared encoder (see DESIGN section 5).

@@ -1,0 +1,130 @@
+//! JSON bodies of the LCX server's HTTP API (see `docs/server-api.md`).
+//!
+//! Requests refuse unknown fields, so a typo in a client is an error, not a
+//! silently ignored field.
+
+use serde::{Deserialize, Serialize};
+
+use crate::complex::{Delta, LandmarkId};
+
+/// Most observations one `POST /v1/observations` may carry. An agent's outbox
+/// flushes everything unacknowledged in one request, so this also bounds how
+/// much an agent may hold back (see the agent's outbox bound).
+pub const MAX_BATCH_OBSERVATIONS: usize = 1024;
+
+/// Largest request body the server reads, in bytes (a full batch of full
+/// observations is about 700 KB of JSON).
+pub const MAX_BODY_BYTES: usize = 1 << 20;
+
+/// Largest agent id and sequence number (they are stored as signed 64-bit
+/// integers).
+pub const MAX_AGENT_ID: u64 = i64::MAX as u64;
+pub const MAX_SEQ: u64 = i64::MAX as u64;
+
+/// `POST /v1/observations`: observations from one agent plus the version of
+/// its replica, so the answer can carry what it is missing.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObservationBatch {
+    /// The sending agent; with `seq` it identifies an observation.
+    pub agent: u64,
+    /// The sender's request counter, for logs and tracing only.
+    #[serde(default)]
+    pub batch: u64,
+    /// The version of the sender's replica; the answer's `update` holds every
+    /// change after it.
+    #[serde(default)]
+    pub since: u64,
+    /// At least one, at most [`MAX_BATCH_OBSERVATIONS`].
+    pub observations: Vec<Observation>,
+}
+
+/// One observation: the landmark ids seen together at one instant.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Observation {
+    /// Per-agent sequence number; resending the same `(agent, seq)` is a no-op.
+    pub seq: u64,
+    /// Landmark ids (any order, duplicates ignored, may be empty).
+    pub landmarks: Vec<LandmarkId>,
+}
+
+/// Simplex counts per dimension, serialised as `{"0": n, "1": n, "2": n}`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DimCounts {
+    #[serde(rename = "0")]
+    pub d0: u64,
+    #[serde(rename = "1")]
+    pub d1: u64,
+    #[serde(rename = "2")]
+    pub d2: u64,
+}
+
+impl From<[u64; 3]> for DimCounts {
+    fn from(c: [u64; 3]) -> Self {
+        Self { d0: c[0], d1: c[1], d2: c[2] }
+    }
+}
+
+impl From<DimCounts> for [u64; 3] {
+    fn from(c: DimCounts) -> Self {
+        [c.d0, c.d1, c.d2]
+    }
+}
+
+/// Answer to `POST /v1/observations`, sent only once the batch is committed.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObservationAck {
+    /// The complex's version after this batch (and anything merged before it).
+    pub version: u64,
+    /// Observations of this batch that were new.
+    pub accepted: u64,
+    /// Observations of this batch already known (resent): counted once only.
+    pub duplicates: u64,
+    /// Simplices this batch newly added to the global complex, per dimension.
+    pub added: DimCounts,
+    /// Every change after the batch's `since`.
+    pub update: Delta,
+}
+
+/// `GET /complex` and `GET /complex?since=V`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ComplexSnapshot {
+    pub version: u64,
+    pub observations: u64,
+    pub counts: DimCounts,
+    /// Present for the whole complex (no `since`): sorted simplices per dimension.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simplices: Option<SimplicesByDim>,
+    /// Present with `since`: the changes after that version.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub update: Option<Delta>,
+}
+
+/// Sorted simplices, one list per dimension (each simplex a sorted id tuple).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SimplicesByDim {
+    #[serde(rename = "0")]
+    pub d0: Vec<Vec<LandmarkId>>,
+    #[serde(rename = "1")]
+    pub d1: Vec<Vec<LandmarkId>>,
+    #[serde(rename = "2")]
+    pub d2: Vec<Vec<LandmarkId>>,
+}
+
+/// `GET /complex/curve`: counts after each observation.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Curve {
+    /// Number of observations (the x-axis runs 1..=observations).
+    pub observations: u64,
+    /// `counts[i]` = [c0, c1, c2] after observation `i + 1`.
+    pub counts: Vec<[u64; 3]>,
+}
+
+/// Every error answer: `{"error": "..."}`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ErrorBody {
+    pub error: String,
+}

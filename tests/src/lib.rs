@@ -1,0 +1,1 @@
+//! Helpers for the cross-process tests: build and start the real binaries.
