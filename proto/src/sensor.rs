@@ -1,1 +1,553 @@
 //! Sensor scan and the shared encoder (see DESIGN section 5).
+//!
+//! A [`Scan`] is what a robot's omni-directional proximity sensor of range
+//! [`SENSOR_RANGE`] returns, expressed in the robot's **body frame**:
+//! `x` points forward, `y` points left (counter-clockwise positive). It never
+//! carries the robot's global pose.
+//!
+//! [`encode_into`] turns a scan plus the agent's set of detected landmark ids
+//! into the policy observation: a one-hot grid, CHW `[4, 30, 30]`, `f32`.
+//!
+//! Grid geometry (1 m cells, centred on the agent, rotating with it):
+//! - row 0 is the farthest ahead: the centre of cell `(row, col)` is at
+//!   `x = 14.5 - row`, `y = 14.5 - col`; so column 0 is the leftmost, and the
+//!   cell spans `x in [14 - row, 15 - row]`, `y in [14 - col, 15 - col]`.
+//! - cells whose centre is farther than [`SENSOR_RANGE`] from the agent are
+//!   all zero.
+//! - channels, in order: [`CH_UNDETECTED`] (landmark not in the agent's
+//!   complex), [`CH_AGENT`], [`CH_OBSTACLE`] (obstacles and walls),
+//!   [`CH_DETECTED`] (landmark in the agent's complex).
+//!
+//! Occupancy:
+//! - a landmark is a point: it occupies the one cell containing it (a point
+//!   on a cell boundary goes to the cell `floor(15 - x)`, `floor(15 - y)`);
+//! - an agent is a disk of radius [`AGENT_RADIUS`]: it occupies every cell
+//!   whose square overlaps the open disk (touching does not count);
+//! - a box occupies every cell whose square overlaps the box's interior
+//!   (separating-axis test; touching does not count).
+//!
+//! Closest object wins: each object has one distance to the agent, the
+//! distance from the agent's centre (the body-frame origin) to the object's
+//! nearest point: `|p|` for a landmark, `max(0, |c| - 1)` for an agent disk,
+//! the Euclidean distance to the nearest point of the box (0 if the origin is
+//! inside) for a box. A cell takes the tag of the object with the smallest such
+//! distance among the objects occupying it. Ties go to the object processed
+//! first; the processing order is landmarks, then agents, then boxes, each in
+//! scan order.
+
+use serde::{Deserialize, Serialize};
+
+/// Cells per side of the grid.
+pub const GRID: usize = 30;
+/// Channels of the grid.
+pub const CHANNELS: usize = 4;
+/// Sensor range d, metres.
+pub const SENSOR_RANGE: f32 = 15.0;
+/// Radius of an agent disk, metres.
+pub const AGENT_RADIUS: f32 = 1.0;
+/// Length of one encoded observation (`CHANNELS * GRID * GRID`).
+pub const OBS_LEN: usize = CHANNELS * GRID * GRID;
+/// Channel of a landmark not in the agent's complex.
+pub const CH_UNDETECTED: usize = 0;
+/// Channel of another agent.
+pub const CH_AGENT: usize = 1;
+/// Channel of an obstacle or wall.
+pub const CH_OBSTACLE: usize = 2;
+/// Channel of a landmark already in the agent's complex.
+pub const CH_DETECTED: usize = 3;
+
+const HALF: f32 = GRID as f32 / 2.0; // 15.0
+const CELLS: usize = GRID * GRID;
+
+/// A landmark within sensor range, body frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScanLandmark {
+    /// Landmark id.
+    pub id: u32,
+    /// Forward offset, metres.
+    pub x: f32,
+    /// Leftward offset, metres.
+    pub y: f32,
+    /// True when no obstacle blocks the segment agent -> landmark: only such
+    /// landmarks form an observation.
+    pub in_sight: bool,
+}
+
+/// An obstacle or wall box in the body frame: its four corners in
+/// counter-clockwise order (seen from above, body frame), metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScanBox {
+    /// Corners `[x, y]`, counter-clockwise.
+    pub corners: [[f32; 2]; 4],
+}
+
+impl ScanBox {
+    /// The box `[x_min, x_max] x [y_min, y_max]` of a frame rotated by `theta`
+    /// (counter-clockwise) around and translated to `origin`, expressed in the
+    /// body frame with pose `(origin, theta)`. Used to turn world boxes into
+    /// body-frame boxes: pass the world AABB relative to the agent.
+    ///
+    /// `rel_min`/`rel_max` are the box's world-frame min/max corners minus the
+    /// agent position; `cos`/`sin` are of the agent heading.
+    pub fn from_world_aabb(rel_min: [f32; 2], rel_max: [f32; 2], cos: f32, sin: f32) -> Self {
+        let world = [
+            [rel_min[0], rel_min[1]],
+            [rel_max[0], rel_min[1]],
+            [rel_max[0], rel_max[1]],
+            [rel_min[0], rel_max[1]],
+        ];
+        // body = R(-theta) * world: x' = c x + s y, y' = -s x + c y. A rotation
+        // keeps counter-clockwise order.
+        let mut corners = [[0.0f32; 2]; 4];
+        for (c, w) in corners.iter_mut().zip(world.iter()) {
+            *c = [cos * w[0] + sin * w[1], -sin * w[0] + cos * w[1]];
+        }
+        ScanBox { corners }
+    }
+
+    /// Distance from the body-frame origin to the nearest point of the box
+    /// (0 when the origin is inside).
+    pub fn distance_to_origin(&self) -> f32 {
+        let c = &self.corners;
+        let mut inside = true;
+        let mut best = f32::INFINITY;
+        for i in 0..4 {
+            let a = c[i];
+            let b = c[(i + 1) % 4];
+            let e = [b[0] - a[0], b[1] - a[1]];
+            // origin relative to a
+            let p = [-a[0], -a[1]];
+            // counter-clockwise polygon: inside is to the left of every edge
+            let cross = e[0] * p[1] - e[1] * p[0];
+            if cross < 0.0 {
+                inside = false;
+            }
+            let ee = e[0] * e[0] + e[1] * e[1];
+            let t = if ee > 0.0 { ((p[0] * e[0] + p[1] * e[1]) / ee).clamp(0.0, 1.0) } else { 0.0 };
+            let dx = p[0] - t * e[0];
+            let dy = p[1] - t * e[1];
+            best = best.min(dx * dx + dy * dy);
+        }
+        if inside { 0.0 } else { best.sqrt() }
+    }
+}
+
+/// What the sensor returns, body frame, range [`SENSOR_RANGE`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scan {
+    /// Landmarks within range (destroyed ones are never included).
+    pub landmarks: Vec<ScanLandmark>,
+    /// Centres `[x, y]` of other agents whose disk reaches into range.
+    pub agents: Vec<[f32; 2]>,
+    /// Obstacle and wall boxes whose nearest point is within range.
+    pub obstacles: Vec<ScanBox>,
+}
+
+impl Scan {
+    /// Ids of the landmarks in line of sight: one observation.
+    pub fn visible_ids(&self) -> Vec<u32> {
+        self.landmarks.iter().filter(|l| l.in_sight).map(|l| l.id).collect()
+    }
+}
+
+#[inline]
+fn cell_index(row: usize, col: usize) -> usize {
+    row * GRID + col
+}
+
+/// Whether the centre of cell `(row, col)` lies within sensor range.
+#[inline]
+pub fn cell_in_range(row: usize, col: usize) -> bool {
+    let cx = HALF - 0.5 - row as f32;
+    let cy = HALF - 0.5 - col as f32;
+    cx * cx + cy * cy <= SENSOR_RANGE * SENSOR_RANGE
+}
+
+/// Row/column ranges (inclusive lo, exclusive hi) of the cells whose squares
+/// overlap the open interval box `(x_lo, x_hi) x (y_lo, y_hi)`, clipped to
+/// the grid. Empty ranges come back as `lo >= hi`.
+#[inline]
+fn cell_span(x_lo: f32, x_hi: f32, y_lo: f32, y_hi: f32) -> (usize, usize, usize, usize) {
+    // cell row r spans x in [14 - r, 15 - r]; it overlaps (x_lo, x_hi) when
+    // 15 - r > x_lo and 14 - r < x_hi, i.e. r < 15 - x_lo and r > 14 - x_hi.
+    let span = |lo: f32, hi: f32| -> (usize, usize) {
+        let a = HALF - 1.0 - hi; // r > a
+        let b = HALF - lo; // r < b
+        let r_lo = (a.floor() + 1.0).max(0.0);
+        let r_hi = b.ceil().min(GRID as f32);
+        if !(r_lo < r_hi) {
+            return (0, 0);
+        }
+        (r_lo as usize, r_hi as usize)
+    };
+    let (r0, r1) = span(x_lo, x_hi);
+    let (c0, c1) = span(y_lo, y_hi);
+    (r0, r1, c0, c1)
+}
+
+struct Canvas {
+    dist: [f32; CELLS],
+    tag: [u8; CELLS],
+}
+
+impl Canvas {
+    fn new() -> Self {
+        Canvas { dist: [f32::INFINITY; CELLS], tag: [u8::MAX; CELLS] }
+    }
+    #[inline]
+    fn mark(&mut self, i: usize, d: f32, ch: u8) {
+        if d < self.dist[i] {
+            self.dist[i] = d;
+            self.tag[i] = ch;
+        }
+    }
+}
+
+/// Encode a scan into `out` (length [`OBS_LEN`], CHW `[4, 30, 30]`),
+/// overwriting it. `detected(id)` says whether landmark `id` is in the
+/// agent's complex (channel 3) or not (channel 0).
+///
+/// Cost is proportional to the cells each object covers (each object visits
+/// only the cells of its bounding box), plus one pass over the 900 cells.
+///
+/// # Panics
+/// If `out.len() != OBS_LEN`.
+pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32]) {
+    assert_eq!(out.len(), OBS_LEN, "encoder output must have {OBS_LEN} floats");
+    let mut cv = Canvas::new();
+
+    for l in &scan.landmarks {
+        let (x, y) = (l.x, l.y);
+        let fr = (HALF - x).floor();
+        let fc = (HALF - y).floor();
+        if !(fr >= 0.0 && fr < GRID as f32 && fc >= 0.0 && fc < GRID as f32) {
+            continue;
+        }
+        let ch = if detected(l.id) { CH_DETECTED } else { CH_UNDETECTED } as u8;
+        let d = (x * x + y * y).sqrt();
+        cv.mark(cell_index(fr as usize, fc as usize), d, ch);
+    }
+
+    for a in &scan.agents {
+        let (x, y) = (a[0], a[1]);
+        let r = AGENT_RADIUS;
+        let d = ((x * x + y * y).sqrt() - r).max(0.0);
+        let (r0, r1, c0, c1) = cell_span(x - r, x + r, y - r, y + r);
+        for row in r0..r1 {
+            let top = HALF - row as f32; // x max of the cell
+            let bot = top - 1.0;
+            let dx = if x > top { x - top } else if x < bot { bot - x } else { 0.0 };
+            for col in c0..c1 {
+                let left = HALF - col as f32; // y max of the cell
+                let right = left - 1.0;
+                let dy = if y > left { y - left } else if y < right { right - y } else { 0.0 };
+                if dx * dx + dy * dy < r * r {
+                    cv.mark(cell_index(row, col), d, CH_AGENT as u8);
+                }
+            }
+        }
+    }
+
+    for b in &scan.obstacles {
+        let c = &b.corners;
+        let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+        for p in c {
+            x_lo = x_lo.min(p[0]);
+            x_hi = x_hi.max(p[0]);
+            y_lo = y_lo.min(p[1]);
+            y_hi = y_hi.max(p[1]);
+        }
+        let (r0, r1, c0, c1) = cell_span(x_lo, x_hi, y_lo, y_hi);
+        if r0 >= r1 || c0 >= c1 {
+            continue;
+        }
+        let d = b.distance_to_origin();
+        // The cell axes (x, y) are already separated by the bounding-box span;
+        // test the box's two edge normals.
+        let mut axes = [[0.0f32; 2]; 2];
+        let mut ranges = [(0.0f32, 0.0f32); 2];
+        let mut axis_aligned = true;
+        for k in 0..2 {
+            let e = [c[k + 1][0] - c[k][0], c[k + 1][1] - c[k][1]];
+            let n = [-e[1], e[0]];
+            axes[k] = n;
+            if n[0] != 0.0 && n[1] != 0.0 {
+                axis_aligned = false;
+            }
+            let mut lo = f32::INFINITY;
+            let mut hi = f32::NEG_INFINITY;
+            for p in c {
+                let v = n[0] * p[0] + n[1] * p[1];
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+            ranges[k] = (lo, hi);
+        }
+        for row in r0..r1 {
+            let top = HALF - row as f32;
+            let bot = top - 1.0;
+            for col in c0..c1 {
+                let i = cell_index(row, col);
+                if d >= cv.dist[i] {
+                    continue;
+                }
+                if !axis_aligned {
+                    let left = HALF - col as f32;
+                    let right = left - 1.0;
+                    let mut sep = false;
+                    for k in 0..2 {
+                        let n = axes[k];
+                        // projection of the cell square on n: centre +- half extent
+                        let cxm = 0.5 * (top + bot);
+                        let cym = 0.5 * (left + right);
+                        let centre = n[0] * cxm + n[1] * cym;
+                        let ext = 0.5 * (n[0].abs() + n[1].abs());
+                        let (lo, hi) = ranges[k];
+                        if !(centre + ext > lo && centre - ext < hi) {
+                            sep = true;
+                            break;
+                        }
+                    }
+                    if sep {
+                        continue;
+                    }
+                }
+                cv.mark(i, d, CH_OBSTACLE as u8);
+            }
+        }
+    }
+
+    out.fill(0.0);
+    for row in 0..GRID {
+        for col in 0..GRID {
+            let i = cell_index(row, col);
+            let t = cv.tag[i];
+            if t != u8::MAX && cell_in_range(row, col) {
+                out[t as usize * CELLS + i] = 1.0;
+            }
+        }
+    }
+}
+
+/// [`encode_into`] into a fresh vector.
+pub fn encode(scan: &Scan, detected: impl Fn(u32) -> bool) -> Vec<f32> {
+    let mut out = vec![0.0; OBS_LEN];
+    encode_into(scan, detected, &mut out);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashSet;
+
+    fn at(out: &[f32], ch: usize, row: usize, col: usize) -> f32 {
+        out[ch * CELLS + row * GRID + col]
+    }
+
+    fn lm(id: u32, x: f32, y: f32) -> ScanLandmark {
+        ScanLandmark { id, x, y, in_sight: true }
+    }
+
+    fn aabb(x0: f32, y0: f32, x1: f32, y1: f32) -> ScanBox {
+        ScanBox::from_world_aabb([x0, y0], [x1, y1], 1.0, 0.0)
+    }
+
+    fn count(out: &[f32], ch: usize) -> usize {
+        out[ch * CELLS..(ch + 1) * CELLS].iter().filter(|v| **v != 0.0).count()
+    }
+
+    #[test]
+    fn empty_scan_is_all_zero() {
+        let out = encode(&Scan::default(), |_| false);
+        assert_eq!(out.len(), OBS_LEN);
+        assert!(out.iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn landmark_straight_ahead_is_centre_column_near_row_0() {
+        let scan = Scan { landmarks: vec![lm(7, 13.7, 0.3)], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        // x = 13.7 -> row floor(15 - 13.7) = 1; y = 0.3 -> col floor(14.7) = 14
+        assert_eq!(at(&out, CH_UNDETECTED, 1, 14), 1.0);
+        assert_eq!(out.iter().filter(|v| **v != 0.0).count(), 1);
+        // just right of the axis -> col 15
+        let scan = Scan { landmarks: vec![lm(7, 13.7, -0.3)], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        assert_eq!(at(&out, CH_UNDETECTED, 1, 15), 1.0);
+    }
+
+    #[test]
+    fn landmark_to_the_left_is_a_low_column() {
+        let scan = Scan { landmarks: vec![lm(3, 0.5, 12.2)], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        // row floor(14.5) = 14, col floor(2.8) = 2
+        assert_eq!(at(&out, CH_UNDETECTED, 14, 2), 1.0);
+        assert_eq!(count(&out, CH_UNDETECTED), 1);
+    }
+
+    #[test]
+    fn detected_landmarks_go_to_channel_3() {
+        let scan = Scan { landmarks: vec![lm(1, 5.5, 0.5), lm(2, -5.5, -0.5)], ..Default::default() };
+        let det: HashSet<u32> = [2].into_iter().collect();
+        let out = encode(&scan, |id| det.contains(&id));
+        assert_eq!(at(&out, CH_UNDETECTED, 9, 14), 1.0);
+        assert_eq!(at(&out, CH_DETECTED, 20, 15), 1.0);
+        assert_eq!(count(&out, CH_UNDETECTED), 1);
+        assert_eq!(count(&out, CH_DETECTED), 1);
+    }
+
+    #[test]
+    fn cells_beyond_range_are_zero() {
+        // Landmark at 14.9 m along the diagonal: inside range, but its cell
+        // centre (row 4, col 4: 10.5, 10.5 -> 14.85 m) ... check exact corner.
+        // (14.9, 0.5): cell row 0, col 14, centre (14.5, 0.5) at 14.509 m: in range.
+        let scan = Scan { landmarks: vec![lm(1, 14.9, 0.5)], ..Default::default() };
+        assert_eq!(at(&encode(&scan, |_| false), CH_UNDETECTED, 0, 14), 1.0);
+        // (10.8, 10.8) is 15.27 m: cell row 4, col 4, centre (10.5,10.5) = 14.85 m: shown.
+        // (11.2, 10.2): row 3, col 4, centre (11.5, 10.5) = 15.57 m: zero.
+        let scan = Scan { landmarks: vec![lm(1, 11.2, 10.2)], ..Default::default() };
+        assert!(encode(&scan, |_| false).iter().all(|v| *v == 0.0));
+        // A box covering the whole grid: only in-range cells are set.
+        let scan = Scan { obstacles: vec![aabb(-20.0, -20.0, 20.0, 20.0)], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        let mut expect = 0;
+        for r in 0..GRID {
+            for c in 0..GRID {
+                let inr = cell_in_range(r, c);
+                expect += inr as usize;
+                assert_eq!(at(&out, CH_OBSTACLE, r, c), if inr { 1.0 } else { 0.0 }, "cell {r},{c}");
+            }
+        }
+        assert_eq!(count(&out, CH_OBSTACLE), expect);
+        assert!(at(&out, CH_OBSTACLE, 0, 0) == 0.0 && at(&out, CH_OBSTACLE, 29, 29) == 0.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 0, 14), 1.0);
+    }
+
+    #[test]
+    fn obstacle_edge_on_the_right_fills_right_cells() {
+        // Wall to the right: y in [-20, -10], x in [-3, 3].
+        let scan = Scan { obstacles: vec![aabb(-3.0, -20.0, 3.0, -10.0)], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        for r in 0..GRID {
+            for c in 0..GRID {
+                // rows overlapping x in (-3, 3): rows 12..=17; cols with y < -10: cols 25..=29
+                let want = (12..=17).contains(&r) && c >= 25 && cell_in_range(r, c);
+                assert_eq!(at(&out, CH_OBSTACLE, r, c) == 1.0, want, "cell {r},{c}");
+            }
+        }
+        // col 25 spans y in [-11, -10]; col 24 spans [-10, -9]: touching, not filled
+        assert_eq!(at(&out, CH_OBSTACLE, 14, 25), 1.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 14, 24), 0.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 14, 29), 1.0);
+        // cell (12, 29): centre (2.5, -14.5) -> 14.71 m, in range
+        assert_eq!(at(&out, CH_OBSTACLE, 12, 29), 1.0);
+    }
+
+    #[test]
+    fn rotated_box_uses_separating_axes() {
+        // A thin box rotated 45 degrees: a diagonal strip through (5, 5).
+        let s = std::f32::consts::FRAC_1_SQRT_2;
+        // world box around (0,0) rotated: build corners directly, CCW.
+        let h = [3.0f32, 0.2f32]; // half-length along (s, s), half-width along (-s, s)
+        let u = [s, s];
+        let v = [-s, s];
+        let c = [5.0f32, 5.0f32];
+        let corner = |a: f32, b: f32| [c[0] + a * h[0] * u[0] + b * h[1] * v[0], c[1] + a * h[0] * u[1] + b * h[1] * v[1]];
+        let bx = ScanBox { corners: [corner(-1.0, -1.0), corner(1.0, -1.0), corner(1.0, 1.0), corner(-1.0, 1.0)] };
+        let out = encode(&Scan { obstacles: vec![bx], ..Default::default() }, |_| false);
+        // The strip passes through cell containing (5.2, 5.2) (row 9, col 9) and
+        // (3.2, 3.2) (row 11, col 11); the far-off-diagonal cells (row 9, col 11:
+        // x in [5,6], y in [3,4]) are at distance >= 1.4 from the axis line: empty.
+        assert_eq!(at(&out, CH_OBSTACLE, 9, 9), 1.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 11, 11), 1.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 9, 11), 0.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 11, 9), 0.0);
+        // the bounding box is 5x5 cells but the strip covers far fewer
+        let n = count(&out, CH_OBSTACLE);
+        assert!(n > 5 && n < 20, "{n}");
+    }
+
+    #[test]
+    fn agents_are_disks() {
+        // Agent centred on a cell corner (5, 0): the 4 cells around the corner,
+        // plus the neighbours whose square comes within 1 m: a disk of radius 1
+        // centred on a grid vertex overlaps exactly the 4 cells sharing it
+        // (other cells are >= 1 m away, touching only).
+        let scan = Scan { agents: vec![[5.0, 0.0]], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        assert_eq!(count(&out, CH_AGENT), 4);
+        for (r, c) in [(9, 14), (9, 15), (10, 14), (10, 15)] {
+            assert_eq!(at(&out, CH_AGENT, r, c), 1.0);
+        }
+        // Centred in a cell: the cell and its 4 edge neighbours, plus the 4
+        // diagonal neighbours (corner distance 0.707 < 1): 9 cells.
+        let scan = Scan { agents: vec![[5.5, 0.5]], ..Default::default() };
+        assert_eq!(count(&encode(&scan, |_| false), CH_AGENT), 9);
+    }
+
+    #[test]
+    fn closest_object_wins_a_cell() {
+        // A landmark at (5.5, 0.5) and an agent disk whose centre is at (6.2, 0.5)
+        // share cell (9, 14). Agent distance 6.2 - 1 = 5.2 < 5.52: agent wins.
+        let scan = Scan { landmarks: vec![lm(1, 5.5, 0.5)], agents: vec![[6.2, 0.5]], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        assert_eq!(at(&out, CH_AGENT, 9, 14), 1.0);
+        assert_eq!(at(&out, CH_UNDETECTED, 9, 14), 0.0);
+        // Landmark nearer than the box that shares its cell: landmark wins.
+        // Box x in [5.6, 20] (nearest point 5.6 m) overlaps row 9 (x in [5, 6]).
+        let scan = Scan { landmarks: vec![lm(1, 5.5, 0.5)], obstacles: vec![aabb(5.6, -1.0, 20.0, 1.0)], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        assert_eq!(at(&out, CH_UNDETECTED, 9, 14), 1.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 9, 14), 0.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 9, 15), 1.0);
+        // Box nearer: box x in [5.2, 20] (5.2 m) vs landmark at 5.52 m.
+        let scan = Scan { landmarks: vec![lm(1, 5.5, 0.5)], obstacles: vec![aabb(5.2, -1.0, 20.0, 1.0)], ..Default::default() };
+        let out = encode(&scan, |_| false);
+        assert_eq!(at(&out, CH_UNDETECTED, 9, 14), 0.0);
+        assert_eq!(at(&out, CH_OBSTACLE, 9, 14), 1.0);
+        // Exactly one channel set per cell, always.
+        for i in 0..CELLS {
+            let s: f32 = (0..CHANNELS).map(|ch| out[ch * CELLS + i]).sum();
+            assert!(s == 0.0 || s == 1.0);
+        }
+    }
+
+    #[test]
+    fn box_rotation_with_heading() {
+        // World box x in [5, 7], y in [-1, 1] relative to the agent; agent
+        // heading +90 degrees (facing +y): the box is now to the agent's right.
+        let b = ScanBox::from_world_aabb([5.0, -1.0], [7.0, 1.0], 0.0, 1.0);
+        // body: x' = y, y' = -x  -> x' in [-1, 1], y' in [-7, -5]
+        let out = encode(&Scan { obstacles: vec![b], ..Default::default() }, |_| false);
+        // rows 14, 15 (x in (-1, 1)); cols with y in (-7,-5): cols 20, 21
+        assert_eq!(count(&out, CH_OBSTACLE), 4);
+        for (r, c) in [(14, 20), (14, 21), (15, 20), (15, 21)] {
+            assert_eq!(at(&out, CH_OBSTACLE, r, c), 1.0);
+        }
+        assert!((b.distance_to_origin() - 5.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn box_distance() {
+        assert_eq!(aabb(-1.0, -1.0, 1.0, 1.0).distance_to_origin(), 0.0);
+        assert!((aabb(3.0, 4.0, 5.0, 6.0).distance_to_origin() - 5.0).abs() < 1e-6);
+        assert!((aabb(-2.0, 3.0, 2.0, 6.0).distance_to_origin() - 3.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn scan_roundtrips_through_json() {
+        let scan = Scan {
+            landmarks: vec![ScanLandmark { id: 4, x: 1.2345678, y: -9.87654, in_sight: false }],
+            agents: vec![[0.1, 0.2]],
+            obstacles: vec![aabb(1.0, 2.0, 3.0, 4.0)],
+        };
+        let s = serde_json::to_string(&scan).unwrap();
+        let back: Scan = serde_json::from_str(&s).unwrap();
+        assert_eq!(scan, back);
+        assert!(serde_json::from_str::<Scan>(r#"{"landmarks":[],"agents":[],"obstacles":[],"x":1}"#).is_err());
+    }
+}

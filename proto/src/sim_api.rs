@@ -1,1 +1,199 @@
-//! Wire types of the sim server.
+//! Wire types of the sim server (`lcx-sim serve`). All bodies are JSON.
+//!
+//! - `POST /v1/register`: [`RegisterRequest`] -> [`RegisterResponse`]
+//! - `POST /v1/act`: [`ActRequest`] -> [`ActResponse`]
+//! - `GET /world`: [`WorldState`] (ground truth, for viewers and benchmarks only)
+//! - `GET /healthz`: [`Health`]
+//! - any error: a 4xx/5xx status with [`ErrorBody`] (`{"error": "..."}`)
+//!
+//! Requests reject unknown fields.
+
+use serde::{Deserialize, Serialize};
+
+use crate::sensor::Scan;
+
+/// A planar pose: position in metres, heading in radians (counter-clockwise
+/// from +x, seen from above).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pose {
+    pub x: f32,
+    pub y: f32,
+    pub theta: f32,
+}
+
+/// Axis-aligned rectangle `[x_min, x_max] x [y_min, y_max]`, metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rect {
+    pub x_min: f32,
+    pub y_min: f32,
+    pub x_max: f32,
+    pub y_max: f32,
+}
+
+impl Rect {
+    pub fn width(&self) -> f32 {
+        self.x_max - self.x_min
+    }
+    pub fn height(&self) -> f32 {
+        self.y_max - self.y_min
+    }
+    pub fn area(&self) -> f32 {
+        self.width() * self.height()
+    }
+    /// Closed containment.
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        x >= self.x_min && x <= self.x_max && y >= self.y_min && y <= self.y_max
+    }
+}
+
+/// A landmark of the ground truth (map file and `/world`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandmarkInfo {
+    pub id: u32,
+    pub x: f32,
+    pub y: f32,
+    /// Destroyed landmarks are invisible to sensors.
+    pub destroyed: bool,
+}
+
+/// `POST /v1/register` body. `{}` is valid.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegisterRequest {
+    /// Free-form label for logs and `/world`.
+    #[serde(default)]
+    pub name: Option<String>,
+}
+
+/// `POST /v1/register` answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegisterResponse {
+    /// The id to send with every action.
+    pub agent: u32,
+    /// Where the robot starts (the only time a pose is given out; a real robot
+    /// knows where it was put down).
+    pub start: Pose,
+    /// The first scan, taken at `tick`.
+    pub scan: Scan,
+    /// Current decision tick of the world.
+    pub tick: u64,
+    /// Physics steps per decision.
+    pub decision_steps: u32,
+    /// Physics step, seconds.
+    pub dt: f32,
+    /// `"lockstep"` or `"realtime"`.
+    pub clock: String,
+}
+
+/// `POST /v1/act` body: the action to hold until the next decision.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActRequest {
+    pub agent: u32,
+    /// `[forward, right, rotate]`, each clamped to `[-1, 1]` by the server;
+    /// scaled by 2 m/s, 2 m/s and 5 pi / 3 rad/s. rotate > 0 turns
+    /// counter-clockwise; right > 0 moves to the robot's right.
+    pub action: [f32; 3],
+}
+
+/// What a contact was with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "with", content = "id")]
+pub enum ContactWith {
+    Obstacle,
+    Wall,
+    /// Another agent (its id).
+    Agent(u32),
+}
+
+/// A contact that started (a new contact: the -5 penalty of DESIGN 7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CollisionEvent {
+    /// Physics step (not decision tick) at which the contact started.
+    pub step: u64,
+    #[serde(flatten)]
+    pub with: ContactWith,
+}
+
+/// `POST /v1/act` answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActResponse {
+    /// Decision tick of `scan`.
+    pub tick: u64,
+    /// The scan after the world advanced.
+    pub scan: Scan,
+    /// Contacts of this agent that started since its previous decision.
+    pub collisions: Vec<CollisionEvent>,
+    /// The world is finished (tick limit reached); further actions are refused.
+    pub done: bool,
+}
+
+/// One agent in `/world`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentState {
+    pub id: u32,
+    pub name: Option<String>,
+    pub pose: Pose,
+    /// Body-frame command being applied `[forward, right, rotate]`.
+    pub action: [f32; 3],
+    /// False once the agent missed the lockstep timeout (until it acts again).
+    pub live: bool,
+    /// Contacts started so far.
+    pub collisions: u64,
+}
+
+/// `GET /world`: ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldState {
+    pub tick: u64,
+    /// Physics steps taken.
+    pub step: u64,
+    pub clock: String,
+    pub arena: Rect,
+    pub seed: u64,
+    pub agents: Vec<AgentState>,
+    pub landmarks: Vec<LandmarkInfo>,
+    pub obstacles: Vec<Rect>,
+}
+
+/// `GET /healthz`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Health {
+    pub status: String,
+    pub tick: u64,
+    pub agents: usize,
+}
+
+/// Every error answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorBody {
+    pub error: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_reject_unknown_fields() {
+        assert!(serde_json::from_str::<RegisterRequest>("{}").is_ok());
+        assert!(serde_json::from_str::<RegisterRequest>(r#"{"name":"a"}"#).is_ok());
+        assert!(serde_json::from_str::<RegisterRequest>(r#"{"nam":"a"}"#).is_err());
+        assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0]}"#).is_ok());
+        assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0]}"#).is_err());
+        assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0],"x":1}"#).is_err());
+    }
+
+    #[test]
+    fn collision_json_shape() {
+        let e = CollisionEvent { step: 3, with: ContactWith::Agent(2) };
+        assert_eq!(serde_json::to_string(&e).unwrap(), r#"{"step":3,"with":"agent","id":2}"#);
+        let e = CollisionEvent { step: 3, with: ContactWith::Wall };
+        let s = serde_json::to_string(&e).unwrap();
+        assert_eq!(s, r#"{"step":3,"with":"wall"}"#);
+        assert_eq!(serde_json::from_str::<CollisionEvent>(&s).unwrap(), e);
+    }
+}
