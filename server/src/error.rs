@@ -1,0 +1,68 @@
+//! The one error type of the HTTP layer: every failure becomes a status code
+//! and a `{"error": "..."}` body, never a panic.
+
+use axum::Json;
+use axum::extract::rejection::{JsonRejection, QueryRejection};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use lcx_proto::server_api::ErrorBody;
+
+/// Errors a handler can answer with.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    /// The request is well-formed JSON but its content is not acceptable.
+    #[error("{0}")]
+    BadRequest(String),
+    /// The body could not be read as the expected JSON (syntax, types,
+    /// unknown fields, size, content type); the status comes from axum.
+    #[error("{message}")]
+    Rejected { status: StatusCode, message: String },
+    /// The client's `since` is ahead of this server: its replica came from a
+    /// different database. It should resync from version 0.
+    #[error("since = {since} is ahead of the server's version {version}; resync from 0")]
+    AheadOfServer { since: u64, version: u64 },
+    /// The store could not commit; nothing of the request was acknowledged.
+    #[error("storage failure, nothing was acknowledged: {0}")]
+    Storage(String),
+    /// The server is shutting down and takes no new writes.
+    #[error("the server is shutting down")]
+    ShuttingDown,
+    #[error("no such route: {0}")]
+    NotFound(String),
+}
+
+impl AppError {
+    fn status(&self) -> StatusCode {
+        match self {
+            AppError::BadRequest(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            AppError::Rejected { status, .. } => *status,
+            AppError::AheadOfServer { .. } => StatusCode::CONFLICT,
+            AppError::Storage(_) | AppError::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
+            AppError::NotFound(_) => StatusCode::NOT_FOUND,
+        }
+    }
+}
+
+impl IntoResponse for AppError {
+    fn into_response(self) -> Response {
+        let status = self.status();
+        if status.is_server_error() {
+            tracing::warn!(error = %self, "request failed");
+        } else {
+            tracing::debug!(error = %self, %status, "request refused");
+        }
+        (status, Json(ErrorBody { error: self.to_string() })).into_response()
+    }
+}
+
+impl From<JsonRejection> for AppError {
+    fn from(rejection: JsonRejection) -> Self {
+        AppError::Rejected { status: rejection.status(), message: rejection.body_text() }
+    }
+}
+
+impl From<QueryRejection> for AppError {
+    fn from(rejection: QueryRejection) -> Self {
+        AppError::Rejected { status: rejection.status(), message: rejection.body_text() }
+    }
+}

@@ -1,0 +1,130 @@
+//! The writer: one thread owns the database connection and turns queued
+//! observation batches into group commits.
+//!
+//! Handlers queue a [`WriteJob`] and wait. The writer takes every job queued
+//! at that moment (up to [`MAX_GROUP_JOBS`]), stores all their observations
+//! in one transaction, and only after the commit returns merges them into the
+//! in-memory complex and answers each job. One fsync thus covers many
+//! requests, and an answer always means "on disk".
+
+use std::collections::HashMap;
+use std::sync::{Arc, RwLock};
+
+use lcx_proto::complex::Added;
+use lcx_proto::{LandmarkComplex, LandmarkId};
+use tokio::sync::{mpsc, oneshot};
+
+use crate::store::{Store, StoreError, StoredObservation};
+
+/// Most jobs one group commit takes; bounds the latency of the first job.
+pub const MAX_GROUP_JOBS: usize = 512;
+
+/// The in-memory state every reader sees: only committed observations.
+#[derive(Default)]
+pub struct Global {
+    /// The global landmark complex, rebuilt from the store on start.
+    pub complex: LandmarkComplex,
+    /// How many accepted observations saw each landmark (the LCCA baseline's
+    /// "least observed landmark").
+    pub landmark_observations: HashMap<LandmarkId, u64>,
+    /// Accepted observations per agent.
+    pub agent_observations: HashMap<u64, u64>,
+}
+
+impl Global {
+    /// Merges one committed observation.
+    pub fn merge(&mut self, obs: &StoredObservation) -> Added {
+        let added = self
+            .complex
+            .insert_observation(&obs.landmarks)
+            .expect("observations are validated before they are stored");
+        for id in &obs.landmarks {
+            *self.landmark_observations.entry(*id).or_default() += 1;
+        }
+        *self.agent_observations.entry(obs.agent).or_default() += 1;
+        added
+    }
+}
+
+/// One request's observations, validated (ids sorted and de-duplicated).
+pub struct WriteJob {
+    pub observations: Vec<StoredObservation>,
+    pub reply: oneshot::Sender<Result<WriteOutcome, String>>,
+}
+
+/// What a job's observations did, once committed.
+#[derive(Debug, Clone, Copy)]
+pub struct WriteOutcome {
+    pub accepted: u64,
+    pub duplicates: u64,
+    pub added: Added,
+    /// The complex's version right after this job was merged.
+    pub version: u64,
+}
+
+/// Runs until every sender is dropped, then closes the store.
+pub fn writer_loop(
+    mut store: Store,
+    mut jobs: mpsc::Receiver<WriteJob>,
+    global: Arc<RwLock<Global>>,
+) -> Result<(), StoreError> {
+    let mut group: Vec<WriteJob> = Vec::new();
+    let mut rows: Vec<StoredObservation> = Vec::new();
+    while let Some(first) = jobs.blocking_recv() {
+        group.clear();
+        group.push(first);
+        while group.len() < MAX_GROUP_JOBS {
+            match jobs.try_recv() {
+                Ok(job) => group.push(job),
+                Err(_) => break,
+            }
+        }
+        rows.clear();
+        for job in &group {
+            rows.extend(job.observations.iter().cloned());
+        }
+        let started = std::time::Instant::now();
+        let fresh = match store.insert_group(&rows) {
+            Ok(fresh) => fresh,
+            Err(e) => {
+                tracing::error!(error = %e, jobs = group.len(), "group commit failed; nothing acknowledged");
+                for job in group.drain(..) {
+                    let _ = job.reply.send(Err(e.to_string()));
+                }
+                continue;
+            }
+        };
+        metrics::histogram!("lcx_commit_duration_seconds").record(started.elapsed().as_secs_f64());
+        metrics::histogram!("lcx_commit_group_jobs").record(group.len() as f64);
+
+        let mut outcomes = Vec::with_capacity(group.len());
+        {
+            let mut global = global.write().expect("no writer panics while holding the lock");
+            let mut fresh_iter = fresh.iter();
+            for job in &group {
+                let mut outcome = WriteOutcome { accepted: 0, duplicates: 0, added: Added::default(), version: 0 };
+                for obs in &job.observations {
+                    if *fresh_iter.next().expect("one flag per row") {
+                        outcome.accepted += 1;
+                        outcome.added += global.merge(obs);
+                    } else {
+                        outcome.duplicates += 1;
+                    }
+                }
+                outcome.version = global.complex.version();
+                outcomes.push(outcome);
+            }
+        }
+        let accepted: u64 = outcomes.iter().map(|o| o.accepted).sum();
+        let duplicates: u64 = outcomes.iter().map(|o| o.duplicates).sum();
+        metrics::counter!("lcx_observations_accepted_total").increment(accepted);
+        metrics::counter!("lcx_observations_duplicate_total").increment(duplicates);
+        for (job, outcome) in group.drain(..).zip(outcomes) {
+            // A client that gave up waiting is fine: its observations are
+            // committed and a resend will be answered as duplicates.
+            let _ = job.reply.send(Ok(outcome));
+        }
+    }
+    tracing::info!("writer stopping: closing the database");
+    store.close()
+}

@@ -1,0 +1,152 @@
+//! The LCX server: the global landmark complex, durable on SQLite, served over
+//! HTTP (see `docs/server-api.md` for the protocol).
+//!
+//! Layout, following tokio's mini-redis and axum's examples:
+//! - [`run`] serves a bound listener until a shutdown future resolves;
+//!   `main.rs` only parses flags and calls it.
+//! - [`app`] builds the [`axum::Router`] from an [`AppState`], so tests drive
+//!   it with `oneshot` or through a real socket.
+//! - [`ingest`] holds the writer thread (group commit), [`store`] the SQLite
+//!   schema, [`error`] the one `AppError`.
+
+pub mod error;
+pub mod ingest;
+pub mod routes;
+pub mod store;
+pub mod telemetry;
+
+use std::future::Future;
+use std::path::PathBuf;
+use std::sync::{Arc, RwLock};
+
+use tokio::net::TcpListener;
+use tokio::sync::mpsc;
+
+pub use error::AppError;
+pub use routes::app;
+
+use ingest::{Global, WriteJob};
+use store::{Store, StoreError};
+
+/// How a server is set up.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// The SQLite database file (created with its folder if missing).
+    pub db_path: PathBuf,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self { db_path: PathBuf::from("data/lcx-server.db") }
+    }
+}
+
+/// Errors that stop a server from starting or end it.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("serving failed: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("the writer thread panicked")]
+    WriterPanicked,
+}
+
+/// What every handler shares. Cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    /// Committed state, read by handlers, written only by the writer thread.
+    global: Arc<RwLock<Global>>,
+    /// Queue to the writer thread; when every clone is dropped it closes the database.
+    writer: mpsc::Sender<WriteJob>,
+}
+
+impl AppState {
+    /// Read access to the committed state.
+    pub fn global(&self) -> std::sync::RwLockReadGuard<'_, Global> {
+        self.inner.global.read().expect("the writer never panics holding the lock")
+    }
+
+    pub(crate) fn writer(&self) -> &mpsc::Sender<WriteJob> {
+        &self.inner.writer
+    }
+}
+
+/// An opened server: the state rebuilt from disk and the writer thread.
+pub struct Server {
+    state: AppState,
+    writer: std::thread::JoinHandle<Result<(), StoreError>>,
+}
+
+impl Server {
+    /// Opens the database, replays every stored observation in commit order
+    /// into the complex, and starts the writer thread.
+    pub fn open(config: &Config) -> Result<Self, ServerError> {
+        telemetry::init();
+        let started = std::time::Instant::now();
+        let store = Store::open(&config.db_path)?;
+        let mut global = Global::default();
+        let stored = store.load_all()?;
+        for obs in &stored {
+            global.merge(obs);
+        }
+        tracing::info!(
+            db = %config.db_path.display(),
+            observations = stored.len(),
+            version = global.complex.version(),
+            counts = ?global.complex.counts(),
+            elapsed_ms = started.elapsed().as_millis() as u64,
+            "complex rebuilt from the store"
+        );
+        let global = Arc::new(RwLock::new(global));
+        let (tx, rx) = mpsc::channel(4096);
+        let writer_global = Arc::clone(&global);
+        let writer = std::thread::Builder::new()
+            .name("lcx-writer".into())
+            .spawn(move || ingest::writer_loop(store, rx, writer_global))?;
+        Ok(Self { state: AppState { inner: Arc::new(Inner { global, writer: tx }) }, writer })
+    }
+
+    /// A handle on the shared state (for `app` in tests).
+    pub fn state(&self) -> AppState {
+        self.state.clone()
+    }
+
+    /// Serves until `shutdown` resolves: in-flight requests finish, then the
+    /// writer drains its queue and the database is closed cleanly.
+    pub async fn serve(self, listener: TcpListener, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), ServerError> {
+        let Server { state, writer } = self;
+        let router = app(state);
+        axum::serve(listener, router).with_graceful_shutdown(shutdown).await?;
+        Self::join_writer(writer).await
+    }
+
+    /// Stops without serving: waits for the writer after every state clone is gone.
+    pub async fn close(self) -> Result<(), ServerError> {
+        let Server { state, writer } = self;
+        drop(state);
+        Self::join_writer(writer).await
+    }
+
+    async fn join_writer(writer: std::thread::JoinHandle<Result<(), StoreError>>) -> Result<(), ServerError> {
+        let joined = tokio::task::spawn_blocking(move || writer.join()).await.map_err(|_| ServerError::WriterPanicked)?;
+        joined.map_err(|_| ServerError::WriterPanicked)??;
+        tracing::info!("database closed");
+        Ok(())
+    }
+}
+
+/// Opens the database in `config` and serves `listener` until `shutdown`.
+pub async fn run(
+    listener: TcpListener,
+    config: Config,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), ServerError> {
+    let server = Server::open(&config)?;
+    tracing::info!(addr = %listener.local_addr()?, "lcx-server listening");
+    server.serve(listener, shutdown).await
+}

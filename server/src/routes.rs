@@ -1,0 +1,170 @@
+//! The HTTP routes. Every handler answers JSON; every failure is an
+//! [`AppError`] with a `{"error": ...}` body.
+
+use axum::extract::rejection::{JsonRejection, QueryRejection};
+use axum::extract::{DefaultBodyLimit, Query, State};
+use axum::http::{StatusCode, Uri, header};
+use axum::response::IntoResponse;
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use lcx_proto::LandmarkComplex;
+use lcx_proto::server_api::{
+    ComplexSnapshot, Curve, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ, ObservationAck,
+    ObservationBatch, SimplicesByDim,
+};
+use serde::Deserialize;
+use tokio::sync::oneshot;
+
+use crate::AppState;
+use crate::error::AppError;
+use crate::ingest::WriteJob;
+use crate::store::StoredObservation;
+use crate::telemetry;
+
+/// The server's router over `state`.
+pub fn app(state: AppState) -> Router {
+    Router::new()
+        .route("/v1/observations", post(post_observations))
+        .route("/complex", get(get_complex))
+        .route("/complex/curve", get(get_curve))
+        .route("/healthz", get(healthz))
+        .route("/metrics", get(metrics_page))
+        .route_layer(axum::middleware::from_fn(telemetry::track))
+        .fallback(not_found)
+        .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .with_state(state)
+}
+
+async fn not_found(uri: Uri) -> AppError {
+    AppError::NotFound(uri.path().to_owned())
+}
+
+/// Checks a batch and turns it into rows; the error names the first problem.
+fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), AppError> {
+    if batch.observations.is_empty() {
+        return Err(AppError::BadRequest("a batch must hold at least one observation".into()));
+    }
+    if batch.observations.len() > MAX_BATCH_OBSERVATIONS {
+        return Err(AppError::BadRequest(format!(
+            "a batch holds at most {MAX_BATCH_OBSERVATIONS} observations, this one holds {}",
+            batch.observations.len()
+        )));
+    }
+    if batch.agent > MAX_AGENT_ID {
+        return Err(AppError::BadRequest(format!("agent id {} is out of range (0..={MAX_AGENT_ID})", batch.agent)));
+    }
+    let mut rows = Vec::with_capacity(batch.observations.len());
+    for (i, obs) in batch.observations.into_iter().enumerate() {
+        if obs.seq > MAX_SEQ {
+            return Err(AppError::BadRequest(format!("observation {i}: seq {} is out of range (0..={MAX_SEQ})", obs.seq)));
+        }
+        let landmarks = LandmarkComplex::validate_observation(&obs.landmarks)
+            .map_err(|e| AppError::BadRequest(format!("observation {i} (seq {}): {e}", obs.seq)))?;
+        rows.push(StoredObservation { agent: batch.agent, seq: obs.seq, landmarks });
+    }
+    Ok((batch.since, rows))
+}
+
+async fn post_observations(
+    State(state): State<AppState>,
+    body: Result<Json<ObservationBatch>, JsonRejection>,
+) -> Result<Json<ObservationAck>, AppError> {
+    let Json(batch) = body?;
+    let (since, observations) = validate(batch)?;
+    let version = state.global().complex.version();
+    if since > version {
+        return Err(AppError::AheadOfServer { since, version });
+    }
+    let (reply, answer) = oneshot::channel();
+    state.writer().send(WriteJob { observations, reply }).await.map_err(|_| AppError::ShuttingDown)?;
+    let outcome = answer.await.map_err(|_| AppError::ShuttingDown)?.map_err(AppError::Storage)?;
+    let update = state.global().complex.delta_since(since);
+    Ok(Json(ObservationAck {
+        version: update.to.max(outcome.version),
+        accepted: outcome.accepted,
+        duplicates: outcome.duplicates,
+        added: outcome.added.new.into(),
+        update,
+    }))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ComplexQuery {
+    /// When given, answer with the delta after this version instead of the
+    /// whole complex.
+    since: Option<u64>,
+}
+
+async fn get_complex(
+    State(state): State<AppState>,
+    query: Result<Query<ComplexQuery>, QueryRejection>,
+) -> Result<Json<ComplexSnapshot>, AppError> {
+    let Query(query) = query?;
+    let global = state.global();
+    let complex = &global.complex;
+    let version = complex.version();
+    let mut snapshot = ComplexSnapshot {
+        version,
+        observations: complex.observations(),
+        counts: complex.counts().into(),
+        simplices: None,
+        update: None,
+    };
+    match query.since {
+        Some(since) if since > version => return Err(AppError::AheadOfServer { since, version }),
+        Some(since) => snapshot.update = Some(complex.delta_since(since)),
+        None => {
+            let ids = |dim| complex.simplices_of_dim(dim).iter().map(|s| s.ids()).collect();
+            snapshot.simplices = Some(SimplicesByDim { d0: ids(0), d1: ids(1), d2: ids(2) });
+        }
+    }
+    Ok(Json(snapshot))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CurveQuery {
+    /// `json` (default) or `csv`.
+    format: Option<String>,
+}
+
+async fn get_curve(
+    State(state): State<AppState>,
+    query: Result<Query<CurveQuery>, QueryRejection>,
+) -> Result<axum::response::Response, AppError> {
+    let Query(query) = query?;
+    let global = state.global();
+    let counts = global.complex.curve();
+    match query.format.as_deref() {
+        None | Some("json") => {
+            Ok(Json(Curve { observations: counts.len() as u64, counts: counts.to_vec() }).into_response())
+        }
+        Some("csv") => {
+            let mut csv = String::with_capacity(24 * (counts.len() + 1));
+            csv.push_str("observation,c0,c1,c2\n");
+            for (i, c) in counts.iter().enumerate() {
+                csv.push_str(&format!("{},{},{},{}\n", i + 1, c[0], c[1], c[2]));
+            }
+            Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response())
+        }
+        Some(other) => Err(AppError::BadRequest(format!("unknown format {other:?}: use json or csv"))),
+    }
+}
+
+async fn healthz(State(state): State<AppState>) -> impl IntoResponse {
+    let global = state.global();
+    (
+        StatusCode::OK,
+        Json(serde_json::json!({
+            "status": "ok",
+            "version": global.complex.version(),
+            "observations": global.complex.observations(),
+        })),
+    )
+}
+
+async fn metrics_page(State(state): State<AppState>) -> impl IntoResponse {
+    let page = telemetry::render(&state.global());
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], page)
+}

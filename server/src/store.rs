@@ -1,0 +1,141 @@
+//! The durable store: every accepted observation as one row of an embedded
+//! SQLite database (WAL mode, `synchronous = FULL`), in commit order.
+//!
+//! The complex is not stored; it is a pure function of the observations in
+//! commit order, so the server rebuilds the identical complex (same simplices,
+//! same change log, same versions) by replaying them on start.
+
+use std::path::Path;
+
+use lcx_proto::LandmarkId;
+use rusqlite::{Connection, OptionalExtension, params};
+
+/// Errors from the store.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("database error: {0}")]
+    Sqlite(#[from] rusqlite::Error),
+    #[error("cannot create the database folder {path}: {source}")]
+    Folder { path: String, source: std::io::Error },
+    #[error("row {row} holds a corrupt landmark list ({len} bytes)")]
+    Corrupt { row: i64, len: usize },
+}
+
+/// One stored observation.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct StoredObservation {
+    pub agent: u64,
+    pub seq: u64,
+    pub landmarks: Vec<LandmarkId>,
+}
+
+/// The SQLite connection; owned by the writer thread.
+pub struct Store {
+    conn: Connection,
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS observations (
+    id        INTEGER PRIMARY KEY,  -- commit order: replaying by id rebuilds the complex
+    agent     INTEGER NOT NULL,
+    seq       INTEGER NOT NULL,
+    landmarks BLOB    NOT NULL,     -- sorted ids, little-endian u32 each
+    UNIQUE (agent, seq)             -- an observation is counted once, however often resent
+);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+";
+
+/// Schema version written to `meta`, checked on open.
+const SCHEMA_VERSION: &str = "1";
+
+impl Store {
+    /// Opens (creating if needed) the database at `path`.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .map_err(|source| StoreError::Folder { path: parent.display().to_string(), source })?;
+        }
+        let conn = Connection::open(path)?;
+        // WAL: readers never block the writer; FULL: a commit is on disk
+        // (fsync) before it returns, so an acknowledgement survives power loss.
+        conn.pragma_update(None, "journal_mode", "WAL")?;
+        conn.pragma_update(None, "synchronous", "FULL")?;
+        conn.execute_batch(SCHEMA)?;
+        let version: Option<String> = conn
+            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| r.get(0))
+            .optional()?;
+        if version.is_none() {
+            conn.execute("INSERT INTO meta (key, value) VALUES ('schema', ?1)", [SCHEMA_VERSION])?;
+        }
+        Ok(Self { conn })
+    }
+
+    /// Every stored observation in commit order.
+    pub fn load_all(&self) -> Result<Vec<StoredObservation>, StoreError> {
+        let mut stmt = self.conn.prepare("SELECT id, agent, seq, landmarks FROM observations ORDER BY id")?;
+        let mut rows = stmt.query([])?;
+        let mut out = Vec::new();
+        while let Some(row) = rows.next()? {
+            let id: i64 = row.get(0)?;
+            let agent: i64 = row.get(1)?;
+            let seq: i64 = row.get(2)?;
+            let blob: Vec<u8> = row.get(3)?;
+            if blob.len() % 4 != 0 {
+                return Err(StoreError::Corrupt { row: id, len: blob.len() });
+            }
+            let landmarks = blob.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            out.push(StoredObservation { agent: agent as u64, seq: seq as u64, landmarks });
+        }
+        Ok(out)
+    }
+
+    /// Inserts a group of observations in one transaction. Returns, for each,
+    /// whether it was new (a resent `(agent, seq)` is ignored). Nothing is
+    /// stored when it fails.
+    pub fn insert_group(&mut self, group: &[StoredObservation]) -> Result<Vec<bool>, StoreError> {
+        let tx = self.conn.transaction()?;
+        let mut fresh = Vec::with_capacity(group.len());
+        {
+            let mut stmt =
+                tx.prepare_cached("INSERT OR IGNORE INTO observations (agent, seq, landmarks) VALUES (?1, ?2, ?3)")?;
+            let mut blob = Vec::new();
+            for obs in group {
+                blob.clear();
+                for id in &obs.landmarks {
+                    blob.extend_from_slice(&id.to_le_bytes());
+                }
+                let changed = stmt.execute(params![obs.agent as i64, obs.seq as i64, &blob])?;
+                fresh.push(changed == 1);
+            }
+        }
+        tx.commit()?;
+        Ok(fresh)
+    }
+
+    /// Checkpoints the WAL into the main file and closes the connection.
+    pub fn close(self) -> Result<(), StoreError> {
+        self.conn.pragma_update(None, "wal_checkpoint", "TRUNCATE")?;
+        self.conn.close().map_err(|(_, e)| StoreError::Sqlite(e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn observations_survive_reopening_in_commit_order_and_resends_are_ignored() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("nested/lcx.db");
+        let a = StoredObservation { agent: 1, seq: 0, landmarks: vec![3, 9] };
+        let b = StoredObservation { agent: 2, seq: 0, landmarks: vec![] };
+        {
+            let mut store = Store::open(&path).unwrap();
+            assert_eq!(store.insert_group(&[a.clone(), b.clone()]).unwrap(), vec![true, true]);
+            assert_eq!(store.insert_group(&[a.clone()]).unwrap(), vec![false]);
+            store.close().unwrap();
+        }
+        let store = Store::open(&path).unwrap();
+        assert_eq!(store.load_all().unwrap(), vec![a, b]);
+    }
+}

@@ -1,0 +1,297 @@
+//! HTTP behaviour of the server, through `oneshot` on the router and through
+//! a real port-0 socket.
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode, header};
+use http_body_util::BodyExt;
+use lcx_proto::LandmarkComplex;
+use lcx_proto::server_api::{ComplexSnapshot, Curve, ObservationAck};
+use lcx_server::{Config, Server, app};
+use serde_json::{Value, json};
+use tower::ServiceExt;
+
+fn open(dir: &tempfile::TempDir) -> Server {
+    Server::open(&Config { db_path: dir.path().join("lcx.db") }).unwrap()
+}
+
+async fn send(server: &Server, req: Request<Body>) -> (StatusCode, Value) {
+    let resp = app(server.state()).oneshot(req).await.unwrap();
+    let status = resp.status();
+    let bytes = resp.into_body().collect().await.unwrap().to_bytes();
+    let value = serde_json::from_slice(&bytes).unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into()));
+    (status, value)
+}
+
+fn post_raw(body: impl Into<Body>) -> Request<Body> {
+    Request::post("/v1/observations").header(header::CONTENT_TYPE, "application/json").body(body.into()).unwrap()
+}
+
+fn post(body: Value) -> Request<Body> {
+    post_raw(body.to_string())
+}
+
+fn get(uri: &str) -> Request<Body> {
+    Request::get(uri).body(Body::empty()).unwrap()
+}
+
+async fn expect_refused(server: &Server, req: Request<Body>, status: StatusCode, needle: &str) {
+    let (got, body) = send(server, req).await;
+    assert_eq!(got, status, "body: {body}");
+    let error = body["error"].as_str().unwrap_or_else(|| panic!("no JSON error body: {body}"));
+    assert!(error.contains(needle), "error {error:?} should mention {needle:?}");
+    // Nothing was stored.
+    let (_, complex) = send(server, get("/complex")).await;
+    assert_eq!(complex["observations"], 0, "a refused request changed the complex");
+}
+
+#[tokio::test]
+async fn an_observation_is_merged_and_answered_with_counts_and_delta() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let (status, body) = send(&server, post(json!({"agent": 1, "batch": 0, "since": 0,
+        "observations": [{"seq": 0, "landmarks": [7, 3, 5]}]}))).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    let ack: ObservationAck = serde_json::from_value(body.clone()).unwrap();
+    assert_eq!(ack.accepted, 1);
+    assert_eq!(<[u64; 3]>::from(ack.added), [3, 3, 1]);
+    assert_eq!(body["added"], json!({"0": 3, "1": 3, "2": 1}));
+    assert_eq!(ack.version, 7);
+    let mut replica = LandmarkComplex::new();
+    replica.apply_delta(&ack.update).unwrap();
+    assert_eq!(replica.counts(), [3, 3, 1]);
+
+    // A second agent gets what the first found plus its own.
+    let (_, body) = send(&server, post(json!({"agent": 2, "since": 0,
+        "observations": [{"seq": 0, "landmarks": [5, 8]}]}))).await;
+    let ack: ObservationAck = serde_json::from_value(body).unwrap();
+    assert_eq!(<[u64; 3]>::from(ack.added), [1, 1, 0]);
+    assert_eq!(ack.update.from, 0);
+    assert_eq!(ack.update.simplices.len(), 9);
+
+    let (_, snap) = send(&server, get("/complex")).await;
+    let snap: ComplexSnapshot = serde_json::from_value(snap).unwrap();
+    assert_eq!(snap.observations, 2);
+    assert_eq!(<[u64; 3]>::from(snap.counts), [4, 4, 1]);
+    let simplices = snap.simplices.unwrap();
+    assert_eq!(simplices.d1, vec![vec![3, 5], vec![3, 7], vec![5, 7], vec![5, 8]]);
+    assert_eq!(simplices.d2, vec![vec![3, 5, 7]]);
+}
+
+#[tokio::test]
+async fn resending_an_observation_counts_it_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let batch = json!({"agent": 4, "observations": [{"seq": 10, "landmarks": [1, 2]}, {"seq": 11, "landmarks": [2, 3]}]});
+    let (_, first) = send(&server, post(batch.clone())).await;
+    assert_eq!(first["accepted"], 2);
+    let (status, again) = send(&server, post(batch)).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(again["accepted"], 0);
+    assert_eq!(again["duplicates"], 2);
+    assert_eq!(again["added"], json!({"0": 0, "1": 0, "2": 0}));
+    // Same seq from another agent is a different observation.
+    let (_, other) = send(&server, post(json!({"agent": 5, "observations": [{"seq": 10, "landmarks": [1, 2]}]}))).await;
+    assert_eq!(other["accepted"], 1);
+    let (_, curve) = send(&server, get("/complex/curve")).await;
+    let curve: Curve = serde_json::from_value(curve).unwrap();
+    assert_eq!(curve.observations, 3);
+    assert_eq!(curve.counts, vec![[2, 1, 0], [3, 2, 0], [3, 2, 0]]);
+}
+
+#[tokio::test]
+async fn delta_since_a_version_holds_only_later_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    send(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2]}]}))).await;
+    send(&server, post(json!({"agent": 1, "observations": [{"seq": 1, "landmarks": [9]}]}))).await;
+    let (status, body) = send(&server, get("/complex?since=3")).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(body["update"], json!({"from": 3, "to": 4, "simplices": [[9]]}));
+    assert!(body.get("simplices").is_none());
+    let (status, body) = send(&server, get("/complex?since=99")).await;
+    assert_eq!(status, StatusCode::CONFLICT);
+    assert!(body["error"].as_str().unwrap().contains("resync"));
+}
+
+#[tokio::test]
+async fn curve_is_served_as_csv_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    send(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]}))).await;
+    let resp = app(server.state()).oneshot(get("/complex/curve?format=csv")).await.unwrap();
+    assert_eq!(resp.headers()[header::CONTENT_TYPE], "text/csv; charset=utf-8");
+    let text = resp.into_body().collect().await.unwrap().to_bytes();
+    assert_eq!(std::str::from_utf8(&text).unwrap(), "observation,c0,c1,c2\n1,3,3,1\n");
+    let (status, _) = send(&server, get("/complex/curve?format=xml")).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+}
+
+#[tokio::test]
+async fn malformed_json_is_a_400() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    expect_refused(&server, post_raw("{\"agent\": 1, \"observations\": ["), StatusCode::BAD_REQUEST, "JSON").await;
+}
+
+#[tokio::test]
+async fn wrong_types_are_a_422() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    expect_refused(&server, post(json!({"agent": "one", "observations": [{"seq": 0, "landmarks": [1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "agent").await;
+}
+
+#[tokio::test]
+async fn unknown_fields_are_a_422() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    expect_refused(&server, post(json!({"agent": 1, "pose": [0, 0], "observations": [{"seq": 0, "landmarks": [1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "unknown field").await;
+    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1], "x": 1}]})), StatusCode::UNPROCESSABLE_ENTITY, "unknown field").await;
+}
+
+#[tokio::test]
+async fn a_body_over_the_size_limit_is_a_413() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let huge = format!("{{\"agent\": 1, \"observations\": [{{\"seq\": 0, \"landmarks\": [{}1]}}]}}", "1,".repeat(600_000));
+    expect_refused(&server, post_raw(huge), StatusCode::PAYLOAD_TOO_LARGE, "").await;
+}
+
+#[tokio::test]
+async fn too_many_landmarks_in_one_observation_is_a_422() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let ids: Vec<u32> = (0..65).collect();
+    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": ids}]})), StatusCode::UNPROCESSABLE_ENTITY, "at most 64").await;
+}
+
+#[tokio::test]
+async fn too_many_observations_in_one_batch_is_a_422() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let obs: Vec<Value> = (0..1025).map(|s| json!({"seq": s, "landmarks": [1]})).collect();
+    expect_refused(&server, post(json!({"agent": 1, "observations": obs})), StatusCode::UNPROCESSABLE_ENTITY, "at most 1024").await;
+}
+
+#[tokio::test]
+async fn ids_out_of_range_are_a_422() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [-1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "invalid value").await;
+    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [3_000_000_000u64]}]})), StatusCode::UNPROCESSABLE_ENTITY, "out of range").await;
+    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1e30]}]})), StatusCode::UNPROCESSABLE_ENTITY, "").await;
+    expect_refused(&server, post(json!({"agent": u64::MAX, "observations": [{"seq": 0, "landmarks": [1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "agent id").await;
+    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": u64::MAX, "landmarks": [1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "seq").await;
+}
+
+#[tokio::test]
+async fn an_empty_batch_is_a_422() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    expect_refused(&server, post(json!({"agent": 1, "observations": []})), StatusCode::UNPROCESSABLE_ENTITY, "at least one").await;
+}
+
+#[tokio::test]
+async fn a_missing_content_type_is_a_415() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let req = Request::post("/v1/observations").body(Body::from("{}")).unwrap();
+    expect_refused(&server, req, StatusCode::UNSUPPORTED_MEDIA_TYPE, "Content-Type").await;
+}
+
+#[tokio::test]
+async fn since_ahead_of_the_server_is_a_409() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    expect_refused(&server, post(json!({"agent": 1, "since": 5, "observations": [{"seq": 0, "landmarks": [1]}]})), StatusCode::CONFLICT, "resync").await;
+}
+
+#[tokio::test]
+async fn bad_query_strings_and_unknown_routes_get_json_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let (status, body) = send(&server, get("/complex?since=minus-one")).await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
+    assert!(body["error"].is_string());
+    let (status, body) = send(&server, get("/complex?version=1")).await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
+    assert!(body["error"].as_str().unwrap().contains("unknown field"));
+    let (status, body) = send(&server, get("/v2/nothing")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert!(body["error"].as_str().unwrap().contains("/v2/nothing"));
+}
+
+#[tokio::test]
+async fn the_complex_is_rebuilt_identically_after_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let before = {
+        let server = open(&dir);
+        for seq in 0..20u64 {
+            let ids: Vec<u64> = (seq..seq + 4).collect();
+            send(&server, post(json!({"agent": seq % 3, "observations": [{"seq": seq, "landmarks": ids}]}))).await;
+        }
+        let (_, snapshot) = send(&server, get("/complex")).await;
+        let (_, delta) = send(&server, get("/complex?since=0")).await;
+        let (_, curve) = send(&server, get("/complex/curve")).await;
+        server.close().await.unwrap();
+        (snapshot, delta, curve)
+    };
+    let server = open(&dir);
+    let (_, snapshot) = send(&server, get("/complex")).await;
+    let (_, delta) = send(&server, get("/complex?since=0")).await;
+    let (_, curve) = send(&server, get("/complex/curve")).await;
+    assert_eq!(before, (snapshot, delta, curve), "the restarted server must have the same complex, log and curve");
+}
+
+#[tokio::test]
+async fn healthz_and_metrics_report_the_complex() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    send(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]}))).await;
+    let (status, health) = send(&server, get("/healthz")).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(health["status"], "ok");
+    assert_eq!(health["observations"], 1);
+    let (status, page) = send(&server, get("/metrics")).await;
+    assert_eq!(status, StatusCode::OK);
+    let page = page.as_str().unwrap().to_owned();
+    assert!(page.contains("lcx_complex_simplices{dim=\"2\"} 1"), "{page}");
+    assert!(page.contains("lcx_complex_observations 1"), "{page}");
+    assert!(page.contains("lcx_http_requests_total"), "{page}");
+    assert!(page.contains("lcx_http_request_duration_seconds_bucket"), "{page}");
+}
+
+#[tokio::test]
+async fn a_real_socket_serves_concurrent_clients_and_shuts_down_gracefully() {
+    let dir = tempfile::tempdir().unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let config = Config { db_path: dir.path().join("lcx.db") };
+    let server = tokio::spawn(lcx_server::run(listener, config.clone(), async {
+        let _ = stop_rx.await;
+    }));
+    let client = reqwest::Client::new();
+    let mut tasks = Vec::new();
+    for agent in 0..8u64 {
+        let client = client.clone();
+        tasks.push(tokio::spawn(async move {
+            for seq in 0..25u64 {
+                let body = json!({"agent": agent, "observations": [{"seq": seq, "landmarks": [agent * 100 + seq, agent * 100 + seq + 1]}]});
+                let resp = client.post(format!("http://{addr}/v1/observations")).json(&body).send().await.unwrap();
+                assert_eq!(resp.status(), 200);
+                let ack: ObservationAck = resp.json().await.unwrap();
+                assert_eq!(ack.accepted, 1);
+            }
+        }));
+    }
+    for t in tasks {
+        t.await.unwrap();
+    }
+    let snap: ComplexSnapshot = client.get(format!("http://{addr}/complex")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(snap.observations, 200);
+    stop_tx.send(()).unwrap();
+    server.await.unwrap().unwrap();
+    // The database was closed cleanly and holds everything.
+    let reopened = Server::open(&config).unwrap();
+    assert_eq!(reopened.state().global().complex.observations(), 200);
+}
