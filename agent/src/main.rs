@@ -1,3 +1,146 @@
-fn main() {
-    println!("not yet");
+//! `lcx-agent`: one LCX robot process.
+
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+use lcx_agent::metrics::AgentMetrics;
+use lcx_agent::policy::{OnnxOptions, PolicySpec, Sampling};
+use lcx_agent::runner::{self, RunConfig};
+use tokio::sync::watch;
+
+/// One LCX robot: registers with the sim, then scan -> encode -> policy -> act;
+/// observations go to the server through an outbox that survives outages.
+#[derive(Parser, Debug)]
+#[command(name = "lcx-agent", version)]
+struct Cli {
+    /// Sim base URL.
+    #[arg(long, env = "LCX_SIM", default_value = "http://127.0.0.1:7800")]
+    sim: String,
+    /// Server base URL.
+    #[arg(long, env = "LCX_SERVER", default_value = "http://127.0.0.1:7700")]
+    server: String,
+    /// An ONNX model in the ML-Agents 2.0 layout (e.g. models/test-policy.onnx), or `greedy`
+    /// (`lcca` is reserved and not implemented yet).
+    #[arg(long, default_value = "greedy")]
+    policy: PolicySpec,
+    /// Use the sampled model outputs instead of the deterministic ones.
+    #[arg(long)]
+    stochastic: bool,
+    /// Stop after this many decisions.
+    #[arg(long)]
+    max_decisions: Option<u64>,
+    /// Serve Prometheus text on this address (GET /metrics), e.g. 127.0.0.1:9100.
+    #[arg(long)]
+    metrics_listen: Option<String>,
+    /// Label sent to the sim.
+    #[arg(long)]
+    name: Option<String>,
+    /// Seed of the baselines' randomness.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Registration attempts before giving up.
+    #[arg(long, default_value_t = 10)]
+    register_attempts: u32,
+    /// Timeout of one sim request, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    sim_timeout: f64,
+    /// Timeout of one server request, seconds.
+    #[arg(long, default_value_t = 2.0)]
+    server_timeout: f64,
+    /// Deadline of the final flush on exit, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    final_flush: f64,
+    /// Interval of the periodic metrics log line, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    log_every: f64,
+    /// ONNX Runtime intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
 }
+
+fn secs(s: f64) -> Duration {
+    Duration::from_secs_f64(s.max(0.001))
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(t) => t,
+            Err(_) => {
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = ctrl_c.await;
+}
+
+async fn real_main(cli: Cli) -> anyhow::Result<()> {
+    if let PolicySpec::Onnx(p) = &cli.policy {
+        if !p.is_file() {
+            anyhow::bail!("model file {} does not exist (pass an ONNX model in the ML-Agents 2.0 layout, or --policy greedy)", p.display());
+        }
+    }
+    let options = OnnxOptions { sampling: if cli.stochastic { Sampling::Stochastic } else { Sampling::Deterministic }, intra_threads: cli.threads };
+    let policy = cli.policy.build(&options, cli.seed).context("cannot load the policy")?;
+    let policy_name = policy.name().to_string();
+
+    let (stop_tx, stop_rx) = watch::channel(false);
+    tokio::spawn(async move {
+        shutdown_signal().await;
+        tracing::info!("stop requested; finishing with a final flush");
+        let _ = stop_tx.send(true);
+    });
+
+    let metrics = Arc::new(AgentMetrics::new());
+    if let Some(addr) = &cli.metrics_listen {
+        let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("cannot listen on {addr} for metrics"))?;
+        tracing::info!(addr = %listener.local_addr()?, "serving /metrics");
+        tokio::spawn(runner::serve_metrics(listener, metrics.clone(), policy_name.clone(), stop_rx.clone()));
+    }
+
+    let mut config = RunConfig::new(cli.sim, cli.server);
+    config.name = cli.name;
+    config.max_decisions = cli.max_decisions;
+    config.register_attempts = cli.register_attempts;
+    config.sim_timeout = secs(cli.sim_timeout);
+    config.server_timeout = secs(cli.server_timeout);
+    config.final_flush = secs(cli.final_flush);
+    config.log_every = secs(cli.log_every);
+    let summary = runner::run(config, policy, metrics, stop_rx).await?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("lcx-agent: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(real_main(cli)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("lcx-agent: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+

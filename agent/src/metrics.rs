@@ -1,0 +1,220 @@
+//! Per-agent metrics: counters shared by the driving loop and the uplink
+//! task, an inference latency histogram, a JSON summary and Prometheus text.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::time::Duration;
+
+use serde::Serialize;
+
+/// Counters and histograms of one agent. Cheap to update from any task.
+pub struct AgentMetrics {
+    pub agent: AtomicU64,
+    /// Decisions taken (policy calls).
+    pub decisions: AtomicU64,
+    /// Times the policy chose to observe.
+    pub observe_decisions: AtomicU64,
+    /// Observations put into the outbox (each is sent until acknowledged).
+    pub observations: AtomicU64,
+    /// Observations the server acknowledged.
+    pub observations_acked: AtomicU64,
+    /// Observe decisions not queued because the outbox was full and the
+    /// observation was redundant (same landmark set as a pending one, or
+    /// already wholly in the replica).
+    pub observations_dropped_redundant: AtomicU64,
+    /// Observe decisions refused because the outbox was full.
+    pub observations_refused_full: AtomicU64,
+    /// `POST /v1/observations` requests attempted.
+    pub requests: AtomicU64,
+    /// Requests that failed (timeout, connection, non-2xx) and will be retried.
+    pub retries: AtomicU64,
+    /// Resyncs of the replica from version 0.
+    pub resyncs: AtomicU64,
+    pub bytes_up: AtomicU64,
+    pub bytes_down: AtomicU64,
+    /// Sim requests (register + act).
+    pub sim_requests: AtomicU64,
+    /// Collisions reported by the sim.
+    pub collisions: AtomicU64,
+    /// Replica size.
+    pub replica_version: AtomicU64,
+    pub pending: AtomicU64,
+    inference_ns: Mutex<hdrhistogram::Histogram<u64>>,
+    step_ns: Mutex<hdrhistogram::Histogram<u64>>,
+}
+
+impl Default for AgentMetrics {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn hist() -> hdrhistogram::Histogram<u64> {
+    // 1 ns .. 100 s, 3 significant digits
+    hdrhistogram::Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid bounds")
+}
+
+/// A latency summary in microseconds.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct LatencySummary {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    pub mean_us: f64,
+}
+
+/// A snapshot of every metric (the JSON line printed on exit).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct MetricsSnapshot {
+    pub agent: u64,
+    pub policy: String,
+    pub decisions: u64,
+    pub observe_decisions: u64,
+    pub observations: u64,
+    pub observations_acked: u64,
+    pub observations_pending: u64,
+    pub observations_dropped_redundant: u64,
+    pub observations_refused_full: u64,
+    pub requests: u64,
+    pub retries: u64,
+    pub resyncs: u64,
+    pub bytes_up: u64,
+    pub bytes_down: u64,
+    pub sim_requests: u64,
+    pub collisions: u64,
+    pub replica_version: u64,
+    pub inference: LatencySummary,
+    /// One whole decision: encode + policy + bookkeeping (not the sim round trip).
+    pub decision: LatencySummary,
+}
+
+fn summarize(h: &hdrhistogram::Histogram<u64>) -> LatencySummary {
+    if h.is_empty() {
+        return LatencySummary::default();
+    }
+    LatencySummary {
+        count: h.len(),
+        p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
+        p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
+        max_us: h.max() as f64 / 1e3,
+        mean_us: h.mean() / 1e3,
+    }
+}
+
+impl AgentMetrics {
+    pub fn new() -> Self {
+        Self {
+            agent: AtomicU64::new(0),
+            decisions: AtomicU64::new(0),
+            observe_decisions: AtomicU64::new(0),
+            observations: AtomicU64::new(0),
+            observations_acked: AtomicU64::new(0),
+            observations_dropped_redundant: AtomicU64::new(0),
+            observations_refused_full: AtomicU64::new(0),
+            requests: AtomicU64::new(0),
+            retries: AtomicU64::new(0),
+            resyncs: AtomicU64::new(0),
+            bytes_up: AtomicU64::new(0),
+            bytes_down: AtomicU64::new(0),
+            sim_requests: AtomicU64::new(0),
+            collisions: AtomicU64::new(0),
+            replica_version: AtomicU64::new(0),
+            pending: AtomicU64::new(0),
+            inference_ns: Mutex::new(hist()),
+            step_ns: Mutex::new(hist()),
+        }
+    }
+
+    pub fn add(counter: &AtomicU64, n: u64) {
+        counter.fetch_add(n, Relaxed);
+    }
+
+    pub fn record_inference(&self, d: Duration) {
+        let ns = (d.as_nanos() as u64).clamp(1, 100_000_000_000);
+        self.inference_ns.lock().unwrap_or_else(|e| e.into_inner()).saturating_record(ns);
+    }
+
+    pub fn record_decision(&self, d: Duration) {
+        let ns = (d.as_nanos() as u64).clamp(1, 100_000_000_000);
+        self.step_ns.lock().unwrap_or_else(|e| e.into_inner()).saturating_record(ns);
+    }
+
+    pub fn snapshot(&self, policy: &str) -> MetricsSnapshot {
+        let g = |c: &AtomicU64| c.load(Relaxed);
+        MetricsSnapshot {
+            agent: g(&self.agent),
+            policy: policy.to_string(),
+            decisions: g(&self.decisions),
+            observe_decisions: g(&self.observe_decisions),
+            observations: g(&self.observations),
+            observations_acked: g(&self.observations_acked),
+            observations_pending: g(&self.pending),
+            observations_dropped_redundant: g(&self.observations_dropped_redundant),
+            observations_refused_full: g(&self.observations_refused_full),
+            requests: g(&self.requests),
+            retries: g(&self.retries),
+            resyncs: g(&self.resyncs),
+            bytes_up: g(&self.bytes_up),
+            bytes_down: g(&self.bytes_down),
+            sim_requests: g(&self.sim_requests),
+            collisions: g(&self.collisions),
+            replica_version: g(&self.replica_version),
+            inference: summarize(&self.inference_ns.lock().unwrap_or_else(|e| e.into_inner())),
+            decision: summarize(&self.step_ns.lock().unwrap_or_else(|e| e.into_inner())),
+        }
+    }
+
+    /// Prometheus text exposition (version 0.0.4).
+    pub fn prometheus(&self, policy: &str) -> String {
+        let s = self.snapshot(policy);
+        let labels = format!("agent=\"{}\",policy=\"{}\"", s.agent, s.policy.replace('\\', "\\\\").replace('"', "\\\""));
+        let mut out = String::new();
+        let mut counter = |name: &str, help: &str, v: u64| {
+            out.push_str(&format!("# HELP lcx_agent_{name} {help}\n# TYPE lcx_agent_{name} counter\nlcx_agent_{name}{{{labels}}} {v}\n"));
+        };
+        counter("decisions_total", "Decisions taken.", s.decisions);
+        counter("observe_decisions_total", "Decisions to observe.", s.observe_decisions);
+        counter("observations_total", "Observations queued for the server.", s.observations);
+        counter("observations_acked_total", "Observations acknowledged by the server.", s.observations_acked);
+        counter("observations_dropped_redundant_total", "Redundant observations not queued while the outbox was full.", s.observations_dropped_redundant);
+        counter("observations_refused_full_total", "Observe decisions refused while the outbox was full.", s.observations_refused_full);
+        counter("requests_total", "Observation requests sent to the server.", s.requests);
+        counter("retries_total", "Failed observation requests (retried).", s.retries);
+        counter("resyncs_total", "Replica resyncs from version 0.", s.resyncs);
+        counter("bytes_up_total", "Request body bytes sent to the server.", s.bytes_up);
+        counter("bytes_down_total", "Response body bytes received from the server.", s.bytes_down);
+        counter("sim_requests_total", "Requests to the sim.", s.sim_requests);
+        counter("collisions_total", "Collisions reported by the sim.", s.collisions);
+        let mut gauge = |name: &str, help: &str, v: f64| {
+            out.push_str(&format!("# HELP lcx_agent_{name} {help}\n# TYPE lcx_agent_{name} gauge\nlcx_agent_{name}{{{labels}}} {v}\n"));
+        };
+        gauge("observations_pending", "Observations in the outbox, not yet acknowledged.", s.observations_pending as f64);
+        gauge("replica_version", "Version of the local replica of the complex.", s.replica_version as f64);
+        gauge("inference_p50_seconds", "Policy inference latency, median.", s.inference.p50_us / 1e6);
+        gauge("inference_p99_seconds", "Policy inference latency, 99th percentile.", s.inference.p99_us / 1e6);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn snapshot_and_prometheus() {
+        let m = AgentMetrics::new();
+        AgentMetrics::add(&m.decisions, 3);
+        for us in [10u64, 20, 30, 1000] {
+            m.record_inference(Duration::from_micros(us));
+        }
+        let s = m.snapshot("greedy");
+        assert_eq!(s.decisions, 3);
+        assert_eq!(s.inference.count, 4);
+        assert!((s.inference.p50_us - 20.0).abs() < 0.1, "{:?}", s.inference);
+        let text = m.prometheus("greedy");
+        assert!(text.contains("lcx_agent_decisions_total{agent=\"0\",policy=\"greedy\"} 3"), "{text}");
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(json.contains("\"decisions\":3"));
+    }
+}

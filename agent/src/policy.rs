@@ -1,0 +1,545 @@
+//! Policies: what the robot does at each decision.
+//!
+//! A [`Policy`] maps the encoded sensor grid (CHW `[4, 30, 30]`, the shared
+//! encoder of `lcx_proto::sensor`) and an [`ActionMask`] to an [`Action`]:
+//! a body-frame velocity command `(forward, right, rotate)` in `[-1, 1]` and
+//! whether to observe (and so communicate) now.
+//!
+//! - [`OnnxPolicy`]: a model in the ML-Agents 2.0 export layout (DESIGN 6),
+//!   run with ONNX Runtime through `ort`. Its declared tensors are checked at
+//!   load time; a mismatching model is refused with [`ModelError`].
+//! - [`GreedyPolicy`]: the sanity baseline of DESIGN 9.
+//! - LCCA (DESIGN 9) needs server endpoints (per-landmark counts, skeleton,
+//!   Voronoi split); [`PolicySpec::Lcca`] is the hook, not implemented yet.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, CHANNELS, GRID, OBS_LEN, Scan};
+use ort::session::Session;
+use ort::value::{TensorElementType, TensorRef, ValueType};
+
+use crate::runtime::{self, RuntimeError};
+
+/// Name of the observation input.
+pub const INPUT_OBS: &str = "obs_0";
+/// Name of the optional discrete action mask input.
+pub const INPUT_MASK: &str = "action_masks";
+pub const OUT_CONT: &str = "continuous_actions";
+pub const OUT_CONT_DET: &str = "deterministic_continuous_actions";
+pub const OUT_DISC: &str = "discrete_actions";
+pub const OUT_DISC_DET: &str = "deterministic_discrete_actions";
+/// Continuous action size: forward, right, rotate.
+pub const CONT_ACTIONS: usize = 3;
+/// Discrete branch size: 0 = keep going, 1 = observe and communicate.
+pub const OBSERVE_BRANCH: usize = 2;
+
+/// One decision.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Action {
+    /// Forward speed command, `[-1, 1]` (x 2 m/s).
+    pub forward: f32,
+    /// Rightward speed command, `[-1, 1]` (x 2 m/s).
+    pub right: f32,
+    /// Turn rate command, `[-1, 1]` (x 5 pi / 3 rad/s), > 0 counter-clockwise.
+    pub rotate: f32,
+    /// Observe now: the landmarks in sight form an observation sent to the server.
+    pub observe: bool,
+}
+
+impl Action {
+    /// `[forward, right, rotate]`, each clamped to `[-1, 1]` (NaN becomes 0).
+    pub fn command(&self) -> [f32; 3] {
+        let c = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
+        [c(self.forward), c(self.right), c(self.rotate)]
+    }
+}
+
+/// Which choices of the observe branch are allowed (ML-Agents `action_masks`,
+/// one branch of size 2: index 0 = don't observe, 1 = observe).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ActionMask {
+    pub observe_allowed: bool,
+}
+
+impl Default for ActionMask {
+    fn default() -> Self {
+        Self { observe_allowed: true }
+    }
+}
+
+impl ActionMask {
+    /// As the model input: 1.0 = allowed.
+    pub fn as_input(&self) -> [f32; OBSERVE_BRANCH] {
+        [1.0, if self.observe_allowed { 1.0 } else { 0.0 }]
+    }
+}
+
+/// What a policy gets at a decision.
+pub struct Sensed<'a> {
+    /// The encoded grid, CHW `[4, 30, 30]`.
+    pub obs: &'a [f32; OBS_LEN],
+    /// The raw scan (body frame), for baselines that need more than the grid.
+    pub scan: &'a Scan,
+    /// Landmarks in line of sight that are not in the agent's complex yet
+    /// (neither in the replica nor in its own pending observations).
+    pub undetected_in_sight: usize,
+}
+
+/// Errors while deciding.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    #[error("inference failed: {0}")]
+    Inference(String),
+    #[error("model output {tensor}: {problem}")]
+    BadOutput { tensor: &'static str, problem: String },
+}
+
+/// A policy: one decision per call.
+pub trait Policy: Send {
+    /// Short name for logs and metrics.
+    fn name(&self) -> &str;
+    /// Decide. With `mask.observe_allowed == false` the answer must not observe.
+    fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError>;
+}
+
+/// A shape as the model declares it: fixed sizes, or named / unnamed dynamic axes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DeclaredShape(pub Vec<Dim>);
+
+/// One axis of a declared shape.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Dim {
+    Fixed(i64),
+    Dynamic(String),
+}
+
+impl fmt::Display for DeclaredShape {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "[")?;
+        for (i, d) in self.0.iter().enumerate() {
+            if i > 0 {
+                write!(f, ", ")?;
+            }
+            match d {
+                Dim::Fixed(n) => write!(f, "{n}")?,
+                Dim::Dynamic(s) if s.is_empty() => write!(f, "?")?,
+                Dim::Dynamic(s) => write!(f, "{s}")?,
+            }
+        }
+        write!(f, "]")
+    }
+}
+
+/// Errors loading a model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("model file {} does not exist", path.display())]
+    MissingFile { path: PathBuf },
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("ONNX Runtime could not load the model {}: {reason}", path.display())]
+    Load { path: PathBuf, reason: String },
+    #[error("model {}: {kind} `{tensor}` is missing (expected {expected}); a policy must use the ML-Agents 2.0 layout (DESIGN section 6)", path.display())]
+    MissingTensor { path: PathBuf, kind: &'static str, tensor: &'static str, expected: String },
+    #[error("model {}: {kind} `{tensor}` has shape {found}, but the agent needs {expected} (the 4 x 30 x 30 grid encoder, 3 continuous actions, one discrete branch of 2)", path.display())]
+    Shape { path: PathBuf, kind: &'static str, tensor: String, expected: String, found: DeclaredShape },
+    #[error("model {}: {kind} `{tensor}` has element type {found}, but the agent needs {expected}", path.display())]
+    ElementType { path: PathBuf, kind: &'static str, tensor: String, expected: String, found: String },
+    #[error("model {}: it needs input `{tensor}`, which the agent does not provide (only `obs_0` and `action_masks`)", path.display())]
+    UnknownInput { path: PathBuf, tensor: String },
+}
+
+/// How the ONNX policy chooses its action.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Sampling {
+    /// `deterministic_*` outputs (the mean, the arg-max): the default.
+    #[default]
+    Deterministic,
+    /// The sampled `continuous_actions` / `discrete_actions`.
+    Stochastic,
+}
+
+/// Options of [`OnnxPolicy::load`].
+#[derive(Clone, Debug)]
+pub struct OnnxOptions {
+    pub sampling: Sampling,
+    /// ONNX Runtime intra-op threads (1 suits one process per robot).
+    pub intra_threads: usize,
+}
+
+impl Default for OnnxOptions {
+    fn default() -> Self {
+        Self { sampling: Sampling::Deterministic, intra_threads: 1 }
+    }
+}
+
+/// A policy in the ML-Agents 2.0 ONNX layout.
+pub struct OnnxPolicy {
+    session: Session,
+    path: PathBuf,
+    has_mask: bool,
+    sampling: Sampling,
+    name: String,
+}
+
+fn declared(vt: &ValueType) -> Option<(TensorElementType, DeclaredShape)> {
+    match vt {
+        ValueType::Tensor { ty, shape, dimension_symbols } => {
+            let dims = shape
+                .iter()
+                .enumerate()
+                .map(|(i, &d)| if d >= 0 { Dim::Fixed(d) } else { Dim::Dynamic(dimension_symbols.get(i).cloned().unwrap_or_default()) })
+                .collect();
+            Some((*ty, DeclaredShape(dims)))
+        }
+        _ => None,
+    }
+}
+
+/// True when `shape` matches `want`, where `None` in `want` is the batch axis
+/// (dynamic, or fixed to 1: the agent runs one observation at a time).
+fn shape_matches(shape: &DeclaredShape, want: &[Option<i64>]) -> bool {
+    shape.0.len() == want.len()
+        && shape.0.iter().zip(want).all(|(d, w)| match (d, w) {
+            (Dim::Dynamic(_), None) | (Dim::Fixed(1), None) => true,
+            (Dim::Fixed(n), Some(m)) => n == m,
+            _ => false,
+        })
+}
+
+fn want_str(want: &[Option<i64>]) -> String {
+    let parts: Vec<String> = want.iter().map(|w| w.map_or("batch".to_string(), |n| n.to_string())).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+impl OnnxPolicy {
+    /// Loads and checks a model. Needs ONNX Runtime (see [`crate::runtime`]).
+    pub fn load(path: impl AsRef<Path>, options: &OnnxOptions) -> Result<Self, ModelError> {
+        let path = path.as_ref().to_path_buf();
+        if !path.is_file() {
+            return Err(ModelError::MissingFile { path });
+        }
+        let env = runtime::environment()?;
+        let load_err = |reason: String| ModelError::Load { path: path.clone(), reason };
+        let session = Session::builder(&env)
+            .map_err(|e| load_err(e.to_string()))?
+            .with_intra_threads(options.intra_threads.max(1))
+            .map_err(|e| load_err(e.to_string()))?
+            .with_inter_threads(1)
+            .map_err(|e| load_err(e.to_string()))?
+            .commit_from_file(&path)
+            .map_err(|e| load_err(e.to_string()))?;
+        let has_mask = Self::check(&session, &path)?;
+        let name = format!("onnx:{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("model"));
+        tracing::info!(model = %path.display(), has_mask, sampling = ?options.sampling, "loaded policy");
+        Ok(Self { session, path, has_mask, sampling: options.sampling, name })
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Whether the model declares `action_masks`.
+    pub fn has_mask(&self) -> bool {
+        self.has_mask
+    }
+
+    /// Checks the declared inputs and outputs; returns whether `action_masks` is declared.
+    fn check(session: &Session, path: &Path) -> Result<bool, ModelError> {
+        let obs_want = [None, Some(CHANNELS as i64), Some(GRID as i64), Some(GRID as i64)];
+        let mask_want = [None, Some(OBSERVE_BRANCH as i64)];
+        let cont_want = [None, Some(CONT_ACTIONS as i64)];
+        let disc_want = [None, Some(1)];
+
+        let check_one = |kind: &'static str, name: &str, vt: &ValueType, want: &[Option<i64>], types: &[TensorElementType]| -> Result<(), ModelError> {
+            let expected = want_str(want);
+            let Some((ty, shape)) = declared(vt) else {
+                return Err(ModelError::ElementType { path: path.to_path_buf(), kind, tensor: name.into(), expected: format!("a tensor {expected}"), found: vt.to_string() });
+            };
+            if !types.contains(&ty) {
+                let expected = types.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(" or ");
+                return Err(ModelError::ElementType { path: path.to_path_buf(), kind, tensor: name.into(), expected, found: ty.to_string() });
+            }
+            if !shape_matches(&shape, want) {
+                return Err(ModelError::Shape { path: path.to_path_buf(), kind, tensor: name.into(), expected, found: shape });
+            }
+            Ok(())
+        };
+
+        let mut has_obs = false;
+        let mut has_mask = false;
+        for input in session.inputs() {
+            match input.name() {
+                INPUT_OBS => {
+                    check_one("input", INPUT_OBS, input.dtype(), &obs_want, &[TensorElementType::Float32])?;
+                    has_obs = true;
+                }
+                INPUT_MASK => {
+                    check_one("input", INPUT_MASK, input.dtype(), &mask_want, &[TensorElementType::Float32])?;
+                    has_mask = true;
+                }
+                other => return Err(ModelError::UnknownInput { path: path.to_path_buf(), tensor: other.to_string() }),
+            }
+        }
+        if !has_obs {
+            return Err(ModelError::MissingTensor { path: path.to_path_buf(), kind: "input", tensor: INPUT_OBS, expected: format!("float32 {}", want_str(&obs_want)) });
+        }
+        let float = [TensorElementType::Float32];
+        let discrete = [TensorElementType::Int64, TensorElementType::Int32, TensorElementType::Float32];
+        for (name, want, types) in [
+            (OUT_CONT_DET, &cont_want[..], &float[..]),
+            (OUT_CONT, &cont_want[..], &float[..]),
+            (OUT_DISC_DET, &disc_want[..], &discrete[..]),
+            (OUT_DISC, &disc_want[..], &discrete[..]),
+        ] {
+            let Some(out) = session.outputs().iter().find(|o| o.name() == name) else {
+                let ty = if types.len() == 1 { "float32" } else { "int64" };
+                return Err(ModelError::MissingTensor { path: path.to_path_buf(), kind: "output", tensor: name, expected: format!("{ty} {}", want_str(want)) });
+            };
+            check_one("output", name, out.dtype(), want, types)?;
+        }
+        Ok(has_mask)
+    }
+
+    /// Runs the model on one observation.
+    pub fn infer(&mut self, obs: &[f32; OBS_LEN], mask: ActionMask) -> Result<Action, PolicyError> {
+        let inf = |e: ort::Error| PolicyError::Inference(e.to_string());
+        let obs_t = TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..])).map_err(inf)?;
+        let mask_in = mask.as_input();
+        let (cont_name, disc_name) = match self.sampling {
+            Sampling::Deterministic => (OUT_CONT_DET, OUT_DISC_DET),
+            Sampling::Stochastic => (OUT_CONT, OUT_DISC),
+        };
+        let outputs = if self.has_mask {
+            let mask_t = TensorRef::from_array_view(([1usize, OBSERVE_BRANCH], &mask_in[..])).map_err(inf)?;
+            self.session.run(ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t]).map_err(inf)?
+        } else {
+            self.session.run(ort::inputs![INPUT_OBS => obs_t]).map_err(inf)?
+        };
+        let cont = outputs.get(cont_name).ok_or(PolicyError::BadOutput { tensor: cont_name, problem: "missing".into() })?;
+        let (_, c) = cont.try_extract_tensor::<f32>().map_err(|e| PolicyError::BadOutput { tensor: cont_name, problem: e.to_string() })?;
+        if c.len() < CONT_ACTIONS {
+            return Err(PolicyError::BadOutput { tensor: cont_name, problem: format!("{} values, expected {CONT_ACTIONS}", c.len()) });
+        }
+        let disc = outputs.get(disc_name).ok_or(PolicyError::BadOutput { tensor: disc_name, problem: "missing".into() })?;
+        let choice: i64 = if let Ok((_, d)) = disc.try_extract_tensor::<i64>() {
+            d.first().copied()
+        } else if let Ok((_, d)) = disc.try_extract_tensor::<i32>() {
+            d.first().map(|v| i64::from(*v))
+        } else if let Ok((_, d)) = disc.try_extract_tensor::<f32>() {
+            d.first().map(|v| v.round() as i64)
+        } else {
+            None
+        }
+        .ok_or(PolicyError::BadOutput { tensor: disc_name, problem: "no int64, int32 or float32 value".into() })?;
+        Ok(Action { forward: c[0], right: c[1], rotate: c[2], observe: choice == 1 && mask.observe_allowed })
+    }
+}
+
+impl Policy for OnnxPolicy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError> {
+        self.infer(sensed.obs, mask)
+    }
+}
+
+/// Greedy baseline (DESIGN 9): drive toward the nearest undetected landmark on
+/// the grid (channel 0), observe only when an undetected landmark is in line
+/// of sight. With none on the grid it wanders: straight ahead, turning away
+/// from obstacles in front, and changing its turn direction now and then.
+/// Obstacles close by push it away in every case.
+pub struct GreedyPolicy {
+    rng: rand::rngs::StdRng,
+    turn: f32,
+    steps_since_turn_change: u32,
+}
+
+impl GreedyPolicy {
+    pub fn new(seed: u64) -> Self {
+        use rand::SeedableRng;
+        Self { rng: rand::rngs::StdRng::seed_from_u64(seed), turn: 1.0, steps_since_turn_change: 0 }
+    }
+}
+
+/// Body-frame centre `(x forward, y left)` of grid cell `(row, col)`.
+#[inline]
+pub fn cell_centre(row: usize, col: usize) -> (f32, f32) {
+    let half = GRID as f32 / 2.0;
+    (half - 0.5 - row as f32, half - 0.5 - col as f32)
+}
+
+impl Policy for GreedyPolicy {
+    fn name(&self) -> &str {
+        "greedy"
+    }
+
+    fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError> {
+        use rand::Rng;
+        let cells = GRID * GRID;
+        let obs = sensed.obs;
+        // nearest undetected landmark
+        let mut target: Option<(f32, f32, f32)> = None;
+        // obstacle repulsion, and whether the way ahead is blocked
+        let (mut rx, mut ry) = (0.0f32, 0.0f32);
+        let mut blocked_ahead = false;
+        for row in 0..GRID {
+            for col in 0..GRID {
+                let i = row * GRID + col;
+                let (x, y) = cell_centre(row, col);
+                let d2 = x * x + y * y;
+                if obs[CH_UNDETECTED * cells + i] > 0.5 && target.is_none_or(|t| d2 < t.2) {
+                    target = Some((x, y, d2));
+                }
+                if obs[CH_OBSTACLE * cells + i] > 0.5 && d2 < 16.0 {
+                    let d = d2.sqrt().max(0.3);
+                    rx -= x / (d * d * d);
+                    ry -= y / (d * d * d);
+                    if x > 0.0 && x < 4.0 && y.abs() < 2.0 {
+                        blocked_ahead = true;
+                    }
+                }
+            }
+        }
+        let (mut fwd, mut left, rotate);
+        if let Some((x, y, d2)) = target {
+            let d = d2.sqrt().max(1e-3);
+            // holonomic: move straight at it, and turn to face it
+            fwd = x / d;
+            left = y / d;
+            rotate = (y.atan2(x) / std::f32::consts::PI * 2.0).clamp(-1.0, 1.0);
+            self.steps_since_turn_change = 0;
+        } else {
+            self.steps_since_turn_change += 1;
+            if self.steps_since_turn_change > 50 && self.rng.random_bool(0.05) {
+                self.turn = -self.turn;
+                self.steps_since_turn_change = 0;
+            }
+            fwd = 1.0;
+            left = 0.0;
+            rotate = if blocked_ahead { self.turn } else { 0.1 * self.turn };
+            if blocked_ahead {
+                fwd = 0.0;
+            }
+        }
+        fwd += 2.0 * rx;
+        left += 2.0 * ry;
+        let n = (fwd * fwd + left * left).sqrt();
+        if n > 1.0 {
+            fwd /= n;
+            left /= n;
+        }
+        Ok(Action { forward: fwd, right: -left, rotate, observe: mask.observe_allowed && sensed.undetected_in_sight > 0 })
+    }
+}
+
+/// Which policy to run, as given on the command line.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PolicySpec {
+    /// An ONNX model file.
+    Onnx(PathBuf),
+    /// The greedy baseline.
+    Greedy,
+    /// The LCCA frontier baseline (DESIGN 9): needs the server's skeleton and
+    /// Voronoi endpoints; not implemented yet.
+    Lcca,
+}
+
+impl std::str::FromStr for PolicySpec {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Ok(match s {
+            "greedy" => PolicySpec::Greedy,
+            "lcca" => PolicySpec::Lcca,
+            path => PolicySpec::Onnx(PathBuf::from(path)),
+        })
+    }
+}
+
+/// Errors building a policy from a [`PolicySpec`].
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("the `lcca` policy is not implemented yet (it needs the server's skeleton / Voronoi endpoints); use `greedy` or an ONNX model")]
+    LccaNotImplemented,
+}
+
+impl PolicySpec {
+    /// Builds the policy. `seed` drives the baselines' randomness.
+    pub fn build(&self, options: &OnnxOptions, seed: u64) -> Result<Box<dyn Policy>, BuildError> {
+        Ok(match self {
+            PolicySpec::Onnx(path) => Box::new(OnnxPolicy::load(path, options)?),
+            PolicySpec::Greedy => Box::new(GreedyPolicy::new(seed)),
+            PolicySpec::Lcca => return Err(BuildError::LccaNotImplemented),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sensed<'a>(obs: &'a [f32; OBS_LEN], scan: &'a Scan, undetected: usize) -> Sensed<'a> {
+        Sensed { obs, scan, undetected_in_sight: undetected }
+    }
+
+    #[test]
+    fn greedy_heads_for_the_nearest_undetected_landmark() {
+        let mut obs = [0.0f32; OBS_LEN];
+        // far one ahead-left, near one behind-right
+        obs[CH_UNDETECTED * GRID * GRID + 2 * GRID + 5] = 1.0;
+        obs[CH_UNDETECTED * GRID * GRID + 20 * GRID + 20] = 1.0; // (x -5.5, y -5.5)
+        let scan = Scan::default();
+        let mut g = GreedyPolicy::new(1);
+        let a = g.decide(&sensed(&obs, &scan, 1), ActionMask::default()).unwrap();
+        assert!(a.forward < 0.0 && a.right > 0.0, "{a:?}");
+        assert!(a.observe);
+        let a = g.decide(&sensed(&obs, &scan, 0), ActionMask::default()).unwrap();
+        assert!(!a.observe);
+        let a = g.decide(&sensed(&obs, &scan, 3), ActionMask { observe_allowed: false }).unwrap();
+        assert!(!a.observe);
+    }
+
+    #[test]
+    fn greedy_turns_away_from_a_wall_ahead() {
+        let mut obs = [0.0f32; OBS_LEN];
+        for row in 11..14 {
+            for col in 10..20 {
+                obs[CH_OBSTACLE * GRID * GRID + row * GRID + col] = 1.0;
+            }
+        }
+        let scan = Scan::default();
+        let a = GreedyPolicy::new(1).decide(&sensed(&obs, &scan, 0), ActionMask::default()).unwrap();
+        assert!(a.forward <= 0.0, "{a:?}");
+        assert!(a.rotate.abs() > 0.5);
+    }
+
+    #[test]
+    fn action_command_is_clamped() {
+        let a = Action { forward: 3.0, right: -7.0, rotate: f32::NAN, observe: false };
+        assert_eq!(a.command(), [1.0, -1.0, 0.0]);
+    }
+
+    #[test]
+    fn spec_parses() {
+        assert_eq!("greedy".parse::<PolicySpec>().unwrap(), PolicySpec::Greedy);
+        assert_eq!("lcca".parse::<PolicySpec>().unwrap(), PolicySpec::Lcca);
+        assert_eq!("m.onnx".parse::<PolicySpec>().unwrap(), PolicySpec::Onnx("m.onnx".into()));
+    }
+
+    #[test]
+    fn shape_display_and_match() {
+        let s = DeclaredShape(vec![Dim::Dynamic("batch".into()), Dim::Fixed(4), Dim::Fixed(20), Dim::Fixed(20)]);
+        assert_eq!(s.to_string(), "[batch, 4, 20, 20]");
+        assert!(!shape_matches(&s, &[None, Some(4), Some(30), Some(30)]));
+        assert!(shape_matches(&s, &[None, Some(4), Some(20), Some(20)]));
+        let fixed1 = DeclaredShape(vec![Dim::Fixed(1), Dim::Fixed(2)]);
+        assert!(shape_matches(&fixed1, &[None, Some(2)]));
+        let fixed8 = DeclaredShape(vec![Dim::Fixed(8), Dim::Fixed(2)]);
+        assert!(!shape_matches(&fixed8, &[None, Some(2)]));
+    }
+}

@@ -1,0 +1,285 @@
+//! The robot's loop: register with the sim, then scan -> encode -> policy ->
+//! act, pushing observations into the outbox that the uplink task flushes.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::{Duration, Instant};
+
+use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
+use lcx_proto::sim_api::{ActRequest, ActResponse, RegisterRequest, RegisterResponse};
+use serde::Serialize;
+use tokio::sync::watch;
+
+use crate::metrics::{AgentMetrics, MetricsSnapshot};
+use crate::outbox::{Backoff, Outbox, PushOutcome, Uplink, UplinkConfig};
+use crate::policy::{ActionMask, Policy, PolicyError, Sensed};
+
+/// Settings of one robot run.
+#[derive(Clone, Debug)]
+pub struct RunConfig {
+    /// Sim base URL.
+    pub sim: String,
+    /// Server base URL.
+    pub server: String,
+    /// Label sent to the sim.
+    pub name: Option<String>,
+    /// Stop after this many decisions.
+    pub max_decisions: Option<u64>,
+    /// Registration attempts before giving up (with backoff between them).
+    pub register_attempts: u32,
+    /// Timeout of one sim request (lockstep acts wait for the other agents).
+    pub sim_timeout: Duration,
+    /// How long the sim may fail in a row mid-run before the agent gives up.
+    pub sim_give_up: Duration,
+    /// Timeout of one server request.
+    pub server_timeout: Duration,
+    /// Deadline of the last flush on exit.
+    pub final_flush: Duration,
+    /// Interval of the periodic metrics log line.
+    pub log_every: Duration,
+}
+
+impl RunConfig {
+    pub fn new(sim: impl Into<String>, server: impl Into<String>) -> Self {
+        Self {
+            sim: sim.into().trim_end_matches('/').to_string(),
+            server: server.into().trim_end_matches('/').to_string(),
+            name: None,
+            max_decisions: None,
+            register_attempts: 10,
+            sim_timeout: Duration::from_secs(10),
+            sim_give_up: Duration::from_secs(30),
+            server_timeout: Duration::from_secs(2),
+            final_flush: Duration::from_secs(5),
+            log_every: Duration::from_secs(10),
+        }
+    }
+}
+
+/// Why a run ended with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("the sim at {url} is unreachable after {attempts} attempts: {last}")]
+    SimUnreachable { url: String, attempts: u32, last: String },
+    #[error("the sim at {url} failed for {secs:.0} s in a row: {last}")]
+    SimLost { url: String, secs: f64, last: String },
+    #[error("policy failed: {0}")]
+    Policy(#[from] PolicyError),
+}
+
+/// Why a run stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    MaxDecisions,
+    SimDone,
+    Shutdown,
+}
+
+/// What a finished run reports (printed as one JSON line by `lcx-agent`).
+#[derive(Clone, Debug, Serialize)]
+pub struct RunSummary {
+    pub event: &'static str,
+    pub stop: StopReason,
+    /// Observations still unacknowledged after the final flush.
+    pub unacked_at_exit: usize,
+    pub wall_s: f64,
+    pub decisions_per_s: f64,
+    #[serde(flatten)]
+    pub metrics: MetricsSnapshot,
+    /// Replica simplex counts per dimension at exit.
+    pub replica_counts: [u64; 3],
+}
+
+#[derive(Debug, thiserror::Error)]
+enum SimCallError {
+    #[error("{0}")]
+    Http(#[from] reqwest::Error),
+    #[error("sim answered {status}: {body}")]
+    Status { status: u16, body: String },
+}
+
+async fn post_json<B: Serialize, R: serde::de::DeserializeOwned>(client: &reqwest::Client, url: &str, body: &B, timeout: Duration) -> Result<R, SimCallError> {
+    let resp = client.post(url).timeout(timeout).json(body).send().await?;
+    let status = resp.status();
+    if !status.is_success() {
+        let body = resp.text().await.unwrap_or_default();
+        return Err(SimCallError::Status { status: status.as_u16(), body: body.chars().take(300).collect() });
+    }
+    Ok(resp.json::<R>().await?)
+}
+
+/// Registers with the sim, retrying with backoff.
+async fn register(client: &reqwest::Client, config: &RunConfig, metrics: &AgentMetrics) -> Result<RegisterResponse, RunError> {
+    let url = format!("{}/v1/register", config.sim);
+    let mut backoff = Backoff::new(Duration::from_millis(100), Duration::from_secs(2));
+    let attempts = config.register_attempts.max(1);
+    let mut last = String::new();
+    for attempt in 1..=attempts {
+        AgentMetrics::add(&metrics.sim_requests, 1);
+        match post_json::<_, RegisterResponse>(client, &url, &RegisterRequest { name: config.name.clone() }, config.sim_timeout).await {
+            Ok(r) => return Ok(r),
+            Err(e) => {
+                last = e.to_string();
+                tracing::warn!(attempt, attempts, error = %last, "registering with the sim failed");
+                // a 4xx will not get better
+                if matches!(e, SimCallError::Status { status, .. } if (400..500).contains(&status)) {
+                    return Err(RunError::SimUnreachable { url, attempts: attempt, last });
+                }
+                if attempt < attempts {
+                    tokio::time::sleep(backoff.fail()).await;
+                }
+            }
+        }
+    }
+    Err(RunError::SimUnreachable { url, attempts, last })
+}
+
+/// Runs one robot until `max_decisions`, the sim's `done`, or `stop` turns true.
+pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<AgentMetrics>, mut stop: watch::Receiver<bool>) -> Result<RunSummary, RunError> {
+    let client = reqwest::Client::new();
+    let reg = tokio::select! {
+        r = register(&client, &config, &metrics) => r?,
+        _ = stop.wait_for(|s| *s) => {
+            return Ok(summary(StopReason::Shutdown, 0, Instant::now(), &metrics, policy.name(), [0; 3]));
+        }
+    };
+    let agent = u64::from(reg.agent);
+    metrics.agent.store(agent, Relaxed);
+    tracing::info!(agent, tick = reg.tick, clock = %reg.clock, start = ?reg.start, policy = policy.name(), "registered with the sim");
+
+    let mut uplink_cfg = UplinkConfig::new(config.server.clone());
+    uplink_cfg.request_timeout = config.server_timeout;
+    let uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
+
+    let act_url = format!("{}/v1/act", config.sim);
+    let mut scan: Scan = reg.scan;
+    let mut obs = Box::new([0.0f32; OBS_LEN]);
+    let started = Instant::now();
+    let mut last_log = Instant::now();
+    let mut decisions = 0u64;
+    let stop_reason;
+    loop {
+        if *stop.borrow() {
+            stop_reason = StopReason::Shutdown;
+            break;
+        }
+        if config.max_decisions.is_some_and(|n| decisions >= n) {
+            stop_reason = StopReason::MaxDecisions;
+            break;
+        }
+        let t0 = Instant::now();
+        let (undetected_in_sight, full) = uplink.with_outbox(|ob| {
+            encode_into(&scan, |id| ob.is_detected(id), &mut obs[..]);
+            let n = scan.landmarks.iter().filter(|l| l.in_sight && !ob.is_detected(l.id)).count();
+            (n, ob.is_full())
+        });
+        let mask = ActionMask { observe_allowed: !full };
+        let sensed = Sensed { obs: &obs, scan: &scan, undetected_in_sight };
+        let ti = Instant::now();
+        let action = policy.decide(&sensed, mask)?;
+        metrics.record_inference(ti.elapsed());
+        decisions += 1;
+        AgentMetrics::add(&metrics.decisions, 1);
+        if action.observe {
+            AgentMetrics::add(&metrics.observe_decisions, 1);
+            if let PushOutcome::Queued(seq) = uplink.push(&scan.visible_ids()) {
+                tracing::trace!(seq, "observation queued");
+            }
+        }
+        metrics.record_decision(t0.elapsed());
+
+        // act, retrying while the sim hiccups
+        let req = ActRequest { agent: reg.agent, action: action.command() };
+        let mut backoff = Backoff::new(Duration::from_millis(50), Duration::from_secs(2));
+        let failing_since = Instant::now();
+        let resp: ActResponse = loop {
+            AgentMetrics::add(&metrics.sim_requests, 1);
+            let r = tokio::select! {
+                r = post_json::<_, ActResponse>(&client, &act_url, &req, config.sim_timeout) => r,
+                _ = stop.wait_for(|s| *s) => break None,
+            };
+            match r {
+                Ok(r) => break Some(r),
+                Err(e) => {
+                    if failing_since.elapsed() > config.sim_give_up {
+                        let pending = uplink.shutdown(config.final_flush).await;
+                        tracing::error!(pending, "giving up on the sim");
+                        return Err(RunError::SimLost { url: act_url, secs: failing_since.elapsed().as_secs_f64(), last: e.to_string() });
+                    }
+                    tracing::warn!(error = %e, "act failed; retrying");
+                    tokio::time::sleep(backoff.fail()).await;
+                }
+            }
+        }
+        .unwrap_or_else(|| ActResponse { tick: 0, scan: Scan::default(), collisions: vec![], done: false });
+        if *stop.borrow() {
+            stop_reason = StopReason::Shutdown;
+            break;
+        }
+        AgentMetrics::add(&metrics.collisions, resp.collisions.len() as u64);
+        scan = resp.scan;
+        if resp.done {
+            stop_reason = StopReason::SimDone;
+            break;
+        }
+        if last_log.elapsed() >= config.log_every {
+            last_log = Instant::now();
+            let s = metrics.snapshot(policy.name());
+            tracing::info!(
+                agent,
+                decisions = s.decisions,
+                observations = s.observations,
+                acked = s.observations_acked,
+                pending = s.observations_pending,
+                requests = s.requests,
+                retries = s.retries,
+                bytes_up = s.bytes_up,
+                bytes_down = s.bytes_down,
+                inference_p50_us = s.inference.p50_us,
+                inference_p99_us = s.inference.p99_us,
+                replica_version = s.replica_version,
+                "agent metrics"
+            );
+        }
+    }
+    let replica_counts = uplink.with_outbox(|ob| ob.replica().counts());
+    let unacked = uplink.shutdown(config.final_flush).await;
+    if unacked > 0 {
+        tracing::warn!(unacked, "observations left unacknowledged at exit (server unreachable)");
+    }
+    let replica_counts = if unacked == 0 { replica_counts } else { replica_counts };
+    Ok(summary(stop_reason, unacked, started, &metrics, policy.name(), replica_counts))
+}
+
+fn summary(stop: StopReason, unacked: usize, started: Instant, metrics: &AgentMetrics, policy: &str, replica_counts: [u64; 3]) -> RunSummary {
+    let wall = started.elapsed().as_secs_f64();
+    let m = metrics.snapshot(policy);
+    RunSummary {
+        event: "agent_summary",
+        stop,
+        unacked_at_exit: unacked,
+        wall_s: wall,
+        decisions_per_s: if wall > 0.0 { m.decisions as f64 / wall } else { 0.0 },
+        metrics: m,
+        replica_counts,
+    }
+}
+
+/// Serves `GET /metrics` (Prometheus text) until `stop` turns true.
+pub async fn serve_metrics(listener: tokio::net::TcpListener, metrics: Arc<AgentMetrics>, policy: String, mut stop: watch::Receiver<bool>) -> std::io::Result<()> {
+    use axum::routing::get;
+    let app = axum::Router::new().route(
+        "/metrics",
+        get(move || {
+            let m = metrics.clone();
+            let p = policy.clone();
+            async move { ([(axum::http::header::CONTENT_TYPE, "text/plain; version=0.0.4")], m.prometheus(&p)) }
+        }),
+    );
+    axum::serve(listener, app)
+        .with_graceful_shutdown(async move {
+            let _ = stop.wait_for(|s| *s).await;
+        })
+        .await
+}
