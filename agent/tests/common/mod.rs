@@ -1,0 +1,201 @@
+//! Test doubles: a fake LCX server that loses requests and answers, and a fake sim.
+#![allow(dead_code)]
+
+use std::collections::HashSet;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use axum::Json;
+use axum::extract::{Query, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use lcx_proto::LandmarkComplex;
+use lcx_proto::sensor::{Scan, ScanLandmark};
+use lcx_proto::server_api::{ComplexSnapshot, DimCounts, ObservationAck, ObservationBatch};
+use lcx_proto::sim_api::{ActRequest, ActResponse, Pose, RegisterRequest, RegisterResponse};
+use rand::{Rng, SeedableRng};
+
+/// How the fake server misbehaves, per request.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Faults {
+    /// Answer 503 without committing.
+    pub drop_before: f64,
+    /// Commit, then answer 500 (the ack is lost).
+    pub lose_ack: f64,
+    /// Sleep this long before answering (beyond the client's timeout) with
+    /// probability `hang`, committing nothing.
+    pub hang: f64,
+    pub hang_for: Duration,
+}
+
+#[derive(Default)]
+pub struct ServerState {
+    pub complex: LandmarkComplex,
+    /// (agent, seq) already counted.
+    pub seen: HashSet<(u64, u64)>,
+    /// Landmark sets as committed, with their (agent, seq).
+    pub observations: Vec<((u64, u64), Vec<u32>)>,
+    pub requests: u64,
+    pub failed: u64,
+    pub faults: Faults,
+    pub rng: Option<rand::rngs::StdRng>,
+}
+
+pub type Shared = Arc<Mutex<ServerState>>;
+
+#[derive(serde::Deserialize)]
+struct SinceQuery {
+    since: Option<u64>,
+}
+
+async fn post_obs(State(st): State<Shared>, Json(batch): Json<ObservationBatch>) -> Response {
+    enum Plan {
+        Drop,
+        LoseAck,
+        Hang(Duration),
+        Ok,
+    }
+    let plan = {
+        let mut s = st.lock().unwrap();
+        s.requests += 1;
+        let f = s.faults;
+        let r: f64 = s.rng.as_mut().map_or(1.0, |r| r.random());
+        if r < f.drop_before {
+            Plan::Drop
+        } else if r < f.drop_before + f.lose_ack {
+            Plan::LoseAck
+        } else if r < f.drop_before + f.lose_ack + f.hang {
+            Plan::Hang(f.hang_for)
+        } else {
+            Plan::Ok
+        }
+    };
+    match plan {
+        Plan::Drop => {
+            st.lock().unwrap().failed += 1;
+            return (StatusCode::SERVICE_UNAVAILABLE, "{\"error\":\"dropped\"}").into_response();
+        }
+        Plan::Hang(d) => {
+            tokio::time::sleep(d).await;
+            st.lock().unwrap().failed += 1;
+            return (StatusCode::SERVICE_UNAVAILABLE, "{\"error\":\"late\"}").into_response();
+        }
+        _ => {}
+    }
+    let mut s = st.lock().unwrap();
+    if batch.since > s.complex.version() {
+        return (StatusCode::CONFLICT, "{\"error\":\"ahead\"}").into_response();
+    }
+    let mut added = [0u64; 3];
+    let (mut accepted, mut duplicates) = (0, 0);
+    for o in &batch.observations {
+        if s.seen.insert((batch.agent, o.seq)) {
+            let a = s.complex.insert_observation(&o.landmarks).unwrap();
+            for d in 0..3 {
+                added[d] += a.new[d];
+            }
+            let mut ids = o.landmarks.clone();
+            ids.sort_unstable();
+            ids.dedup();
+            s.observations.push(((batch.agent, o.seq), ids));
+            accepted += 1;
+        } else {
+            duplicates += 1;
+        }
+    }
+    if matches!(plan, Plan::LoseAck) {
+        s.failed += 1;
+        return (StatusCode::INTERNAL_SERVER_ERROR, "{\"error\":\"ack lost\"}").into_response();
+    }
+    let update = s.complex.delta_since(batch.since);
+    Json(ObservationAck { version: s.complex.version(), accepted, duplicates, added: DimCounts::from(added), update }).into_response()
+}
+
+async fn get_complex(State(st): State<Shared>, Query(q): Query<SinceQuery>) -> Response {
+    let s = st.lock().unwrap();
+    let c = &s.complex;
+    let since = q.since.unwrap_or(0);
+    if since > c.version() {
+        return (StatusCode::CONFLICT, "{\"error\":\"ahead\"}").into_response();
+    }
+    Json(ComplexSnapshot { version: c.version(), observations: c.observations(), counts: c.counts().into(), simplices: None, update: Some(c.delta_since(since)) }).into_response()
+}
+
+/// Starts the fake server on 127.0.0.1:0 (or on `listener`); returns its URL and state.
+pub async fn fake_server(faults: Faults, seed: u64) -> (String, Shared) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    fake_server_on(listener, faults, seed).await
+}
+
+pub async fn fake_server_on(listener: tokio::net::TcpListener, faults: Faults, seed: u64) -> (String, Shared) {
+    let state: Shared = Arc::new(Mutex::new(ServerState { faults, rng: Some(rand::rngs::StdRng::seed_from_u64(seed)), ..Default::default() }));
+    let app = axum::Router::new().route("/v1/observations", post(post_obs)).route("/complex", get(get_complex)).with_state(state.clone());
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    tokio::spawn(async move {
+        axum::serve(listener, app).await.unwrap();
+    });
+    (url, state)
+}
+
+/// A fake sim: landmarks 0..n on a line; the agent "moves" one landmark per
+/// tick, seeing a window of 4 consecutive landmarks (3 in sight), and the
+/// world is done after `ticks` decisions.
+#[derive(Default)]
+pub struct SimState {
+    pub tick: u64,
+    pub ticks: u64,
+    pub agents: u32,
+    pub acts: u64,
+    pub landmarks: u32,
+}
+
+pub type SimShared = Arc<Mutex<SimState>>;
+
+fn scan_at(tick: u64, n: u32) -> Scan {
+    let base = (tick as u32) % n.max(1);
+    let landmarks = (0..4)
+        .map(|k| ScanLandmark { id: (base + k) % n, x: 2.0 + 3.0 * k as f32, y: 1.0 - k as f32, in_sight: k != 3 })
+        .collect();
+    Scan { landmarks, agents: vec![], obstacles: vec![] }
+}
+
+async fn sim_register(State(st): State<SimShared>, Json(_r): Json<RegisterRequest>) -> Json<RegisterResponse> {
+    let mut s = st.lock().unwrap();
+    s.agents += 1;
+    Json(RegisterResponse {
+        agent: s.agents,
+        start: Pose { x: 0.0, y: 0.0, theta: 0.0 },
+        scan: scan_at(s.tick, s.landmarks),
+        tick: s.tick,
+        decision_steps: 5,
+        dt: 0.02,
+        clock: "lockstep".into(),
+    })
+}
+
+async fn sim_act(State(st): State<SimShared>, Json(r): Json<ActRequest>) -> Response {
+    let mut s = st.lock().unwrap();
+    if r.action.iter().any(|v| !(-1.0..=1.0).contains(v)) {
+        return (StatusCode::BAD_REQUEST, "{\"error\":\"action out of range\"}").into_response();
+    }
+    s.acts += 1;
+    s.tick += 1;
+    Json(ActResponse { tick: s.tick, scan: scan_at(s.tick, s.landmarks), collisions: vec![], done: s.tick >= s.ticks }).into_response()
+}
+
+pub async fn fake_sim(ticks: u64, landmarks: u32) -> (String, SimShared) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let state: SimShared = Arc::new(Mutex::new(SimState { ticks, landmarks, ..Default::default() }));
+    let app = axum::Router::new().route("/v1/register", post(sim_register)).route("/v1/act", post(sim_act)).with_state(state.clone());
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    tokio::spawn(async move {
+        axum::serve(listener, app).await.unwrap();
+    });
+    (url, state)
+}
+
+/// The repository's models folder.
+pub fn models_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("models")
+}

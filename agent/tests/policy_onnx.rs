@@ -1,0 +1,112 @@
+//! The ONNX policy against the committed ML-Agents-format test models.
+//! Needs ONNX Runtime 1.31.1: run `scripts/setup-python.sh` first (or set
+//! ORT_DYLIB_PATH). Without it these tests fail with the agent's own message.
+
+mod common;
+
+use lcx_agent::policy::{ActionMask, ModelError, OnnxOptions, OnnxPolicy, Sampling};
+use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN};
+
+fn load(name: &str, sampling: Sampling) -> Result<OnnxPolicy, ModelError> {
+    OnnxPolicy::load(common::models_dir().join(name), &OnnxOptions { sampling, intra_threads: 1 })
+}
+
+fn must_load(name: &str, sampling: Sampling) -> OnnxPolicy {
+    match load(name, sampling) {
+        Ok(p) => p,
+        Err(e) => panic!("loading {name} failed: {e}"),
+    }
+}
+
+fn grid(seed: u32) -> Box<[f32; OBS_LEN]> {
+    let mut obs = Box::new([0.0f32; OBS_LEN]);
+    let cells = GRID * GRID;
+    for k in 0..6u32 {
+        let i = ((seed.wrapping_mul(2654435761).wrapping_add(k * 97)) as usize) % cells;
+        obs[CH_UNDETECTED * cells + i] = 1.0;
+    }
+    for col in 0..GRID {
+        obs[CH_OBSTACLE * cells + (seed as usize % 10) * GRID + col] = 1.0;
+    }
+    obs
+}
+
+#[test]
+fn test_model_loads_with_mask() {
+    let p = must_load("test-policy.onnx", Sampling::Deterministic);
+    assert!(p.has_mask());
+}
+
+#[test]
+fn deterministic_outputs_repeat_and_stay_in_range() {
+    let mut p = must_load("test-policy.onnx", Sampling::Deterministic);
+    let obs = grid(3);
+    let first = p.infer(&obs, ActionMask::default()).unwrap();
+    for _ in 0..20 {
+        assert_eq!(p.infer(&obs, ActionMask::default()).unwrap(), first);
+    }
+    for v in first.command() {
+        assert!((-1.0..=1.0).contains(&v));
+    }
+    // the output depends on the input
+    let empty = Box::new([0.0f32; OBS_LEN]);
+    let other = p.infer(&empty, ActionMask::default()).unwrap();
+    assert_ne!(first, other);
+    // the test model observes when undetected landmarks are on the grid, not when the grid is empty
+    assert!(first.observe, "{first:?}");
+    assert!(!other.observe, "{other:?}");
+}
+
+#[test]
+fn stochastic_outputs_vary() {
+    let mut p = must_load("test-policy.onnx", Sampling::Stochastic);
+    let obs = grid(5);
+    let mut seen = Vec::new();
+    for _ in 0..50 {
+        let a = p.infer(&obs, ActionMask::default()).unwrap();
+        for v in [a.forward, a.right, a.rotate] {
+            assert!((-1.0..=1.0).contains(&v), "{a:?}");
+        }
+        seen.push(a);
+    }
+    let distinct = seen.iter().filter(|a| a.forward != seen[0].forward).count();
+    assert!(distinct > 40, "sampled actions barely vary: {distinct} of 50 differ");
+}
+
+#[test]
+fn masked_observe_is_never_chosen() {
+    for sampling in [Sampling::Deterministic, Sampling::Stochastic] {
+        let mut p = must_load("test-policy.onnx", sampling);
+        let obs = grid(1);
+        assert!(p.infer(&obs, ActionMask::default()).is_ok());
+        for _ in 0..30 {
+            assert!(!p.infer(&obs, ActionMask { observe_allowed: false }).unwrap().observe);
+        }
+    }
+}
+
+#[test]
+fn wrong_shape_is_refused_with_a_clear_message() {
+    let err = load("test-wrong-shape.onnx", Sampling::Deterministic).err().expect("the wrong-shaped model must be refused");
+    let msg = err.to_string();
+    assert!(matches!(err, ModelError::Shape { .. }), "{err:?}");
+    assert!(msg.contains("obs_0"), "{msg}");
+    assert!(msg.contains("[batch, 4, 20, 20]"), "found shape missing: {msg}");
+    assert!(msg.contains("[batch, 4, 30, 30]"), "expected shape missing: {msg}");
+}
+
+#[test]
+fn missing_file_is_a_typed_error() {
+    let err = load("no-such-model.onnx", Sampling::Deterministic).err().unwrap();
+    assert!(matches!(err, ModelError::MissingFile { .. }));
+    assert!(err.to_string().contains("no-such-model.onnx"));
+}
+
+#[test]
+fn a_non_model_file_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("junk.onnx");
+    std::fs::write(&p, b"not an onnx model").unwrap();
+    let err = OnnxPolicy::load(&p, &OnnxOptions::default()).err().unwrap();
+    assert!(matches!(err, ModelError::Load { .. }), "{err:?}");
+}
