@@ -1,1 +1,35 @@
-//! LCX simulation.
+//! LCX simulation: the rapier2d world, LPA landmarks, scenarios, the sim
+//! server (`lcx-sim serve`) and the batched training environment.
+//!
+//! - [`scenario`]: [`ScenarioConfig`] -> [`MapFile`] (JSON load/save, PNG).
+//! - [`world`]: one physical [`World`] with agents, contacts and scans.
+//! - [`env`]: [`BatchedEnv`], M worlds x N agents, rewards of DESIGN 7.
+//! - [`curriculum`]: the three-stage [`Curriculum`] of DESIGN 8.
+//! - [`server`]: the HTTP sim server ([`server::app`], [`server::run`]).
+
+pub mod curriculum;
+pub mod env;
+pub mod geom;
+pub mod scenario;
+pub mod server;
+pub mod world;
+
+pub use curriculum::{Curriculum, CurriculumConfig, StageParams};
+pub use env::{AgentAction, BatchedEnv, EnvConfig, RewardConfig, WorldInfo};
+pub use scenario::{LandmarkMode, MapFile, ObstacleSpec, ScenarioConfig};
+pub use world::{World, WorldConfig};
+
+/// Errors of the sim library.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error("invalid map: {0}")]
+    Map(String),
+    #[error("{0}: {1}")]
+    Io(String, #[source] std::io::Error),
+    #[error("rendering failed: {0}")]
+    Render(String),
+    #[error("complex: {0}")]
+    Complex(#[from] lcx_proto::complex::ComplexError),
+}

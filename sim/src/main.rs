@@ -1,3 +1,152 @@
-fn main() {
-    println!("not yet");
+//! `lcx-sim`: generate scenarios, serve the world, benchmark the batched env.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use lcx_sim::server::{Clock, ServerConfig, SimServer};
+use lcx_sim::{LandmarkMode, MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
+
+#[derive(Parser)]
+#[command(name = "lcx-sim", version, about = "LCX world: scenarios, sim server")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Generate a map file (and optionally a PNG) from a seed.
+    Scenario {
+        #[command(flatten)]
+        scen: GenArgs,
+        /// Write the map JSON here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Render the map to this PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
+        /// PNG pixels per metre.
+        #[arg(long, default_value_t = 3.0)]
+        scale: f32,
+    },
+    /// Serve one shared world over HTTP.
+    Serve {
+        /// Load this map file (otherwise generate one from the scenario flags).
+        #[arg(long)]
+        map: Option<PathBuf>,
+        #[command(flatten)]
+        scen: GenArgs,
+        #[arg(long, value_enum, default_value_t = Clock::Lockstep)]
+        clock: Clock,
+        #[arg(long, default_value = "127.0.0.1:7100", env = "LCX_SIM_LISTEN")]
+        listen: String,
+        /// Most agents that may register.
+        #[arg(long, default_value_t = 4)]
+        agents: usize,
+        /// Seconds of silence after which an agent counts as stopped.
+        #[arg(long, default_value_t = 2.0)]
+        timeout: f64,
+        /// The world is done after this many decision ticks.
+        #[arg(long)]
+        max_ticks: Option<u64>,
+        /// Rapier solver iterations.
+        #[arg(long, default_value_t = 4)]
+        solver_iterations: usize,
+    },
+}
+
+#[derive(Args, Clone)]
+struct GenArgs {
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of obstacles.
+    #[arg(long, default_value_t = 0, conflicts_with = "occupancy")]
+    obstacles: usize,
+    /// Target obstacle occupancy (fraction of the arena, e.g. 0.227).
+    #[arg(long)]
+    occupancy: Option<f32>,
+    /// Landmark destruction probability p_l.
+    #[arg(long, default_value_t = 0.0)]
+    destroy: f32,
+    /// Landmark placement: lpa | grid-union.
+    #[arg(long, default_value = "grid-union")]
+    mode: String,
+    /// Footprint radii B, comma separated.
+    #[arg(long, default_value = "20,23,15", value_delimiter = ',')]
+    footprints: Vec<f32>,
+    /// Start poses to generate.
+    #[arg(long = "starts", default_value_t = 4)]
+    starts: usize,
+}
+
+impl GenArgs {
+    fn config(&self) -> anyhow::Result<ScenarioConfig> {
+        let landmark_mode: LandmarkMode = self.mode.parse()?;
+        Ok(ScenarioConfig {
+            seed: self.seed,
+            obstacles: match self.occupancy {
+                Some(f) => ObstacleSpec::Occupancy(f),
+                None => ObstacleSpec::Count(self.obstacles),
+            },
+            landmark_mode,
+            footprints: self.footprints.clone(),
+            destroy: self.destroy,
+            agents: self.starts,
+            ..Default::default()
+        })
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Scenario { scen, out, png, scale } => {
+            let map = MapFile::generate(&scen.config()?)?;
+            println!("{}", map.summary());
+            if let Some(p) = out {
+                map.save(&p).with_context(|| format!("writing {}", p.display()))?;
+                tracing::info!(path = %p.display(), "map written");
+            }
+            if let Some(p) = png {
+                map.render_png(&p, scale).with_context(|| format!("rendering {}", p.display()))?;
+                tracing::info!(path = %p.display(), "png written");
+            }
+            Ok(())
+        }
+        Cmd::Serve { map, mut scen, clock, listen, agents, timeout, max_ticks, solver_iterations } => {
+            let map = match map {
+                Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
+                None => {
+                    scen.starts = scen.starts.max(agents);
+                    MapFile::generate(&scen.config()?)?
+                }
+            };
+            tracing::info!("{}", map.summary());
+            anyhow::ensure!(timeout > 0.0 && timeout.is_finite(), "--timeout must be positive");
+            let cfg = ServerConfig {
+                clock,
+                timeout: Duration::from_secs_f64(timeout),
+                max_agents: agents,
+                max_ticks,
+                world: WorldConfig { solver_iterations, ..Default::default() },
+            };
+            let rt = tokio::runtime::Runtime::new()?;
+            rt.block_on(async move {
+                let listener = tokio::net::TcpListener::bind(&listen).await.with_context(|| format!("binding {listen}"))?;
+                let server = SimServer::new(map, cfg);
+                let shutdown = async {
+                    let _ = tokio::signal::ctrl_c().await;
+                    tracing::info!("shutting down");
+                };
+                lcx_sim::server::run(listener, server, shutdown).await?;
+                Ok(())
+            })
+        }
+    }
 }

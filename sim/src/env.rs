@@ -1,0 +1,594 @@
+//! The batched training environment: M independent worlds x N agents,
+//! stepped one decision (5 physics steps) at a time, observations encoded
+//! with the shared [`lcx_proto::sensor`] encoder, rewards of DESIGN 7
+//! computed with the shared [`LandmarkComplex`].
+//!
+//! Per agent and decision the action is `[forward, right, rotate]` plus a
+//! discrete `observe` flag (1 = observe and communicate now): the ids of the
+//! landmarks in line of sight in the scan the agent just received form one
+//! observation, merged into its world's global complex; the agent's detected
+//! set (channel 3 of its grid) becomes the global complex's vertex set at
+//! that moment, as a replica synced by the server's answer would be.
+//!
+//! Order within `step`: observations (on the state the agents saw), motion
+//! (physics), contacts, group rewards and ends, then the next observations.
+//!
+//! Episodes end with `terminated` (the complex holds at least
+//! `completion_fraction` of the surviving landmarks) or `truncated`
+//! (`max_steps` physics steps). A finished world is reset on the next call
+//! to `step` (its actions are ignored then, its rewards are 0 and
+//! `info.reset` is true), Gymnasium's "next-step" autoreset.
+
+use lcx_proto::LandmarkComplex;
+use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
+use rayon::prelude::*;
+
+use crate::SimError;
+use crate::curriculum::{Curriculum, StageParams};
+use crate::scenario::{MapFile, ObstacleSpec, ScenarioConfig};
+use crate::world::{World, WorldConfig};
+
+/// Reward weights (DESIGN 7).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RewardConfig {
+    /// Weights of newly added 0-, 1-, 2-simplices of an observation.
+    pub simplex: [f32; 3],
+    /// Per observation / communication.
+    pub comm: f32,
+    /// Per new contact with an obstacle, a wall or an agent.
+    pub collision: f32,
+    /// Group reward when the complex is complete.
+    pub completion: f32,
+    /// Group reward per physics step.
+    pub per_step: f32,
+    /// Fraction of surviving landmarks that counts as complete.
+    pub completion_fraction: f32,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig { simplex: [1.0, 1.5, 2.0], comm: -2.0, collision: -5.0, completion: 5000.0, per_step: -0.2, completion_fraction: 0.95 }
+    }
+}
+
+/// Configuration of a [`BatchedEnv`].
+#[derive(Debug, Clone)]
+pub struct EnvConfig {
+    /// M.
+    pub worlds: usize,
+    /// N agents per world.
+    pub agents: usize,
+    /// Scenario template; its seed is replaced per episode and, when a
+    /// curriculum is set, its obstacle count and p_l come from it.
+    pub scenario: ScenarioConfig,
+    pub world: WorldConfig,
+    pub reward: RewardConfig,
+    /// Episode length limit in physics steps.
+    pub max_steps: u64,
+    /// 1: step worlds on the calling thread; 0: rayon's global pool (all
+    /// cores); k > 1: a private pool of k threads.
+    pub threads: usize,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            worlds: 1,
+            agents: 4,
+            scenario: ScenarioConfig::default(),
+            world: WorldConfig::default(),
+            reward: RewardConfig::default(),
+            max_steps: 20_000,
+            threads: 1,
+        }
+    }
+}
+
+/// One agent's action for one decision.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AgentAction {
+    /// `[forward, right, rotate]`, clamped to [-1, 1].
+    pub motion: [f32; 3],
+    /// Observe and communicate now.
+    pub observe: bool,
+}
+
+/// Per-world information after a step or reset.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WorldInfo {
+    /// Episode number of this world (0 for the first).
+    pub episode: u64,
+    /// Seed of the current map.
+    pub seed: u64,
+    /// Physics steps in this episode.
+    pub steps: u64,
+    /// Simplex counts of the world's global complex.
+    pub counts: [u64; 3],
+    /// Observations merged into the complex.
+    pub observations: u64,
+    /// Landmarks not destroyed.
+    pub alive_landmarks: usize,
+    /// Contacts started in this episode (all agents).
+    pub collisions: u64,
+    /// Obstacles and p_l of the current map.
+    pub obstacles: usize,
+    pub destroy: f32,
+    /// This step reset the world (actions were ignored).
+    pub reset: bool,
+    /// Sum of all rewards (individual and group, all agents) in this episode.
+    pub episode_return: f64,
+}
+
+struct Slot {
+    world: World,
+    complex: LandmarkComplex,
+    /// Observation count at which each landmark entered the complex.
+    first_seen: Vec<u64>,
+    /// Per agent: observation count at its last sync.
+    synced: Vec<u64>,
+    scans: Vec<Scan>,
+    info: WorldInfo,
+    done: bool,
+}
+
+/// M worlds x N agents.
+pub struct BatchedEnv {
+    cfg: EnvConfig,
+    slots: Vec<Slot>,
+    obs: Vec<f32>,
+    rewards: Vec<f32>,
+    group_rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    pool: Option<rayon::ThreadPool>,
+    base_seed: u64,
+    curriculum: Option<Curriculum>,
+    /// Decisions stepped, summed over worlds (the curriculum's clock).
+    total_decisions: u64,
+}
+
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Seed of episode `episode` of world `world` under base seed `base`.
+pub fn episode_seed(base: u64, world: usize, episode: u64) -> u64 {
+    mix(base ^ mix((world as u64) << 32 ^ episode))
+}
+
+impl BatchedEnv {
+    /// Build and reset with seed 0.
+    pub fn new(cfg: EnvConfig) -> Result<BatchedEnv, SimError> {
+        if cfg.worlds == 0 || cfg.agents == 0 {
+            return Err(SimError::Config("worlds and agents must be >= 1".into()));
+        }
+        let mut scenario = cfg.scenario.clone();
+        scenario.agents = cfg.agents;
+        scenario.validate()?;
+        let pool = match cfg.threads {
+            0 | 1 => None,
+            k => Some(rayon::ThreadPoolBuilder::new().num_threads(k).build().map_err(|e| SimError::Config(e.to_string()))?),
+        };
+        let (m, n) = (cfg.worlds, cfg.agents);
+        let mut env = BatchedEnv {
+            cfg: EnvConfig { scenario, ..cfg },
+            slots: Vec::with_capacity(m),
+            obs: vec![0.0; m * n * OBS_LEN],
+            rewards: vec![0.0; m * n],
+            group_rewards: vec![0.0; m],
+            terminated: vec![false; m],
+            truncated: vec![false; m],
+            pool,
+            base_seed: 0,
+            curriculum: None,
+            total_decisions: 0,
+        };
+        for w in 0..m {
+            let slot = env.make_slot(w, 0)?;
+            env.slots.push(slot);
+        }
+        env.reset(0)?;
+        Ok(env)
+    }
+
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+    pub fn num_worlds(&self) -> usize {
+        self.cfg.worlds
+    }
+    pub fn num_agents(&self) -> usize {
+        self.cfg.agents
+    }
+
+    /// Drive obstacle count and p_l of future episodes from a curriculum;
+    /// the env reports finished episodes to it.
+    pub fn set_curriculum(&mut self, c: Option<Curriculum>) {
+        self.curriculum = c;
+    }
+    pub fn curriculum(&self) -> Option<&Curriculum> {
+        self.curriculum.as_ref()
+    }
+
+    /// Replace the scenario template for future resets (seed is ignored).
+    pub fn set_scenario(&mut self, mut s: ScenarioConfig) -> Result<(), SimError> {
+        s.agents = self.cfg.agents;
+        s.validate()?;
+        self.cfg.scenario = s;
+        Ok(())
+    }
+
+    fn scenario_for(&self, seed: u64) -> ScenarioConfig {
+        let mut s = self.cfg.scenario.clone();
+        s.seed = seed;
+        if let Some(c) = &self.curriculum {
+            let StageParams { obstacles, destroy, .. } = c.current();
+            s.obstacles = ObstacleSpec::Count(obstacles);
+            s.destroy = destroy;
+        }
+        s
+    }
+
+    fn make_slot(&self, w: usize, episode: u64) -> Result<Slot, SimError> {
+        let seed = episode_seed(self.base_seed, w, episode);
+        let map = MapFile::generate(&self.scenario_for(seed))?;
+        Ok(Self::slot_from_map(map, &self.cfg, episode))
+    }
+
+    fn slot_from_map(map: MapFile, cfg: &EnvConfig, episode: u64) -> Slot {
+        let n = cfg.agents;
+        let info = WorldInfo {
+            episode,
+            seed: map.seed,
+            alive_landmarks: map.alive_landmarks(),
+            obstacles: map.obstacles.len(),
+            destroy: map.destroy,
+            ..Default::default()
+        };
+        let nl = map.landmarks.len();
+        let mut world = World::new(map, cfg.world.clone());
+        world.add_start_agents(n);
+        let mut scans = vec![Scan::default(); n];
+        for (i, s) in scans.iter_mut().enumerate() {
+            world.scan_into(i, s);
+        }
+        Slot { world, complex: LandmarkComplex::new(), first_seen: vec![u64::MAX; nl], synced: vec![0; n], scans, info, done: false }
+    }
+
+    /// Reset every world with maps derived from `seed`.
+    pub fn reset(&mut self, seed: u64) -> Result<&[f32], SimError> {
+        self.base_seed = seed;
+        for w in 0..self.cfg.worlds {
+            let slot = self.make_slot(w, 0)?;
+            self.slots[w] = slot;
+        }
+        self.rewards.fill(0.0);
+        self.group_rewards.fill(0.0);
+        self.terminated.fill(false);
+        self.truncated.fill(false);
+        let per = self.cfg.agents * OBS_LEN;
+        for (slot, obs) in self.slots.iter().zip(self.obs.chunks_exact_mut(per)) {
+            encode_slot(slot, obs);
+        }
+        Ok(&self.obs)
+    }
+
+    /// Reset world `w` onto an explicit map (tests, parity checks, replay).
+    pub fn reset_world_with_map(&mut self, w: usize, map: MapFile) -> Result<(), SimError> {
+        map.validate()?;
+        let episode = self.slots[w].info.episode;
+        let slot = Self::slot_from_map(map, &self.cfg, episode);
+        let per = self.cfg.agents * OBS_LEN;
+        encode_slot(&slot, &mut self.obs[w * per..(w + 1) * per]);
+        self.slots[w] = slot;
+        self.terminated[w] = false;
+        self.truncated[w] = false;
+        Ok(())
+    }
+
+    /// One decision for every world. `actions` has M*N entries, world-major.
+    pub fn step(&mut self, actions: &[AgentAction]) -> Result<(), SimError> {
+        let (m, n) = (self.cfg.worlds, self.cfg.agents);
+        if actions.len() != m * n {
+            return Err(SimError::Config(format!("step needs {} actions (worlds x agents), got {}", m * n, actions.len())));
+        }
+        // next-step autoreset: generate new maps first (cheap, serial, needs the curriculum)
+        let mut fresh: Vec<Option<Slot>> = (0..m).map(|_| None).collect();
+        for w in 0..m {
+            if self.slots[w].done {
+                let episode = self.slots[w].info.episode + 1;
+                fresh[w] = Some(self.make_slot(w, episode)?);
+            }
+        }
+        let per = n * OBS_LEN;
+        let cfg = &self.cfg;
+        let mut jobs: Vec<Job<'_>> = self
+            .slots
+            .iter_mut()
+            .zip(fresh)
+            .zip(self.obs.chunks_exact_mut(per))
+            .zip(self.rewards.chunks_exact_mut(n))
+            .zip(self.group_rewards.iter_mut())
+            .zip(self.terminated.iter_mut().zip(self.truncated.iter_mut()))
+            .zip(actions.chunks_exact(n))
+            .map(|((((((slot, fresh), obs), rew), grp), (term, trunc)), acts)| Job { slot, fresh, obs, rew, grp, term, trunc, acts })
+            .collect();
+        match (&self.pool, cfg.threads) {
+            (_, 1) => jobs.iter_mut().for_each(|j| j.run(cfg)),
+            (Some(pool), _) => pool.install(|| jobs.par_iter_mut().for_each(|j| j.run(cfg))),
+            (None, _) => jobs.par_iter_mut().for_each(|j| j.run(cfg)),
+        }
+        drop(jobs);
+        self.total_decisions += m as u64;
+        if let Some(c) = &mut self.curriculum {
+            for w in 0..m {
+                if self.slots[w].done {
+                    c.episode_finished(self.total_decisions);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Observations, `[M*N, 4, 30, 30]` flattened, world-major then agent.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+    /// Individual rewards of the last step, `[M*N]`.
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+    /// Group rewards of the last step, `[M]` (shared by the world's agents).
+    pub fn group_rewards(&self) -> &[f32] {
+        &self.group_rewards
+    }
+    /// `[M]`: the episode ended by completion in the last step.
+    pub fn terminations(&self) -> &[bool] {
+        &self.terminated
+    }
+    /// `[M]`: the episode hit `max_steps` in the last step.
+    pub fn truncations(&self) -> &[bool] {
+        &self.truncated
+    }
+    pub fn info(&self, w: usize) -> &WorldInfo {
+        &self.slots[w].info
+    }
+    pub fn world(&self, w: usize) -> &World {
+        &self.slots[w].world
+    }
+    pub fn complex(&self, w: usize) -> &LandmarkComplex {
+        &self.slots[w].complex
+    }
+    /// The scan agent `a` of world `w` received with the current observation.
+    pub fn scan(&self, w: usize, a: usize) -> &Scan {
+        &self.slots[w].scans[a]
+    }
+    /// Whether landmark `id` is in agent `a`'s detected set.
+    pub fn detected(&self, w: usize, a: usize, id: u32) -> bool {
+        let s = &self.slots[w];
+        is_detected(s, a, id)
+    }
+    /// Decisions stepped so far, summed over worlds.
+    pub fn total_decisions(&self) -> u64 {
+        self.total_decisions
+    }
+}
+
+struct Job<'a> {
+    slot: &'a mut Slot,
+    fresh: Option<Slot>,
+    obs: &'a mut [f32],
+    rew: &'a mut [f32],
+    grp: &'a mut f32,
+    term: &'a mut bool,
+    trunc: &'a mut bool,
+    acts: &'a [AgentAction],
+}
+
+impl Job<'_> {
+    fn run(&mut self, cfg: &EnvConfig) {
+        if let Some(s) = self.fresh.take() {
+            *self.slot = s;
+            self.slot.info.reset = true;
+            self.rew.fill(0.0);
+            *self.grp = 0.0;
+            *self.term = false;
+            *self.trunc = false;
+        } else {
+            let (t, tr) = step_slot(self.slot, self.acts, self.rew, self.grp, cfg);
+            *self.term = t;
+            *self.trunc = tr;
+        }
+        encode_slot(self.slot, self.obs);
+    }
+}
+
+#[inline]
+fn is_detected(s: &Slot, a: usize, id: u32) -> bool {
+    s.first_seen.get(id as usize).is_some_and(|&f| f <= s.synced[a])
+}
+
+fn encode_slot(slot: &Slot, obs: &mut [f32]) {
+    for (a, out) in obs.chunks_exact_mut(OBS_LEN).enumerate() {
+        encode_into(&slot.scans[a], |id| is_detected(slot, a, id), out);
+    }
+}
+
+/// Returns (terminated, truncated).
+fn step_slot(slot: &mut Slot, acts: &[AgentAction], rew: &mut [f32], grp: &mut f32, cfg: &EnvConfig) -> (bool, bool) {
+    let rc = &cfg.reward;
+    rew.fill(0.0);
+    slot.info.reset = false;
+    let mut ids = Vec::new();
+    for (a, act) in acts.iter().enumerate() {
+        if act.observe {
+            ids.clear();
+            ids.extend(slot.scans[a].landmarks.iter().filter(|l| l.in_sight).map(|l| l.id));
+            let before = slot.complex.observations();
+            let new_vertices: Vec<u32> = ids.iter().copied().filter(|&id| !slot.complex.contains_vertex(id)).collect();
+            let added = match slot.complex.insert_observation(&ids) {
+                Ok(a) => a,
+                Err(e) => {
+                    tracing::warn!(error = %e, "observation refused by the complex");
+                    Default::default()
+                }
+            };
+            let obs_no = slot.complex.observations();
+            debug_assert_eq!(obs_no, before + 1);
+            for id in new_vertices {
+                if let Some(f) = slot.first_seen.get_mut(id as usize) {
+                    *f = (*f).min(obs_no);
+                }
+            }
+            slot.synced[a] = obs_no;
+            let rs = rc.simplex[0] * added.new[0] as f32 + rc.simplex[1] * added.new[1] as f32 + rc.simplex[2] * added.new[2] as f32;
+            rew[a] += rs + rc.comm;
+        }
+        slot.world.set_action(a, act.motion);
+    }
+    slot.world.decision_step();
+    let steps = slot.world.config().decision_steps as u64;
+    slot.info.steps += steps;
+    for a in 0..acts.len() {
+        let c = slot.world.clear_events(a);
+        slot.info.collisions += c as u64;
+        rew[a] += rc.collision * c as f32;
+    }
+    *grp = rc.per_step * steps as f32;
+    let counts = slot.complex.counts();
+    let alive = slot.info.alive_landmarks as f32;
+    let terminated = counts[0] as f32 >= rc.completion_fraction * alive;
+    if terminated {
+        *grp += rc.completion;
+    }
+    let truncated = !terminated && slot.info.steps >= cfg.max_steps;
+    slot.done = terminated || truncated;
+    slot.info.counts = counts;
+    slot.info.observations = slot.complex.observations();
+    slot.info.episode_return += rew.iter().map(|r| *r as f64).sum::<f64>() + (*grp as f64) * acts.len() as f64;
+    for (a, s) in slot.scans.iter_mut().enumerate() {
+        slot.world.scan_into(a, s);
+    }
+    (terminated, truncated)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(worlds: usize, obstacles: usize) -> EnvConfig {
+        EnvConfig {
+            worlds,
+            agents: 4,
+            scenario: ScenarioConfig { obstacles: ObstacleSpec::Count(obstacles), ..Default::default() },
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn shapes_and_determinism() {
+        let mut a = BatchedEnv::new(cfg(3, 5)).unwrap();
+        let mut b = BatchedEnv::new(EnvConfig { threads: 2, ..cfg(3, 5) }).unwrap();
+        a.reset(11).unwrap();
+        b.reset(11).unwrap();
+        assert_eq!(a.observations().len(), 3 * 4 * OBS_LEN);
+        let acts: Vec<AgentAction> = (0..12).map(|i| AgentAction { motion: [1.0, 0.1 * i as f32 - 0.5, 0.2], observe: i % 3 == 0 }).collect();
+        for _ in 0..20 {
+            a.step(&acts).unwrap();
+            b.step(&acts).unwrap();
+            assert_eq!(a.observations(), b.observations());
+            assert_eq!(a.rewards(), b.rewards());
+        }
+        assert_eq!(a.info(0), b.info(0));
+        assert!(a.info(0).observations > 0);
+        assert!(a.observations().iter().any(|v| *v != 0.0));
+    }
+
+    #[test]
+    fn observe_rewards_and_detected_set() {
+        let mut env = BatchedEnv::new(cfg(1, 0)).unwrap();
+        env.reset(3).unwrap();
+        // agent 0 observes; the others stay idle
+        let mut acts = vec![AgentAction::default(); 4];
+        acts[0].observe = true;
+        let visible: Vec<u32> = env.scan(0, 0).visible_ids();
+        assert!(!visible.is_empty());
+        env.step(&acts).unwrap();
+        let k = visible.len() as f32;
+        let c1 = k * (k - 1.0) / 2.0;
+        let c2 = k * (k - 1.0) * (k - 2.0) / 6.0;
+        let want = k + 1.5 * c1 + 2.0 * c2 - 2.0;
+        assert!((env.rewards()[0] - want).abs() < 1e-3, "{} vs {want}", env.rewards()[0]);
+        assert_eq!(env.rewards()[1], 0.0);
+        assert!((env.group_rewards()[0] + 1.0).abs() < 1e-6);
+        for &id in &visible {
+            assert!(env.detected(0, 0, id));
+            assert!(!env.detected(0, 1, id)); // agent 1 has not synced
+        }
+        // channel 3 of agent 0's grid now shows them
+        let obs0 = &env.observations()[..OBS_LEN];
+        assert!(obs0[3 * 900..].iter().any(|v| *v == 1.0));
+        // observing again the same set adds nothing: only the comm cost
+        env.step(&acts).unwrap();
+        assert_eq!(env.rewards()[0], -2.0);
+        assert_eq!(env.info(0).observations, 2);
+    }
+
+    #[test]
+    fn collisions_cost() {
+        let mut env = BatchedEnv::new(cfg(1, 0)).unwrap();
+        // agent 0 starts 5 m from the walls facing the centre: back up into the corner
+        let acts: Vec<AgentAction> = (0..4).map(|i| AgentAction { motion: if i == 0 { [-1.0, 0.0, 0.0] } else { [0.0; 3] }, observe: false }).collect();
+        let mut total = 0.0;
+        for _ in 0..40 {
+            env.step(&acts).unwrap();
+            total += env.rewards()[0];
+        }
+        assert!(total <= -5.0, "{total}");
+        assert!(env.info(0).collisions >= 1);
+    }
+
+    #[test]
+    fn completion_terminates_and_autoresets() {
+        // tiny arena: one observation sees everything
+        let mut c = cfg(1, 0);
+        c.scenario.arena = lcx_proto::sim_api::Rect { x_min: -12.0, y_min: -12.0, x_max: 12.0, y_max: 12.0 };
+        c.scenario.footprints = vec![6.0];
+        let mut env = BatchedEnv::new(c).unwrap();
+        env.reset(1).unwrap();
+        let obs_all: Vec<AgentAction> = (0..4).map(|_| AgentAction { motion: [0.0; 3], observe: true }).collect();
+        let mut done = false;
+        for _ in 0..3 {
+            env.step(&obs_all).unwrap();
+            if env.terminations()[0] {
+                done = true;
+                break;
+            }
+        }
+        assert!(done, "{:?}", env.info(0));
+        assert!(env.group_rewards()[0] > 4000.0);
+        env.step(&obs_all).unwrap();
+        assert!(env.info(0).reset);
+        assert_eq!(env.info(0).episode, 1);
+        assert_eq!(env.info(0).observations, 0);
+        assert!(!env.terminations()[0]);
+    }
+
+    #[test]
+    fn truncation() {
+        let mut c = cfg(2, 0);
+        c.max_steps = 50;
+        let mut env = BatchedEnv::new(c).unwrap();
+        let acts = vec![AgentAction::default(); 8];
+        for _ in 0..9 {
+            env.step(&acts).unwrap();
+            assert!(!env.truncations()[0]);
+        }
+        env.step(&acts).unwrap();
+        assert!(env.truncations()[0] && env.truncations()[1]);
+        assert!(!env.terminations()[0]);
+    }
+}

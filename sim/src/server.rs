@@ -1,0 +1,343 @@
+//! The sim server: one shared world, agents register, act and sense over HTTP.
+//!
+//! Endpoints (bodies in [`lcx_proto::sim_api`]):
+//! - `POST /v1/register` -> agent id, start pose, first scan, tick
+//! - `POST /v1/act` -> waits for the next decision tick, then the scan, the
+//!   contacts since the agent's previous decision, the tick and `done`
+//! - `GET /world` -> ground truth (for viewers and benchmarks only)
+//! - `GET /healthz`
+//!
+//! Clocks:
+//! - lockstep: the world advances one decision (`decision_steps` physics
+//!   steps) when every live agent has acted for the current tick. An agent
+//!   that has not acted for longer than `timeout` is marked not live and
+//!   stopped (zero velocity), so it cannot stall the others; it is live again
+//!   as soon as it acts.
+//! - realtime: physics at a fixed 1/dt (50 Hz); a decision tick every
+//!   `decision_steps` steps; `act` sets the command at once and answers at the
+//!   next tick. Agents silent past `timeout` are stopped too.
+
+use std::future::Future;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use axum::extract::rejection::JsonRejection;
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use lcx_proto::sim_api::{
+    ActRequest, ActResponse, AgentState, ErrorBody, Health, RegisterRequest, RegisterResponse, WorldState,
+};
+use tokio::sync::watch;
+
+use crate::scenario::MapFile;
+use crate::world::{World, WorldConfig};
+
+/// How the world advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Clock {
+    Lockstep,
+    Realtime,
+}
+
+impl Clock {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }
+    }
+}
+
+/// Server settings.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    pub clock: Clock,
+    /// Silence after which an agent counts as stopped.
+    pub timeout: Duration,
+    /// Most agents that may register (start poses are reused cyclically).
+    pub max_agents: usize,
+    /// The world is done after this many decision ticks.
+    pub max_ticks: Option<u64>,
+    pub world: WorldConfig,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig { clock: Clock::Lockstep, timeout: Duration::from_secs(2), max_agents: 4, max_ticks: None, world: WorldConfig::default() }
+    }
+}
+
+struct AgentSlot {
+    name: Option<String>,
+    last_seen: Instant,
+    live: bool,
+    /// The tick this agent last acted for.
+    acted: Option<u64>,
+}
+
+struct Inner {
+    world: World,
+    agents: Vec<AgentSlot>,
+    tick: u64,
+    done: bool,
+}
+
+/// The shared server state (cheap to clone).
+#[derive(Clone)]
+pub struct SimServer {
+    inner: Arc<Mutex<Inner>>,
+    tick_tx: Arc<watch::Sender<u64>>,
+    cfg: Arc<ServerConfig>,
+}
+
+/// An error answer: status plus `{"error": "..."}`.
+#[derive(Debug)]
+pub struct ApiError(pub StatusCode, pub String);
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (self.0, Json(ErrorBody { error: self.1 })).into_response()
+    }
+}
+
+impl From<JsonRejection> for ApiError {
+    fn from(r: JsonRejection) -> Self {
+        ApiError(r.status(), r.body_text())
+    }
+}
+
+impl SimServer {
+    pub fn new(map: MapFile, cfg: ServerConfig) -> SimServer {
+        let world = World::new(map, cfg.world.clone());
+        let (tx, _rx) = watch::channel(0u64);
+        SimServer {
+            inner: Arc::new(Mutex::new(Inner { world, agents: Vec::new(), tick: 0, done: false })),
+            tick_tx: Arc::new(tx),
+            cfg: Arc::new(cfg),
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn config(&self) -> &ServerConfig {
+        &self.cfg
+    }
+
+    pub fn tick(&self) -> u64 {
+        self.lock().tick
+    }
+
+    /// Ground truth.
+    pub fn world_state(&self) -> WorldState {
+        let g = self.lock();
+        let map = g.world.map();
+        WorldState {
+            tick: g.tick,
+            step: g.world.steps(),
+            clock: self.cfg.clock.as_str().into(),
+            arena: map.arena,
+            seed: map.seed,
+            agents: g
+                .agents
+                .iter()
+                .enumerate()
+                .map(|(i, a)| AgentState {
+                    id: i as u32,
+                    name: a.name.clone(),
+                    pose: g.world.pose(i),
+                    action: g.world.action(i),
+                    live: a.live,
+                    collisions: g.world.collision_count(i),
+                })
+                .collect(),
+            landmarks: map.landmarks.clone(),
+            obstacles: map.obstacles.clone(),
+        }
+    }
+
+    /// Lockstep: advance while every live agent has acted for the current tick.
+    fn try_advance(&self, g: &mut Inner) {
+        if self.cfg.clock != Clock::Lockstep || g.done {
+            return;
+        }
+        let tick = g.tick;
+        let any_live = g.agents.iter().any(|a| a.live);
+        if any_live && g.agents.iter().all(|a| !a.live || a.acted == Some(tick)) {
+            g.world.decision_step();
+            self.finish_tick(g);
+        }
+    }
+
+    fn finish_tick(&self, g: &mut Inner) {
+        g.tick += 1;
+        if let Some(max) = self.cfg.max_ticks
+            && g.tick >= max
+        {
+            g.done = true;
+        }
+        self.tick_tx.send_replace(g.tick);
+    }
+
+    /// Mark agents silent past the timeout as stopped; lockstep may advance.
+    fn watchdog(&self) {
+        let mut g = self.lock();
+        let now = Instant::now();
+        let tick = g.tick;
+        let mut changed = false;
+        for i in 0..g.agents.len() {
+            let a = &g.agents[i];
+            let waiting_on = a.acted != Some(tick);
+            if a.live && waiting_on && now.duration_since(a.last_seen) > self.cfg.timeout {
+                tracing::info!(agent = i, tick, "agent silent past the timeout: stopped");
+                g.agents[i].live = false;
+                g.world.set_action(i, [0.0; 3]);
+                changed = true;
+            }
+        }
+        if changed {
+            self.try_advance(&mut g);
+        }
+    }
+
+    /// The clock task: the watchdog in lockstep, the 50 Hz loop in realtime.
+    pub async fn clock_loop(self) {
+        match self.cfg.clock {
+            Clock::Lockstep => {
+                let period = (self.cfg.timeout / 8).max(Duration::from_millis(5));
+                let mut iv = tokio::time::interval(period);
+                iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+                loop {
+                    iv.tick().await;
+                    self.watchdog();
+                }
+            }
+            Clock::Realtime => {
+                let dt = Duration::from_secs_f32(self.cfg.world.dt);
+                let mut iv = tokio::time::interval(dt);
+                iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+                loop {
+                    iv.tick().await;
+                    self.watchdog();
+                    let mut g = self.lock();
+                    if g.done {
+                        continue;
+                    }
+                    g.world.physics_step();
+                    if g.world.steps() % self.cfg.world.decision_steps as u64 == 0 {
+                        self.finish_tick(&mut g);
+                    }
+                }
+            }
+        }
+    }
+
+    pub fn register(&self, req: RegisterRequest) -> Result<RegisterResponse, ApiError> {
+        if let Some(n) = &req.name
+            && n.len() > 256
+        {
+            return Err(ApiError(StatusCode::BAD_REQUEST, "name longer than 256 bytes".into()));
+        }
+        let mut g = self.lock();
+        if g.agents.len() >= self.cfg.max_agents {
+            return Err(ApiError(StatusCode::CONFLICT, format!("the world is full ({} agents)", self.cfg.max_agents)));
+        }
+        if g.done {
+            return Err(ApiError(StatusCode::CONFLICT, "the world is done".into()));
+        }
+        let k = g.agents.len();
+        let starts = &g.world.map().starts;
+        let start = starts[k % starts.len()];
+        let idx = g.world.add_agent(start);
+        g.agents.push(AgentSlot { name: req.name.clone(), last_seen: Instant::now(), live: true, acted: None });
+        tracing::info!(agent = idx, name = ?req.name, "agent registered");
+        Ok(RegisterResponse {
+            agent: idx as u32,
+            start,
+            scan: g.world.scan(idx),
+            tick: g.tick,
+            decision_steps: self.cfg.world.decision_steps,
+            dt: self.cfg.world.dt,
+            clock: self.cfg.clock.as_str().into(),
+        })
+    }
+
+    pub async fn act(&self, req: ActRequest) -> Result<ActResponse, ApiError> {
+        if req.action.iter().any(|v| !v.is_finite()) {
+            return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, "action values must be finite".into()));
+        }
+        let idx = req.agent as usize;
+        let mut rx = self.tick_tx.subscribe();
+        let my_tick = {
+            let mut g = self.lock();
+            if idx >= g.agents.len() {
+                return Err(ApiError(StatusCode::NOT_FOUND, format!("no agent {}", req.agent)));
+            }
+            if g.done {
+                return Err(ApiError(StatusCode::CONFLICT, "the world is done".into()));
+            }
+            g.world.set_action(idx, req.action);
+            let tick = g.tick;
+            let a = &mut g.agents[idx];
+            a.last_seen = Instant::now();
+            a.live = true;
+            a.acted = Some(tick);
+            self.try_advance(&mut g);
+            tick
+        };
+        let limit = self.cfg.timeout * 4 + Duration::from_secs(1);
+        let _ = tokio::time::timeout(limit, rx.wait_for(|t| *t > my_tick)).await;
+        let mut g = self.lock();
+        g.agents[idx].last_seen = Instant::now();
+        let collisions = g.world.drain_events(idx);
+        Ok(ActResponse { tick: g.tick, scan: g.world.scan(idx), collisions, done: g.done })
+    }
+}
+
+async fn register(State(s): State<SimServer>, body: Result<Json<RegisterRequest>, JsonRejection>) -> Result<Json<RegisterResponse>, ApiError> {
+    let Json(req) = body?;
+    Ok(Json(s.register(req)?))
+}
+
+async fn act(State(s): State<SimServer>, body: Result<Json<ActRequest>, JsonRejection>) -> Result<Json<ActResponse>, ApiError> {
+    let Json(req) = body?;
+    Ok(Json(s.act(req).await?))
+}
+
+async fn world(State(s): State<SimServer>) -> Json<WorldState> {
+    Json(s.world_state())
+}
+
+async fn healthz(State(s): State<SimServer>) -> Json<Health> {
+    let g = s.lock();
+    Json(Health { status: "ok".into(), tick: g.tick, agents: g.agents.len() })
+}
+
+async fn not_found() -> ApiError {
+    ApiError(StatusCode::NOT_FOUND, "no such endpoint".into())
+}
+
+/// The HTTP routes.
+pub fn app(state: SimServer) -> Router {
+    Router::new()
+        .route("/v1/register", post(register))
+        .route("/v1/act", post(act))
+        .route("/world", get(world))
+        .route("/healthz", get(healthz))
+        .fallback(not_found)
+        .with_state(state)
+}
+
+/// Serve until `shutdown` resolves; runs the clock task alongside.
+pub async fn run(listener: tokio::net::TcpListener, state: SimServer, shutdown: impl Future<Output = ()> + Send + 'static) -> std::io::Result<()> {
+    let addr = listener.local_addr()?;
+    tracing::info!(%addr, clock = state.cfg.clock.as_str(), "sim server listening");
+    let clock = tokio::spawn(state.clone().clock_loop());
+    let res = axum::serve(listener, app(state)).with_graceful_shutdown(shutdown).await;
+    clock.abort();
+    res
+}
