@@ -1,0 +1,193 @@
+//! The `lcx-agent` binary and the in-process runner against a fake sim and a
+//! lossy fake server.
+
+mod common;
+
+use std::process::Command;
+use std::sync::Arc;
+use std::time::Duration;
+
+use common::{Faults, fake_server, fake_sim, models_dir};
+use lcx_agent::metrics::AgentMetrics;
+use lcx_agent::policy::{GreedyPolicy, OnnxOptions, OnnxPolicy};
+use lcx_agent::runner::{RunConfig, StopReason, run};
+use tokio::sync::watch;
+
+const BIN: &str = env!("CARGO_BIN_EXE_lcx-agent");
+
+fn closed_port_url() -> String {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    format!("http://{}", l.local_addr().unwrap())
+}
+
+#[test]
+fn missing_model_file_exits_non_zero_with_a_message() {
+    let out = Command::new(BIN).args(["--policy", "/nonexistent/model.onnx", "--sim", &closed_port_url()]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/model.onnx") && err.contains("does not exist"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn wrong_shaped_model_exits_non_zero_naming_the_tensor_and_shapes() {
+    let model = models_dir().join("test-wrong-shape.onnx");
+    let out = Command::new(BIN).args(["--policy", model.to_str().unwrap(), "--sim", &closed_port_url()]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("obs_0") && err.contains("[batch, 4, 20, 20]") && err.contains("[batch, 4, 30, 30]"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn missing_onnx_runtime_says_how_to_get_it() {
+    let model = models_dir().join("test-policy.onnx");
+    let dir = tempfile::tempdir().unwrap();
+    // from a folder with no .venv above it, and a copy of the binary outside the repo
+    let exe = dir.path().join("lcx-agent");
+    std::fs::copy(BIN, &exe).unwrap();
+    let out = Command::new(&exe)
+        .current_dir(dir.path())
+        .env_remove("ORT_DYLIB_PATH")
+        .args(["--policy", model.to_str().unwrap(), "--sim", &closed_port_url()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("scripts/setup-python.sh") && err.contains("pip install onnxruntime==1.31.1") && err.contains("ORT_DYLIB_PATH"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    // a bad ORT_DYLIB_PATH is reported as such
+    let out = Command::new(&exe)
+        .current_dir(dir.path())
+        .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so.1.31.1")
+        .args(["--policy", model.to_str().unwrap(), "--sim", &closed_port_url()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("ORT_DYLIB_PATH=/nonexistent/libonnxruntime.so.1.31.1"), "{err}");
+    // a file that is not a library
+    let fake = dir.path().join("libonnxruntime.so.1.31.1");
+    std::fs::write(&fake, b"nope").unwrap();
+    let out = Command::new(&exe)
+        .current_dir(dir.path())
+        .env("ORT_DYLIB_PATH", &fake)
+        .args(["--policy", model.to_str().unwrap(), "--sim", &closed_port_url()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("loading ONNX Runtime from") && !err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn unreachable_sim_exits_non_zero_after_retries() {
+    let out = Command::new(BIN).args(["--policy", "greedy", "--sim", &closed_port_url(), "--register-attempts", "3"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unreachable after 3 attempts"), "{err}");
+}
+
+#[test]
+fn lcca_is_reported_as_not_implemented() {
+    let out = Command::new(BIN).args(["--policy", "lcca", "--sim", &closed_port_url()]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not implemented"));
+}
+
+fn quick(sim: &str, server: &str, n: u64) -> RunConfig {
+    let mut c = RunConfig::new(sim, server);
+    c.max_decisions = Some(n);
+    c.server_timeout = Duration::from_millis(300);
+    c.final_flush = Duration::from_secs(10);
+    c
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn greedy_run_delivers_every_observation_through_a_lossy_server() {
+    let (sim, sim_state) = fake_sim(10_000, 50).await;
+    let faults = Faults { drop_before: 0.3, lose_ack: 0.2, hang: 0.0, hang_for: Duration::ZERO };
+    let (server, server_state) = fake_server(faults, 7).await;
+    let metrics = Arc::new(AgentMetrics::new());
+    let (_tx, rx) = watch::channel(false);
+    let s = run(quick(&sim, &server, 200), Box::new(GreedyPolicy::new(1)), metrics.clone(), rx).await.unwrap();
+    assert_eq!(s.stop, StopReason::MaxDecisions);
+    assert_eq!(s.metrics.decisions, 200);
+    assert_eq!(sim_state.lock().unwrap().acts, 200);
+    assert_eq!(s.unacked_at_exit, 0);
+    let st = server_state.lock().unwrap();
+    assert!(st.failed > 0);
+    // greedy observes whenever an undetected landmark is in sight: a new
+    // landmark enters the window each tick until all 50 were seen
+    assert!(s.metrics.observations >= 45, "{:?}", s.metrics);
+    assert_eq!(st.observations.len() as u64, s.metrics.observations);
+    assert_eq!(s.metrics.observations_acked, s.metrics.observations);
+    // every landmark in sight got into the complex
+    assert_eq!(st.complex.counts()[0], 50);
+    // the replica is a subset of the server's complex
+    assert!(s.replica_counts[0] <= 50);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn onnx_run_ends_when_the_sim_is_done() {
+    let (sim, _sim_state) = fake_sim(60, 30).await;
+    let (server, server_state) = fake_server(Faults::default(), 1).await;
+    let metrics = Arc::new(AgentMetrics::new());
+    let policy = OnnxPolicy::load(models_dir().join("test-policy.onnx"), &OnnxOptions::default()).unwrap();
+    let (_tx, rx) = watch::channel(false);
+    let s = run(quick(&sim, &server, 1000), Box::new(policy), metrics, rx).await.unwrap();
+    assert_eq!(s.stop, StopReason::SimDone);
+    assert_eq!(s.metrics.decisions, 60);
+    assert!(s.metrics.inference.count == 60 && s.metrics.inference.p50_us > 0.0);
+    assert_eq!(server_state.lock().unwrap().observations.len() as u64, s.metrics.observations);
+    assert!(s.metrics.observations > 0, "the test model never observed");
+}
+
+#[test]
+fn binary_runs_stops_on_sigterm_and_prints_one_json_summary() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let (sim, server) = rt.block_on(async {
+        let (sim, _) = fake_sim(u64::MAX, 40).await;
+        let (server, _) = fake_server(Faults::default(), 1).await;
+        (sim, server)
+    });
+    let model = models_dir().join("test-policy.onnx");
+    let child = Command::new(BIN)
+        .args(["--policy", model.to_str().unwrap(), "--sim", &sim, "--server", &server, "--stochastic", "--metrics-listen", "127.0.0.1:0"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    // SIGTERM
+    let pid = child.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 1, "{stdout}");
+    let v: serde_json::Value = serde_json::from_str(lines[0]).unwrap();
+    assert_eq!(v["event"], "agent_summary");
+    assert_eq!(v["stop"], "shutdown");
+    assert!(v["decisions"].as_u64().unwrap() > 10, "{v}");
+    assert_eq!(v["unacked_at_exit"], 0);
+    assert_eq!(v["observations"], v["observations_acked"]);
+    assert!(v["inference"]["p99_us"].as_f64().unwrap() > 0.0);
+    drop(rt);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_endpoint_serves_prometheus_text() {
+    let metrics = Arc::new(AgentMetrics::new());
+    AgentMetrics::add(&metrics.decisions, 5);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (tx, rx) = watch::channel(false);
+    let h = tokio::spawn(lcx_agent::runner::serve_metrics(listener, metrics, "greedy".into(), rx));
+    let body = reqwest::get(format!("http://{addr}/metrics")).await.unwrap().text().await.unwrap();
+    assert!(body.contains("lcx_agent_decisions_total{agent=\"0\",policy=\"greedy\"} 5"), "{body}");
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
