@@ -17,7 +17,7 @@ use tokio::sync::watch;
 #[command(name = "lcx-agent", version)]
 struct Cli {
     /// Sim base URL.
-    #[arg(long, env = "LCX_SIM", default_value = "http://127.0.0.1:7800")]
+    #[arg(long, env = "LCX_SIM", default_value = "http://127.0.0.1:7100")]
     sim: String,
     /// Server base URL.
     #[arg(long, env = "LCX_SERVER", default_value = "http://127.0.0.1:7700")]

@@ -291,7 +291,7 @@ impl UplinkConfig {
 /// Why one exchange with the server failed.
 #[derive(Debug, thiserror::Error)]
 pub enum UplinkError {
-    #[error("request failed: {0}")]
+    #[error("request failed: {}", crate::runner::chain(.0))]
     Http(#[from] reqwest::Error),
     #[error("server answered {status}: {body}")]
     Status { status: u16, body: String },

@@ -91,9 +91,24 @@ pub struct RunSummary {
     pub replica_counts: [u64; 3],
 }
 
+/// An error with its chain of causes, `a: b: c`.
+pub(crate) fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let t = c.to_string();
+        if !s.contains(&t) {
+            s.push_str(": ");
+            s.push_str(&t);
+        }
+        cur = c.source();
+    }
+    s
+}
+
 #[derive(Debug, thiserror::Error)]
 enum SimCallError {
-    #[error("{0}")]
+    #[error("{}", chain(.0))]
     Http(#[from] reqwest::Error),
     #[error("sim answered {status}: {body}")]
     Status { status: u16, body: String },

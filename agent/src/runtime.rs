@@ -90,7 +90,14 @@ pub fn resolve_library_from(env_var: Option<OsString>, starts: &[PathBuf]) -> Re
             }
         }
     }
-    let searched = starts.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" or ");
+    let mut shown: Vec<String> = Vec::new();
+    for p in starts {
+        let p = p.display().to_string();
+        if !shown.contains(&p) {
+            shown.push(p);
+        }
+    }
+    let searched = shown.join(" or ");
     Err(RuntimeError::NotFound { searched: if searched.is_empty() { "(nowhere: no current or executable directory)".into() } else { searched } })
 }
 
