@@ -1,0 +1,118 @@
+//! Batched-environment throughput: agent-decisions per second (4 agents per
+//! world, 10 obstacles, grid-union landmarks, encoding included), single
+//! thread and all cores (rayon across worlds).
+//!
+//! `cargo bench -p lcx-sim --bench env_throughput [-- --worlds 64 --secs 5 --solver-iterations 4]`
+
+use std::time::{Duration, Instant};
+
+use lcx_sim::{AgentAction, BatchedEnv, EnvConfig, ObstacleSpec, ScenarioConfig, WorldConfig};
+
+fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+fn run(worlds: usize, threads: usize, iters: usize, secs: f64, profile: bool) -> f64 {
+    let cfg = EnvConfig {
+        worlds,
+        agents: 4,
+        scenario: ScenarioConfig { obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() },
+        world: WorldConfig { solver_iterations: iters, ..Default::default() },
+        threads,
+        ..Default::default()
+    };
+    let mut env = BatchedEnv::new(cfg).unwrap();
+    env.reset(42).unwrap();
+    let n = worlds * 4;
+    // a fixed pseudo-random policy: drive, turn, observe every 8th decision
+    let mut state = 0x1234_5678_u64;
+    let mut rnd = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    };
+    let mut acts: Vec<AgentAction> = (0..n).map(|_| AgentAction::default()).collect();
+    let mut steps = 0u64;
+    let mut phys = Duration::ZERO;
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < secs {
+        if steps % 10 == 0 {
+            for a in acts.iter_mut() {
+                a.motion = [rnd().abs(), rnd() * 0.3, rnd()];
+            }
+        }
+        for (i, a) in acts.iter_mut().enumerate() {
+            a.observe = (steps as usize + i) % 8 == 0;
+        }
+        let t = Instant::now();
+        env.step(&acts).unwrap();
+        phys += t.elapsed();
+        steps += 1;
+        std::hint::black_box(env.observations());
+    }
+    let el = start.elapsed().as_secs_f64();
+    let rate = (steps * n as u64) as f64 / el;
+    if profile {
+        let info = env.info(0);
+        eprintln!(
+            "  (world 0: {} obs, counts {:?}, {} collisions, step() took {:.1}% of the time)",
+            info.observations,
+            info.counts,
+            info.collisions,
+            100.0 * phys.as_secs_f64() / el
+        );
+    }
+    rate
+}
+
+fn main() {
+    let worlds = arg("--worlds", 64usize);
+    let secs = arg("--secs", 5.0f64);
+    let iters = arg("--solver-iterations", 4usize);
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    println!("batched env: {worlds} worlds x 4 agents, 10 obstacles, p_l 0.2, grid-union B={{20,23,15}}, encoding included, solver iterations {iters}");
+    let single = run(worlds, 1, iters, secs, true);
+    println!("single thread: {single:.0} agent-decisions/s ({:.0} world-decisions/s)", single / 4.0);
+    let all = run(worlds, 0, iters, secs, false);
+    println!("all cores ({cores}): {all:.0} agent-decisions/s ({:.0} world-decisions/s)", all / 4.0);
+    // split: physics alone vs scan+encode alone, one thread
+    let cfg = EnvConfig {
+        worlds: 1,
+        agents: 4,
+        scenario: ScenarioConfig { obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() },
+        world: WorldConfig { solver_iterations: iters, ..Default::default() },
+        ..Default::default()
+    };
+    let env = BatchedEnv::new(cfg).unwrap();
+    let mut w = lcx_sim::World::new(env.world(0).map().clone(), WorldConfig { solver_iterations: iters, ..Default::default() });
+    w.add_start_agents(4);
+    for k in 0..4 {
+        w.set_action(k, [1.0, 0.2, 0.3]);
+    }
+    let t = Instant::now();
+    let mut k = 0u64;
+    while t.elapsed().as_secs_f64() < secs.min(2.0) {
+        w.physics_step();
+        k += 1;
+    }
+    let per_step = t.elapsed().as_secs_f64() / k as f64;
+    let mut scan = lcx_proto::sensor::Scan::default();
+    let mut out = vec![0.0f32; lcx_proto::sensor::OBS_LEN];
+    let t = Instant::now();
+    let mut j = 0u64;
+    while t.elapsed().as_secs_f64() < secs.min(2.0) {
+        w.scan_into((j % 4) as usize, &mut scan);
+        lcx_proto::sensor::encode_into(&scan, |id| id % 2 == 0, &mut out);
+        std::hint::black_box(&out);
+        j += 1;
+    }
+    let per_enc = t.elapsed().as_secs_f64() / j as f64;
+    println!(
+        "profile (one thread): rapier physics step {:.2} us (x5 per decision = {:.2} us per world-decision), scan+encode {:.2} us per agent",
+        per_step * 1e6,
+        5.0 * per_step * 1e6,
+        per_enc * 1e6
+    );
+}

@@ -1,0 +1,186 @@
+//! Sim server: HTTP surface (in-process `oneshot`) and lockstep behaviour
+//! over a real port-0 socket.
+
+use std::time::{Duration, Instant};
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode};
+use http_body_util::BodyExt;
+use lcx_proto::sim_api::{ActRequest, ActResponse, ErrorBody, Health, RegisterRequest, RegisterResponse, WorldState};
+use lcx_sim::server::{Clock, ServerConfig, SimServer, app};
+use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig};
+use tower::ServiceExt;
+
+fn map() -> MapFile {
+    MapFile::generate(&ScenarioConfig { seed: 9, obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() }).unwrap()
+}
+
+fn server(clock: Clock, timeout_ms: u64) -> SimServer {
+    SimServer::new(map(), ServerConfig { clock, timeout: Duration::from_millis(timeout_ms), max_agents: 4, ..Default::default() })
+}
+
+async fn call(app: axum::Router, method: &str, uri: &str, body: &str) -> (StatusCode, serde_json::Value) {
+    let req = Request::builder().method(method).uri(uri).header("content-type", "application/json").body(Body::from(body.to_string())).unwrap();
+    let res = app.oneshot(req).await.unwrap();
+    let status = res.status();
+    let bytes = res.into_body().collect().await.unwrap().to_bytes();
+    let v = serde_json::from_slice(&bytes).unwrap_or(serde_json::Value::Null);
+    (status, v)
+}
+
+#[tokio::test]
+async fn register_world_health_and_errors() {
+    let s = server(Clock::Lockstep, 2000);
+    let (st, v) = call(app(s.clone()), "POST", "/v1/register", r#"{"name":"r0"}"#).await;
+    assert_eq!(st, StatusCode::OK);
+    let reg: RegisterResponse = serde_json::from_value(v).unwrap();
+    assert_eq!(reg.agent, 0);
+    assert_eq!(reg.tick, 0);
+    assert_eq!(reg.decision_steps, 5);
+    assert!(!reg.scan.landmarks.is_empty());
+    // the scan is body-frame: no field carries a global pose
+    let raw = serde_json::to_value(&reg.scan).unwrap();
+    assert!(raw.get("pose").is_none() && raw.get("x").is_none());
+    let m = map();
+    assert_eq!((reg.start.x, reg.start.y), (m.starts[0].x, m.starts[0].y));
+
+    let (st, v) = call(app(s.clone()), "GET", "/world", "").await;
+    assert_eq!(st, StatusCode::OK);
+    let w: WorldState = serde_json::from_value(v).unwrap();
+    assert_eq!(w.agents.len(), 1);
+    assert_eq!(w.landmarks.len(), m.landmarks.len());
+    assert_eq!(w.obstacles.len(), 10);
+    assert!(w.landmarks.iter().any(|l| l.destroyed));
+
+    let (st, v) = call(app(s.clone()), "GET", "/healthz", "").await;
+    assert_eq!(st, StatusCode::OK);
+    let h: Health = serde_json::from_value(v).unwrap();
+    assert_eq!((h.status.as_str(), h.agents), ("ok", 1));
+
+    for (uri, body, want) in [
+        ("/v1/register", "{not json", StatusCode::BAD_REQUEST),
+        ("/v1/register", r#"{"nme":"x"}"#, StatusCode::UNPROCESSABLE_ENTITY),
+        ("/v1/act", r#"{"agent":0,"action":[0,0]}"#, StatusCode::UNPROCESSABLE_ENTITY),
+        ("/v1/act", r#"{"agent":0,"action":[0,0,0],"extra":1}"#, StatusCode::UNPROCESSABLE_ENTITY),
+        ("/v1/act", r#"{"agent":7,"action":[0,0,0]}"#, StatusCode::NOT_FOUND),
+        ("/v1/act", r#"{"agent":-1,"action":[0,0,0]}"#, StatusCode::UNPROCESSABLE_ENTITY),
+        ("/nope", "", StatusCode::NOT_FOUND),
+    ] {
+        let (st, v) = call(app(s.clone()), "POST", uri, body).await;
+        assert_eq!(st, want, "{uri} {body}: {v}");
+        let e: ErrorBody = serde_json::from_value(v).unwrap();
+        assert!(!e.error.is_empty());
+    }
+    // full world: 409
+    for _ in 0..3 {
+        assert_eq!(call(app(s.clone()), "POST", "/v1/register", "{}").await.0, StatusCode::OK);
+    }
+    let (st, _) = call(app(s.clone()), "POST", "/v1/register", "{}").await;
+    assert_eq!(st, StatusCode::CONFLICT);
+}
+
+async fn spawn(s: SimServer) -> (String, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<std::io::Result<()>>) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let h = tokio::spawn(lcx_sim::server::run(listener, s, async move {
+        let _ = rx.await;
+    }));
+    (format!("http://{addr}"), tx, h)
+}
+
+async fn post<T: serde::de::DeserializeOwned>(c: &reqwest::Client, url: String, body: &impl serde::Serialize) -> T {
+    let r = c.post(url).json(body).send().await.unwrap();
+    assert!(r.status().is_success(), "{}", r.status());
+    r.json().await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
+    let s = server(Clock::Lockstep, 300);
+    let (base, stop, handle) = spawn(s.clone()).await;
+    let c = reqwest::Client::new();
+    let a: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest { name: Some("a".into()) }).await;
+    let b: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    assert_eq!((a.agent, b.agent), (0, 1));
+    // both act: each round advances exactly one tick
+    for round in 1..=5u64 {
+        let fa = post::<ActResponse>(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [1.0, 0.0, 0.0] });
+        let fb = post::<ActResponse>(&c, format!("{base}/v1/act"), &ActRequest { agent: 1, action: [1.0, 0.0, 5.0] });
+        let (ra, rb) = tokio::join!(fa, fb);
+        assert_eq!((ra.tick, rb.tick), (round, round));
+        assert!(!ra.done);
+    }
+    assert_eq!(s.world_state().step, 25);
+    // agent 1 goes silent: agent 0 is answered after about the timeout, and
+    // agent 1 is stopped
+    let t = Instant::now();
+    let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [0.0, 0.0, 0.0] }).await;
+    let waited = t.elapsed();
+    assert_eq!(r.tick, 6);
+    assert!(waited >= Duration::from_millis(200) && waited < Duration::from_millis(1500), "{waited:?}");
+    let w = s.world_state();
+    assert!(!w.agents[1].live);
+    assert_eq!(w.agents[1].action, [0.0; 3]);
+    // once stopped, agent 0 alone drives the clock at full speed
+    let t = Instant::now();
+    for k in 7..=26u64 {
+        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [0.5, 0.0, 0.0] }).await;
+        assert_eq!(r.tick, k);
+    }
+    assert!(t.elapsed() < Duration::from_millis(2000));
+    // agent 1 comes back: live again, the world waits for it again
+    // (agent 1 acts first: agent 0 is live and owes an action, so the world waits)
+    let c1 = c.clone();
+    let b1 = base.clone();
+    let fb = tokio::spawn(async move { post::<ActResponse>(&c1, format!("{b1}/v1/act"), &ActRequest { agent: 1, action: [0.0; 3] }).await });
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert_eq!(s.tick(), 26);
+    let ra: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [0.0; 3] }).await;
+    let rb = fb.await.unwrap();
+    assert_eq!((ra.tick, rb.tick), (27, 27));
+    assert!(s.world_state().agents[1].live);
+    let _ = stop.send(());
+    handle.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn collisions_are_reported_to_the_agent() {
+    let s = server(Clock::Lockstep, 2000);
+    let (base, stop, handle) = spawn(s.clone()).await;
+    let c = reqwest::Client::new();
+    let _a: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    // start pose is 5 m from both walls facing the centre: back into the corner
+    let mut events = Vec::new();
+    for _ in 0..40 {
+        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [-1.0, 0.0, 0.0] }).await;
+        events.extend(r.collisions);
+    }
+    assert!(!events.is_empty());
+    assert!(events.iter().all(|e| e.with == lcx_proto::sim_api::ContactWith::Wall), "{events:?}");
+    let _ = stop.send(());
+    handle.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn realtime_clock_runs_at_50_hz() {
+    let s = server(Clock::Realtime, 2000);
+    let (base, stop, handle) = spawn(s.clone()).await;
+    let c = reqwest::Client::new();
+    let _a: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let t = Instant::now();
+    let mut last = 0;
+    for _ in 0..5 {
+        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [1.0, 0.0, 0.0] }).await;
+        assert!(r.tick > last);
+        last = r.tick;
+    }
+    let el = t.elapsed().as_secs_f64();
+    let steps = s.world_state().step as f64;
+    // about 50 steps per second (generous bounds for a loaded machine)
+    let total = t.elapsed().as_secs_f64() + 0.0;
+    assert!(el > 0.3, "5 decisions at 10 Hz take about 0.5 s, took {el}");
+    assert!(steps / total < 80.0, "{steps} steps in {total} s");
+    let _ = stop.send(());
+    handle.await.unwrap().unwrap();
+}
