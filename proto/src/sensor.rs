@@ -265,57 +265,47 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
             continue;
         }
         let d = b.distance_to_origin();
-        // The cell axes (x, y) are already separated by the bounding-box span;
-        // test the box's two edge normals.
-        let mut axes = [[0.0f32; 2]; 2];
-        let mut ranges = [(0.0f32, 0.0f32); 2];
-        let mut axis_aligned = true;
-        for k in 0..2 {
-            let e = [c[k + 1][0] - c[k][0], c[k + 1][1] - c[k][1]];
-            let n = [-e[1], e[0]];
-            axes[k] = n;
-            if n[0] != 0.0 && n[1] != 0.0 {
-                axis_aligned = false;
-            }
-            let mut lo = f32::INFINITY;
-            let mut hi = f32::NEG_INFINITY;
-            for p in c {
-                let v = n[0] * p[0] + n[1] * p[1];
-                lo = lo.min(v);
-                hi = hi.max(v);
-            }
-            ranges[k] = (lo, hi);
-        }
+        let axis_aligned = (0..4).all(|k| {
+            let p = c[k];
+            let q = c[(k + 1) % 4];
+            p[0] == q[0] || p[1] == q[1]
+        });
         for row in r0..r1 {
             let top = HALF - row as f32;
             let bot = top - 1.0;
-            for col in c0..c1 {
-                let i = cell_index(row, col);
-                if d >= cv.dist[i] {
-                    continue;
-                }
-                if !axis_aligned {
-                    let left = HALF - col as f32;
-                    let right = left - 1.0;
-                    let mut sep = false;
-                    for k in 0..2 {
-                        let n = axes[k];
-                        // projection of the cell square on n: centre +- half extent
-                        let cxm = 0.5 * (top + bot);
-                        let cym = 0.5 * (left + right);
-                        let centre = n[0] * cxm + n[1] * cym;
-                        let ext = 0.5 * (n[0].abs() + n[1].abs());
-                        let (lo, hi) = ranges[k];
-                        if !(centre + ext > lo && centre - ext < hi) {
-                            sep = true;
-                            break;
+            let (cs, ce) = if axis_aligned {
+                (c0, c1)
+            } else {
+                // y-extent of the box clipped to this row's strip x in [bot, top]:
+                // a convex set, so a cell of the row overlaps the box's interior
+                // exactly when its y-interval overlaps that extent (strictly).
+                let mut ya = f32::INFINITY;
+                let mut yb = f32::NEG_INFINITY;
+                for k in 0..4 {
+                    let p = c[k];
+                    let q = c[(k + 1) % 4];
+                    if p[0] >= bot && p[0] <= top {
+                        ya = ya.min(p[1]);
+                        yb = yb.max(p[1]);
+                    }
+                    if p[0] != q[0] {
+                        for xb in [bot, top] {
+                            if (xb - p[0]) * (xb - q[0]) < 0.0 {
+                                let y = p[1] + (xb - p[0]) / (q[0] - p[0]) * (q[1] - p[1]);
+                                ya = ya.min(y);
+                                yb = yb.max(y);
+                            }
                         }
                     }
-                    if sep {
-                        continue;
-                    }
                 }
-                cv.mark(i, d, CH_OBSTACLE as u8);
+                if !(ya < yb) {
+                    continue;
+                }
+                let (_, _, cs, ce) = cell_span(0.0, 0.0, ya, yb);
+                (cs.max(c0), ce.min(c1))
+            };
+            for col in cs..ce {
+                cv.mark(cell_index(row, col), d, CH_OBSTACLE as u8);
             }
         }
     }
@@ -529,6 +519,59 @@ mod tests {
             assert_eq!(at(&out, CH_OBSTACLE, r, c), 1.0);
         }
         assert!((b.distance_to_origin() - 5.0).abs() < 1e-6);
+    }
+
+    /// Reference: separating-axis test of every cell square against the box.
+    fn sat_cells(b: &ScanBox) -> Vec<bool> {
+        let c = &b.corners;
+        let mut axes = vec![[1.0f32, 0.0], [0.0, 1.0]];
+        for k in 0..2 {
+            let e = [c[k + 1][0] - c[k][0], c[k + 1][1] - c[k][1]];
+            axes.push([-e[1], e[0]]);
+        }
+        let mut out = vec![false; CELLS];
+        for row in 0..GRID {
+            for col in 0..GRID {
+                let top = HALF - row as f32;
+                let left = HALF - col as f32;
+                let sq = [[top, left], [top - 1.0, left], [top - 1.0, left - 1.0], [top, left - 1.0]];
+                let overlap = axes.iter().all(|n| {
+                    let pr = |pts: &[[f32; 2]]| {
+                        pts.iter().map(|p| n[0] * p[0] + n[1] * p[1]).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+                    };
+                    let (a0, a1) = pr(&sq);
+                    let (b0, b1) = pr(c);
+                    a1 > b0 && b1 > a0
+                });
+                out[row * GRID + col] = overlap && cell_in_range(row, col);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn rotated_boxes_match_separating_axis_reference() {
+        let mut z = 0x9e3779b97f4a7c15u64;
+        let mut rnd = move || {
+            z ^= z << 13;
+            z ^= z >> 7;
+            z ^= z << 17;
+            (z >> 11) as f32 / (1u64 << 53) as f32
+        };
+        for _ in 0..3000 {
+            let theta = rnd() * std::f32::consts::TAU;
+            let (s, c) = theta.sin_cos();
+            let x0 = rnd() * 50.0 - 25.0;
+            let y0 = rnd() * 50.0 - 25.0;
+            let w = 0.2 + rnd() * 30.0;
+            let h = 0.2 + rnd() * 30.0;
+            let b = ScanBox::from_world_aabb([x0, y0], [x0 + w, y0 + h], c, s);
+            let out = encode(&Scan { obstacles: vec![b], ..Default::default() }, |_| false);
+            let want = sat_cells(&b);
+            for i in 0..CELLS {
+                assert_eq!(out[CH_OBSTACLE * CELLS + i] == 1.0, want[i], "box {b:?} cell {i}");
+            }
+        }
     }
 
     #[test]

@@ -13,12 +13,12 @@ fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
     args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
 }
 
-fn run(worlds: usize, threads: usize, iters: usize, secs: f64, profile: bool) -> f64 {
+fn run(worlds: usize, threads: usize, iters: usize, shortcut: bool, secs: f64, profile: bool) -> f64 {
     let cfg = EnvConfig {
         worlds,
         agents: 4,
         scenario: ScenarioConfig { obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() },
-        world: WorldConfig { solver_iterations: iters, ..Default::default() },
+        world: WorldConfig { solver_iterations: iters, free_space_shortcut: shortcut, ..Default::default() },
         threads,
         ..Default::default()
     };
@@ -73,10 +73,13 @@ fn main() {
     let iters = arg("--solver-iterations", 4usize);
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     println!("batched env: {worlds} worlds x 4 agents, 10 obstacles, p_l 0.2, grid-union B={{20,23,15}}, encoding included, solver iterations {iters}");
-    let single = run(worlds, 1, iters, secs, true);
-    println!("single thread: {single:.0} agent-decisions/s ({:.0} world-decisions/s)", single / 4.0);
-    let all = run(worlds, 0, iters, secs, false);
-    println!("all cores ({cores}): {all:.0} agent-decisions/s ({:.0} world-decisions/s)", all / 4.0);
+    for shortcut in [true, false] {
+        let label = if shortcut { "free-space shortcut on (default)" } else { "rapier every physics step" };
+        let single = run(worlds, 1, iters, shortcut, secs, true);
+        println!("[{label}] single thread: {single:.0} agent-decisions/s ({:.0} world-decisions/s)", single / 4.0);
+        let all = run(worlds, 0, iters, shortcut, secs, false);
+        println!("[{label}] all cores ({cores}): {all:.0} agent-decisions/s ({:.0} world-decisions/s)", all / 4.0);
+    }
     // split: physics alone vs scan+encode alone, one thread
     let cfg = EnvConfig {
         worlds: 1,
@@ -86,7 +89,7 @@ fn main() {
         ..Default::default()
     };
     let env = BatchedEnv::new(cfg).unwrap();
-    let mut w = lcx_sim::World::new(env.world(0).map().clone(), WorldConfig { solver_iterations: iters, ..Default::default() });
+    let mut w = lcx_sim::World::new(env.world(0).map().clone(), WorldConfig { solver_iterations: iters, free_space_shortcut: false, ..Default::default() });
     w.add_start_agents(4);
     for k in 0..4 {
         w.set_action(k, [1.0, 0.2, 0.3]);

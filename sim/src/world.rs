@@ -36,11 +36,17 @@ pub struct WorldConfig {
     /// Rapier solver iterations (default 4; fewer is faster and still fine
     /// for disks against boxes).
     pub solver_iterations: usize,
+    /// When, at the start of a decision, no agent can reach any box or other
+    /// agent within the decision (distance > reach + 0.25 m), integrate the
+    /// same drive law in closed form instead of calling rapier, and write the
+    /// bodies back. Contacts cannot start in such a decision, so events are
+    /// unchanged; trajectories agree with rapier's to float rounding.
+    pub free_space_shortcut: bool,
 }
 
 impl Default for WorldConfig {
     fn default() -> Self {
-        WorldConfig { dt: 0.02, decision_steps: 5, max_accel: 20.0, max_ang_accel: 100.0, solver_iterations: 4 }
+        WorldConfig { dt: 0.02, decision_steps: 5, max_accel: 20.0, max_ang_accel: 100.0, solver_iterations: 4, free_space_shortcut: true }
     }
 }
 
@@ -250,9 +256,77 @@ impl World {
 
     /// One decision: `decision_steps` physics steps with the held actions.
     pub fn decision_step(&mut self) {
+        if self.cfg.free_space_shortcut && self.all_clear() {
+            self.free_steps(self.cfg.decision_steps);
+            return;
+        }
         for _ in 0..self.cfg.decision_steps {
             self.physics_step();
         }
+    }
+
+    /// Whether no agent can touch anything during the next decision.
+    fn all_clear(&self) -> bool {
+        let horizon = self.cfg.dt * self.cfg.decision_steps as f32;
+        let top = MAX_SPEED * std::f32::consts::SQRT_2;
+        let mut reach = [0.0f32; 64];
+        let mut pos = [[0.0f32; 2]; 64];
+        if self.agents.len() > 64 {
+            return false;
+        }
+        for (i, a) in self.agents.iter().enumerate() {
+            let rb = &self.phys.bodies[a.body];
+            let v = rb.linvel().length().max(top);
+            reach[i] = v * horizon + 0.25;
+            let t = rb.translation();
+            pos[i] = [t.x, t.y];
+            for b in &self.boxes {
+                if point_rect_distance(pos[i], b) <= AGENT_RADIUS + reach[i] {
+                    return false;
+                }
+            }
+            for j in 0..i {
+                let d = ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt();
+                if d <= 2.0 * AGENT_RADIUS + reach[i] + reach[j] {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// `n` steps of the drive law and free motion (symplectic Euler, as
+    /// rapier integrates a body without contacts), then write the bodies back.
+    fn free_steps(&mut self, n: u32) {
+        let dt = self.cfg.dt;
+        let max_dv = self.cfg.max_accel * dt;
+        let max_dw = self.cfg.max_ang_accel * dt;
+        for a in &self.agents {
+            let rb = &mut self.phys.bodies[a.body];
+            let mut p = rb.translation();
+            let mut rot = *rb.rotation();
+            let mut v = rb.linvel();
+            let mut w = rb.angvel();
+            for _ in 0..n {
+                let (s, c) = (rot.sin(), rot.cos());
+                let vf = a.action[0] * MAX_SPEED;
+                let vl = -a.action[1] * MAX_SPEED;
+                let want = Vector::new(c * vf - s * vl, s * vf + c * vl);
+                let mut dv = want - v;
+                let len = dv.length();
+                if len > max_dv {
+                    dv *= max_dv / len;
+                }
+                v += dv;
+                w += (a.action[2] * MAX_YAW_RATE - w).clamp(-max_dw, max_dw);
+                p += v * dt;
+                rot = Rotation::new(w * dt) * rot;
+            }
+            rb.set_position(rapier2d::math::Pose::from_parts(p, rot), false);
+            rb.set_linvel(v, false);
+            rb.set_angvel(w, false);
+        }
+        self.step += n as u64;
     }
 
     /// Whether `b` is visible from `a` (no obstacle crosses the segment).
@@ -406,6 +480,33 @@ mod tests {
         let dtheta = r.theta - q.theta;
         assert!(dtheta > 0.1 && dtheta < 0.27, "{dtheta}");
         assert_eq!(w.steps(), 105);
+    }
+
+    #[test]
+    fn free_space_shortcut_matches_rapier() {
+        let starts = vec![Pose { x: -20.0, y: 0.0, theta: 0.3 }, Pose { x: 20.0, y: 10.0, theta: -2.0 }];
+        let map = small_map(vec![], vec![], starts);
+        let mut fast = World::new(map.clone(), WorldConfig::default());
+        let mut slow = World::new(map, WorldConfig { free_space_shortcut: false, ..Default::default() });
+        for w in [&mut fast, &mut slow] {
+            w.add_start_agents(2);
+        }
+        for k in 0..30 {
+            let a = [[1.0, 0.3, 0.8], [0.5, -1.0, -0.6]];
+            for w in [&mut fast, &mut slow] {
+                w.set_action(0, if k < 15 { a[0] } else { a[1] });
+                w.set_action(1, a[1]);
+                w.decision_step();
+            }
+        }
+        assert!(fast.all_clear());
+        assert_eq!(fast.steps(), slow.steps());
+        for i in 0..2 {
+            let (p, q) = (fast.pose(i), slow.pose(i));
+            assert!((p.x - q.x).abs() < 2e-3 && (p.y - q.y).abs() < 2e-3, "{p:?} {q:?}");
+            let dt = (p.theta - q.theta).sin().abs();
+            assert!(dt < 1e-3, "{p:?} {q:?}");
+        }
     }
 
     #[test]
