@@ -1,0 +1,167 @@
+//! The uplink against the real `lcx-server` library (SQLite in a temp dir)
+//! behind a TCP proxy that kills connections at random: before a request is
+//! forwarded (nothing committed) and before an answer is delivered (committed,
+//! ack lost). Then the server restarts on a fresh database (it forgot
+//! everything) and the agent must resync.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+use std::time::{Duration, Instant};
+
+use lcx_agent::metrics::AgentMetrics;
+use lcx_agent::outbox::{Outbox, PushOutcome, Uplink, UplinkConfig};
+use lcx_proto::LandmarkComplex;
+use lcx_proto::server_api::ComplexSnapshot;
+use rand::Rng;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
+
+struct Proxy {
+    url: String,
+    killed: Arc<AtomicU64>,
+    upstream: Arc<std::sync::Mutex<String>>,
+    lossy: Arc<AtomicBool>,
+}
+
+/// Forwards to `upstream`; each chunk in either direction kills the
+/// connection with probability `p` while `lossy` is on.
+async fn proxy(upstream: String, p: f64) -> Proxy {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let killed = Arc::new(AtomicU64::new(0));
+    let up = Arc::new(std::sync::Mutex::new(upstream));
+    let lossy = Arc::new(AtomicBool::new(true));
+    let (k, u, l) = (killed.clone(), up.clone(), lossy.clone());
+    tokio::spawn(async move {
+        loop {
+            let Ok((client, _)) = listener.accept().await else { return };
+            let target = u.lock().unwrap().clone();
+            let (k, l) = (k.clone(), l.clone());
+            tokio::spawn(async move {
+                let Ok(server) = TcpStream::connect(&target).await else { return };
+                let (mut cr, mut cw) = client.into_split();
+                let (mut sr, mut sw) = server.into_split();
+                let (k1, l1) = (k.clone(), l.clone());
+                let up = tokio::spawn(async move {
+                    let mut buf = vec![0u8; 1 << 16];
+                    loop {
+                        let n = match cr.read(&mut buf).await {
+                            Ok(0) | Err(_) => return,
+                            Ok(n) => n,
+                        };
+                        if l1.load(Relaxed) && rand::rng().random_bool(p) {
+                            k1.fetch_add(1, Relaxed);
+                            return;
+                        }
+                        if sw.write_all(&buf[..n]).await.is_err() {
+                            return;
+                        }
+                    }
+                });
+                let mut buf = vec![0u8; 1 << 16];
+                loop {
+                    let n = match sr.read(&mut buf).await {
+                        Ok(0) | Err(_) => break,
+                        Ok(n) => n,
+                    };
+                    if l.load(Relaxed) && rand::rng().random_bool(p) {
+                        k.fetch_add(1, Relaxed);
+                        break;
+                    }
+                    if cw.write_all(&buf[..n]).await.is_err() {
+                        break;
+                    }
+                }
+                up.abort();
+            });
+        }
+    });
+    Proxy { url, killed, upstream: up, lossy }
+}
+
+async fn start_server(db: std::path::PathBuf) -> (String, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>) {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let h = tokio::spawn(async move {
+        lcx_server::run(listener, lcx_server::Config { db_path: db }, async move {
+            let _ = rx.await;
+        })
+        .await
+        .unwrap();
+    });
+    (addr, tx, h)
+}
+
+async fn wait_drained(uplink: &Uplink, limit: Duration) -> bool {
+    let t = Instant::now();
+    while t.elapsed() < limit {
+        if uplink.with_outbox(|ob| ob.pending_len() == 0 && !ob.needs_resync()) {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    false
+}
+
+async fn snapshot(addr: &str) -> ComplexSnapshot {
+    reqwest::get(format!("http://{addr}/complex?since=0")).await.unwrap().json().await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn real_server_behind_a_lossy_proxy_gets_every_observation_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (addr, stop, handle) = start_server(dir.path().join("a.db")).await;
+    let px = proxy(addr.clone(), 0.25).await;
+    let mut cfg = UplinkConfig::new(&px.url);
+    cfg.request_timeout = Duration::from_millis(500);
+    cfg.backoff_base = Duration::from_millis(5);
+    cfg.backoff_max = Duration::from_millis(50);
+    let metrics = Arc::new(AgentMetrics::new());
+    let uplink = Uplink::start(Outbox::new(11), cfg, metrics.clone());
+    let mut expected = LandmarkComplex::new();
+    for i in 0..200u32 {
+        let b = (i * 5) % 60;
+        let obs = [b, b + 1, b + 2, b + 7];
+        assert!(matches!(uplink.push(&obs), PushOutcome::Queued(_)));
+        expected.insert_observation(&obs).unwrap();
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    assert!(wait_drained(&uplink, Duration::from_secs(60)).await, "outbox did not drain: {:?}", metrics.snapshot("t"));
+    assert!(px.killed.load(Relaxed) > 0, "the proxy never killed a connection");
+    let snap = snapshot(&addr).await;
+    // counted once each, however often resent
+    assert_eq!(snap.observations, 200);
+    let mut server = LandmarkComplex::new();
+    server.apply_delta(snap.update.as_ref().unwrap()).unwrap();
+    assert_eq!(server, expected);
+    // the replica is a subset of the server's complex and, after one clean exchange, equal
+    px.lossy.store(false, Relaxed);
+    uplink.push(&[1, 2]);
+    assert!(wait_drained(&uplink, Duration::from_secs(10)).await);
+    let replica = uplink.with_outbox(|ob| ob.replica().clone());
+    for s in replica.simplices() {
+        assert!(server.contains(s));
+    }
+    assert_eq!(replica, server);
+    assert!(metrics.snapshot("t").retries > 0);
+
+    // restart the server on a fresh database: it forgot everything
+    stop.send(()).unwrap();
+    handle.await.unwrap();
+    let (addr2, stop2, handle2) = start_server(dir.path().join("b.db")).await;
+    *px.upstream.lock().unwrap() = addr2.clone();
+    uplink.push(&[100, 101, 102]);
+    assert!(wait_drained(&uplink, Duration::from_secs(20)).await, "{:?}", metrics.snapshot("t"));
+    uplink.push(&[103]);
+    assert!(wait_drained(&uplink, Duration::from_secs(20)).await);
+    assert!(metrics.snapshot("t").resyncs >= 1);
+    let snap2 = snapshot(&addr2).await;
+    assert_eq!(snap2.observations, 2);
+    let mut server2 = LandmarkComplex::new();
+    server2.apply_delta(snap2.update.as_ref().unwrap()).unwrap();
+    assert_eq!(uplink.with_outbox(|ob| ob.replica().clone()), server2);
+    assert_eq!(uplink.shutdown(Duration::from_secs(2)).await, 0);
+    stop2.send(()).unwrap();
+    handle2.await.unwrap();
+}
