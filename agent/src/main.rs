@@ -38,6 +38,11 @@ struct Cli {
     /// Label sent to the sim.
     #[arg(long)]
     name: Option<String>,
+    /// Agent id used with the server (default: the id the sim assigns). The
+    /// server counts (agent id, seq) once, so two runs on one database need
+    /// distinct ids (or a fresh database).
+    #[arg(long)]
+    agent_id: Option<u64>,
     /// Seed of the baselines' randomness.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -111,6 +116,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
 
     let mut config = RunConfig::new(cli.sim, cli.server);
     config.name = cli.name;
+    config.agent_id = cli.agent_id;
     config.max_decisions = cli.max_decisions;
     config.register_attempts = cli.register_attempts;
     config.sim_timeout = secs(cli.sim_timeout);

@@ -30,6 +30,9 @@ pub struct AgentMetrics {
     pub retries: AtomicU64,
     /// Resyncs of the replica from version 0.
     pub resyncs: AtomicU64,
+    /// Observations the server reported as duplicates although this agent
+    /// had never sent them (agent id reused on the same database).
+    pub seq_collisions: AtomicU64,
     pub bytes_up: AtomicU64,
     pub bytes_down: AtomicU64,
     /// Sim requests (register + act).
@@ -79,6 +82,7 @@ pub struct MetricsSnapshot {
     pub requests: u64,
     pub retries: u64,
     pub resyncs: u64,
+    pub seq_collisions: u64,
     pub bytes_up: u64,
     pub bytes_down: u64,
     pub sim_requests: u64,
@@ -115,6 +119,7 @@ impl AgentMetrics {
             requests: AtomicU64::new(0),
             retries: AtomicU64::new(0),
             resyncs: AtomicU64::new(0),
+            seq_collisions: AtomicU64::new(0),
             bytes_up: AtomicU64::new(0),
             bytes_down: AtomicU64::new(0),
             sim_requests: AtomicU64::new(0),
@@ -155,6 +160,7 @@ impl AgentMetrics {
             requests: g(&self.requests),
             retries: g(&self.retries),
             resyncs: g(&self.resyncs),
+            seq_collisions: g(&self.seq_collisions),
             bytes_up: g(&self.bytes_up),
             bytes_down: g(&self.bytes_down),
             sim_requests: g(&self.sim_requests),
@@ -182,6 +188,7 @@ impl AgentMetrics {
         counter("requests_total", "Observation requests sent to the server.", s.requests);
         counter("retries_total", "Failed observation requests (retried).", s.retries);
         counter("resyncs_total", "Replica resyncs from version 0.", s.resyncs);
+        counter("seq_collisions_total", "Observations the server already held under this agent id but this agent never sent.", s.seq_collisions);
         counter("bytes_up_total", "Request body bytes sent to the server.", s.bytes_up);
         counter("bytes_down_total", "Response body bytes received from the server.", s.bytes_down);
         counter("sim_requests_total", "Requests to the sim.", s.sim_requests);

@@ -84,6 +84,8 @@ pub struct Outbox {
     replica: LandmarkComplex,
     needs_resync: bool,
     acked_total: u64,
+    /// Highest sequence number ever put in a request.
+    highest_sent: u64,
 }
 
 impl Outbox {
@@ -104,6 +106,7 @@ impl Outbox {
             replica: LandmarkComplex::new(),
             needs_resync: false,
             acked_total: 0,
+            highest_sent: 0,
         }
     }
 
@@ -185,6 +188,14 @@ impl Outbox {
             return None;
         }
         Some(ObservationBatch { agent: self.agent, batch: batch_no, since: self.replica.version(), observations: self.pending.iter().cloned().collect() })
+    }
+
+    /// Records that a request carried sequence numbers up to `up_to`;
+    /// returns the previous highest (observations at or below it are resends).
+    pub fn mark_sent(&mut self, up_to: u64) -> u64 {
+        let prev = self.highest_sent;
+        self.highest_sent = self.highest_sent.max(up_to);
+        prev
     }
 
     /// Applies the acknowledgement of a request whose highest sequence number
@@ -424,10 +435,17 @@ async fn run_uplink(shared: Arc<Shared>, config: UplinkConfig, client: reqwest::
 
 /// One `POST /v1/observations` carrying the whole outbox.
 async fn flush_once(shared: &Shared, config: &UplinkConfig, client: &reqwest::Client, batch_no: u64) -> Result<(), UplinkError> {
-    let Some(batch) = shared.outbox.lock().unwrap_or_else(|e| e.into_inner()).batch(batch_no) else {
-        return Ok(());
+    let (batch, prev_sent) = {
+        let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(batch) = ob.batch(batch_no) else {
+            return Ok(());
+        };
+        let up_to = batch.observations.last().map_or(0, |o| o.seq);
+        (batch, ob.mark_sent(up_to))
     };
     let up_to = batch.observations.last().map_or(0, |o| o.seq);
+    // observations sent before may have reached the server already (lost answer)
+    let resent = batch.observations.iter().filter(|o| o.seq <= prev_sent).count() as u64;
     let since = batch.since;
     let body = serde_json::to_vec(&batch)?;
     let m = &shared.metrics;
@@ -452,6 +470,18 @@ async fn flush_once(shared: &Shared, config: &UplinkConfig, client: &reqwest::Cl
         return Err(UplinkError::Status { status: status.as_u16(), body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned() });
     }
     let ack: ObservationAck = serde_json::from_slice(&bytes)?;
+    if ack.duplicates > resent {
+        // The server already held (agent, seq) pairs this agent never sent:
+        // another agent, or an earlier run, used the same id on this database.
+        AgentMetrics::add(&m.seq_collisions, ack.duplicates - resent);
+        tracing::error!(
+            agent = batch.agent,
+            duplicates = ack.duplicates,
+            resent,
+            "the server already had observations under this agent id that this agent never sent: they were not counted. \
+             Use a fresh server database per run, or give each agent a distinct --agent-id"
+        );
+    }
     let out = {
         let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
         let out = ob.acknowledge(up_to, since, &ack);

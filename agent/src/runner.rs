@@ -23,6 +23,8 @@ pub struct RunConfig {
     pub server: String,
     /// Label sent to the sim.
     pub name: Option<String>,
+    /// The agent id used with the server (default: the id the sim gives out).
+    pub agent_id: Option<u64>,
     /// Stop after this many decisions.
     pub max_decisions: Option<u64>,
     /// Registration attempts before giving up (with backoff between them).
@@ -45,6 +47,7 @@ impl RunConfig {
             sim: sim.into().trim_end_matches('/').to_string(),
             server: server.into().trim_end_matches('/').to_string(),
             name: None,
+            agent_id: None,
             max_decisions: None,
             register_attempts: 10,
             sim_timeout: Duration::from_secs(10),
@@ -159,9 +162,9 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
             return Ok(summary(StopReason::Shutdown, 0, Instant::now(), &metrics, policy.name(), [0; 3]));
         }
     };
-    let agent = u64::from(reg.agent);
+    let agent = config.agent_id.unwrap_or(u64::from(reg.agent));
     metrics.agent.store(agent, Relaxed);
-    tracing::info!(agent, tick = reg.tick, clock = %reg.clock, start = ?reg.start, policy = policy.name(), "registered with the sim");
+    tracing::info!(agent, sim_agent = reg.agent, tick = reg.tick, clock = %reg.clock, start = ?reg.start, policy = policy.name(), "registered with the sim");
 
     let mut uplink_cfg = UplinkConfig::new(config.server.clone());
     uplink_cfg.request_timeout = config.server_timeout;

@@ -75,6 +75,8 @@ async fn nothing_is_lost_when_the_server_drops_requests_and_answers() {
     assert_eq!(replica, server_complex);
     let snap = metrics.snapshot("test");
     assert!(snap.retries > 0);
+    // lost answers cause resends, which are not collisions
+    assert_eq!(snap.seq_collisions, 0);
     assert_eq!(snap.observations, 301);
     assert_eq!(snap.observations_acked, 301);
     assert!(snap.bytes_up > 0 && snap.bytes_down > 0);
@@ -187,4 +189,23 @@ async fn shutdown_gives_up_at_the_deadline_and_reports_what_is_left() {
     let left = uplink.shutdown(Duration::from_millis(400)).await;
     assert_eq!(left, 2);
     assert!(t.elapsed() < Duration::from_secs(2));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_id_reused_on_the_same_database_is_reported() {
+    let (url, server) = fake_server(Faults::default(), 1).await;
+    // an earlier run of agent 4 left seqs 1 and 2 on this server
+    {
+        let mut s = server.lock().unwrap();
+        s.seen.insert((4, 1));
+        s.seen.insert((4, 2));
+    }
+    let metrics = Arc::new(AgentMetrics::new());
+    let uplink = Uplink::start(Outbox::new(4), config(&url), metrics.clone());
+    uplink.push(&[1]);
+    uplink.push(&[2]);
+    uplink.push(&[3]);
+    assert!(wait_until(Duration::from_secs(10), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await);
+    assert_eq!(metrics.snapshot("t").seq_collisions, 2);
+    uplink.shutdown(Duration::from_secs(1)).await;
 }
