@@ -170,6 +170,7 @@ pub fn cell_in_range(row: usize, col: usize) -> bool {
 /// overlap the open interval box `(x_lo, x_hi) x (y_lo, y_hi)`, clipped to
 /// the grid. Empty ranges come back as `lo >= hi`.
 #[inline]
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // written so that NaN gives an empty span
 fn cell_span(x_lo: f32, x_hi: f32, y_lo: f32, y_hi: f32) -> (usize, usize, usize, usize) {
     // cell row r spans x in [14 - r, 15 - r]; it overlaps (x_lo, x_hi) when
     // 15 - r > x_lo and 14 - r < x_hi, i.e. r < 15 - x_lo and r > 14 - x_hi.
@@ -215,6 +216,7 @@ impl Canvas {
 ///
 /// # Panics
 /// If `out.len() != OBS_LEN`.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN-safe comparisons
 pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32]) {
     assert_eq!(out.len(), OBS_LEN, "encoder output must have {OBS_LEN} floats");
     let mut cv = Canvas::new();

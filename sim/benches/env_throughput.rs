@@ -38,13 +38,13 @@ fn run(worlds: usize, threads: usize, iters: usize, shortcut: bool, secs: f64, p
     let mut phys = Duration::ZERO;
     let start = Instant::now();
     while start.elapsed().as_secs_f64() < secs {
-        if steps % 10 == 0 {
+        if steps.is_multiple_of(10) {
             for a in acts.iter_mut() {
                 a.motion = [rnd().abs(), rnd() * 0.3, rnd()];
             }
         }
         for (i, a) in acts.iter_mut().enumerate() {
-            a.observe = (steps as usize + i) % 8 == 0;
+            a.observe = (steps as usize + i).is_multiple_of(8);
         }
         let t = Instant::now();
         env.step(&acts).unwrap();

@@ -297,10 +297,10 @@ impl BatchedEnv {
         }
         // next-step autoreset: generate new maps first (cheap, serial, needs the curriculum)
         let mut fresh: Vec<Option<Slot>> = (0..m).map(|_| None).collect();
-        for w in 0..m {
+        for (w, f) in fresh.iter_mut().enumerate() {
             if self.slots[w].done {
                 let episode = self.slots[w].info.episode + 1;
-                fresh[w] = Some(self.make_slot(w, episode)?);
+                *f = Some(self.make_slot(w, episode)?);
             }
         }
         let per = n * OBS_LEN;
@@ -331,6 +331,18 @@ impl BatchedEnv {
             }
         }
         Ok(())
+    }
+
+    /// [`step`](Self::step) from flat arrays (for bindings): `motion` is
+    /// `[M*N, 3]` row-major, `observe` is `[M*N]` (nonzero = observe).
+    pub fn step_arrays(&mut self, motion: &[f32], observe: &[u8]) -> Result<(), SimError> {
+        let k = self.cfg.worlds * self.cfg.agents;
+        if motion.len() != 3 * k || observe.len() != k {
+            return Err(SimError::Config(format!("step_arrays needs motion [{k}, 3] and observe [{k}], got {} and {}", motion.len(), observe.len())));
+        }
+        let acts: Vec<AgentAction> =
+            motion.chunks_exact(3).zip(observe).map(|(m, &o)| AgentAction { motion: [m[0], m[1], m[2]], observe: o != 0 }).collect();
+        self.step(&acts)
     }
 
     /// Observations, `[M*N, 4, 30, 30]` flattened, world-major then agent.
@@ -452,10 +464,10 @@ fn step_slot(slot: &mut Slot, acts: &[AgentAction], rew: &mut [f32], grp: &mut f
     slot.world.decision_step();
     let steps = slot.world.config().decision_steps as u64;
     slot.info.steps += steps;
-    for a in 0..acts.len() {
+    for (a, r) in rew.iter_mut().enumerate().take(acts.len()) {
         let c = slot.world.clear_events(a);
         slot.info.collisions += c as u64;
-        rew[a] += rc.collision * c as f32;
+        *r += rc.collision * c as f32;
     }
     *grp = rc.per_step * steps as f32;
     let counts = slot.complex.counts();
@@ -530,7 +542,7 @@ mod tests {
         }
         // channel 3 of agent 0's grid now shows them
         let obs0 = &env.observations()[..OBS_LEN];
-        assert!(obs0[3 * 900..].iter().any(|v| *v == 1.0));
+        assert!(obs0[3 * 900..].contains(&1.0));
         // observing again the same set adds nothing: only the comm cost
         env.step(&acts).unwrap();
         assert_eq!(env.rewards()[0], -2.0);

@@ -90,7 +90,7 @@ impl Default for ScenarioConfig {
 impl ScenarioConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         let a = &self.arena;
-        if !(a.x_max > a.x_min && a.y_max > a.y_min) || !a.area().is_finite() {
+        if !(a.x_max > a.x_min && a.y_max > a.y_min && a.area().is_finite()) {
             return Err(SimError::Config("arena must have x_max > x_min and y_max > y_min".into()));
         }
         if self.footprints.is_empty() || self.footprints.iter().any(|r| !(r.is_finite() && *r >= 1.0)) {

@@ -228,7 +228,7 @@ impl SimServer {
                         continue;
                     }
                     g.world.physics_step();
-                    if g.world.steps() % self.cfg.world.decision_steps as u64 == 0 {
+                    if g.world.steps().is_multiple_of(self.cfg.world.decision_steps as u64) {
                         self.finish_tick(&mut g);
                     }
                 }

@@ -169,9 +169,8 @@ impl World {
     /// [-1, 1]; NaN counts as 0) held until changed.
     pub fn set_action(&mut self, agent: usize, action: [f32; 3]) {
         let a = &mut self.agents[agent];
-        for k in 0..3 {
-            let v = action[k];
-            a.action[k] = if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
+        for (dst, v) in a.action.iter_mut().zip(action) {
+            *dst = if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
         }
     }
 

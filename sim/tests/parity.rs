@@ -1,6 +1,7 @@
 //! Parity: the same world state encoded (a) through the sim server's JSON
 //! scan plus the agent-side `lcx_proto::sensor::encode`, and (b) by the
 //! batched environment, gives identical tensors.
+#![allow(clippy::needless_range_loop)]
 
 use std::time::Duration;
 
