@@ -13,6 +13,19 @@ fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
     args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
 }
 
+/// CPU seconds used by this process so far (utime + stime from
+/// /proc/self/stat, clock ticks of 1/100 s), so figures can be given per
+/// CPU-second as well as per wall second on a shared machine.
+fn cpu_secs() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return f64::NAN };
+    let rest = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // fields after the command: state is f[0]; utime is field 14 overall -> f[11], stime f[12]
+    let ut: f64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
+    let st: f64 = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
+    (ut + st) / 100.0
+}
+
 fn run(worlds: usize, threads: usize, iters: usize, shortcut: bool, secs: f64, profile: bool) -> f64 {
     let cfg = EnvConfig {
         worlds,
@@ -37,6 +50,7 @@ fn run(worlds: usize, threads: usize, iters: usize, shortcut: bool, secs: f64, p
     let mut steps = 0u64;
     let mut phys = Duration::ZERO;
     let start = Instant::now();
+    let cpu0 = cpu_secs();
     while start.elapsed().as_secs_f64() < secs {
         if steps.is_multiple_of(10) {
             for a in acts.iter_mut() {
@@ -53,7 +67,9 @@ fn run(worlds: usize, threads: usize, iters: usize, shortcut: bool, secs: f64, p
         std::hint::black_box(env.observations());
     }
     let el = start.elapsed().as_secs_f64();
+    let cpu = cpu_secs() - cpu0;
     let rate = (steps * n as u64) as f64 / el;
+    println!("    {} agent-decisions in {el:.2} s wall, {cpu:.2} s CPU: {:.0} per CPU-second", steps * n as u64, (steps * n as u64) as f64 / cpu);
     if profile {
         let info = env.info(0);
         eprintln!(
@@ -72,6 +88,7 @@ fn main() {
     let secs = arg("--secs", 5.0f64);
     let iters = arg("--solver-iterations", 4usize);
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    println!("load average before: {}", std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim());
     println!("batched env: {worlds} worlds x 4 agents, 10 obstacles, p_l 0.2, grid-union B={{20,23,15}}, encoding included, solver iterations {iters}");
     for shortcut in [true, false] {
         let label = if shortcut { "free-space shortcut on (default)" } else { "rapier every physics step" };
