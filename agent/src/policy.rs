@@ -349,19 +349,21 @@ impl Policy for OnnxPolicy {
 
 /// Greedy baseline (DESIGN 9): drive toward the nearest undetected landmark on
 /// the grid (channel 0), observe only when an undetected landmark is in line
-/// of sight. With none on the grid it wanders: straight ahead, turning away
-/// from obstacles in front, and changing its turn direction now and then.
+/// of sight. With none on the grid it wanders: straight ahead, a random turn
+/// now and then, turning on the spot while an obstacle blocks the way ahead.
 /// Obstacles close by push it away in every case.
 pub struct GreedyPolicy {
     rng: rand::rngs::StdRng,
+    /// Direction of the current or last turn: +1 counter-clockwise, -1 clockwise.
     turn: f32,
-    steps_since_turn_change: u32,
+    /// Decisions left in the current wander turn.
+    turning: u32,
 }
 
 impl GreedyPolicy {
     pub fn new(seed: u64) -> Self {
         use rand::SeedableRng;
-        Self { rng: rand::rngs::StdRng::seed_from_u64(seed), turn: 1.0, steps_since_turn_change: 0 }
+        Self { rng: rand::rngs::StdRng::seed_from_u64(seed), turn: 1.0, turning: 0 }
     }
 }
 
@@ -411,18 +413,25 @@ impl Policy for GreedyPolicy {
             fwd = x / d;
             left = y / d;
             rotate = (y.atan2(x) / std::f32::consts::PI * 2.0).clamp(-1.0, 1.0);
-            self.steps_since_turn_change = 0;
         } else {
-            self.steps_since_turn_change += 1;
-            if self.steps_since_turn_change > 50 && self.rng.random_bool(0.05) {
-                self.turn = -self.turn;
-                self.steps_since_turn_change = 0;
-            }
+            // wander: straight lines, a random turn now and then (about every
+            // 10 s), turning on the spot while something blocks the way ahead
             fwd = 1.0;
             left = 0.0;
-            rotate = if blocked_ahead { self.turn } else { 0.1 * self.turn };
             if blocked_ahead {
                 fwd = 0.0;
+                rotate = self.turn;
+                self.turning = 0;
+            } else if self.turning > 0 {
+                self.turning -= 1;
+                rotate = 0.5 * self.turn;
+            } else {
+                if self.rng.random_bool(0.01) {
+                    self.turn = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                    // 0.5 x 300 deg/s for 0.1 s per decision: 15 degrees a decision
+                    self.turning = self.rng.random_range(2..=12);
+                }
+                rotate = 0.0;
             }
         }
         fwd += 2.0 * rx;

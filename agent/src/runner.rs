@@ -64,6 +64,8 @@ impl RunConfig {
 pub enum RunError {
     #[error("the sim at {url} is unreachable after {attempts} attempts: {last}")]
     SimUnreachable { url: String, attempts: u32, last: String },
+    #[error("the sim at {url} refused to register this agent: {reason}")]
+    SimRefused { url: String, reason: String },
     #[error("the sim at {url} failed for {secs:.0} s in a row: {last}")]
     SimLost { url: String, secs: f64, last: String },
     #[error("policy failed: {0}")]
@@ -142,7 +144,7 @@ async fn register(client: &reqwest::Client, config: &RunConfig, metrics: &AgentM
                 tracing::warn!(attempt, attempts, error = %last, "registering with the sim failed");
                 // a 4xx will not get better
                 if matches!(e, SimCallError::Status { status, .. } if (400..500).contains(&status)) {
-                    return Err(RunError::SimUnreachable { url, attempts: attempt, last });
+                    return Err(RunError::SimRefused { url, reason: last });
                 }
                 if attempt < attempts {
                     tokio::time::sleep(backoff.fail()).await;
