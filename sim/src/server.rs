@@ -57,7 +57,8 @@ pub struct ServerConfig {
     pub clock: Clock,
     /// Silence after which an agent counts as stopped.
     pub timeout: Duration,
-    /// Most agents that may register (start poses are reused cyclically).
+    /// Most agents that may register (past the map's start poses, agents
+    /// start on the default corner pattern, 3 m further in per round).
     pub max_agents: usize,
     /// The world is done after this many decision ticks.
     pub max_ticks: Option<u64>,
@@ -250,8 +251,7 @@ impl SimServer {
             return Err(ApiError(StatusCode::CONFLICT, "the world is done".into()));
         }
         let k = g.agents.len();
-        let starts = &g.world.map().starts;
-        let start = starts[k % starts.len()];
+        let start = g.world.start_pose(k);
         let idx = g.world.add_agent(start);
         g.agents.push(AgentSlot { name: req.name.clone(), last_seen: Instant::now(), live: true, acted: None });
         tracing::info!(agent = idx, name = ?req.name, "agent registered");

@@ -143,11 +143,20 @@ impl World {
         idx
     }
 
-    /// Add one agent per start pose of the map.
+    /// Start pose of agent slot `k`: the map's, or, past the map's list,
+    /// the default corner pattern (`scenario::start_poses`).
+    pub fn start_pose(&self, k: usize) -> Pose {
+        match self.map.starts.get(k) {
+            Some(p) => *p,
+            None => crate::scenario::start_poses(&self.map.arena, k + 1)[k],
+        }
+    }
+
+    /// Add agents 0..n at their start poses.
     pub fn add_start_agents(&mut self, n: usize) {
-        let starts = self.map.starts.clone();
         for k in 0..n {
-            self.add_agent(starts[k % starts.len()]);
+            let p = self.start_pose(k);
+            self.add_agent(p);
         }
     }
 
