@@ -590,6 +590,32 @@ mod tests {
     }
 
     #[test]
+    fn env_is_send() {
+        fn send<T: Send>() {}
+        send::<BatchedEnv>();
+    }
+
+    #[test]
+    fn curriculum_drives_new_episodes() {
+        use crate::curriculum::CurriculumConfig;
+        let mut c = cfg(2, 0);
+        c.max_steps = 10; // every episode ends after 2 decisions
+        let mut env = BatchedEnv::new(c).unwrap();
+        env.set_curriculum(Some(Curriculum::new(CurriculumConfig { stage_decisions: 20, n_o: 2, ..Default::default() })));
+        let acts = vec![AgentAction::default(); 8];
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..60 {
+            env.step(&acts).unwrap();
+            seen.insert(env.info(0).obstacles);
+        }
+        let cur = env.curriculum().unwrap().current();
+        assert_eq!(cur.stage, 3);
+        assert!(cur.obstacles >= 3, "{cur:?}");
+        assert!(seen.contains(&0) && seen.contains(&1) && seen.contains(&2), "{seen:?}");
+        assert!(env.curriculum().unwrap().episodes() >= 20);
+    }
+
+    #[test]
     fn truncation() {
         let mut c = cfg(2, 0);
         c.max_steps = 50;

@@ -139,6 +139,13 @@ fn main() -> anyhow::Result<()> {
             let rt = tokio::runtime::Runtime::new()?;
             rt.block_on(async move {
                 let listener = tokio::net::TcpListener::bind(&listen).await.with_context(|| format!("binding {listen}"))?;
+                // one stdout line with the bound address (useful with --listen 127.0.0.1:0)
+                {
+                    use std::io::Write;
+                    let mut out = std::io::stdout().lock();
+                    writeln!(out, "lcx-sim listening on http://{}", listener.local_addr()?)?;
+                    out.flush()?;
+                }
                 let server = SimServer::new(map, cfg);
                 let shutdown = async {
                     let _ = tokio::signal::ctrl_c().await;
