@@ -16,7 +16,7 @@ fn realistic_observations(n: usize, seed: u64) -> Vec<Vec<u32>> {
     (0..n)
         .map(|_| {
             let k = rng.random_range(3..=8);
-            let (cx, cy) = (rng.random_range(0..COLS), rng.random_range(0..ROWS));
+            let (cx, cy) = (rng.random_range(2..COLS - 2), rng.random_range(1..ROWS - 1)); // 15 neighbours, all in the grid
             let mut ids = Vec::with_capacity(k);
             while ids.len() < k {
                 let x = (cx + rng.random_range(-2..=2)).clamp(0, COLS - 1);

@@ -128,3 +128,25 @@ pub struct Curve {
 pub struct ErrorBody {
     pub error: String,
 }
+
+/// `POST /v1/lcca/plan`: a robot running the LCCA baseline asks for its next
+/// route, reporting the landmarks it sees now.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanRequest {
+    pub agent: u64,
+    /// Landmark ids in sight now: the robot's seeds in the graph-Voronoi split.
+    pub visible: Vec<LandmarkId>,
+}
+
+/// The LCCA planner's answer.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Plan {
+    /// The least-observed landmark of the robot's cell, if the cell is not empty.
+    pub goal: Option<LandmarkId>,
+    /// Shortest skeleton path, one of the robot's seeds first, the goal last
+    /// (empty without a goal).
+    pub route: Vec<LandmarkId>,
+    /// Vertices in the robot's graph-Voronoi cell.
+    pub cell_size: usize,
+}

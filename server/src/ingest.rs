@@ -11,9 +11,10 @@ use std::collections::HashMap;
 use std::sync::{Arc, RwLock};
 
 use lcx_proto::complex::Added;
-use lcx_proto::{LandmarkComplex, LandmarkId};
+use lcx_proto::{LandmarkComplex, LandmarkId, Simplex};
 use tokio::sync::{mpsc, oneshot};
 
+use crate::lcca::Skeleton;
 use crate::store::{Store, StoreError, StoredObservation};
 
 /// Most jobs one group commit takes; bounds the latency of the first job.
@@ -29,11 +30,16 @@ pub struct Global {
     pub landmark_observations: HashMap<LandmarkId, u64>,
     /// Accepted observations per agent.
     pub agent_observations: HashMap<u64, u64>,
+    /// The 1-skeleton of the complex, for the LCCA baseline's routes.
+    pub skeleton: Skeleton,
+    /// Landmarks each robot reported seeing at its last LCCA plan request.
+    pub lcca_seeds: HashMap<u64, Vec<LandmarkId>>,
 }
 
 impl Global {
     /// Merges one committed observation.
     pub fn merge(&mut self, obs: &StoredObservation) -> Added {
+        let before = self.complex.version() as usize;
         let added = self
             .complex
             .insert_observation(&obs.landmarks)
@@ -42,6 +48,13 @@ impl Global {
             *self.landmark_observations.entry(*id).or_default() += 1;
         }
         *self.agent_observations.entry(obs.agent).or_default() += 1;
+        for simplex in &self.complex.simplices()[before..] {
+            match *simplex {
+                Simplex::Vertex(v) => self.skeleton.add_vertex(v),
+                Simplex::Edge(a, b) => self.skeleton.add_edge(a, b),
+                Simplex::Triangle(..) => {}
+            }
+        }
         added
     }
 }

@@ -11,6 +11,7 @@
 
 pub mod error;
 pub mod ingest;
+pub mod lcca;
 pub mod routes;
 pub mod store;
 pub mod telemetry;
@@ -69,6 +70,11 @@ impl AppState {
     /// Read access to the committed state.
     pub fn global(&self) -> std::sync::RwLockReadGuard<'_, Global> {
         self.inner.global.read().expect("the writer never panics holding the lock")
+    }
+
+    /// Write access, for the LCCA seeds only (observations go through the writer).
+    pub(crate) fn global_mut(&self) -> std::sync::RwLockWriteGuard<'_, Global> {
+        self.inner.global.write().expect("the writer never panics holding the lock")
     }
 
     pub(crate) fn writer(&self) -> &mpsc::Sender<WriteJob> {

@@ -28,6 +28,9 @@ async fn main() -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("cannot listen on {}", args.listen))?;
+    // One line on stdout with the bound address, so scripts and tests that
+    // pass port 0 can find the server.
+    println!("lcx-server listening on http://{}", listener.local_addr()?);
     let config = lcx_server::Config { db_path: args.db };
     lcx_server::run(listener, config, shutdown_signal()).await.context("lcx-server failed")?;
     Ok(())

@@ -18,6 +18,7 @@ use tokio::sync::oneshot;
 use crate::AppState;
 use crate::error::AppError;
 use crate::ingest::WriteJob;
+use crate::lcca;
 use crate::store::StoredObservation;
 use crate::telemetry;
 
@@ -27,6 +28,7 @@ pub fn app(state: AppState) -> Router {
         .route("/v1/observations", post(post_observations))
         .route("/complex", get(get_complex))
         .route("/complex/curve", get(get_curve))
+        .route("/v1/lcca/plan", post(lcca_plan))
         .route("/healthz", get(healthz))
         .route("/metrics", get(metrics_page))
         .route_layer(axum::middleware::from_fn(telemetry::track))
@@ -150,6 +152,19 @@ async fn get_curve(
         }
         Some(other) => Err(AppError::BadRequest(format!("unknown format {other:?}: use json or csv"))),
     }
+}
+
+/// The LCCA baseline's next route for one robot (see [`crate::lcca`]).
+async fn lcca_plan(
+    State(state): State<AppState>,
+    body: Result<Json<lcca::PlanRequest>, JsonRejection>,
+) -> Result<Json<lcca::Plan>, AppError> {
+    let Json(request) = body?;
+    let visible = LandmarkComplex::validate_observation(&request.visible).map_err(|e| AppError::BadRequest(e.to_string()))?;
+    let mut global = state.global_mut();
+    global.lcca_seeds.insert(request.agent, visible);
+    let global = &*global;
+    Ok(Json(lcca::plan(&global.skeleton, &global.landmark_observations, &global.lcca_seeds, request.agent)))
 }
 
 async fn healthz(State(state): State<AppState>) -> impl IntoResponse {

@@ -295,3 +295,31 @@ async fn a_real_socket_serves_concurrent_clients_and_shuts_down_gracefully() {
     let reopened = Server::open(&config).unwrap();
     assert_eq!(reopened.state().global().complex.observations(), 200);
 }
+
+#[tokio::test]
+async fn lcca_plans_route_each_robot_to_the_least_observed_landmark_of_its_cell() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    // A chain 1-2-3-4-5-6; landmark 1 and 6 observed most.
+    let chain = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [1, 2], [5, 6]];
+    for (seq, pair) in chain.iter().enumerate() {
+        send(&server, post(json!({"agent": 9, "observations": [{"seq": seq, "landmarks": pair}]}))).await;
+    }
+    let plan = |agent: u64, visible: Vec<u32>| Request::post("/v1/lcca/plan")
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(Body::from(json!({"agent": agent, "visible": visible}).to_string()))
+        .unwrap();
+    let (status, p0) = send(&server, plan(0, vec![1])).await;
+    assert_eq!(status, StatusCode::OK, "{p0}");
+    assert_eq!(p0["route"], json!([1, 2, 3, 4, 5, 6]), "alone, robot 0 owns the whole chain");
+    let (_, p1) = send(&server, plan(1, vec![6])).await;
+    // Now the chain is split 1-2-3 | 4-5-6; robot 1's least observed is 4.
+    assert_eq!(p1["goal"], 4);
+    assert_eq!(p1["route"], json!([6, 5, 4]));
+    assert_eq!(p1["cell_size"], 3);
+    let (_, p0) = send(&server, plan(0, vec![1])).await;
+    assert_eq!(p0["route"], json!([1, 2, 3]));
+    let (status, err) = send(&server, plan(0, vec![u32::MAX])).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(err["error"].as_str().unwrap().contains("out of range"));
+}

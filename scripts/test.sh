@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The whole test suite, from a fresh clone: sets up what it needs (the
+# project's Python venv with ONNX Runtime from PyPI), then runs every Rust
+# test of the workspace (unit, property, HTTP, cross-process).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+
+echo "== set-up: Python venv with onnxruntime"
+ORT_DYLIB_PATH="$(scripts/setup-python.sh | tail -n 1)"
+export ORT_DYLIB_PATH
+echo "ORT_DYLIB_PATH=$ORT_DYLIB_PATH"
+
+echo "== cargo build (tests need the binaries)"
+cargo build --workspace --bins --locked
+
+echo "== cargo test --workspace"
+cargo test --workspace --locked --no-fail-fast
