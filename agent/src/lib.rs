@@ -4,6 +4,7 @@
 //! ([`outbox`]), and the sense -> decide -> act loop against the sim
 //! ([`runner`]). See `docs/agent.md`.
 
+pub mod lcca;
 pub mod metrics;
 pub mod outbox;
 pub mod policy;

@@ -22,8 +22,8 @@ struct Cli {
     /// Server base URL.
     #[arg(long, env = "LCX_SERVER", default_value = "http://127.0.0.1:7700")]
     server: String,
-    /// An ONNX model in the ML-Agents 2.0 layout (e.g. models/test-policy.onnx), or `greedy`
-    /// (`lcca` is reserved and not implemented yet).
+    /// An ONNX model in the ML-Agents 2.0 layout (e.g. models/test-policy.onnx),
+    /// `greedy`, or `lcca` (plans from the server's POST /v1/lcca/plan).
     #[arg(long, default_value = "greedy")]
     policy: PolicySpec,
     /// Use the sampled model outputs instead of the deterministic ones.
@@ -97,7 +97,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
         }
     }
     let options = OnnxOptions { sampling: if cli.stochastic { Sampling::Stochastic } else { Sampling::Deterministic }, intra_threads: cli.threads };
-    let policy = cli.policy.build(&options, cli.seed).context("cannot load the policy")?;
+    let policy = cli.policy.build(&options, cli.seed, Some(&cli.server)).context("cannot load the policy")?;
     let policy_name = policy.name().to_string();
 
     let (stop_tx, stop_rx) = watch::channel(false);

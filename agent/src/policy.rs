@@ -9,8 +9,8 @@
 //!   run with ONNX Runtime through `ort`. Its declared tensors are checked at
 //!   load time; a mismatching model is refused with [`ModelError`].
 //! - [`GreedyPolicy`]: the sanity baseline of DESIGN 9.
-//! - LCCA (DESIGN 9) needs server endpoints (per-landmark counts, skeleton,
-//!   Voronoi split); [`PolicySpec::Lcca`] is the hook, not implemented yet.
+//! - [`crate::lcca::LccaPolicy`]: the LCCA frontier baseline of DESIGN 9,
+//!   planning from the server's `POST /v1/lcca/plan`.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -101,6 +101,9 @@ pub trait Policy: Send {
     fn name(&self) -> &str;
     /// Decide. With `mask.observe_allowed == false` the answer must not observe.
     fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError>;
+    /// Called once after registration with the sim: the agent id used with
+    /// the server and the decision period in seconds.
+    fn on_registered(&mut self, _agent: u64, _decision_period_s: f32) {}
 }
 
 /// A shape as the model declares it: fixed sizes, or named / unnamed dynamic axes.
@@ -452,8 +455,8 @@ pub enum PolicySpec {
     Onnx(PathBuf),
     /// The greedy baseline.
     Greedy,
-    /// The LCCA frontier baseline (DESIGN 9): needs the server's skeleton and
-    /// Voronoi endpoints; not implemented yet.
+    /// The LCCA frontier baseline (DESIGN 9, [`crate::lcca`]): plans from the
+    /// server's `POST /v1/lcca/plan`.
     Lcca,
 }
 
@@ -473,17 +476,21 @@ impl std::str::FromStr for PolicySpec {
 pub enum BuildError {
     #[error(transparent)]
     Model(#[from] ModelError),
-    #[error("the `lcca` policy is not implemented yet (it needs the server's skeleton / Voronoi endpoints); use `greedy` or an ONNX model")]
-    LccaNotImplemented,
+    #[error("the `lcca` policy needs the server URL")]
+    LccaNeedsServer,
 }
 
 impl PolicySpec {
-    /// Builds the policy. `seed` drives the baselines' randomness.
-    pub fn build(&self, options: &OnnxOptions, seed: u64) -> Result<Box<dyn Policy>, BuildError> {
+    /// Builds the policy. `seed` drives the baselines' randomness; `server`
+    /// is the server's base URL (LCCA plans come from it).
+    pub fn build(&self, options: &OnnxOptions, seed: u64, server: Option<&str>) -> Result<Box<dyn Policy>, BuildError> {
         Ok(match self {
             PolicySpec::Onnx(path) => Box::new(OnnxPolicy::load(path, options)?),
             PolicySpec::Greedy => Box::new(GreedyPolicy::new(seed)),
-            PolicySpec::Lcca => return Err(BuildError::LccaNotImplemented),
+            PolicySpec::Lcca => {
+                let server = server.ok_or(BuildError::LccaNeedsServer)?;
+                Box::new(crate::lcca::LccaPolicy::new(Box::new(crate::lcca::HttpPlanner::new(server)), seed))
+            }
         })
     }
 }

@@ -166,6 +166,7 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
     };
     let agent = config.agent_id.unwrap_or(u64::from(reg.agent));
     metrics.agent.store(agent, Relaxed);
+    policy.on_registered(agent, reg.decision_steps as f32 * reg.dt);
     tracing::info!(agent, sim_agent = reg.agent, tick = reg.tick, clock = %reg.clock, start = ?reg.start, policy = policy.name(), "registered with the sim");
 
     let mut uplink_cfg = UplinkConfig::new(config.server.clone());

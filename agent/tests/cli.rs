@@ -88,11 +88,20 @@ fn unreachable_sim_exits_non_zero_after_retries() {
     assert!(err.contains("unreachable after 3 attempts"), "{err}");
 }
 
-#[test]
-fn lcca_is_reported_as_not_implemented() {
-    let out = Command::new(BIN).args(["--policy", "lcca", "--sim", &closed_port_url()]).output().unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("not implemented"));
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lcca_run_observes_once_per_segment() {
+    let (sim, _sim_state) = fake_sim(10_000, 50).await;
+    let (server, server_state) = fake_server(Faults::default(), 1).await;
+    let metrics = Arc::new(AgentMetrics::new());
+    let policy = lcx_agent::PolicySpec::Lcca.build(&OnnxOptions::default(), 3, Some(&server)).unwrap();
+    let (_tx, rx) = watch::channel(false);
+    let s = run(quick(&sim, &server, 6000), policy, metrics, rx).await.unwrap();
+    assert_eq!(s.metrics.policy, "lcca");
+    let st = server_state.lock().unwrap();
+    assert_eq!(st.observations.len() as u64, s.metrics.observations);
+    // 6000 decisions of 0.1 s; segments last 0.5 .. 50 s
+    assert!(s.metrics.observations >= 12, "{:?}", s.metrics);
+    assert!(st.plan_requests > 0, "never asked for a plan");
 }
 
 fn quick(sim: &str, server: &str, n: u64) -> RunConfig {

@@ -38,6 +38,7 @@ pub struct ServerState {
     pub observations: Vec<((u64, u64), Vec<u32>)>,
     pub requests: u64,
     pub failed: u64,
+    pub plan_requests: u64,
     pub faults: Faults,
     pub rng: Option<rand::rngs::StdRng>,
 }
@@ -122,6 +123,24 @@ async fn get_complex(State(st): State<Shared>, Query(q): Query<SinceQuery>) -> R
     Json(ComplexSnapshot { version: c.version(), observations: c.observations(), counts: c.counts().into(), simplices: None, update: Some(c.delta_since(since)) }).into_response()
 }
 
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanReq {
+    agent: u64,
+    visible: Vec<u32>,
+}
+
+/// A stand-in LCCA planner: a 12-hop route through made-up landmarks ending
+/// with what the robot sees (so the farthest route landmark in sight exists).
+async fn plan(State(st): State<Shared>, Json(r): Json<PlanReq>) -> Response {
+    let _ = r.agent;
+    st.lock().unwrap().plan_requests += 1;
+    let mut route: Vec<u32> = (100_000..100_011).collect();
+    route.extend(r.visible.iter().copied());
+    let goal = route.last().copied();
+    Json(serde_json::json!({"goal": goal, "route": route, "cell_size": route.len()})).into_response()
+}
+
 /// Starts the fake server on 127.0.0.1:0 (or on `listener`); returns its URL and state.
 pub async fn fake_server(faults: Faults, seed: u64) -> (String, Shared) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -130,7 +149,7 @@ pub async fn fake_server(faults: Faults, seed: u64) -> (String, Shared) {
 
 pub async fn fake_server_on(listener: tokio::net::TcpListener, faults: Faults, seed: u64) -> (String, Shared) {
     let state: Shared = Arc::new(Mutex::new(ServerState { faults, rng: Some(rand::rngs::StdRng::seed_from_u64(seed)), ..Default::default() }));
-    let app = axum::Router::new().route("/v1/observations", post(post_obs)).route("/complex", get(get_complex)).with_state(state.clone());
+    let app = axum::Router::new().route("/v1/observations", post(post_obs)).route("/complex", get(get_complex)).route("/v1/lcca/plan", post(plan)).with_state(state.clone());
     let url = format!("http://{}", listener.local_addr().unwrap());
     tokio::spawn(async move {
         axum::serve(listener, app).await.unwrap();

@@ -1,0 +1,370 @@
+//! The LCCA-style frontier baseline (DESIGN section 9), robot side.
+//!
+//! Motion comes in segments `(radius, arc length, direction)` driven at full
+//! forward speed with yaw rate `v / radius`. At the end of each segment the
+//! robot makes one observation (so the observation count, the x-axis, counts
+//! segments) and asks the server for its route (`POST /v1/lcca/plan` with the
+//! landmarks in sight; the server splits the team's skeleton into
+//! graph-Voronoi cells and answers the shortest skeleton path to the
+//! least-observed landmark of this robot's cell).
+//!
+//! - The first [`WARMUP_SEGMENTS`] segments are random walks: radius uniform
+//!   in `[5, 200]` m, arc length uniform in `[1, 100]` m, direction uniform
+//!   over left / right / straight.
+//! - Then the robot steers toward the farthest landmark of the route that it
+//!   can see now (in line of sight): the direction is the sensor sector it
+//!   lies in, straight ahead within +-[`STRAIGHT_SECTOR_DEG`] degrees, else
+//!   left or right; no pose or range is used. A navigation segment is
+//!   [`NAV_ARC_M`] m long with turning radius [`NAV_RADIUS_M`] m.
+//! - A route of [`SHORT_ROUTE_HOPS`] hops or fewer, more than
+//!   [`MAX_NAV_IN_A_ROW`] navigation segments in a row, no route landmark in
+//!   sight, or a failed plan request (server unreachable) each give
+//!   [`RANDOM_BURST`] random-walk segments.
+//!
+//! The plan request blocks the decision (at most [`PLAN_TIMEOUT`]); it needs
+//! a multi-threaded tokio runtime (what `lcx-agent` runs), and falls back to
+//! random walks without one.
+
+use std::time::Duration;
+
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::policy::{Action, ActionMask, Policy, PolicyError, Sensed};
+
+pub const WARMUP_SEGMENTS: u32 = 10;
+pub const RANDOM_BURST: u32 = 10;
+pub const SHORT_ROUTE_HOPS: usize = 10;
+pub const MAX_NAV_IN_A_ROW: u32 = 10;
+pub const STRAIGHT_SECTOR_DEG: f32 = 30.0;
+pub const NAV_ARC_M: f32 = 10.0;
+pub const NAV_RADIUS_M: f32 = 10.0;
+pub const PLAN_TIMEOUT: Duration = Duration::from_secs(2);
+/// Full forward speed, m/s (DESIGN 3).
+const SPEED: f32 = 2.0;
+/// Turn rate at rotate = 1, rad/s.
+const MAX_YAW_RATE: f32 = 5.0 * std::f32::consts::PI / 3.0;
+
+/// `POST /v1/lcca/plan` body (mirrors `lcx_proto::server_api::PlanRequest`).
+#[derive(Clone, Debug, Serialize)]
+pub struct PlanRequest {
+    pub agent: u64,
+    pub visible: Vec<u32>,
+}
+
+/// The server's answer (mirrors `lcx_proto::server_api::Plan`).
+#[derive(Clone, Debug, Deserialize, PartialEq, Eq)]
+pub struct Plan {
+    pub goal: Option<u32>,
+    pub route: Vec<u32>,
+    #[serde(default)]
+    pub cell_size: usize,
+}
+
+/// Which way a segment bends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Turn {
+    Left,
+    Right,
+    Straight,
+}
+
+/// One motion segment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Segment {
+    pub radius_m: f32,
+    pub arc_m: f32,
+    pub turn: Turn,
+    /// Navigation (toward the route) or random walk.
+    pub navigating: bool,
+}
+
+impl Segment {
+    /// The rotate command that gives yaw rate `v / radius`.
+    pub fn rotate(&self) -> f32 {
+        let yaw = SPEED / self.radius_m.max(1e-3);
+        let r = (yaw / MAX_YAW_RATE).min(1.0);
+        match self.turn {
+            Turn::Left => r,
+            Turn::Right => -r,
+            Turn::Straight => 0.0,
+        }
+    }
+    /// Decisions the segment lasts with decision period `period_s`.
+    pub fn decisions(&self, period_s: f32) -> u32 {
+        ((self.arc_m / SPEED) / period_s.max(1e-3)).round().max(1.0) as u32
+    }
+}
+
+/// The sector of a body-frame point.
+pub fn sector(x: f32, y: f32) -> Turn {
+    let bearing = y.atan2(x).to_degrees();
+    if bearing.abs() <= STRAIGHT_SECTOR_DEG {
+        Turn::Straight
+    } else if bearing > 0.0 {
+        Turn::Left
+    } else {
+        Turn::Right
+    }
+}
+
+/// Where plans come from (the server, or a test double).
+pub trait Planner: Send {
+    fn plan(&mut self, agent: u64, visible: &[u32]) -> Result<Plan, String>;
+}
+
+/// Plans from the server over HTTP, blocking the calling decision.
+pub struct HttpPlanner {
+    client: reqwest::Client,
+    url: String,
+}
+
+impl HttpPlanner {
+    pub fn new(server: &str) -> Self {
+        Self { client: reqwest::Client::new(), url: format!("{}/v1/lcca/plan", server.trim_end_matches('/')) }
+    }
+}
+
+impl Planner for HttpPlanner {
+    fn plan(&mut self, agent: u64, visible: &[u32]) -> Result<Plan, String> {
+        let handle = tokio::runtime::Handle::try_current().map_err(|e| format!("no tokio runtime: {e}"))?;
+        if handle.runtime_flavor() != tokio::runtime::RuntimeFlavor::MultiThread {
+            return Err("the LCCA planner needs a multi-threaded tokio runtime".into());
+        }
+        let req = self.client.post(&self.url).timeout(PLAN_TIMEOUT).json(&PlanRequest { agent, visible: visible.to_vec() });
+        tokio::task::block_in_place(|| {
+            handle.block_on(async move {
+                let resp = req.send().await.map_err(|e| crate::runner::chain(&e))?;
+                let status = resp.status();
+                if !status.is_success() {
+                    let body = resp.text().await.unwrap_or_default();
+                    return Err(format!("server answered {status}: {}", body.chars().take(200).collect::<String>()));
+                }
+                resp.json::<Plan>().await.map_err(|e| crate::runner::chain(&e))
+            })
+        })
+    }
+}
+
+/// The LCCA baseline.
+pub struct LccaPolicy {
+    planner: Box<dyn Planner>,
+    rng: rand::rngs::StdRng,
+    agent: u64,
+    period_s: f32,
+    current: Option<(Segment, u32)>,
+    segments: u64,
+    random_left: u32,
+    nav_in_row: u32,
+    plan_failures: u64,
+    last: Option<Segment>,
+}
+
+impl LccaPolicy {
+    pub fn new(planner: Box<dyn Planner>, seed: u64) -> Self {
+        Self {
+            planner,
+            rng: rand::rngs::StdRng::seed_from_u64(seed),
+            agent: 0,
+            period_s: 0.1,
+            current: None,
+            segments: 0,
+            random_left: WARMUP_SEGMENTS,
+            nav_in_row: 0,
+            plan_failures: 0,
+            last: None,
+        }
+    }
+
+    /// Segments started so far.
+    pub fn segments(&self) -> u64 {
+        self.segments
+    }
+    /// Failed plan requests.
+    pub fn plan_failures(&self) -> u64 {
+        self.plan_failures
+    }
+    /// The segment being driven.
+    pub fn last_segment(&self) -> Option<Segment> {
+        self.last
+    }
+
+    fn random_segment(&mut self) -> Segment {
+        let turn = match self.rng.random_range(0..3) {
+            0 => Turn::Left,
+            1 => Turn::Right,
+            _ => Turn::Straight,
+        };
+        Segment { radius_m: self.rng.random_range(5.0..=200.0), arc_m: self.rng.random_range(1.0..=100.0), turn, navigating: false }
+    }
+
+    fn next_segment(&mut self, sensed: &Sensed<'_>) -> Segment {
+        if self.random_left > 0 {
+            self.random_left -= 1;
+            self.nav_in_row = 0;
+            return self.random_segment();
+        }
+        let visible = sensed.scan.visible_ids();
+        let nav = match self.planner.plan(self.agent, &visible) {
+            Err(e) => {
+                self.plan_failures += 1;
+                tracing::debug!(error = %e, "LCCA plan request failed; random walk");
+                None
+            }
+            Ok(plan) if plan.route.len() <= SHORT_ROUTE_HOPS + 1 => None,
+            Ok(_) if self.nav_in_row >= MAX_NAV_IN_A_ROW => None,
+            Ok(plan) => plan
+                .route
+                .iter()
+                .rev()
+                .find_map(|id| sensed.scan.landmarks.iter().find(|l| l.in_sight && l.id == *id))
+                .map(|l| Segment { radius_m: NAV_RADIUS_M, arc_m: NAV_ARC_M, turn: sector(l.x, l.y), navigating: true }),
+        };
+        match nav {
+            Some(s) => {
+                self.nav_in_row += 1;
+                s
+            }
+            None => {
+                self.random_left = RANDOM_BURST - 1;
+                self.nav_in_row = 0;
+                self.random_segment()
+            }
+        }
+    }
+}
+
+impl Policy for LccaPolicy {
+    fn name(&self) -> &str {
+        "lcca"
+    }
+
+    fn on_registered(&mut self, agent: u64, decision_period_s: f32) {
+        self.agent = agent;
+        if decision_period_s > 0.0 {
+            self.period_s = decision_period_s;
+        }
+    }
+
+    fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError> {
+        let mut observe = false;
+        let seg = match self.current {
+            Some((seg, left)) if left > 0 => {
+                self.current = Some((seg, left - 1));
+                seg
+            }
+            prev => {
+                // a segment ended (or this is the first decision): observe, then plan the next
+                observe = prev.is_some();
+                let seg = self.next_segment(sensed);
+                self.segments += 1;
+                self.last = Some(seg);
+                self.current = Some((seg, seg.decisions(self.period_s).saturating_sub(1)));
+                seg
+            }
+        };
+        Ok(Action { forward: 1.0, right: 0.0, rotate: seg.rotate(), observe: observe && mask.observe_allowed })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lcx_proto::sensor::{OBS_LEN, Scan, ScanLandmark};
+
+    struct Fixed(Result<Plan, String>, Vec<Vec<u32>>);
+    impl Planner for Fixed {
+        fn plan(&mut self, _agent: u64, visible: &[u32]) -> Result<Plan, String> {
+            self.1.push(visible.to_vec());
+            self.0.clone()
+        }
+    }
+
+    fn scan() -> Scan {
+        Scan {
+            landmarks: vec![
+                ScanLandmark { id: 5, x: 10.0, y: 1.0, in_sight: true },
+                ScanLandmark { id: 6, x: 1.0, y: 8.0, in_sight: true },
+                ScanLandmark { id: 7, x: -3.0, y: -8.0, in_sight: false },
+            ],
+            ..Default::default()
+        }
+    }
+
+    fn drive(p: &mut LccaPolicy, n: usize) -> Vec<Action> {
+        let obs = [0.0f32; OBS_LEN];
+        let scan = scan();
+        (0..n).map(|_| p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0 }, ActionMask::default()).unwrap()).collect()
+    }
+
+    #[test]
+    fn segments_geometry() {
+        let s = Segment { radius_m: 10.0, arc_m: 10.0, turn: Turn::Left, navigating: true };
+        assert!((s.rotate() - 0.2 / MAX_YAW_RATE).abs() < 1e-6);
+        assert_eq!(s.decisions(0.1), 50);
+        assert_eq!(Segment { turn: Turn::Right, ..s }.rotate(), -s.rotate());
+        assert_eq!(sector(10.0, 1.0), Turn::Straight);
+        assert_eq!(sector(1.0, 8.0), Turn::Left);
+        assert_eq!(sector(-3.0, -8.0), Turn::Right);
+    }
+
+    #[test]
+    fn one_observation_per_segment_and_random_warmup() {
+        let plan = Plan { goal: Some(6), route: (0..12).chain([6]).collect(), cell_size: 20 };
+        let mut p = LccaPolicy::new(Box::new(Fixed(Ok(plan), vec![])), 1);
+        p.on_registered(3, 0.1);
+        let actions = drive(&mut p, 20_000);
+        let observations = actions.iter().filter(|a| a.observe).count() as u64;
+        assert!(actions.iter().all(|a| a.forward == 1.0));
+        // every segment but the first ended in one observation
+        assert_eq!(observations, p.segments() - 1);
+        assert!(p.segments() > WARMUP_SEGMENTS as u64 + 5);
+    }
+
+    #[test]
+    fn navigates_toward_the_farthest_route_landmark_in_sight() {
+        // route ... 5 ... 6 (6 farther along, in sight to the left), > 10 hops
+        let route: Vec<u32> = [100, 101, 102, 103, 104, 5, 105, 106, 107, 108, 109, 6, 7].into();
+        let planner = Fixed(Ok(Plan { goal: Some(7), route, cell_size: 30 }), vec![]);
+        let mut p = LccaPolicy::new(Box::new(planner), 1);
+        p.on_registered(0, 0.1);
+        p.random_left = 0;
+        drive(&mut p, 1);
+        let s = p.last_segment().unwrap();
+        // 7 is not in sight; 6 is the farthest in sight, to the left
+        assert!(s.navigating);
+        assert_eq!(s.turn, Turn::Left);
+    }
+
+    #[test]
+    fn short_routes_and_failures_give_random_bursts() {
+        let mut p = LccaPolicy::new(Box::new(Fixed(Ok(Plan { goal: Some(5), route: vec![6, 5], cell_size: 2 }), vec![])), 1);
+        p.random_left = 0;
+        drive(&mut p, 1);
+        assert!(!p.last_segment().unwrap().navigating);
+        assert_eq!(p.random_left, RANDOM_BURST - 1);
+        let mut p = LccaPolicy::new(Box::new(Fixed(Err("down".into()), vec![])), 1);
+        p.random_left = 0;
+        drive(&mut p, 1);
+        assert_eq!(p.plan_failures(), 1);
+        assert!(!p.last_segment().unwrap().navigating);
+    }
+
+    #[test]
+    fn at_most_ten_navigation_segments_in_a_row() {
+        let route: Vec<u32> = (200..215).chain([6]).collect();
+        let mut p = LccaPolicy::new(Box::new(Fixed(Ok(Plan { goal: Some(6), route, cell_size: 30 }), vec![])), 1);
+        p.random_left = 0;
+        let obs = [0.0f32; OBS_LEN];
+        let scan = scan();
+        let mut kinds = Vec::new();
+        for _ in 0..(MAX_NAV_IN_A_ROW as usize + 2) {
+            // force a segment end on every decision
+            p.current = None;
+            p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0 }, ActionMask::default()).unwrap();
+            kinds.push(p.last_segment().unwrap().navigating);
+        }
+        assert!(kinds[..MAX_NAV_IN_A_ROW as usize].iter().all(|n| *n));
+        assert!(!kinds[MAX_NAV_IN_A_ROW as usize]);
+    }
+}
