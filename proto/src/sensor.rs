@@ -153,6 +153,22 @@ impl Scan {
     }
 }
 
+/// `f32::floor` without the libm call (baseline x86-64 has no SSE4.1
+/// `roundss`); NaN, infinities and huge values pass through unchanged.
+#[inline]
+fn ffloor(v: f32) -> f32 {
+    if !(v.abs() < 1.0e9) {
+        return v;
+    }
+    let t = v as i32 as f32;
+    if t > v { t - 1.0 } else { t }
+}
+
+#[inline]
+fn fceil(v: f32) -> f32 {
+    -ffloor(-v)
+}
+
 #[inline]
 fn cell_index(row: usize, col: usize) -> usize {
     row * GRID + col
@@ -160,11 +176,22 @@ fn cell_index(row: usize, col: usize) -> usize {
 
 /// Whether the centre of cell `(row, col)` lies within sensor range.
 #[inline]
-pub fn cell_in_range(row: usize, col: usize) -> bool {
+pub const fn cell_in_range(row: usize, col: usize) -> bool {
     let cx = HALF - 0.5 - row as f32;
     let cy = HALF - 0.5 - col as f32;
     cx * cx + cy * cy <= SENSOR_RANGE * SENSOR_RANGE
 }
+
+/// 1 for the cells whose centre is within range, row-major.
+const RANGE_MASK: [u8; CELLS] = {
+    let mut m = [0u8; CELLS];
+    let mut i = 0;
+    while i < CELLS {
+        m[i] = cell_in_range(i / GRID, i % GRID) as u8;
+        i += 1;
+    }
+    m
+};
 
 /// Row/column ranges (inclusive lo, exclusive hi) of the cells whose squares
 /// overlap the open interval box `(x_lo, x_hi) x (y_lo, y_hi)`, clipped to
@@ -177,8 +204,8 @@ fn cell_span(x_lo: f32, x_hi: f32, y_lo: f32, y_hi: f32) -> (usize, usize, usize
     let span = |lo: f32, hi: f32| -> (usize, usize) {
         let a = HALF - 1.0 - hi; // r > a
         let b = HALF - lo; // r < b
-        let r_lo = (a.floor() + 1.0).max(0.0);
-        let r_hi = b.ceil().min(GRID as f32);
+        let r_lo = (ffloor(a) + 1.0).max(0.0);
+        let r_hi = fceil(b).min(GRID as f32);
         if !(r_lo < r_hi) {
             return (0, 0);
         }
@@ -214,6 +241,8 @@ impl Canvas {
 /// Cost is proportional to the cells each object covers (each object visits
 /// only the cells of its bounding box), plus one pass over the 900 cells.
 ///
+/// Objects with a non-finite coordinate are ignored.
+///
 /// # Panics
 /// If `out.len() != OBS_LEN`.
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN-safe comparisons
@@ -223,8 +252,8 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
 
     for l in &scan.landmarks {
         let (x, y) = (l.x, l.y);
-        let fr = (HALF - x).floor();
-        let fc = (HALF - y).floor();
+        let fr = ffloor(HALF - x);
+        let fc = ffloor(HALF - y);
         if !(fr >= 0.0 && fr < GRID as f32 && fc >= 0.0 && fc < GRID as f32) {
             continue;
         }
@@ -235,6 +264,9 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
 
     for a in &scan.agents {
         let (x, y) = (a[0], a[1]);
+        if !(x.is_finite() && y.is_finite()) {
+            continue;
+        }
         let r = AGENT_RADIUS;
         let d = ((x * x + y * y).sqrt() - r).max(0.0);
         let (r0, r1, c0, c1) = cell_span(x - r, x + r, y - r, y + r);
@@ -255,6 +287,9 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
 
     for b in &scan.obstacles {
         let c = &b.corners;
+        if !c.iter().all(|p| p[0].is_finite() && p[1].is_finite()) {
+            continue;
+        }
         let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
         for p in c {
             x_lo = x_lo.min(p[0]);
@@ -312,14 +347,17 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
         }
     }
 
-    out.fill(0.0);
-    for row in 0..GRID {
-        for col in 0..GRID {
-            let i = cell_index(row, col);
-            let t = cv.tag[i];
-            if t != u8::MAX && cell_in_range(row, col) {
-                out[t as usize * CELLS + i] = 1.0;
-            }
+    // out-of-range cells get no tag; then one branch-free pass per channel
+    let mut tag = cv.tag;
+    for (t, m) in tag.iter_mut().zip(RANGE_MASK.iter()) {
+        if *m == 0 {
+            *t = u8::MAX;
+        }
+    }
+    for (ch, plane) in out.chunks_exact_mut(CELLS).enumerate() {
+        let ch = ch as u8;
+        for (o, t) in plane.iter_mut().zip(tag.iter()) {
+            *o = if *t == ch { 1.0 } else { 0.0 };
         }
     }
 }
@@ -574,6 +612,21 @@ mod tests {
                 assert_eq!(out[CH_OBSTACLE * CELLS + i] == 1.0, want[i], "box {b:?} cell {i}");
             }
         }
+    }
+
+    #[test]
+    fn fast_floor() {
+        for v in [-3.5f32, -3.0, -0.2, -0.0, 0.0, 0.2, 1.0, 2.999, 14.5, 1e8, -1e8] {
+            assert_eq!(ffloor(v), v.floor(), "{v}");
+            assert_eq!(fceil(v), v.ceil(), "{v}");
+        }
+        assert!(ffloor(f32::NAN).is_nan());
+        assert_eq!(ffloor(f32::INFINITY), f32::INFINITY);
+        // a NaN landmark is ignored, not put in row 0
+        let mut bad = aabb(1.0, 1.0, 3.0, 3.0);
+        bad.corners[2][0] = f32::NAN;
+        let scan = Scan { landmarks: vec![lm(1, f32::NAN, 0.0)], agents: vec![[f32::NAN, 1.0]], obstacles: vec![bad] };
+        assert!(encode(&scan, |_| false).iter().all(|v| *v == 0.0));
     }
 
     #[test]
