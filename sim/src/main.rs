@@ -64,7 +64,7 @@ struct GenArgs {
     /// Number of obstacles.
     #[arg(long, default_value_t = 0, conflicts_with = "occupancy")]
     obstacles: usize,
-    /// Target obstacle occupancy (fraction of the arena, e.g. 0.227).
+    /// Target obstacle occupancy: a fraction of the arena (0.227) or, above 1, a percentage (22.7).
     #[arg(long)]
     occupancy: Option<f32>,
     /// Landmark destruction probability p_l.
@@ -87,7 +87,7 @@ impl GenArgs {
         Ok(ScenarioConfig {
             seed: self.seed,
             obstacles: match self.occupancy {
-                Some(f) => ObstacleSpec::Occupancy(f),
+                Some(f) => ObstacleSpec::Occupancy(if f > 1.0 { f / 100.0 } else { f }),
                 None => ObstacleSpec::Count(self.obstacles),
             },
             landmark_mode,
