@@ -54,7 +54,8 @@ impl std::str::FromStr for LandmarkMode {
 pub enum ObstacleSpec {
     /// Exactly this many (fewer if they cannot be placed; a warning is logged).
     Count(usize),
-    /// Add obstacles until this fraction of the arena area is covered.
+    /// Add obstacles until this fraction of the arena area is covered (the
+    /// last one is kept only if it brings the occupancy closer to the target).
     Occupancy(f32),
 }
 
@@ -328,6 +329,15 @@ fn place_obstacles(cfg: &ScenarioConfig, starts: &[Pose]) -> Vec<Rect> {
         let clear_of_starts = starts.iter().all(|s| point_rect_distance([s.x, s.y], &r) > START_CLEARANCE);
         let clear_of_others = out.iter().all(|o| !rects_overlap(o, &r, 0.0));
         if clear_of_starts && clear_of_others {
+            let total = a.area();
+            if (area + r.area()) / total > target_occ {
+                // the last obstacle of an occupancy target: keep it only if it
+                // brings the occupancy closer to the target
+                if (area + r.area()) / total - target_occ < target_occ - area / total {
+                    out.push(r);
+                }
+                break;
+            }
             area += r.area();
             out.push(r);
             failures = 0;
@@ -477,7 +487,7 @@ mod tests {
     fn occupancy_target() {
         let cfg = ScenarioConfig { seed: 3, obstacles: ObstacleSpec::Occupancy(0.227), ..Default::default() };
         let m = MapFile::generate(&cfg).unwrap();
-        assert!(m.occupancy() >= 0.227 && m.occupancy() < 0.30, "{}", m.occupancy());
+        assert!((m.occupancy() - 0.227).abs() < 0.015, "{}", m.occupancy());
     }
 
     #[test]
