@@ -157,6 +157,10 @@ pub struct LccaPolicy {
     random_left: u32,
     nav_in_row: u32,
     plan_failures: u64,
+    plans: u64,
+    nav_segments: u64,
+    short_routes: u64,
+    no_route_in_sight: u64,
     last: Option<Segment>,
 }
 
@@ -172,6 +176,10 @@ impl LccaPolicy {
             random_left: WARMUP_SEGMENTS,
             nav_in_row: 0,
             plan_failures: 0,
+            plans: 0,
+            nav_segments: 0,
+            short_routes: 0,
+            no_route_in_sight: 0,
             last: None,
         }
     }
@@ -205,24 +213,30 @@ impl LccaPolicy {
             return self.random_segment();
         }
         let visible = sensed.scan.visible_ids();
+        self.plans += 1;
         let nav = match self.planner.plan(self.agent, &visible) {
             Err(e) => {
                 self.plan_failures += 1;
                 tracing::debug!(error = %e, "LCCA plan request failed; random walk");
                 None
             }
-            Ok(plan) if plan.route.len() <= SHORT_ROUTE_HOPS + 1 => None,
+            Ok(plan) if plan.route.len() <= SHORT_ROUTE_HOPS + 1 => {
+                self.short_routes += 1;
+                None
+            }
             Ok(_) if self.nav_in_row >= MAX_NAV_IN_A_ROW => None,
-            Ok(plan) => plan
-                .route
-                .iter()
-                .rev()
-                .find_map(|id| sensed.scan.landmarks.iter().find(|l| l.in_sight && l.id == *id))
-                .map(|l| Segment { radius_m: NAV_RADIUS_M, arc_m: NAV_ARC_M, turn: sector(l.x, l.y), navigating: true }),
+            Ok(plan) => {
+                let target = plan.route.iter().rev().find_map(|id| sensed.scan.landmarks.iter().find(|l| l.in_sight && l.id == *id));
+                if target.is_none() {
+                    self.no_route_in_sight += 1;
+                }
+                target.map(|l| Segment { radius_m: NAV_RADIUS_M, arc_m: NAV_ARC_M, turn: sector(l.x, l.y), navigating: true })
+            }
         };
         match nav {
             Some(s) => {
                 self.nav_in_row += 1;
+                self.nav_segments += 1;
                 s
             }
             None => {
@@ -244,6 +258,17 @@ impl Policy for LccaPolicy {
         if decision_period_s > 0.0 {
             self.period_s = decision_period_s;
         }
+    }
+
+    fn stats(&self) -> serde_json::Value {
+        serde_json::json!({
+            "segments": self.segments,
+            "navigation_segments": self.nav_segments,
+            "plans": self.plans,
+            "plan_failures": self.plan_failures,
+            "short_routes": self.short_routes,
+            "no_route_landmark_in_sight": self.no_route_in_sight,
+        })
     }
 
     fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError> {

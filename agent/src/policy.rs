@@ -104,6 +104,10 @@ pub trait Policy: Send {
     /// Called once after registration with the sim: the agent id used with
     /// the server and the decision period in seconds.
     fn on_registered(&mut self, _agent: u64, _decision_period_s: f32) {}
+    /// Policy-specific counters for the exit summary (`policy_stats`).
+    fn stats(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
 }
 
 /// A shape as the model declares it: fixed sizes, or named / unnamed dynamic axes.

@@ -94,6 +94,9 @@ pub struct RunSummary {
     pub metrics: MetricsSnapshot,
     /// Replica simplex counts per dimension at exit.
     pub replica_counts: [u64; 3],
+    /// Policy-specific counters (LCCA: segments, navigation segments, plans, ...).
+    #[serde(skip_serializing_if = "serde_json::Value::is_null")]
+    pub policy_stats: serde_json::Value,
 }
 
 /// An error with its chain of causes, `a: b: c`.
@@ -161,7 +164,7 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
     let reg = tokio::select! {
         r = register(&client, &config, &metrics) => r?,
         _ = stop.wait_for(|s| *s) => {
-            return Ok(summary(StopReason::Shutdown, 0, Instant::now(), &metrics, policy.name(), [0; 3]));
+            return Ok(summary(StopReason::Shutdown, 0, Instant::now(), &metrics, policy.as_ref(), [0; 3]));
         }
     };
     let agent = config.agent_id.unwrap_or(u64::from(reg.agent));
@@ -269,13 +272,12 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
     if unacked > 0 {
         tracing::warn!(unacked, "observations left unacknowledged at exit (server unreachable)");
     }
-    let replica_counts = if unacked == 0 { replica_counts } else { replica_counts };
-    Ok(summary(stop_reason, unacked, started, &metrics, policy.name(), replica_counts))
+    Ok(summary(stop_reason, unacked, started, &metrics, policy.as_ref(), replica_counts))
 }
 
-fn summary(stop: StopReason, unacked: usize, started: Instant, metrics: &AgentMetrics, policy: &str, replica_counts: [u64; 3]) -> RunSummary {
+fn summary(stop: StopReason, unacked: usize, started: Instant, metrics: &AgentMetrics, policy: &dyn Policy, replica_counts: [u64; 3]) -> RunSummary {
     let wall = started.elapsed().as_secs_f64();
-    let m = metrics.snapshot(policy);
+    let m = metrics.snapshot(policy.name());
     RunSummary {
         event: "agent_summary",
         stop,
@@ -284,6 +286,7 @@ fn summary(stop: StopReason, unacked: usize, started: Instant, metrics: &AgentMe
         decisions_per_s: if wall > 0.0 { m.decisions as f64 / wall } else { 0.0 },
         metrics: m,
         replica_counts,
+        policy_stats: policy.stats(),
     }
 }
 
