@@ -1,0 +1,41 @@
+//! The curve of a run as CSV and as a PNG plot of simplices vs observations.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Context;
+use plotters::prelude::*;
+
+/// `observation,c0,c1,c2` rows.
+pub fn curve_csv(counts: &[[u64; 3]]) -> String {
+    let mut out = String::from("observation,c0,c1,c2\n");
+    for (i, c) in counts.iter().enumerate() {
+        let _ = writeln!(out, "{},{},{},{}", i + 1, c[0], c[1], c[2]);
+    }
+    out
+}
+
+/// Simplices of each dimension against observations received by the server.
+pub fn curve_png(counts: &[[u64; 3]], title: &str, path: &Path) -> anyhow::Result<()> {
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let x_max = counts.len().max(1) as u64;
+    let y_max = counts.iter().flat_map(|c| c.iter().copied()).max().unwrap_or(1).max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0u64..x_max, 0u64..(y_max + y_max / 10 + 1))?;
+    chart.configure_mesh().x_desc("observations received by the server").y_desc("simplices").draw()?;
+    const COLOURS: [RGBColor; 3] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44)];
+    for (dim, colour) in COLOURS.iter().enumerate() {
+        chart
+            .draw_series(LineSeries::new(counts.iter().enumerate().map(|(i, c)| (i as u64 + 1, c[dim])), colour.stroke_width(2)))?
+            .label(format!("{dim}-simplices"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    }
+    chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,288 @@
+//! `lcx up`: server + sim + N agents on this machine, progress, summary.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use lcx_proto::server_api::Curve;
+use serde_json::Value;
+
+use crate::children::{Proc, binary, tail};
+use crate::plot;
+
+/// Everything `lcx up` can be told.
+#[derive(Debug, Clone, clap::Args)]
+pub struct UpArgs {
+    /// Policy: an ONNX file, `lcca` or `greedy` (default: models/policy.onnx
+    /// when it exists, else `lcca`).
+    #[arg(long)]
+    pub policy: Option<String>,
+    /// Use the sampled outputs of an ONNX policy.
+    #[arg(long)]
+    pub stochastic: bool,
+    /// Map seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Number of obstacles.
+    #[arg(long, default_value_t = 10, conflicts_with = "occupancy")]
+    pub obstacles: u32,
+    /// Target obstacle occupancy instead of a count (e.g. 0.227).
+    #[arg(long)]
+    pub occupancy: Option<f64>,
+    /// Landmark destruction probability p_l.
+    #[arg(long, default_value_t = 0.0)]
+    pub destroy: f64,
+    /// Number of agents.
+    #[arg(long, default_value_t = 4)]
+    pub agents: u32,
+    /// lockstep (as fast as the CPUs allow) or realtime (50 Hz).
+    #[arg(long, default_value = "lockstep")]
+    pub clock: String,
+    /// Stop once the server has received this many observations.
+    #[arg(long, default_value_t = 1500)]
+    pub observations: u64,
+    /// Stop after this many sim decision ticks instead (or as well).
+    #[arg(long)]
+    pub ticks: Option<u64>,
+    /// Give up after this many seconds of wall time.
+    #[arg(long, default_value_t = 1800)]
+    pub max_seconds: u64,
+    /// Output folder (default runs/<unix time>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Folder holding lcx-server, lcx-sim and lcx-agent (default: next to lcx).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// No progress bar (logs a line every few seconds instead).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// What a finished run reports.
+#[derive(Debug, serde::Serialize)]
+pub struct RunReport {
+    pub policy: String,
+    pub seed: u64,
+    pub agents: u32,
+    pub observations: u64,
+    /// Counts at the target observation (or at the end if fewer arrived).
+    pub counts_at_target: [u64; 3],
+    pub counts_final: [u64; 3],
+    pub wall_s: f64,
+    pub ticks: u64,
+    pub requests: u64,
+    pub retries: u64,
+    pub bytes_up: u64,
+    pub bytes_down: u64,
+    pub agent_summaries: Vec<Value>,
+    pub failures: Vec<String>,
+}
+
+fn default_policy(repo_hint: &Path) -> String {
+    let shipped = repo_hint.join("models/policy.onnx");
+    if shipped.exists() { shipped.display().to_string() } else { "lcca".into() }
+}
+
+/// Runs one exploration; returns the report (also written to `out/summary.json`).
+pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
+    let out = args.out.clone().unwrap_or_else(|| {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+        PathBuf::from(format!("runs/{now}"))
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let policy = args.policy.clone().unwrap_or_else(|| default_policy(Path::new(".")));
+    if policy.ends_with(".onnx") && !Path::new(&policy).exists() {
+        bail!("policy file {policy} does not exist");
+    }
+    let bin = |name| binary(args.bin_dir.as_deref(), name);
+    let started = Instant::now();
+
+    // Server on a fresh database in the run folder.
+    let db = out.join("server.db");
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", db.display()));
+    }
+    let mut server = Proc::spawn(
+        "server",
+        &bin("lcx-server"),
+        &["--listen".into(), "127.0.0.1:0".into(), "--db".into(), db.display().to_string()],
+        out.join("server.log"),
+    )?;
+    let server_url = server.address(Duration::from_secs(30)).await?;
+
+    let mut sim_args: Vec<String> = vec![
+        "serve".into(),
+        "--listen".into(),
+        "127.0.0.1:0".into(),
+        "--clock".into(),
+        args.clock.clone(),
+        "--agents".into(),
+        args.agents.to_string(),
+        "--seed".into(),
+        args.seed.to_string(),
+        "--destroy".into(),
+        args.destroy.to_string(),
+        "--starts".into(),
+        args.agents.to_string(),
+    ];
+    match args.occupancy {
+        Some(o) => sim_args.extend(["--occupancy".into(), o.to_string()]),
+        None => sim_args.extend(["--obstacles".into(), args.obstacles.to_string()]),
+    }
+    let mut sim = Proc::spawn("sim", &bin("lcx-sim"), &sim_args, out.join("sim.log"))?;
+    let sim_url = sim.address(Duration::from_secs(60)).await?;
+    tracing::info!(%server_url, %sim_url, %policy, out = %out.display(), "server and sim up");
+
+    let mut agents = Vec::new();
+    for i in 0..args.agents {
+        let mut a = vec![
+            "--sim".into(),
+            sim_url.clone(),
+            "--server".into(),
+            server_url.clone(),
+            "--policy".into(),
+            policy.clone(),
+            "--seed".into(),
+            (args.seed * 1000 + u64::from(i)).to_string(),
+            "--name".into(),
+            format!("agent-{i}"),
+        ];
+        if args.stochastic {
+            a.push("--stochastic".into());
+        }
+        agents.push(Proc::spawn(&format!("agent-{i}"), &bin("lcx-agent"), &a, out.join(format!("agent-{i}.log")))?);
+    }
+
+    let client = reqwest::Client::builder().timeout(Duration::from_secs(5)).build()?;
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.observations) };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} obs  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let mut failures = Vec::new();
+    let mut last_log = Instant::now();
+    let mut ticks = 0u64;
+    let interrupted = loop {
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => break true,
+            _ = tokio::time::sleep(Duration::from_millis(250)) => {}
+        }
+        for p in std::iter::once(&mut server).chain(std::iter::once(&mut sim)).chain(agents.iter_mut()) {
+            if let Some(status) = p.exited() {
+                failures.push(format!("{} exited unexpectedly ({status}); last log lines:\n{}", p.name, tail(&p.log)));
+            }
+        }
+        if !failures.is_empty() {
+            break false;
+        }
+        let health: Value = match client.get(format!("{server_url}/healthz")).send().await {
+            Ok(r) => r.json().await.unwrap_or(Value::Null),
+            Err(_) => Value::Null,
+        };
+        let sim_health: Value = match client.get(format!("{sim_url}/healthz")).send().await {
+            Ok(r) => r.json().await.unwrap_or(Value::Null),
+            Err(_) => Value::Null,
+        };
+        ticks = sim_health["tick"].as_u64().unwrap_or(ticks);
+        let observations = health["observations"].as_u64().unwrap_or(0);
+        let rate = observations as f64 / started.elapsed().as_secs_f64().max(1e-3);
+        bar.set_position(observations.min(args.observations));
+        bar.set_message(format!("tick {ticks}  {rate:.0} obs/s"));
+        if args.quiet && last_log.elapsed() > Duration::from_secs(5) {
+            tracing::info!(observations, ticks, rate = format!("{rate:.0}/s"), "progress");
+            last_log = Instant::now();
+        }
+        if observations >= args.observations || args.ticks.is_some_and(|t| ticks >= t) {
+            break false;
+        }
+        if started.elapsed() > Duration::from_secs(args.max_seconds) {
+            failures.push(format!("gave up after {} s with {observations} observations", args.max_seconds));
+            break false;
+        }
+    };
+    bar.finish_and_clear();
+
+    // Stop agents first (their final flush needs the server), then sim, server.
+    for a in &agents {
+        a.terminate();
+    }
+    let mut summaries = Vec::new();
+    for a in agents.iter_mut() {
+        let (status, stdout) = a.stop(Duration::from_secs(10)).await;
+        if let Some(line) = stdout.lines().rev().find(|l| l.trim_start().starts_with('{')) {
+            summaries.push(serde_json::from_str::<Value>(line).unwrap_or(Value::Null));
+        }
+        if !status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
+            failures.push(format!("{} did not exit cleanly ({status:?}); see {}", a.name, a.log.display()));
+        }
+    }
+    let curve: Option<Curve> = match client.get(format!("{server_url}/complex/curve")).send().await {
+        Ok(r) => r.json().await.ok(),
+        Err(_) => None,
+    };
+    let _ = sim.stop(Duration::from_secs(5)).await;
+    let (server_status, _) = server.stop(Duration::from_secs(10)).await;
+    if !server_status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
+        failures.push(format!("server did not exit cleanly ({server_status:?})"));
+    }
+
+    let curve = curve.context("could not read the curve from the server")?;
+    let at = curve.counts.get(args.observations.saturating_sub(1) as usize).or(curve.counts.last()).copied().unwrap_or([0; 3]);
+    let sum = |key: &str| summaries.iter().map(|s| s[key].as_u64().unwrap_or(0)).sum::<u64>();
+    let report = RunReport {
+        policy: policy.clone(),
+        seed: args.seed,
+        agents: args.agents,
+        observations: curve.observations,
+        counts_at_target: at,
+        counts_final: curve.counts.last().copied().unwrap_or([0; 3]),
+        wall_s: started.elapsed().as_secs_f64(),
+        ticks,
+        requests: sum("requests"),
+        retries: sum("retries"),
+        bytes_up: sum("bytes_up"),
+        bytes_down: sum("bytes_down"),
+        agent_summaries: summaries,
+        failures: failures.clone(),
+    };
+    std::fs::write(out.join("curve.csv"), plot::curve_csv(&curve.counts))?;
+    let title = format!("{} agents, policy {}, seed {}", args.agents, short(&policy), args.seed);
+    if let Err(e) = plot::curve_png(&curve.counts, &title, &out.join("curve.png")) {
+        tracing::warn!(error = %e, "could not draw curve.png");
+    }
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&report)?)?;
+    print_summary(&report, args.observations, &out);
+    if interrupted {
+        bail!("interrupted (Ctrl-C); partial results in {}", out.display());
+    }
+    if !failures.is_empty() {
+        bail!("run failed:\n{}", failures.join("\n"));
+    }
+    Ok(report)
+}
+
+fn short(policy: &str) -> &str {
+    Path::new(policy).file_name().and_then(|s| s.to_str()).unwrap_or(policy)
+}
+
+fn print_summary(r: &RunReport, target: u64, out: &Path) {
+    println!();
+    println!("| figure                         | value |");
+    println!("|--------------------------------|-------|");
+    println!("| policy                         | {} |", short(&r.policy));
+    println!("| agents, seed                   | {}, {} |", r.agents, r.seed);
+    println!("| observations received          | {} |", r.observations);
+    println!("| 0/1/2-simplices at {target:<5}       | {} / {} / {} |", r.counts_at_target[0], r.counts_at_target[1], r.counts_at_target[2]);
+    println!("| 0/1/2-simplices at the end     | {} / {} / {} |", r.counts_final[0], r.counts_final[1], r.counts_final[2]);
+    println!("| sim ticks                      | {} |", r.ticks);
+    println!("| wall time                      | {:.1} s |", r.wall_s);
+    println!("| server requests (retries)      | {} ({}) |", r.requests, r.retries);
+    println!("| bytes up / down                | {} / {} |", r.bytes_up, r.bytes_down);
+    let found: u64 = r.counts_final.iter().sum();
+    if found > 0 {
+        println!("| requests per simplex found     | {:.3} |", r.requests as f64 / found as f64);
+    }
+    println!("| results                        | {} |", out.display());
+}
