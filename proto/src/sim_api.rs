@@ -151,6 +151,8 @@ pub struct WorldState {
     pub tick: u64,
     /// Physics steps taken.
     pub step: u64,
+    /// The world reached its tick limit.
+    pub done: bool,
     pub clock: String,
     pub arena: Rect,
     pub seed: u64,

@@ -140,6 +140,7 @@ impl SimServer {
         WorldState {
             tick: g.tick,
             step: g.world.steps(),
+            done: g.done,
             clock: self.cfg.clock.as_str().into(),
             arena: map.arena,
             seed: map.seed,

@@ -184,3 +184,18 @@ async fn realtime_clock_runs_at_50_hz() {
     let _ = stop.send(());
     handle.await.unwrap().unwrap();
 }
+
+#[tokio::test]
+async fn max_ticks_ends_the_world() {
+    let s = SimServer::new(map(), ServerConfig { max_ticks: Some(3), ..Default::default() });
+    s.register(RegisterRequest::default()).unwrap();
+    for t in 1..=3u64 {
+        let r = s.act(ActRequest { agent: 0, action: [1.0, 0.0, 0.0] }).await.unwrap();
+        assert_eq!(r.tick, t);
+        assert_eq!(r.done, t == 3);
+    }
+    let (st, v) = call(app(s.clone()), "POST", "/v1/act", r#"{"agent":0,"action":[0,0,0]}"#).await;
+    assert_eq!(st, StatusCode::CONFLICT, "{v}");
+    assert!(s.world_state().done);
+    assert_eq!(s.world_state().step, 15);
+}
