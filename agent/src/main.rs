@@ -91,10 +91,10 @@ async fn shutdown_signal() {
 }
 
 async fn real_main(cli: Cli) -> anyhow::Result<()> {
-    if let PolicySpec::Onnx(p) = &cli.policy {
-        if !p.is_file() {
-            anyhow::bail!("model file {} does not exist (pass an ONNX model in the ML-Agents 2.0 layout, or --policy greedy)", p.display());
-        }
+    if let PolicySpec::Onnx(p) = &cli.policy
+        && !p.is_file()
+    {
+        anyhow::bail!("model file {} does not exist (pass an ONNX model in the ML-Agents 2.0 layout, or --policy greedy)", p.display());
     }
     let options = OnnxOptions { sampling: if cli.stochastic { Sampling::Stochastic } else { Sampling::Deterministic }, intra_threads: cli.threads };
     let policy = cli.policy.build(&options, cli.seed, Some(&cli.server)).context("cannot load the policy")?;

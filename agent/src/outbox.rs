@@ -28,6 +28,7 @@
 //! - otherwise refused ([`PushOutcome::Full`], counted in
 //!   `observations_refused_full`), and the agent masks the observe action
 //!   until an acknowledgement frees room.
+//!
 //! Nothing acknowledged is ever lost (it is on the server), and nothing
 //! that entered the outbox leaves it unacknowledged.
 
@@ -524,8 +525,8 @@ mod tests {
         let mut added = [0u64; 3];
         for o in &batch.observations {
             let a = server.insert_observation(&o.landmarks).unwrap();
-            for d in 0..3 {
-                added[d] += a.new[d];
+            for (sum, n) in added.iter_mut().zip(a.new) {
+                *sum += n;
             }
         }
         ObservationAck { version: server.version(), accepted: batch.observations.len() as u64, duplicates: 0, added: DimCounts::from(added), update: server.delta_since(batch.since) }

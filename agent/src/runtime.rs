@@ -65,10 +65,10 @@ pub fn resolve_library() -> Result<(PathBuf, LibrarySource), RuntimeError> {
     if let Ok(cwd) = std::env::current_dir() {
         starts.push(cwd);
     }
-    if let Ok(exe) = std::env::current_exe() {
-        if let Some(dir) = exe.parent() {
-            starts.push(dir.to_path_buf());
-        }
+    if let Ok(exe) = std::env::current_exe()
+        && let Some(dir) = exe.parent()
+    {
+        starts.push(dir.to_path_buf());
     }
     resolve_library_from(std::env::var_os(ORT_ENV_VAR), &starts)
 }

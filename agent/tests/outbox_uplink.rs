@@ -56,18 +56,19 @@ async fn nothing_is_lost_when_the_server_drops_requests_and_answers() {
         tokio::time::sleep(Duration::from_millis(2)).await;
     }
     assert!(wait_until(Duration::from_secs(30), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await, "outbox did not drain");
-    let s = server.lock().unwrap();
-    // every queued observation reached the server exactly once
-    assert_eq!(s.observations.len(), queued.len());
-    for ((agent, seq), ids) in &s.observations {
-        assert_eq!(*agent, 9);
-        let mut want = queued[seq].clone();
-        want.sort_unstable();
-        assert_eq!(ids, &want);
+    {
+        let s = server.lock().unwrap();
+        // every queued observation reached the server exactly once
+        assert_eq!(s.observations.len(), queued.len());
+        for ((agent, seq), ids) in &s.observations {
+            assert_eq!(*agent, 9);
+            let mut want = queued[seq].clone();
+            want.sort_unstable();
+            assert_eq!(ids, &want);
+        }
+        assert!(s.failed > 0, "the fault injection never fired ({} requests)", s.requests);
     }
-    assert!(s.failed > 0, "the fault injection never fired ({} requests)", s.requests);
-    // the replica converged to the server's complex (after one more exchange it is exact)
-    drop(s);
+    // the replica converges to the server's complex (after one more exchange it is exact)
     uplink.push(&[1000]);
     assert!(wait_until(Duration::from_secs(30), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await);
     let server_complex = server.lock().unwrap().complex.clone();

@@ -93,8 +93,8 @@ async fn post_obs(State(st): State<Shared>, Json(batch): Json<ObservationBatch>)
     for o in &batch.observations {
         if s.seen.insert((batch.agent, o.seq)) {
             let a = s.complex.insert_observation(&o.landmarks).unwrap();
-            for d in 0..3 {
-                added[d] += a.new[d];
+            for (sum, n) in added.iter_mut().zip(a.new) {
+                *sum += n;
             }
             let mut ids = o.landmarks.clone();
             ids.sort_unstable();
