@@ -72,12 +72,19 @@ fn run(worlds: usize, threads: usize, iters: usize, shortcut: bool, secs: f64, p
     println!("    {} agent-decisions in {el:.2} s wall, {cpu:.2} s CPU: {:.0} per CPU-second", steps * n as u64, (steps * n as u64) as f64 / cpu);
     if profile {
         let info = env.info(0);
-        eprintln!(
-            "  (world 0: {} obs, counts {:?}, {} collisions, step() took {:.1}% of the time)",
+        let (mut d, mut f) = (0u64, 0u64);
+        for w in 0..worlds {
+            let (a, b) = env.world(w).decision_counts();
+            d += a;
+            f += b;
+        }
+        println!(
+            "    (world 0: {} obs, counts {:?}, {} collisions; step() took {:.1}% of the time; {:.1}% of decisions took the free-space shortcut)",
             info.observations,
             info.counts,
             info.collisions,
-            100.0 * phys.as_secs_f64() / el
+            100.0 * phys.as_secs_f64() / el,
+            100.0 * f as f64 / d.max(1) as f64
         );
     }
     rate

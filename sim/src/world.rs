@@ -86,6 +86,9 @@ pub struct World {
     collector: Collector,
     agents: Vec<AgentBody>,
     step: u64,
+    /// Decisions taken, and how many of them took the free-space shortcut.
+    decisions: u64,
+    free_decisions: u64,
     mass: f32,
     inertia: f32,
 }
@@ -119,7 +122,7 @@ impl World {
         let density = 1.0;
         let mass = density * std::f32::consts::PI * AGENT_RADIUS * AGENT_RADIUS;
         let inertia = 0.5 * mass * AGENT_RADIUS * AGENT_RADIUS;
-        World { cfg, map, lm_grid, boxes, phys, collector: Collector::default(), agents: Vec::new(), step: 0, mass, inertia }
+        World { cfg, map, lm_grid, boxes, phys, collector: Collector::default(), agents: Vec::new(), step: 0, decisions: 0, free_decisions: 0, mass, inertia }
     }
 
     /// Add an agent at `pose`; returns its index.
@@ -172,6 +175,10 @@ impl World {
     /// Physics steps taken.
     pub fn steps(&self) -> u64 {
         self.step
+    }
+    /// Decisions taken and, of those, decisions that took the free-space shortcut.
+    pub fn decision_counts(&self) -> (u64, u64) {
+        (self.decisions, self.free_decisions)
     }
 
     /// Set the body-frame command `[forward, right, rotate]` (clamped to
@@ -264,7 +271,9 @@ impl World {
 
     /// One decision: `decision_steps` physics steps with the held actions.
     pub fn decision_step(&mut self) {
+        self.decisions += 1;
         if self.cfg.free_space_shortcut && self.all_clear() {
+            self.free_decisions += 1;
             self.free_steps(self.cfg.decision_steps);
             return;
         }
