@@ -30,7 +30,12 @@ deterministic vs stochastic outputs and the agent's loop end to end.
 
 Usage: python train/make_test_model.py [--out models/test-policy.onnx]
        [--wrong-shape] (obs_0 [batch, 4, 20, 20]: a model the agent must refuse)
-       [--seed N]
+       [--seed N] [--hidden 256]
+       variants for the loader's tests (committed, hidden 16):
+       --no-mask --float-discrete --out models/test-nomask-float.onnx
+           (no action_masks input, float32 discrete outputs: must load)
+       --continuous 2 --symbolic-outputs --out models/test-symbolic-wrong.onnx
+           (declares [batch, n_cont], produces [1, 2]: refused by the probe run)
 """
 
 import argparse
@@ -47,7 +52,9 @@ N_DISC = 2
 HIDDEN = 256
 
 
-def build(side: int, seed: int) -> onnx.ModelProto:
+def build(side: int, seed: int, width: int = HIDDEN, mask: bool = True, float_discrete: bool = False,
+          n_cont: int = N_CONT, symbolic_outputs: bool = False) -> onnx.ModelProto:
+    HIDDEN = width  # noqa: N806 (the layer width of this build)
     rng = np.random.default_rng(seed)
     inits = []
     nodes = []
@@ -98,9 +105,9 @@ def build(side: int, seed: int) -> onnx.ModelProto:
     hidden = x
 
     # --- continuous head -----------------------------------------------------
-    mu = dense(hidden, HIDDEN, N_CONT, "mu", scale=0.5, bias=[0.6, 0.0, 0.0])
+    mu = dense(hidden, HIDDEN, n_cont, "mu", scale=0.5, bias=[0.6] + [0.0] * (n_cont - 1))
     nodes.append(helper.make_node("Clip", [mu], ["deterministic_continuous_actions"], min=-1.0, max=1.0, name="clip_det"))
-    log_std = const("log_std", np.full((1, N_CONT), -0.5, np.float32))
+    log_std = const("log_std", np.full((1, n_cont), -0.5, np.float32))
     nodes.append(helper.make_node("Exp", [log_std], ["std"], name="exp_std"))
     nodes.append(helper.make_node("RandomNormalLike", [mu], ["eps"], dtype=TensorProto.FLOAT, name="eps"))
     nodes.append(helper.make_node("Mul", ["eps", "std"], ["noise"], name="noise"))
@@ -116,38 +123,48 @@ def build(side: int, seed: int) -> onnx.ModelProto:
     b_obs = np.array([1.0, 0.0], np.float32)  # no undetected landmark: don't observe
     nodes.append(helper.make_node("Gemm", ["obs_flat", const("obs_logits.weight", w_obs), const("obs_logits.bias", b_obs)], ["logits_obs"], name="obs_logits"))
     nodes.append(helper.make_node("Add", [logits_h, "logits_obs"], ["logits"], name="logits_sum"))
-    # mask: logits * mask - 1e8 * (1 - mask)
-    nodes.append(helper.make_node("Mul", ["logits", "action_masks"], ["logits_m"], name="mask_mul"))
-    nodes.append(helper.make_node("Sub", [const("one", np.array(1.0, np.float32)), "action_masks"], ["inv_mask"], name="mask_inv"))
-    nodes.append(helper.make_node("Mul", ["inv_mask", const("big", np.array(1e8, np.float32))], ["mask_pen"], name="mask_pen"))
-    nodes.append(helper.make_node("Sub", ["logits_m", "mask_pen"], ["masked_logits"], name="mask_sub"))
+    if mask:
+        # mask: logits * mask - 1e8 * (1 - mask)
+        nodes.append(helper.make_node("Mul", ["logits", "action_masks"], ["logits_m"], name="mask_mul"))
+        nodes.append(helper.make_node("Sub", [const("one", np.array(1.0, np.float32)), "action_masks"], ["inv_mask"], name="mask_inv"))
+        nodes.append(helper.make_node("Mul", ["inv_mask", const("big", np.array(1e8, np.float32))], ["mask_pen"], name="mask_pen"))
+        nodes.append(helper.make_node("Sub", ["logits_m", "mask_pen"], ["masked_logits"], name="mask_sub"))
+    else:
+        nodes.append(helper.make_node("Identity", ["logits"], ["masked_logits"], name="no_mask"))
     nodes.append(helper.make_node("Softmax", ["masked_logits"], ["probs"], axis=1, name="softmax"))
     nodes.append(helper.make_node("Log", ["probs"], ["log_probs"], name="log"))
-    nodes.append(helper.make_node("Multinomial", ["log_probs"], ["discrete_actions"], dtype=TensorProto.INT64, sample_size=1, name="multinomial"))
-    nodes.append(helper.make_node("ArgMax", ["masked_logits"], ["deterministic_discrete_actions"], axis=1, keepdims=1, name="argmax"))
+    disc, det_disc = ("discrete_actions", "deterministic_discrete_actions")
+    if float_discrete:
+        disc, det_disc = ("discrete_i64", "det_discrete_i64")
+    nodes.append(helper.make_node("Multinomial", ["log_probs"], [disc], dtype=TensorProto.INT64, sample_size=1, name="multinomial"))
+    nodes.append(helper.make_node("ArgMax", ["masked_logits"], [det_disc], axis=1, keepdims=1, name="argmax"))
+    if float_discrete:
+        nodes.append(helper.make_node("Cast", [disc], ["discrete_actions"], to=TensorProto.FLOAT, name="cast_disc"))
+        nodes.append(helper.make_node("Cast", [det_disc], ["deterministic_discrete_actions"], to=TensorProto.FLOAT, name="cast_det_disc"))
 
     # --- constants of the ML-Agents convention ---------------------------------
     for name, val in [
         ("version_number", np.array([3.0], np.float32)),
         ("memory_size", np.array([0.0], np.float32)),
-        ("continuous_action_output_shape", np.array([float(N_CONT)], np.float32)),
+        ("continuous_action_output_shape", np.array([float(n_cont)], np.float32)),
         ("discrete_action_output_shape", np.array([[float(N_DISC)]], np.float32)),
     ]:
         nodes.append(helper.make_node("Constant", [], [name], value=numpy_helper.from_array(val, name=f"{name}.value"), name=name))
 
-    inputs = [
-        helper.make_tensor_value_info("obs_0", TensorProto.FLOAT, ["batch", C, side, side]),
-        helper.make_tensor_value_info("action_masks", TensorProto.FLOAT, ["batch", N_DISC]),
-    ]
+    inputs = [helper.make_tensor_value_info("obs_0", TensorProto.FLOAT, ["batch", C, side, side])]
+    if mask:
+        inputs.append(helper.make_tensor_value_info("action_masks", TensorProto.FLOAT, ["batch", N_DISC]))
+    cont_dim = "n_cont" if symbolic_outputs else n_cont
+    disc_type = TensorProto.FLOAT if float_discrete else TensorProto.INT64
     outputs = [
         helper.make_tensor_value_info("version_number", TensorProto.FLOAT, [1]),
         helper.make_tensor_value_info("memory_size", TensorProto.FLOAT, [1]),
-        helper.make_tensor_value_info("continuous_actions", TensorProto.FLOAT, ["batch", N_CONT]),
+        helper.make_tensor_value_info("continuous_actions", TensorProto.FLOAT, ["batch", cont_dim]),
         helper.make_tensor_value_info("continuous_action_output_shape", TensorProto.FLOAT, [1]),
-        helper.make_tensor_value_info("deterministic_continuous_actions", TensorProto.FLOAT, ["batch", N_CONT]),
-        helper.make_tensor_value_info("discrete_actions", TensorProto.INT64, ["batch", 1]),
+        helper.make_tensor_value_info("deterministic_continuous_actions", TensorProto.FLOAT, ["batch", cont_dim]),
+        helper.make_tensor_value_info("discrete_actions", disc_type, ["batch", 1]),
         helper.make_tensor_value_info("discrete_action_output_shape", TensorProto.FLOAT, [1, 1]),
-        helper.make_tensor_value_info("deterministic_discrete_actions", TensorProto.INT64, ["batch", 1]),
+        helper.make_tensor_value_info("deterministic_discrete_actions", disc_type, ["batch", 1]),
     ]
     graph = helper.make_graph(nodes, "lcx_test_policy", inputs, outputs, initializer=inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="lcx-make-test-model")
@@ -163,10 +180,16 @@ def main():
     ap.add_argument("--out", default=None)
     ap.add_argument("--wrong-shape", action="store_true", help="obs_0 [batch, 4, 20, 20]")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--hidden", type=int, default=HIDDEN, help="hidden width (256 = the paper's)")
+    ap.add_argument("--no-mask", action="store_true", help="no action_masks input")
+    ap.add_argument("--float-discrete", action="store_true", help="discrete outputs as float32")
+    ap.add_argument("--continuous", type=int, default=N_CONT, help="continuous action size (3 is right)")
+    ap.add_argument("--symbolic-outputs", action="store_true", help="declare the continuous size symbolically")
     a = ap.parse_args()
     side = 20 if a.wrong_shape else H
     out = a.out or os.path.join(root, "models", "test-wrong-shape.onnx" if a.wrong_shape else "test-policy.onnx")
-    model = build(side, a.seed)
+    model = build(side, a.seed, width=a.hidden, mask=not a.no_mask, float_discrete=a.float_discrete,
+                  n_cont=a.continuous, symbolic_outputs=a.symbolic_outputs)
     onnx.save(model, out)
     print(f"{out}: {os.path.getsize(out)} bytes, obs_0 [batch, 4, {side}, {side}]")
 

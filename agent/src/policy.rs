@@ -205,11 +205,13 @@ fn declared(vt: &ValueType) -> Option<(TensorElementType, DeclaredShape)> {
 }
 
 /// True when `shape` matches `want`, where `None` in `want` is the batch axis
-/// (dynamic, or fixed to 1: the agent runs one observation at a time).
+/// (dynamic, or fixed to 1: the agent runs one observation at a time). A
+/// dynamic axis where a size is wanted passes here (exporters sometimes leave
+/// output sizes symbolic); the probe run at load time checks the real sizes.
 fn shape_matches(shape: &DeclaredShape, want: &[Option<i64>]) -> bool {
     shape.0.len() == want.len()
         && shape.0.iter().zip(want).all(|(d, w)| match (d, w) {
-            (Dim::Dynamic(_), None) | (Dim::Fixed(1), None) => true,
+            (Dim::Dynamic(_), _) | (Dim::Fixed(1), None) => true,
             (Dim::Fixed(n), Some(m)) => n == m,
             _ => false,
         })
@@ -239,8 +241,43 @@ impl OnnxPolicy {
             .map_err(|e| load_err(e.to_string()))?;
         let has_mask = Self::check(&session, &path)?;
         let name = format!("onnx:{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("model"));
-        tracing::info!(model = %path.display(), has_mask, sampling = ?options.sampling, "loaded policy");
-        Ok(Self { session, path, has_mask, sampling: options.sampling, name })
+        let mut policy = Self { session, path, has_mask, sampling: options.sampling, name };
+        policy.probe()?;
+        tracing::info!(model = %policy.path.display(), has_mask, sampling = ?options.sampling, "loaded policy");
+        Ok(policy)
+    }
+
+    /// Runs the model once on an empty grid and checks the shapes it really
+    /// produces (declared shapes may leave sizes symbolic).
+    fn probe(&mut self) -> Result<(), ModelError> {
+        let path = self.path.clone();
+        let load_err = |reason: String| ModelError::Load { path: path.clone(), reason: format!("probe run failed: {reason}") };
+        let obs = vec![0.0f32; OBS_LEN];
+        let mask = ActionMask::default().as_input();
+        let obs_t = TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..])).map_err(|e| load_err(e.to_string()))?;
+        let outputs = if self.has_mask {
+            let mask_t = TensorRef::from_array_view(([1usize, OBSERVE_BRANCH], &mask[..])).map_err(|e| load_err(e.to_string()))?;
+            self.session.run(ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t])
+        } else {
+            self.session.run(ort::inputs![INPUT_OBS => obs_t])
+        }
+        .map_err(|e| load_err(e.to_string()))?;
+        for (name, want) in [(OUT_CONT_DET, CONT_ACTIONS as i64), (OUT_CONT, CONT_ACTIONS as i64), (OUT_DISC_DET, 1), (OUT_DISC, 1)] {
+            let Some(v) = outputs.get(name) else {
+                return Err(ModelError::MissingTensor { path: path.clone(), kind: "output", tensor: name, expected: format!("[batch, {want}]") });
+            };
+            let shape: Vec<i64> = v.dtype().tensor_shape().map(|s| s.to_vec()).unwrap_or_default();
+            if shape != [1, want] {
+                return Err(ModelError::Shape {
+                    path: path.clone(),
+                    kind: "output",
+                    tensor: name.to_string(),
+                    expected: format!("[batch, {want}] (here [1, {want}] for one observation)"),
+                    found: DeclaredShape(shape.into_iter().map(Dim::Fixed).collect()),
+                });
+            }
+        }
+        Ok(())
     }
 
     /// The model file.
@@ -561,5 +598,9 @@ mod tests {
         assert!(shape_matches(&fixed1, &[None, Some(2)]));
         let fixed8 = DeclaredShape(vec![Dim::Fixed(8), Dim::Fixed(2)]);
         assert!(!shape_matches(&fixed8, &[None, Some(2)]));
+        // symbolic sizes pass the declared check (the probe run checks them)
+        let symbolic = DeclaredShape(vec![Dim::Dynamic("batch".into()), Dim::Dynamic("unk__7".into())]);
+        assert!(shape_matches(&symbolic, &[None, Some(3)]));
+        assert!(!shape_matches(&symbolic, &[None, Some(3), Some(1)]));
     }
 }

@@ -69,8 +69,9 @@ fn stochastic_outputs_vary() {
         }
         seen.push(a);
     }
-    let distinct = seen.iter().filter(|a| a.forward != seen[0].forward).count();
-    assert!(distinct > 40, "sampled actions barely vary: {distinct} of 50 differ");
+    // samples are clipped to [-1, 1], so single components repeat at the bounds; whole triples must not
+    let distinct: std::collections::HashSet<[u32; 3]> = seen.iter().map(|a| [a.forward.to_bits(), a.right.to_bits(), a.rotate.to_bits()]).collect();
+    assert!(distinct.len() > 40, "sampled actions barely vary: {} distinct of 50", distinct.len());
 }
 
 #[test]
@@ -109,4 +110,28 @@ fn a_non_model_file_is_refused() {
     std::fs::write(&p, b"not an onnx model").unwrap();
     let err = OnnxPolicy::load(&p, &OnnxOptions::default()).err().unwrap();
     assert!(matches!(err, ModelError::Load { .. }), "{err:?}");
+}
+
+#[test]
+fn a_model_without_mask_and_with_float_discrete_outputs_loads_and_runs() {
+    let mut p = must_load("test-nomask-float.onnx", Sampling::Deterministic);
+    assert!(!p.has_mask());
+    let obs = grid(2);
+    let a = p.infer(&obs, ActionMask::default()).unwrap();
+    assert_eq!(p.infer(&obs, ActionMask::default()).unwrap(), a);
+    // the agent overrules an observe the model cannot be told is masked
+    assert!(!p.infer(&obs, ActionMask { observe_allowed: false }).unwrap().observe);
+    let mut s = must_load("test-nomask-float.onnx", Sampling::Stochastic);
+    assert!(s.infer(&obs, ActionMask::default()).is_ok());
+}
+
+#[test]
+fn a_model_declaring_a_symbolic_size_that_is_really_wrong_is_refused() {
+    // The file declares continuous outputs [batch, n_cont] and produces 2
+    // actions. ONNX Runtime's shape inference may already resolve n_cont to 2
+    // (then the declared check refuses it), else the probe run at load does.
+    let err = load("test-symbolic-wrong.onnx", Sampling::Deterministic).err().expect("a model producing 2 continuous actions must be refused");
+    let msg = err.to_string();
+    assert!(matches!(err, ModelError::Shape { .. }), "{err:?}");
+    assert!(msg.contains("deterministic_continuous_actions") && msg.contains(", 2]") && msg.contains("[batch, 3]"), "{msg}");
 }
