@@ -10,6 +10,7 @@
 pub mod curriculum;
 pub mod env;
 pub mod geom;
+pub mod render;
 pub mod scenario;
 pub mod server;
 pub mod world;

@@ -31,6 +31,27 @@ enum Cmd {
         #[arg(long, default_value_t = 3.0)]
         scale: f32,
     },
+    /// Encode one agent's sensor grid at a pose and render it (heading up).
+    Grid {
+        #[command(flatten)]
+        scen: GenArgs,
+        /// Load this map file instead of generating one.
+        #[arg(long)]
+        map: Option<PathBuf>,
+        /// Pose of agent 0 (the other agents stand at their start poses).
+        #[arg(long, allow_hyphen_values = true)]
+        x: f32,
+        #[arg(long, allow_hyphen_values = true)]
+        y: f32,
+        /// Heading, degrees counter-clockwise from +x.
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        heading: f32,
+        #[arg(long)]
+        png: PathBuf,
+        /// Pixels per cell.
+        #[arg(long, default_value_t = 16)]
+        cell_px: u32,
+    },
     /// Serve one shared world over HTTP.
     Serve {
         /// Load this map file (otherwise generate one from the scenario flags).
@@ -117,6 +138,32 @@ fn main() -> anyhow::Result<()> {
                 map.render_png(&p, scale).with_context(|| format!("rendering {}", p.display()))?;
                 tracing::info!(path = %p.display(), "png written");
             }
+            Ok(())
+        }
+        Cmd::Grid { scen, map, x, y, heading, png, cell_px } => {
+            let map = match map {
+                Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
+                None => MapFile::generate(&scen.config()?)?,
+            };
+            println!("{}", map.summary());
+            let n = map.starts.len();
+            let mut w = lcx_sim::World::new(map, WorldConfig::default());
+            w.add_agent(lcx_proto::sim_api::Pose { x, y, theta: heading.to_radians() });
+            for k in 1..n {
+                let p = w.start_pose(k);
+                w.add_agent(p);
+            }
+            let scan = w.scan(0);
+            println!(
+                "scan at ({x}, {y}, {heading} deg): {} landmarks ({} in sight: {:?}), {} agents, {} boxes",
+                scan.landmarks.len(),
+                scan.visible_ids().len(),
+                scan.visible_ids(),
+                scan.agents.len(),
+                scan.obstacles.len()
+            );
+            let obs = lcx_proto::sensor::encode(&scan, |_| false);
+            lcx_sim::render::render_observation_png(&obs, &png, cell_px)?;
             Ok(())
         }
         Cmd::Serve { map, mut scen, clock, listen, agents, timeout, max_ticks, solver_iterations } => {

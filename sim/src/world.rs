@@ -595,6 +595,19 @@ mod tests {
     }
 
     #[test]
+    fn observation_png_renders() {
+        let map = small_map(vec![Rect { x_min: 4.0, y_min: 2.0, x_max: 6.0, y_max: 20.0 }], vec![[3.0, 0.0]], vec![Pose { x: 0.0, y: 0.0, theta: 0.0 }]);
+        let mut w = World::new(map, WorldConfig::default());
+        w.add_start_agents(1);
+        let obs = lcx_proto::sensor::encode(&w.scan(0), |_| false);
+        let p = std::env::temp_dir().join(format!("lcx-grid-{}.png", std::process::id()));
+        crate::render::render_observation_png(&obs, &p, 4).unwrap();
+        assert_eq!(&std::fs::read(&p).unwrap()[..4], b"\x89PNG");
+        std::fs::remove_file(&p).ok();
+        assert!(crate::render::render_observation_png(&obs[..10], &p, 4).is_err());
+    }
+
+    #[test]
     fn generated_world_runs() {
         let map = MapFile::generate(&ScenarioConfig { seed: 5, obstacles: ObstacleSpec::Count(10), ..Default::default() }).unwrap();
         let mut w = World::new(map, WorldConfig::default());

@@ -1,0 +1,50 @@
+//! Pictures of an encoded observation (a debugging aid for people checking
+//! the sensor grid).
+
+use std::path::Path;
+
+use lcx_proto::sensor::{CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN, cell_in_range};
+
+use crate::SimError;
+
+/// Render one `[4, 30, 30]` observation as a bird's-eye picture, heading up:
+/// undetected landmark blue, agent green, obstacle/wall grey, detected
+/// landmark orange, empty in-range cells white, out-of-range cells light
+/// grey; the agent itself is the black dot in the centre.
+pub fn render_observation_png(obs: &[f32], path: &Path, cell_px: u32) -> Result<(), SimError> {
+    use plotters::prelude::*;
+    if obs.len() != OBS_LEN {
+        return Err(SimError::Render(format!("an observation has {OBS_LEN} floats, got {}", obs.len())));
+    }
+    let side = GRID as u32 * cell_px;
+    let err = |e: String| SimError::Render(e);
+    let root = BitMapBackend::new(path, (side, side)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let colours = [
+        (CH_UNDETECTED, RGBColor(30, 80, 230)),
+        (CH_AGENT, RGBColor(0, 170, 0)),
+        (CH_OBSTACLE, RGBColor(110, 110, 110)),
+        (CH_DETECTED, RGBColor(250, 140, 0)),
+    ];
+    let cells = GRID * GRID;
+    for row in 0..GRID {
+        for col in 0..GRID {
+            let i = row * GRID + col;
+            let mut colour = if cell_in_range(row, col) { WHITE } else { RGBColor(225, 225, 225) };
+            for (ch, c) in colours {
+                if obs[ch * cells + i] != 0.0 {
+                    colour = c;
+                }
+            }
+            let (x0, y0) = ((col as u32 * cell_px) as i32, (row as u32 * cell_px) as i32);
+            let (x1, y1) = (x0 + cell_px as i32 - 1, y0 + cell_px as i32 - 1);
+            root.draw(&Rectangle::new([(x0, y0), (x1, y1)], colour.filled())).map_err(|e| err(e.to_string()))?;
+        }
+    }
+    let c = (side / 2) as i32;
+    root.draw(&Circle::new((c, c), (cell_px / 3).max(2) as i32, BLACK.filled())).map_err(|e| err(e.to_string()))?;
+    root.draw(&PathElement::new(vec![(c, c), (c, c - 2 * cell_px as i32)], ShapeStyle::from(&BLACK).stroke_width(2)))
+        .map_err(|e| err(e.to_string()))?;
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
