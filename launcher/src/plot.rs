@@ -6,11 +6,15 @@ use std::path::Path;
 use anyhow::Context;
 use plotters::prelude::*;
 
-/// `observation,c0,c1,c2` rows.
-pub fn curve_csv(counts: &[[u64; 3]]) -> String {
-    let mut out = String::from("observation,c0,c1,c2\n");
-    for (i, c) in counts.iter().enumerate() {
-        let _ = writeln!(out, "{},{},{},{}", i + 1, c[0], c[1], c[2]);
+/// `observation,c0,c1,c2,requests,bytes` rows (requests and bytes are the
+/// server's cumulative observation requests and request bytes when that
+/// observation was committed).
+pub fn curve_csv(curve: &lcx_proto::server_api::Curve) -> String {
+    let mut out = String::from("observation,c0,c1,c2,requests,bytes\n");
+    for (i, c) in curve.counts.iter().enumerate() {
+        let requests = curve.requests.get(i).copied().unwrap_or(0);
+        let bytes = curve.bytes.get(i).copied().unwrap_or(0);
+        let _ = writeln!(out, "{},{},{},{},{},{}", i + 1, c[0], c[1], c[2], requests, bytes);
     }
     out
 }

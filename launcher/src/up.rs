@@ -247,7 +247,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         agent_summaries: summaries,
         failures: failures.clone(),
     };
-    std::fs::write(out.join("curve.csv"), plot::curve_csv(&curve.counts))?;
+    std::fs::write(out.join("curve.csv"), plot::curve_csv(&curve))?;
     let title = format!("{} agents, policy {}, seed {}", args.agents, short(&policy), args.seed);
     if let Err(e) = plot::curve_png(&curve.counts, &title, &out.join("curve.png")) {
         tracing::warn!(error = %e, "could not draw curve.png");

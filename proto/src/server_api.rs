@@ -121,6 +121,13 @@ pub struct Curve {
     pub observations: u64,
     /// `counts[i]` = [c0, c1, c2] after observation `i + 1`.
     pub counts: Vec<[u64; 3]>,
+    /// `requests[i]` = observation requests the server had received when
+    /// observation `i + 1` was committed (resends and batches included).
+    #[serde(default)]
+    pub requests: Vec<u64>,
+    /// `bytes[i]` = request body bytes received by then.
+    #[serde(default)]
+    pub bytes: Vec<u64>,
 }
 
 /// Every error answer: `{"error": "..."}`.

@@ -32,6 +32,12 @@ pub struct Global {
     pub agent_observations: HashMap<u64, u64>,
     /// The 1-skeleton of the complex, for the LCCA baseline's routes.
     pub skeleton: Skeleton,
+    /// `[requests, bytes]` received when each observation was committed,
+    /// parallel to the complex's curve.
+    pub communication: Vec<[u64; 2]>,
+    /// Observation requests and request bytes received so far.
+    pub requests_total: u64,
+    pub bytes_total: u64,
     /// Landmarks each robot reported seeing at its last LCCA plan request.
     pub lcca_seeds: HashMap<u64, Vec<LandmarkId>>,
 }
@@ -48,6 +54,9 @@ impl Global {
             *self.landmark_observations.entry(*id).or_default() += 1;
         }
         *self.agent_observations.entry(obs.agent).or_default() += 1;
+        self.communication.push([obs.requests, obs.bytes]);
+        self.requests_total = self.requests_total.max(obs.requests);
+        self.bytes_total = self.bytes_total.max(obs.bytes);
         for simplex in &self.complex.simplices()[before..] {
             match *simplex {
                 Simplex::Vertex(v) => self.skeleton.add_vertex(v),
@@ -62,6 +71,8 @@ impl Global {
 /// One request's observations, validated (ids sorted and de-duplicated).
 pub struct WriteJob {
     pub observations: Vec<StoredObservation>,
+    /// Size of the request body, for the communication curve.
+    pub bytes: u64,
     pub reply: oneshot::Sender<Result<WriteOutcome, String>>,
 }
 
@@ -83,6 +94,10 @@ pub fn writer_loop(
 ) -> Result<(), StoreError> {
     let mut group: Vec<WriteJob> = Vec::new();
     let mut rows: Vec<StoredObservation> = Vec::new();
+    let (mut requests, mut bytes) = {
+        let g = global.read().expect("no writer panics while holding the lock");
+        (g.requests_total, g.bytes_total)
+    };
     while let Some(first) = jobs.blocking_recv() {
         group.clear();
         group.push(first);
@@ -93,14 +108,18 @@ pub fn writer_loop(
             }
         }
         rows.clear();
+        let (requests_before, bytes_before) = (requests, bytes);
         for job in &group {
-            rows.extend(job.observations.iter().cloned());
+            requests += 1;
+            bytes += job.bytes;
+            rows.extend(job.observations.iter().map(|o| StoredObservation { requests, bytes, ..o.clone() }));
         }
         let started = std::time::Instant::now();
         let fresh = match store.insert_group(&rows) {
             Ok(fresh) => fresh,
             Err(e) => {
                 tracing::error!(error = %e, jobs = group.len(), "group commit failed; nothing acknowledged");
+                (requests, bytes) = (requests_before, bytes_before);
                 for job in group.drain(..) {
                     let _ = job.reply.send(Err(e.to_string()));
                 }
@@ -113,11 +132,12 @@ pub fn writer_loop(
         let mut outcomes = Vec::with_capacity(group.len());
         {
             let mut global = global.write().expect("no writer panics while holding the lock");
-            let mut fresh_iter = fresh.iter();
+            let mut fresh_iter = fresh.iter().zip(&rows);
             for job in &group {
                 let mut outcome = WriteOutcome { accepted: 0, duplicates: 0, added: Added::default(), version: 0 };
-                for obs in &job.observations {
-                    if *fresh_iter.next().expect("one flag per row") {
+                for _ in &job.observations {
+                    let (is_fresh, obs) = fresh_iter.next().expect("one flag per row");
+                    if *is_fresh {
                         outcome.accepted += 1;
                         outcome.added += global.merge(obs);
                     } else {
@@ -125,6 +145,8 @@ pub fn writer_loop(
                     }
                 }
                 outcome.version = global.complex.version();
+                global.requests_total = requests;
+                global.bytes_total = bytes;
                 outcomes.push(outcome);
             }
         }

@@ -1,9 +1,10 @@
 //! The HTTP routes. Every handler answers JSON; every failure is an
 //! [`AppError`] with a `{"error": ...}` body.
 
-use axum::extract::rejection::{JsonRejection, QueryRejection};
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, JsonRejection, QueryRejection};
 use axum::extract::{DefaultBodyLimit, Query, State};
-use axum::http::{StatusCode, Uri, header};
+use axum::http::{HeaderMap, StatusCode, Uri, header};
 use axum::response::IntoResponse;
 use axum::routing::{get, post};
 use axum::{Json, Router};
@@ -41,6 +42,39 @@ async fn not_found(uri: Uri) -> AppError {
     AppError::NotFound(uri.path().to_owned())
 }
 
+/// Parses a JSON body the way axum's `Json` does (415 without a JSON content
+/// type, 400 for bad syntax, 422 for wrong types or unknown fields) while
+/// keeping the body's size for the communication curve.
+fn parse_json<T: serde::de::DeserializeOwned>(headers: &HeaderMap, body: &[u8]) -> Result<T, AppError> {
+    let is_json = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .is_some_and(|mime| {
+            let mime = mime.trim();
+            mime == "application/json" || (mime.starts_with("application/") && mime.ends_with("+json"))
+        });
+    if !is_json {
+        return Err(AppError::Rejected {
+            status: StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            message: "expected a request with `Content-Type: application/json`".into(),
+        });
+    }
+    let mut de = serde_json::Deserializer::from_slice(body);
+    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let status = match e.inner().classify() {
+            serde_json::error::Category::Data => StatusCode::UNPROCESSABLE_ENTITY,
+            _ => StatusCode::BAD_REQUEST,
+        };
+        AppError::Rejected { status, message: format!("invalid JSON body: {e}") }
+    })?;
+    de.end().map_err(|e| AppError::Rejected {
+        status: StatusCode::BAD_REQUEST,
+        message: format!("invalid JSON body: trailing data: {e}"),
+    })?;
+    Ok(value)
+}
+
 /// Checks a batch and turns it into rows; the error names the first problem.
 fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), AppError> {
     if batch.observations.is_empty() {
@@ -62,23 +96,26 @@ fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), Ap
         }
         let landmarks = LandmarkComplex::validate_observation(&obs.landmarks)
             .map_err(|e| AppError::BadRequest(format!("observation {i} (seq {}): {e}", obs.seq)))?;
-        rows.push(StoredObservation { agent: batch.agent, seq: obs.seq, landmarks });
+        rows.push(StoredObservation { agent: batch.agent, seq: obs.seq, landmarks, requests: 0, bytes: 0 });
     }
     Ok((batch.since, rows))
 }
 
 async fn post_observations(
     State(state): State<AppState>,
-    body: Result<Json<ObservationBatch>, JsonRejection>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<ObservationAck>, AppError> {
-    let Json(batch) = body?;
+    let body = body.map_err(|r| AppError::Rejected { status: r.status(), message: r.body_text() })?;
+    let batch = parse_json::<ObservationBatch>(&headers, &body)?;
+    let bytes = body.len() as u64;
     let (since, observations) = validate(batch)?;
     let version = state.global().complex.version();
     if since > version {
         return Err(AppError::AheadOfServer { since, version });
     }
     let (reply, answer) = oneshot::channel();
-    state.writer().send(WriteJob { observations, reply }).await.map_err(|_| AppError::ShuttingDown)?;
+    state.writer().send(WriteJob { observations, bytes, reply }).await.map_err(|_| AppError::ShuttingDown)?;
     let outcome = answer.await.map_err(|_| AppError::ShuttingDown)?.map_err(AppError::Storage)?;
     let update = state.global().complex.delta_since(since);
     Ok(Json(ObservationAck {
@@ -140,13 +177,19 @@ async fn get_curve(
     let counts = global.complex.curve();
     match query.format.as_deref() {
         None | Some("json") => {
-            Ok(Json(Curve { observations: counts.len() as u64, counts: counts.to_vec() }).into_response())
+            Ok(Json(Curve {
+            observations: counts.len() as u64,
+            counts: counts.to_vec(),
+            requests: global.communication.iter().map(|c| c[0]).collect(),
+            bytes: global.communication.iter().map(|c| c[1]).collect(),
+        })
+        .into_response())
         }
         Some("csv") => {
             let mut csv = String::with_capacity(24 * (counts.len() + 1));
-            csv.push_str("observation,c0,c1,c2\n");
-            for (i, c) in counts.iter().enumerate() {
-                csv.push_str(&format!("{},{},{},{}\n", i + 1, c[0], c[1], c[2]));
+            csv.push_str("observation,c0,c1,c2,requests,bytes\n");
+            for (i, (c, comm)) in counts.iter().zip(&global.communication).enumerate() {
+                csv.push_str(&format!("{},{},{},{},{},{}\n", i + 1, c[0], c[1], c[2], comm[0], comm[1]));
             }
             Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response())
         }

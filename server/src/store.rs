@@ -27,6 +27,11 @@ pub struct StoredObservation {
     pub agent: u64,
     pub seq: u64,
     pub landmarks: Vec<LandmarkId>,
+    /// Observation requests the server had received when this one was
+    /// committed (this one's request included): the communication x-axis.
+    pub requests: u64,
+    /// Request body bytes received up to and including this one's request.
+    pub bytes: u64,
 }
 
 /// The SQLite connection; owned by the writer thread.
@@ -40,13 +45,15 @@ CREATE TABLE IF NOT EXISTS observations (
     agent     INTEGER NOT NULL,
     seq       INTEGER NOT NULL,
     landmarks BLOB    NOT NULL,     -- sorted ids, little-endian u32 each
+    requests  INTEGER NOT NULL,     -- requests received so far (communication cost)
+    bytes     INTEGER NOT NULL,     -- request bytes received so far
     UNIQUE (agent, seq)             -- an observation is counted once, however often resent
 );
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 ";
 
 /// Schema version written to `meta`, checked on open.
-const SCHEMA_VERSION: &str = "1";
+const SCHEMA_VERSION: &str = "2";
 
 impl Store {
     /// Opens (creating if needed) the database at `path`.
@@ -72,7 +79,7 @@ impl Store {
 
     /// Every stored observation in commit order.
     pub fn load_all(&self) -> Result<Vec<StoredObservation>, StoreError> {
-        let mut stmt = self.conn.prepare("SELECT id, agent, seq, landmarks FROM observations ORDER BY id")?;
+        let mut stmt = self.conn.prepare("SELECT id, agent, seq, landmarks, requests, bytes FROM observations ORDER BY id")?;
         let mut rows = stmt.query([])?;
         let mut out = Vec::new();
         while let Some(row) = rows.next()? {
@@ -80,11 +87,19 @@ impl Store {
             let agent: i64 = row.get(1)?;
             let seq: i64 = row.get(2)?;
             let blob: Vec<u8> = row.get(3)?;
+            let requests: i64 = row.get(4)?;
+            let bytes: i64 = row.get(5)?;
             if blob.len() % 4 != 0 {
                 return Err(StoreError::Corrupt { row: id, len: blob.len() });
             }
             let landmarks = blob.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-            out.push(StoredObservation { agent: agent as u64, seq: seq as u64, landmarks });
+            out.push(StoredObservation {
+                agent: agent as u64,
+                seq: seq as u64,
+                landmarks,
+                requests: requests as u64,
+                bytes: bytes as u64,
+            });
         }
         Ok(out)
     }
@@ -97,14 +112,14 @@ impl Store {
         let mut fresh = Vec::with_capacity(group.len());
         {
             let mut stmt =
-                tx.prepare_cached("INSERT OR IGNORE INTO observations (agent, seq, landmarks) VALUES (?1, ?2, ?3)")?;
+                tx.prepare_cached("INSERT OR IGNORE INTO observations (agent, seq, landmarks, requests, bytes) VALUES (?1, ?2, ?3, ?4, ?5)")?;
             let mut blob = Vec::new();
             for obs in group {
                 blob.clear();
                 for id in &obs.landmarks {
                     blob.extend_from_slice(&id.to_le_bytes());
                 }
-                let changed = stmt.execute(params![obs.agent as i64, obs.seq as i64, &blob])?;
+                let changed = stmt.execute(params![obs.agent as i64, obs.seq as i64, &blob, obs.requests as i64, obs.bytes as i64])?;
                 fresh.push(changed == 1);
             }
         }
@@ -127,8 +142,8 @@ mod tests {
     fn observations_survive_reopening_in_commit_order_and_resends_are_ignored() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("nested/lcx.db");
-        let a = StoredObservation { agent: 1, seq: 0, landmarks: vec![3, 9] };
-        let b = StoredObservation { agent: 2, seq: 0, landmarks: vec![] };
+        let a = StoredObservation { agent: 1, seq: 0, landmarks: vec![3, 9], requests: 1, bytes: 80 };
+        let b = StoredObservation { agent: 2, seq: 0, landmarks: vec![], requests: 2, bytes: 150 };
         {
             let mut store = Store::open(&path).unwrap();
             assert_eq!(store.insert_group(&[a.clone(), b.clone()]).unwrap(), vec![true, true]);

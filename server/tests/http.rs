@@ -96,6 +96,9 @@ async fn resending_an_observation_counts_it_once() {
     let curve: Curve = serde_json::from_value(curve).unwrap();
     assert_eq!(curve.observations, 3);
     assert_eq!(curve.counts, vec![[2, 1, 0], [3, 2, 0], [3, 2, 0]]);
+    // The resend is a request too: communication counts it.
+    assert_eq!(curve.requests, vec![1, 1, 3]);
+    assert!(curve.bytes.windows(2).all(|w| w[0] <= w[1]) && curve.bytes[2] > curve.bytes[0]);
 }
 
 #[tokio::test]
@@ -121,7 +124,8 @@ async fn curve_is_served_as_csv_too() {
     let resp = app(server.state()).oneshot(get("/complex/curve?format=csv")).await.unwrap();
     assert_eq!(resp.headers()[header::CONTENT_TYPE], "text/csv; charset=utf-8");
     let text = resp.into_body().collect().await.unwrap().to_bytes();
-    assert_eq!(std::str::from_utf8(&text).unwrap(), "observation,c0,c1,c2\n1,3,3,1\n");
+    let body = json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]}).to_string();
+    assert_eq!(std::str::from_utf8(&text).unwrap(), format!("observation,c0,c1,c2,requests,bytes\n1,3,3,1,1,{}\n", body.len()));
     let (status, _) = send(&server, get("/complex/curve?format=xml")).await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
 }
@@ -131,6 +135,7 @@ async fn malformed_json_is_a_400() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
     expect_refused(&server, post_raw("{\"agent\": 1, \"observations\": ["), StatusCode::BAD_REQUEST, "JSON").await;
+    expect_refused(&server, post_raw("not json at all"), StatusCode::BAD_REQUEST, "JSON").await;
 }
 
 #[tokio::test]
@@ -195,6 +200,8 @@ async fn a_missing_content_type_is_a_415() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
     let req = Request::post("/v1/observations").body(Body::from("{}")).unwrap();
+    expect_refused(&server, req, StatusCode::UNSUPPORTED_MEDIA_TYPE, "Content-Type").await;
+    let req = Request::post("/v1/observations").header(header::CONTENT_TYPE, "text/plain").body(Body::from("{}")).unwrap();
     expect_refused(&server, req, StatusCode::UNSUPPORTED_MEDIA_TYPE, "Content-Type").await;
 }
 
