@@ -52,6 +52,9 @@ struct Cli {
     /// Timeout of one sim request, seconds.
     #[arg(long, default_value_t = 10.0)]
     sim_timeout: f64,
+    /// How long the sim may fail in a row mid-run before the agent gives up, seconds.
+    #[arg(long, default_value_t = 30.0)]
+    sim_give_up: f64,
     /// Timeout of one server request, seconds.
     #[arg(long, default_value_t = 2.0)]
     server_timeout: f64,
@@ -120,12 +123,22 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     config.max_decisions = cli.max_decisions;
     config.register_attempts = cli.register_attempts;
     config.sim_timeout = secs(cli.sim_timeout);
+    config.sim_give_up = secs(cli.sim_give_up);
     config.server_timeout = secs(cli.server_timeout);
     config.final_flush = secs(cli.final_flush);
     config.log_every = secs(cli.log_every);
-    let summary = runner::run(config, policy, metrics, stop_rx).await?;
-    println!("{}", serde_json::to_string(&summary)?);
-    Ok(())
+    match runner::run(config, policy, metrics, stop_rx).await {
+        Ok(summary) => {
+            println!("{}", serde_json::to_string(&summary)?);
+            Ok(())
+        }
+        Err(e) => {
+            if let runner::RunError::SimLost { summary, .. } = &e {
+                println!("{}", serde_json::to_string(summary)?);
+            }
+            Err(e.into())
+        }
+    }
 }
 
 fn main() -> ExitCode {

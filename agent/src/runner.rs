@@ -31,7 +31,8 @@ pub struct RunConfig {
     pub register_attempts: u32,
     /// Timeout of one sim request (lockstep acts wait for the other agents).
     pub sim_timeout: Duration,
-    /// How long the sim may fail in a row mid-run before the agent gives up.
+    /// How long the sim may fail in a row mid-run before the agent gives up
+    /// (exit non-zero, after a final flush and the summary line).
     pub sim_give_up: Duration,
     /// Timeout of one server request.
     pub server_timeout: Duration,
@@ -67,7 +68,7 @@ pub enum RunError {
     #[error("the sim at {url} refused to register this agent: {reason}")]
     SimRefused { url: String, reason: String },
     #[error("the sim at {url} failed for {secs:.0} s in a row: {last}")]
-    SimLost { url: String, secs: f64, last: String },
+    SimLost { url: String, secs: f64, last: String, summary: Box<RunSummary> },
     #[error("policy failed: {0}")]
     Policy(#[from] PolicyError),
 }
@@ -79,6 +80,8 @@ pub enum StopReason {
     MaxDecisions,
     SimDone,
     Shutdown,
+    /// The sim failed for `sim_give_up` in a row (the run is an error).
+    SimLost,
 }
 
 /// What a finished run reports (printed as one JSON line by `lcx-agent`).
@@ -227,9 +230,11 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
                 Ok(r) => break Some(r),
                 Err(e) => {
                     if failing_since.elapsed() > config.sim_give_up {
-                        let pending = uplink.shutdown(config.final_flush).await;
-                        tracing::error!(pending, "giving up on the sim");
-                        return Err(RunError::SimLost { url: act_url, secs: failing_since.elapsed().as_secs_f64(), last: e.to_string() });
+                        let replica_counts = uplink.with_outbox(|ob| ob.replica().counts());
+                        let unacked = uplink.shutdown(config.final_flush).await;
+                        tracing::error!(unacked, "giving up on the sim");
+                        let summary = Box::new(summary(StopReason::SimLost, unacked, started, &metrics, policy.as_ref(), replica_counts));
+                        return Err(RunError::SimLost { url: act_url, secs: failing_since.elapsed().as_secs_f64(), last: e.to_string(), summary });
                     }
                     tracing::warn!(error = %e, "act failed; retrying");
                     tokio::time::sleep(backoff.fail()).await;

@@ -45,7 +45,10 @@ fn missing_onnx_runtime_says_how_to_get_it() {
     let dir = tempfile::tempdir().unwrap();
     // from a folder with no .venv above it, and a copy of the binary outside the repo
     let exe = dir.path().join("lcx-agent");
-    std::fs::copy(BIN, &exe).unwrap();
+    // a hard link is cheap and keeps its own path for current_exe(); copy across file systems
+    if std::fs::hard_link(BIN, &exe).is_err() {
+        std::fs::copy(BIN, &exe).unwrap();
+    }
     let out = Command::new(&exe)
         .current_dir(dir.path())
         .env_remove("ORT_DYLIB_PATH")
@@ -199,4 +202,28 @@ async fn metrics_endpoint_serves_prometheus_text() {
     assert!(body.contains("lcx_agent_decisions_total{agent=\"0\",policy=\"greedy\"} 5"), "{body}");
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
+}
+
+#[test]
+fn a_sim_lost_mid_run_exits_non_zero_after_flushing_and_printing_the_summary() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let (sim, server, server_state) = rt.block_on(async {
+        let (sim, sim_state) = fake_sim(u64::MAX, 40).await;
+        sim_state.lock().unwrap().fail_after = Some(100);
+        let (server, server_state) = fake_server(Faults::default(), 1).await;
+        (sim, server, server_state)
+    });
+    let out = Command::new(BIN)
+        .args(["--policy", "greedy", "--sim", &sim, "--server", &server, "--sim-give-up", "0.5"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("failed for") && stderr.contains("503"), "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(v["stop"], "sim_lost");
+    assert_eq!(v["decisions"], 101);
+    assert_eq!(v["unacked_at_exit"], 0);
+    assert_eq!(server_state.lock().unwrap().observations.len() as u64, v["observations"].as_u64().unwrap());
+    drop(rt);
 }

@@ -167,6 +167,8 @@ pub struct SimState {
     pub agents: u32,
     pub acts: u64,
     pub landmarks: u32,
+    /// Answer 503 to every act after this many.
+    pub fail_after: Option<u64>,
 }
 
 pub type SimShared = Arc<Mutex<SimState>>;
@@ -197,6 +199,9 @@ async fn sim_act(State(st): State<SimShared>, Json(r): Json<ActRequest>) -> Resp
     let mut s = st.lock().unwrap();
     if r.action.iter().any(|v| !(-1.0..=1.0).contains(v)) {
         return (StatusCode::BAD_REQUEST, "{\"error\":\"action out of range\"}").into_response();
+    }
+    if s.fail_after.is_some_and(|n| s.acts >= n) {
+        return (StatusCode::SERVICE_UNAVAILABLE, "{\"error\":\"sim is gone\"}").into_response();
     }
     s.acts += 1;
     s.tick += 1;
