@@ -1,0 +1,87 @@
+#!/usr/bin/env bash
+# Python side of the test suite: the lcx_env bindings (PyO3 + maturin), the
+# MA-POCA trainer (train/lcx_train) and its tests (train/tests).
+#
+#   scripts/test-python.sh            # set up (idempotent) + build bindings + pytest
+#   scripts/test-python.sh --setup    # only install packages and build the bindings
+#   scripts/test-python.sh -- -k onnx # extra arguments after -- go to pytest
+#
+# Uses the repository's .venv (created by scripts/setup-python.sh). Installs
+# torch (CPU build; from PyPI it pulls CUDA wheels, ~3 GB, once), gymnasium,
+# pettingzoo, onnx, onnxruntime, pytest, maturin, pyyaml, matplotlib.
+# The bindings are rebuilt only when their Rust sources (train/lcx_env,
+# sim/, proto/) are newer than the installed module. Cargo shares
+# target/ with the workspace (CARGO_TARGET_DIR) so the sim is not rebuilt.
+# pytest exit code 5 (no tests collected) is a failure here: this suite
+# always has tests.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="$ROOT/.venv"
+PY="$VENV/bin/python"
+SETUP_ONLY=0
+PYTEST_ARGS=()
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+        --setup) SETUP_ONLY=1; shift ;;
+        --) shift; PYTEST_ARGS=("$@"); break ;;
+        *) PYTEST_ARGS+=("$1"); shift ;;
+    esac
+done
+
+bash "$ROOT/scripts/setup-python.sh" >/dev/null
+
+REQS=(
+    "torch==2.15.*" "numpy" "gymnasium==1.4.*" "pettingzoo==1.27.*" "onnx"
+    "onnxruntime==1.31.1" "pytest" "maturin" "pyyaml" "matplotlib"
+)
+have_reqs() {
+    "$PY" - <<'PY' 2>/dev/null
+import importlib.metadata as m, sys
+want = {"torch": "2.15", "gymnasium": "1.4", "pettingzoo": "1.27", "onnxruntime": "1.31.1"}
+for k, v in want.items():
+    if not m.version(k).startswith(v):
+        sys.exit(1)
+for k in ("numpy", "onnx", "pytest", "maturin", "pyyaml", "matplotlib"):
+    m.version(k)
+PY
+}
+if ! have_reqs; then
+    echo "test-python: installing Python packages into $VENV (torch is large; first time only)" >&2
+    "$PY" -m pip install --quiet --disable-pip-version-check "${REQS[@]}" >&2
+fi
+
+# --- bindings -------------------------------------------------------------
+STAMP="$VENV/.lcx_env.stamp"
+need_build=1
+if [[ -f "$STAMP" ]] && "$PY" -c 'import lcx_env' 2>/dev/null; then
+    newer="$(find "$ROOT/train/lcx_env" "$ROOT/sim/src" "$ROOT/sim/Cargo.toml" "$ROOT/proto/src" "$ROOT/proto/Cargo.toml" "$ROOT/Cargo.lock" \
+        -newer "$STAMP" -type f \( -name '*.rs' -o -name '*.toml' -o -name '*.lock' \) -not -path '*/target/*' 2>/dev/null | head -1)"
+    [[ -z "$newer" ]] && need_build=0
+fi
+if [[ $need_build == 1 ]]; then
+    echo "test-python: building lcx_env bindings (maturin, release)" >&2
+    (
+        cd "$ROOT/train/lcx_env"
+        export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
+        export VIRTUAL_ENV="$VENV"
+        "$VENV/bin/maturin" develop --release --quiet >&2
+    )
+    touch "$STAMP"
+fi
+
+# the trainer package is used from the source tree (train/ on sys.path)
+if [[ $SETUP_ONLY == 1 ]]; then
+    exit 0
+fi
+
+cd "$ROOT/train"
+set +e
+"$PY" -m pytest -q tests "${PYTEST_ARGS[@]}"
+rc=$?
+set -e
+if [[ $rc == 5 ]]; then
+    echo "test-python: pytest collected no tests (treated as a failure)" >&2
+    exit 1
+fi
+exit $rc

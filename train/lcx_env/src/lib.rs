@@ -1,0 +1,289 @@
+//! Python bindings of the LCX batched training environment (`lcx_sim::BatchedEnv`)
+//! and of its curriculum scheduler (`lcx_sim::Curriculum`).
+//!
+//! Arrays cross the boundary as numpy arrays in one copy each way; the GIL
+//! is released while the worlds are stepped (`Python::detach`).
+
+use lcx_proto::sensor::{CHANNELS, GRID, OBS_LEN};
+use lcx_sim::{BatchedEnv as SimEnv, Curriculum, CurriculumConfig, EnvConfig, ObstacleSpec, RewardConfig, ScenarioConfig, StageParams, WorldConfig};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+fn sim_err(e: lcx_sim::SimError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn stage_dict<'py>(py: Python<'py>, p: StageParams) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("stage", p.stage)?;
+    d.set_item("obstacles", p.obstacles)?;
+    d.set_item("destroy", p.destroy)?;
+    Ok(d)
+}
+
+/// The three-stage curriculum of DESIGN 8 (the sim's scheduler itself).
+#[pyclass(name = "Curriculum", module = "lcx_env")]
+struct PyCurriculum {
+    inner: Curriculum,
+}
+
+#[pymethods]
+impl PyCurriculum {
+    #[new]
+    #[pyo3(signature = (stage_decisions=1_000_000, n_o=25, n_l=5, max_obstacles=15, p_start=0.05, p_step=0.05, p_max=0.5))]
+    fn new(stage_decisions: u64, n_o: u64, n_l: u64, max_obstacles: usize, p_start: f32, p_step: f32, p_max: f32) -> Self {
+        PyCurriculum { inner: Curriculum::new(CurriculumConfig { stage_decisions, n_o, n_l, max_obstacles, p_start, p_step, p_max }) }
+    }
+    /// Parameters for episodes starting now: {stage, obstacles, destroy}.
+    fn current<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        stage_dict(py, self.inner.current())
+    }
+    fn advance_to<'py>(&mut self, py: Python<'py>, total_decisions: u64) -> PyResult<Bound<'py, PyDict>> {
+        stage_dict(py, self.inner.advance_to(total_decisions))
+    }
+    fn episode_finished<'py>(&mut self, py: Python<'py>, total_decisions: u64) -> PyResult<Bound<'py, PyDict>> {
+        stage_dict(py, self.inner.episode_finished(total_decisions))
+    }
+    #[getter]
+    fn episodes(&self) -> u64 {
+        self.inner.episodes()
+    }
+}
+
+/// M worlds x N agents, stepped one decision (5 physics steps) at a time.
+///
+/// Agents are flattened world-major: row `w * agents + a`.
+#[pyclass(name = "BatchedEnv", module = "lcx_env")]
+struct PyBatchedEnv {
+    env: SimEnv,
+    motion: Vec<f32>,
+    observe: Vec<u8>,
+}
+
+impl PyBatchedEnv {
+    fn obs_array<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray4<f32>>> {
+        let k = self.env.num_worlds() * self.env.num_agents();
+        PyArray1::from_slice(py, self.env.observations()).reshape([k, CHANNELS, GRID, GRID])
+    }
+
+    fn per_agent_flags(&self, flags: &[bool]) -> Vec<bool> {
+        let n = self.env.num_agents();
+        flags.iter().flat_map(|&f| std::iter::repeat_n(f, n)).collect()
+    }
+
+    fn info_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let m = self.env.num_worlds();
+        let d = PyDict::new(py);
+        let infos: Vec<_> = (0..m).map(|w| self.env.info(w)).collect();
+        d.set_item("group_rewards", PyArray1::from_slice(py, self.env.group_rewards()))?;
+        d.set_item("reset", PyArray1::from_vec(py, infos.iter().map(|i| i.reset).collect()))?;
+        d.set_item("episode", PyArray1::from_vec(py, infos.iter().map(|i| i.episode).collect()))?;
+        d.set_item("seed", PyArray1::from_vec(py, infos.iter().map(|i| i.seed).collect()))?;
+        d.set_item("steps", PyArray1::from_vec(py, infos.iter().map(|i| i.steps).collect()))?;
+        let counts: Vec<Vec<u64>> = infos.iter().map(|i| i.counts.to_vec()).collect();
+        d.set_item("counts", PyArray2::from_vec2(py, &counts).map_err(|e| PyRuntimeError::new_err(e.to_string()))?)?;
+        d.set_item("observations", PyArray1::from_vec(py, infos.iter().map(|i| i.observations).collect()))?;
+        d.set_item("alive_landmarks", PyArray1::from_vec(py, infos.iter().map(|i| i.alive_landmarks as u64).collect()))?;
+        d.set_item("collisions", PyArray1::from_vec(py, infos.iter().map(|i| i.collisions).collect()))?;
+        d.set_item("obstacles", PyArray1::from_vec(py, infos.iter().map(|i| i.obstacles as u64).collect()))?;
+        d.set_item("destroy", PyArray1::from_vec(py, infos.iter().map(|i| i.destroy).collect()))?;
+        d.set_item("episode_return", PyArray1::from_vec(py, infos.iter().map(|i| i.episode_return).collect()))?;
+        d.set_item("total_decisions", self.env.total_decisions())?;
+        if let Some(c) = self.env.curriculum() {
+            let cd = stage_dict(py, c.current())?;
+            cd.set_item("episodes", c.episodes())?;
+            d.set_item("curriculum", cd)?;
+        }
+        Ok(d)
+    }
+}
+
+#[pymethods]
+impl PyBatchedEnv {
+    /// Build M worlds x N agents and reset them with `seed`.
+    ///
+    /// `obstacles` and `destroy` (p_l) apply when no curriculum is set;
+    /// `curriculum` is a dict of `Curriculum` keyword arguments (or None).
+    /// Reward weights default to DESIGN 7.
+    #[new]
+    #[pyo3(signature = (worlds=1, agents=4, seed=0, obstacles=0, destroy=0.0, *, max_steps=20_000, threads=1,
+        curriculum=None, simplex_weights=(1.0, 1.5, 2.0), comm=-2.0, collision=-5.0, completion=5000.0,
+        per_step=-0.2, completion_fraction=0.95, arena=None, footprints=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        worlds: usize,
+        agents: usize,
+        seed: u64,
+        obstacles: usize,
+        destroy: f32,
+        max_steps: u64,
+        threads: usize,
+        curriculum: Option<&Bound<'_, PyDict>>,
+        simplex_weights: (f32, f32, f32),
+        comm: f32,
+        collision: f32,
+        completion: f32,
+        per_step: f32,
+        completion_fraction: f32,
+        arena: Option<(f32, f32, f32, f32)>,
+        footprints: Option<Vec<f32>>,
+    ) -> PyResult<Self> {
+        let mut scenario = ScenarioConfig { obstacles: ObstacleSpec::Count(obstacles), destroy, agents, ..Default::default() };
+        if let Some((x_min, y_min, x_max, y_max)) = arena {
+            scenario.arena = lcx_proto::sim_api::Rect { x_min, y_min, x_max, y_max };
+        }
+        if let Some(f) = footprints {
+            scenario.footprints = f;
+        }
+        let cfg = EnvConfig {
+            worlds,
+            agents,
+            scenario,
+            world: WorldConfig::default(),
+            reward: RewardConfig {
+                simplex: [simplex_weights.0, simplex_weights.1, simplex_weights.2],
+                comm,
+                collision,
+                completion,
+                per_step,
+                completion_fraction,
+            },
+            max_steps,
+            threads,
+        };
+        let mut env = SimEnv::new(cfg).map_err(sim_err)?;
+        if let Some(c) = curriculum {
+            let mut cc = CurriculumConfig::default();
+            for (k, v) in c.iter() {
+                let k: String = k.extract()?;
+                match k.as_str() {
+                    "stage_decisions" => cc.stage_decisions = v.extract()?,
+                    "n_o" => cc.n_o = v.extract()?,
+                    "n_l" => cc.n_l = v.extract()?,
+                    "max_obstacles" => cc.max_obstacles = v.extract()?,
+                    "p_start" => cc.p_start = v.extract()?,
+                    "p_step" => cc.p_step = v.extract()?,
+                    "p_max" => cc.p_max = v.extract()?,
+                    other => return Err(PyValueError::new_err(format!("unknown curriculum key {other:?}"))),
+                }
+            }
+            env.set_curriculum(Some(Curriculum::new(cc)));
+        }
+        env.reset(seed).map_err(sim_err)?;
+        let k = worlds * agents;
+        Ok(PyBatchedEnv { env, motion: vec![0.0; 3 * k], observe: vec![0; k] })
+    }
+
+    #[getter]
+    fn worlds(&self) -> usize {
+        self.env.num_worlds()
+    }
+    #[getter]
+    fn agents(&self) -> usize {
+        self.env.num_agents()
+    }
+    #[getter]
+    fn obs_shape(&self) -> (usize, usize, usize) {
+        (CHANNELS, GRID, GRID)
+    }
+    #[getter]
+    fn total_decisions(&self) -> u64 {
+        self.env.total_decisions()
+    }
+
+    /// Reset every world with maps derived from `seed`; returns obs [M*N, 4, 30, 30].
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, numpy::PyArray4<f32>>> {
+        let env = &mut self.env;
+        py.detach(|| env.reset(seed).map(|_| ())).map_err(sim_err)?;
+        self.obs_array(py)
+    }
+
+    /// One decision for every world.
+    ///
+    /// `actions_cont` float32 [M*N, 3] (forward, right, rotate; clamped to
+    /// [-1, 1]), `actions_disc` integer [M*N] (nonzero = observe and
+    /// communicate now). Returns `(obs [M*N,4,30,30] float32, rewards [M*N]
+    /// float32 (individual), terminations [M*N] bool, truncations [M*N] bool,
+    /// info dict of per-world arrays)`; `info["group_rewards"]` [M] is the
+    /// group reward of each world's agents. A world that ended is reset on
+    /// the next call (its actions are ignored, `info["reset"][w]` is True).
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions_cont: PyReadonlyArray2<'py, f32>,
+        actions_disc: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, numpy::PyArray4<f32>>, Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyDict>)> {
+        let k = self.env.num_worlds() * self.env.num_agents();
+        if actions_cont.shape() != [k, 3] {
+            return Err(PyValueError::new_err(format!("actions_cont must have shape [{k}, 3], got {:?}", actions_cont.shape())));
+        }
+        match actions_cont.as_slice() {
+            Ok(s) => self.motion.copy_from_slice(s),
+            Err(_) => {
+                let a = actions_cont.as_array();
+                for (dst, src) in self.motion.iter_mut().zip(a.iter()) {
+                    *dst = *src;
+                }
+            }
+        }
+        // accept any integer or bool dtype: convert through numpy once
+        let np = py.import("numpy")?;
+        let disc = np.call_method1("ascontiguousarray", (actions_disc, "uint8"))?;
+        let disc: PyReadonlyArray1<'py, u8> = disc.call_method1("reshape", (-1,))?.extract()?;
+        if disc.len() != k {
+            return Err(PyValueError::new_err(format!("actions_disc must have {k} entries, got {}", disc.len())));
+        }
+        self.observe.copy_from_slice(disc.as_slice()?);
+        let (env, motion, observe) = (&mut self.env, &self.motion, &self.observe);
+        py.detach(|| env.step_arrays(motion, observe)).map_err(sim_err)?;
+        let obs = self.obs_array(py)?;
+        let rew = PyArray1::from_slice(py, self.env.rewards());
+        let term = PyArray1::from_vec(py, self.per_agent_flags(self.env.terminations()));
+        let trunc = PyArray1::from_vec(py, self.per_agent_flags(self.env.truncations()));
+        Ok((obs, rew, term, trunc, self.info_dict(py)?))
+    }
+
+    /// Per-world info of the current state (same dict as `step`'s).
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.info_dict(py)
+    }
+
+    /// Obstacle count and p_l of episodes that start from now on (for a
+    /// curriculum driven from Python; without an env curriculum). A world
+    /// that finished in the last step gets its new map at the next `step`,
+    /// so calling this between the two applies it to that episode.
+    fn set_stage(&mut self, obstacles: usize, destroy: f32) -> PyResult<()> {
+        let mut s = self.env.config().scenario.clone();
+        s.obstacles = ObstacleSpec::Count(obstacles);
+        s.destroy = destroy;
+        self.env.set_scenario(s).map_err(sim_err)
+    }
+
+    /// Current observations [M*N, 4, 30, 30].
+    fn observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray4<f32>>> {
+        self.obs_array(py)
+    }
+
+    /// Curriculum parameters for new episodes, or None without a curriculum.
+    fn curriculum<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        match self.env.curriculum() {
+            Some(c) => {
+                let d = stage_dict(py, c.current())?;
+                d.set_item("episodes", c.episodes())?;
+                Ok(Some(d))
+            }
+            None => Ok(None),
+        }
+    }
+}
+
+#[pymodule]
+fn _lcx_env(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyBatchedEnv>()?;
+    m.add_class::<PyCurriculum>()?;
+    m.add("OBS_LEN", OBS_LEN)?;
+    m.add("OBS_SHAPE", (CHANNELS, GRID, GRID))?;
+    Ok(())
+}
