@@ -64,6 +64,13 @@ struct Cli {
     /// Interval of the periodic metrics log line, seconds.
     #[arg(long, default_value_t = 10.0)]
     log_every: f64,
+    /// Append every queued observation to this file as JSON lines
+    /// {"agent","seq","landmarks"} (for checks across processes).
+    #[arg(long)]
+    observations_log: Option<std::path::PathBuf>,
+    /// Write the local replica to this file on exit (JSON: agent, version, simplices).
+    #[arg(long)]
+    replica_out: Option<std::path::PathBuf>,
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -127,6 +134,8 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     config.server_timeout = secs(cli.server_timeout);
     config.final_flush = secs(cli.final_flush);
     config.log_every = secs(cli.log_every);
+    config.observations_log = cli.observations_log;
+    config.replica_out = cli.replica_out;
     match runner::run(config, policy, metrics, stop_rx).await {
         Ok(summary) => {
             println!("{}", serde_json::to_string(&summary)?);

@@ -366,13 +366,18 @@ impl Uplink {
 
     /// Stops the task after a last flush attempt that gives up at `deadline`.
     /// Returns the observations still pending (not acknowledged).
-    pub async fn shutdown(self, deadline: Duration) -> usize {
+    pub async fn shutdown(mut self, deadline: Duration) -> usize {
+        self.shutdown_keep(deadline).await
+    }
+
+    /// [`Uplink::shutdown`] that keeps the handle, so the outbox and replica
+    /// can still be read (pushes are no longer sent).
+    pub async fn shutdown_keep(&mut self, deadline: Duration) -> usize {
         let _ = self.stop.send(true);
         self.shared.notify.notify_one();
-        let mut task = self.task;
-        if tokio::time::timeout(deadline, &mut task).await.is_err() {
-            task.abort();
-            let _ = task.await;
+        if !self.task.is_finished() && tokio::time::timeout(deadline, &mut self.task).await.is_err() {
+            self.task.abort();
+            let _ = (&mut self.task).await;
         }
         self.shared.outbox.lock().unwrap_or_else(|e| e.into_inner()).pending_len()
     }

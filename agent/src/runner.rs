@@ -1,6 +1,8 @@
 //! The robot's loop: register with the sim, then scan -> encode -> policy ->
 //! act, pushing observations into the outbox that the uplink task flushes.
 
+use std::io::Write;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
@@ -40,6 +42,11 @@ pub struct RunConfig {
     pub final_flush: Duration,
     /// Interval of the periodic metrics log line.
     pub log_every: Duration,
+    /// Append every queued observation here as a JSON line
+    /// `{"agent":A,"seq":S,"landmarks":[...]}` (for cross-process checks).
+    pub observations_log: Option<PathBuf>,
+    /// Write the replica here on exit: `{"agent":A,"version":V,"simplices":[[...],...]}`.
+    pub replica_out: Option<PathBuf>,
 }
 
 impl RunConfig {
@@ -56,6 +63,8 @@ impl RunConfig {
             server_timeout: Duration::from_secs(2),
             final_flush: Duration::from_secs(5),
             log_every: Duration::from_secs(10),
+            observations_log: None,
+            replica_out: None,
         }
     }
 }
@@ -71,6 +80,8 @@ pub enum RunError {
     SimLost { url: String, secs: f64, last: String, summary: Box<RunSummary> },
     #[error("policy failed: {0}")]
     Policy(#[from] PolicyError),
+    #[error("cannot write {}: {source}", path.display())]
+    Output { path: PathBuf, source: std::io::Error },
 }
 
 /// Why a run stopped.
@@ -177,7 +188,13 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
 
     let mut uplink_cfg = UplinkConfig::new(config.server.clone());
     uplink_cfg.request_timeout = config.server_timeout;
-    let uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
+    let mut obs_log = match &config.observations_log {
+        Some(path) => Some(std::io::BufWriter::new(
+            std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|source| RunError::Output { path: path.clone(), source })?,
+        )),
+        None => None,
+    };
+    let mut uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
 
     let act_url = format!("{}/v1/act", config.sim);
     let mut scan: Scan = reg.scan;
@@ -210,8 +227,16 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
         AgentMetrics::add(&metrics.decisions, 1);
         if action.observe {
             AgentMetrics::add(&metrics.observe_decisions, 1);
-            if let PushOutcome::Queued(seq) = uplink.push(&scan.visible_ids()) {
+            let ids = scan.visible_ids();
+            if let PushOutcome::Queued(seq) = uplink.push(&ids) {
                 tracing::trace!(seq, "observation queued");
+                if let Some(w) = obs_log.as_mut() {
+                    let line = serde_json::json!({"agent": agent, "seq": seq, "landmarks": ids});
+                    if let Err(e) = writeln!(w, "{line}") {
+                        tracing::warn!(error = %e, "cannot write the observations log; not logging further");
+                        obs_log = None;
+                    }
+                }
             }
         }
         metrics.record_decision(t0.elapsed());
@@ -272,8 +297,18 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
             );
         }
     }
+    let unacked = uplink.shutdown_keep(config.final_flush).await;
+    if let Some(mut w) = obs_log.take() {
+        let _ = w.flush();
+    }
     let replica_counts = uplink.with_outbox(|ob| ob.replica().counts());
-    let unacked = uplink.shutdown(config.final_flush).await;
+    if let Some(path) = &config.replica_out {
+        let body = uplink.with_outbox(|ob| {
+            let r = ob.replica();
+            serde_json::json!({"agent": agent, "version": r.version(), "simplices": r.simplices().iter().map(|s| s.ids()).collect::<Vec<_>>()})
+        });
+        std::fs::write(path, body.to_string()).map_err(|source| RunError::Output { path: path.clone(), source })?;
+    }
     if unacked > 0 {
         tracing::warn!(unacked, "observations left unacknowledged at exit (server unreachable)");
     }
