@@ -6,6 +6,9 @@
 //! - [`env`]: [`BatchedEnv`], M worlds x N agents, rewards of DESIGN 7.
 //! - [`curriculum`]: the three-stage [`Curriculum`] of DESIGN 8.
 //! - [`server`]: the HTTP sim server ([`server::app`], [`server::run`]).
+//! - [`render`]: a picture of an encoded observation.
+//!
+//! The reference is `docs/sim.md`.
 
 pub mod curriculum;
 pub mod env;
