@@ -221,7 +221,14 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
         let mask = ActionMask { observe_allowed: !full };
         let sensed = Sensed { obs: &obs, scan: &scan, undetected_in_sight };
         let ti = Instant::now();
-        let action = policy.decide(&sensed, mask)?;
+        let action = match policy.decide(&sensed, mask) {
+            Ok(a) => a,
+            Err(e) => {
+                let unacked = uplink.shutdown_keep(config.final_flush).await;
+                tracing::error!(error = %e, unacked, "the policy failed; stopping after a final flush");
+                return Err(RunError::Policy(e));
+            }
+        };
         metrics.record_inference(ti.elapsed());
         decisions += 1;
         AgentMetrics::add(&metrics.decisions, 1);
