@@ -1,7 +1,10 @@
 //! The LCX launcher: `lcx up` starts `lcx-server`, `lcx-sim` and N
 //! `lcx-agent` processes on this machine, shows progress, stops at a target
-//! observation count, and writes the curve (CSV + PNG) and a summary.
+//! observation count, and writes the curve (CSV + PNG) and a summary;
+//! `lcx bench` runs sweeps of such runs and aggregates them.
 
+pub mod bench;
 pub mod children;
 pub mod plot;
+pub mod stats;
 pub mod up;

@@ -13,6 +13,8 @@ struct Cli {
 enum Command {
     /// Start server, sim and agents; stop at --observations; print a summary.
     Up(lcx::up::UpArgs),
+    /// Sweep conditions x policies x seeds through real runs; aggregate with CIs and plots.
+    Bench(lcx::bench::BenchArgs),
 }
 
 #[tokio::main]
@@ -24,6 +26,13 @@ async fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Up(args) => {
             lcx::up::up(args).await?;
+        }
+        Command::Bench(args) => {
+            let out = lcx::bench::bench(args).await?;
+            println!("results in {}", out.display());
+            if let Ok(summary) = std::fs::read_to_string(out.join("summary.md")) {
+                println!("{summary}");
+            }
         }
     }
     Ok(())

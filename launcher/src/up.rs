@@ -57,6 +57,9 @@ pub struct UpArgs {
     /// No progress bar (logs a line every few seconds instead).
     #[arg(long)]
     pub quiet: bool,
+    /// Set by `lcx bench`: no bar, no progress lines, no table.
+    #[arg(skip = false)]
+    pub embedded: bool,
 }
 
 /// What a finished run reports.
@@ -132,7 +135,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     }
     let mut sim = Proc::spawn("sim", &bin("lcx-sim"), &sim_args, out.join("sim.log"))?;
     let sim_url = sim.address(Duration::from_secs(60)).await?;
-    tracing::info!(%server_url, %sim_url, %policy, out = %out.display(), "server and sim up");
+    tracing::debug!(%server_url, %sim_url, %policy, out = %out.display(), "server and sim up");
 
     let mut agents = Vec::new();
     for i in 0..args.agents {
@@ -155,7 +158,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     }
 
     let client = reqwest::Client::builder().timeout(Duration::from_secs(5)).build()?;
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.observations) };
+    let bar = if args.quiet || args.embedded { ProgressBar::hidden() } else { ProgressBar::new(args.observations) };
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} obs  {msg}")
             .expect("valid template")
@@ -190,7 +193,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         let rate = observations as f64 / started.elapsed().as_secs_f64().max(1e-3);
         bar.set_position(observations.min(args.observations));
         bar.set_message(format!("tick {ticks}  {rate:.0} obs/s"));
-        if args.quiet && last_log.elapsed() > Duration::from_secs(5) {
+        if args.quiet && !args.embedded && last_log.elapsed() > Duration::from_secs(5) {
             tracing::info!(observations, ticks, rate = format!("{rate:.0}/s"), "progress");
             last_log = Instant::now();
         }
@@ -253,7 +256,9 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         tracing::warn!(error = %e, "could not draw curve.png");
     }
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&report)?)?;
-    print_summary(&report, args.observations, &out);
+    if !args.embedded {
+        print_summary(&report, args.observations, &out);
+    }
     if interrupted {
         bail!("interrupted (Ctrl-C); partial results in {}", out.display());
     }

@@ -1,0 +1,422 @@
+//! `lcx bench`: experiment sweeps through the real processes, as in the
+//! paper: simplices found at a fixed number of observations, per condition
+//! and policy, mean and 95% CI over seeds.
+//!
+//! Layout of a results folder:
+//! - `runs/<condition>/<policy>/seed-<s>/` one `lcx up` run each (curve.csv,
+//!   curve.png, summary.json, logs); a finished run is never redone, so an
+//!   interrupted sweep resumes where it stopped;
+//! - `aggregate.csv`: mean and CI per condition and policy;
+//! - `<sweep>-at-<N>.png`: counts at N observations per condition with CI bars;
+//! - `<condition>-curves.png`: counts vs observations with shaded CI bands;
+//! - `summary.md`: the tables, with learned/LCCA ratios.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::prelude::*;
+
+use crate::stats::mean_ci;
+use crate::up::{UpArgs, up};
+
+/// Flags of `lcx bench`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchArgs {
+    /// Results folder.
+    #[arg(long, default_value = "results/sweep")]
+    pub out: PathBuf,
+    /// 2 seeds, 3 conditions: small enough for CI.
+    #[arg(long)]
+    pub quick: bool,
+    /// Seeds per condition (default 10, or 2 with --quick).
+    #[arg(long)]
+    pub seeds: Option<u64>,
+    /// Which sweeps: occupancy, destruction or both.
+    #[arg(long, default_value = "both")]
+    pub sweep: String,
+    /// Policies, comma separated: learned (models/policy.onnx), lcca, greedy,
+    /// or paths of ONNX files.
+    #[arg(long, value_delimiter = ',', default_value = "learned,lcca,greedy")]
+    pub policies: Vec<String>,
+    /// Stop each run at this many observations.
+    #[arg(long, default_value_t = 1500)]
+    pub observations: u64,
+    /// Runs at once (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Folder holding the binaries (default: next to lcx).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Per-run wall-time limit, seconds.
+    #[arg(long, default_value_t = 900)]
+    pub max_seconds: u64,
+}
+
+/// One world setting of a sweep.
+#[derive(Debug, Clone)]
+struct Condition {
+    sweep: &'static str,
+    /// Folder and table label, e.g. `occ-0.227` or `pl-0.3`.
+    label: String,
+    /// The x value in plots.
+    x: f64,
+    obstacles: u32,
+    occupancy: Option<f64>,
+    destroy: f64,
+}
+
+fn conditions(sweep: &str, quick: bool) -> anyhow::Result<Vec<Condition>> {
+    let occupancy: &[f64] = if quick { &[0.0, 0.227] } else { &[0.0, 0.05, 0.10, 0.15, 0.227, 0.30] };
+    let destruction: &[f64] = if quick { &[0.2] } else { &[0.0, 0.1, 0.2, 0.3, 0.4, 0.5] };
+    let occ = occupancy.iter().map(|&o| Condition {
+        sweep: "occupancy",
+        label: format!("occ-{o}"),
+        x: o * 100.0,
+        obstacles: 0,
+        occupancy: (o > 0.0).then_some(o),
+        destroy: 0.0,
+    });
+    let des = destruction.iter().map(|&p| Condition {
+        sweep: "destruction",
+        label: format!("pl-{p}"),
+        x: p,
+        obstacles: 10,
+        occupancy: None,
+        destroy: p,
+    });
+    Ok(match sweep {
+        "both" => occ.chain(des).collect(),
+        "occupancy" => occ.collect(),
+        "destruction" => des.collect(),
+        other => bail!("unknown sweep {other:?}: use occupancy, destruction or both"),
+    })
+}
+
+/// A policy as the user named it and as `lcx-agent --policy` takes it.
+#[derive(Debug, Clone)]
+struct PolicyChoice {
+    label: String,
+    arg: String,
+}
+
+fn policies(names: &[String]) -> anyhow::Result<Vec<PolicyChoice>> {
+    let mut out = Vec::new();
+    for name in names {
+        match name.as_str() {
+            "learned" => {
+                let path = Path::new("models/policy.onnx");
+                if path.exists() {
+                    out.push(PolicyChoice { label: "learned".into(), arg: path.display().to_string() });
+                } else {
+                    tracing::warn!("models/policy.onnx does not exist yet: the learned policy is left out of this sweep");
+                }
+            }
+            "lcca" | "greedy" => out.push(PolicyChoice { label: name.clone(), arg: name.clone() }),
+            path if path.ends_with(".onnx") => {
+                if !Path::new(path).exists() {
+                    bail!("policy file {path} does not exist");
+                }
+                let label = Path::new(path).file_stem().and_then(|s| s.to_str()).unwrap_or("onnx").to_owned();
+                out.push(PolicyChoice { label, arg: path.to_owned() });
+            }
+            other => bail!("unknown policy {other:?}: use learned, lcca, greedy or an .onnx path"),
+        }
+    }
+    if out.is_empty() {
+        bail!("no policy to run");
+    }
+    Ok(out)
+}
+
+struct RunSpec {
+    condition: Condition,
+    policy: PolicyChoice,
+    seed: u64,
+    dir: PathBuf,
+}
+
+fn finished(dir: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else { return false };
+    serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .is_some_and(|v| v["failures"].as_array().is_some_and(|f| f.is_empty()) && dir.join("curve.csv").exists())
+}
+
+/// Reads a run's `curve.csv` as rows of `[c0, c1, c2, requests, bytes]`.
+fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 5]>> {
+    let text = std::fs::read_to_string(dir.join("curve.csv")).with_context(|| format!("no curve in {}", dir.display()))?;
+    let mut rows = Vec::new();
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').skip(1).map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        if v.len() == 5 {
+            rows.push([v[0], v[1], v[2], v[3], v[4]]);
+        }
+    }
+    Ok(rows)
+}
+
+/// Runs the sweep and writes every output; returns the results folder.
+pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
+    let conds = conditions(&args.sweep, args.quick)?;
+    let pols = policies(&args.policies)?;
+    let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { 10 });
+    let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2)).max(1);
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+
+    let mut specs = Vec::new();
+    for c in &conds {
+        for p in &pols {
+            for seed in 1..=seeds {
+                let dir = args.out.join("runs").join(&c.label).join(&p.label).join(format!("seed-{seed}"));
+                specs.push(RunSpec { condition: c.clone(), policy: p.clone(), seed, dir });
+            }
+        }
+    }
+    let todo: Vec<&RunSpec> = specs.iter().filter(|s| !finished(&s.dir)).collect();
+    let total = specs.len();
+    tracing::info!(runs = total, already_done = total - todo.len(), jobs, out = %args.out.display(), "sweep");
+    let bar = ProgressBar::new(todo.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} runs, ETA {eta}  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let started = Instant::now();
+    let mut failures = Vec::new();
+    let mut queue = todo.into_iter();
+    let mut running = tokio::task::JoinSet::new();
+    loop {
+        while running.len() < jobs {
+            let Some(spec) = queue.next() else { break };
+            let up_args = UpArgs {
+                policy: Some(spec.policy.arg.clone()),
+                stochastic: false,
+                seed: spec.seed,
+                obstacles: spec.condition.obstacles,
+                occupancy: spec.condition.occupancy,
+                destroy: spec.condition.destroy,
+                agents: 4,
+                clock: "lockstep".into(),
+                observations: args.observations,
+                ticks: None,
+                max_seconds: args.max_seconds,
+                out: Some(spec.dir.clone()),
+                bin_dir: args.bin_dir.clone(),
+                quiet: true,
+                embedded: true,
+            };
+            let name = format!("{}/{}/seed-{}", spec.condition.label, spec.policy.label, spec.seed);
+            running.spawn(async move { (name, up(up_args).await) });
+        }
+        let Some(done) = running.join_next().await else { break };
+        let (name, result) = done.context("a run task panicked")?;
+        match result {
+            Ok(r) => bar.set_message(format!("{name}: c0 {} at {}", r.counts_at_target[0], args.observations)),
+            Err(e) => {
+                bar.println(format!("run {name} failed: {e:#}"));
+                failures.push(name);
+            }
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    tracing::info!(elapsed_s = started.elapsed().as_secs(), failed = failures.len(), "runs finished");
+
+    aggregate(&args, &conds, &pols, seeds)?;
+    if !failures.is_empty() {
+        bail!("{} run(s) failed (rerun the same command to retry them): {}", failures.len(), failures.join(", "));
+    }
+    Ok(args.out.clone())
+}
+
+/// Per condition and policy: the runs' curves.
+type Curves = BTreeMap<(String, String), Vec<Vec<[f64; 5]>>>;
+
+fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds: u64) -> anyhow::Result<()> {
+    let n_obs = args.observations as usize;
+    let mut curves: Curves = BTreeMap::new();
+    for c in conds {
+        for p in pols {
+            let mut runs = Vec::new();
+            for seed in 1..=seeds {
+                let dir = args.out.join("runs").join(&c.label).join(&p.label).join(format!("seed-{seed}"));
+                if finished(&dir) {
+                    runs.push(read_curve(&dir)?);
+                }
+            }
+            curves.insert((c.label.clone(), p.label.clone()), runs);
+        }
+    }
+    // Counts at N observations (the last point if a run has fewer).
+    let at = |runs: &Vec<Vec<[f64; 5]>>, k: usize| -> Vec<f64> {
+        runs.iter().filter_map(|r| r.get(n_obs.saturating_sub(1)).or(r.last()).map(|row| row[k])).collect()
+    };
+    let mut csv = String::from("sweep,condition,x,policy,runs,c0_mean,c0_ci95,c1_mean,c1_ci95,c2_mean,c2_ci95,requests_mean,requests_per_simplex\n");
+    let mut md = format!(
+        "# Sweep results\n\nSimplices in the server's complex at {} observations, mean ± 95% CI over seeds \
+         (Student's t), 4 agents, lockstep. Produced by `lcx bench{}` (command line in `command.txt`).\n",
+        args.observations,
+        if args.quick { " --quick" } else { "" }
+    );
+    for sweep in ["occupancy", "destruction"] {
+        let cs: Vec<&Condition> = conds.iter().filter(|c| c.sweep == sweep).collect();
+        if cs.is_empty() {
+            continue;
+        }
+        let xname = if sweep == "occupancy" { "obstacle occupancy %" } else { "destruction probability p_l (10 obstacles)" };
+        let _ = writeln!(md, "\n## {sweep} sweep ({xname})\n");
+        let mut header = String::from("| condition |");
+        let mut rule = String::from("|---|");
+        for p in pols {
+            let _ = write!(header, " {} c0 | c1 | c2 |", p.label);
+            rule.push_str("---|---|---|");
+        }
+        let has_ratio = pols.iter().any(|p| p.label == "learned") && pols.iter().any(|p| p.label == "lcca");
+        if has_ratio {
+            header.push_str(" learned/LCCA c0 | c1 | c2 |");
+            rule.push_str("---|---|---|");
+        }
+        let _ = writeln!(md, "{header}\n{rule}");
+        for c in &cs {
+            let mut row = format!("| {} |", c.label);
+            let mut means: BTreeMap<&str, [f64; 3]> = BTreeMap::new();
+            for p in pols {
+                let runs = &curves[&(c.label.clone(), p.label.clone())];
+                let mut m3 = [0.0; 3];
+                let mut line = format!("{sweep},{},{},{},{}", c.label, c.x, p.label, runs.len());
+                for k in 0..3 {
+                    let (m, h) = mean_ci(&at(runs, k));
+                    m3[k] = m;
+                    let _ = write!(line, ",{m:.1},{h:.1}");
+                    let _ = write!(row, " {m:.0} ± {h:.0} |");
+                }
+                let (req, _) = mean_ci(&at(runs, 3));
+                let found: f64 = m3.iter().sum();
+                let _ = writeln!(csv, "{line},{req:.1},{:.4}", if found > 0.0 { req / found } else { f64::NAN });
+                means.insert(p.label.as_str(), m3);
+            }
+            if has_ratio {
+                for k in 0..3 {
+                    let _ = write!(row, " {:.2} |", means["learned"][k] / means["lcca"][k]);
+                }
+            }
+            let _ = writeln!(md, "{row}");
+        }
+        let png = args.out.join(format!("{sweep}-at-{}.png", args.observations));
+        plot_at(&png, &cs, pols, &curves, n_obs, xname)?;
+        let _ = writeln!(md, "\n![{sweep}]({})", png.file_name().and_then(|s| s.to_str()).unwrap_or_default());
+    }
+    for c in conds {
+        plot_curves(&args.out.join(format!("{}-curves.png", c.label)), c, pols, &curves, n_obs)?;
+    }
+    std::fs::write(args.out.join("aggregate.csv"), csv)?;
+    std::fs::write(args.out.join("summary.md"), md)?;
+    let command: Vec<String> = std::env::args().collect();
+    std::fs::write(args.out.join("command.txt"), command.join(" ") + "\n")?;
+    Ok(())
+}
+
+const COLOURS: [RGBColor; 5] =
+    [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14)];
+
+/// Counts at N per condition, one panel per dimension, CI bars per policy.
+fn plot_at(
+    path: &Path,
+    conds: &[&Condition],
+    pols: &[PolicyChoice],
+    curves: &Curves,
+    n_obs: usize,
+    xname: &str,
+) -> anyhow::Result<()> {
+    let root = BitMapBackend::new(path, (1500, 480)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let panels = root.split_evenly((1, 3));
+    let xs: Vec<f64> = conds.iter().map(|c| c.x).collect();
+    let (x_min, x_max) = (xs.iter().cloned().fold(f64::INFINITY, f64::min), xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max));
+    let pad = ((x_max - x_min) * 0.08).max(0.5 * (x_max.abs() + 1.0) * 0.05);
+    for (k, panel) in panels.iter().enumerate() {
+        let mut y_max: f64 = 1.0;
+        let mut series = Vec::new();
+        for (pi, p) in pols.iter().enumerate() {
+            let mut pts = Vec::new();
+            for c in conds {
+                let runs = &curves[&(c.label.clone(), p.label.clone())];
+                let vals: Vec<f64> = runs.iter().filter_map(|r| r.get(n_obs.saturating_sub(1)).or(r.last()).map(|row| row[k])).collect();
+                let (m, h) = mean_ci(&vals);
+                if m.is_finite() {
+                    y_max = y_max.max(m + h);
+                    pts.push((c.x, m, h));
+                }
+            }
+            series.push((pi, p, pts));
+        }
+        let mut chart = ChartBuilder::on(panel)
+            .caption(format!("{k}-simplices at {n_obs} observations"), ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d((x_min - pad)..(x_max + pad), 0.0..y_max * 1.1)?;
+        chart.configure_mesh().x_desc(xname).draw()?;
+        for (pi, p, pts) in series {
+            let colour = COLOURS[pi % COLOURS.len()];
+            let offset = (pi as f64 - (pols.len() as f64 - 1.0) / 2.0) * pad * 0.15;
+            chart
+                .draw_series(LineSeries::new(pts.iter().map(|&(x, m, _)| (x + offset, m)), colour.stroke_width(2)))?
+                .label(p.label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+            chart.draw_series(pts.iter().map(|&(x, m, h)| {
+                ErrorBar::new_vertical(x + offset, m - h, m, m + h, colour.filled(), 8)
+            }))?;
+        }
+        chart.configure_series_labels().position(SeriesLabelPosition::LowerLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    }
+    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// Counts vs observations for one condition, mean line and shaded 95% band per policy.
+fn plot_curves(path: &Path, c: &Condition, pols: &[PolicyChoice], curves: &Curves, n_obs: usize) -> anyhow::Result<()> {
+    let root = BitMapBackend::new(path, (1500, 480)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let panels = root.split_evenly((1, 3));
+    for (k, panel) in panels.iter().enumerate() {
+        let mut bands = Vec::new();
+        let mut y_max: f64 = 1.0;
+        for (pi, p) in pols.iter().enumerate() {
+            let runs = &curves[&(c.label.clone(), p.label.clone())];
+            let len = runs.iter().map(|r| r.len().min(n_obs)).min().unwrap_or(0);
+            let mut band = Vec::with_capacity(len);
+            for i in 0..len {
+                let vals: Vec<f64> = runs.iter().map(|r| r[i][k]).collect();
+                let (m, h) = mean_ci(&vals);
+                y_max = y_max.max(m + h);
+                band.push((i as f64 + 1.0, m, h));
+            }
+            bands.push((pi, p, band));
+        }
+        let mut chart = ChartBuilder::on(panel)
+            .caption(format!("{}: {k}-simplices", c.label), ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0.0..n_obs as f64, 0.0..y_max * 1.05)?;
+        chart.configure_mesh().x_desc("observations").draw()?;
+        for (pi, p, band) in bands {
+            let colour = COLOURS[pi % COLOURS.len()];
+            let mut poly: Vec<(f64, f64)> = band.iter().map(|&(x, m, h)| (x, m + h)).collect();
+            poly.extend(band.iter().rev().map(|&(x, m, h)| (x, (m - h).max(0.0))));
+            chart.draw_series(std::iter::once(Polygon::new(poly, colour.mix(0.2).filled())))?;
+            chart
+                .draw_series(LineSeries::new(band.iter().map(|&(x, m, _)| (x, m)), colour.stroke_width(2)))?
+                .label(p.label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    }
+    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
