@@ -1,1 +1,79 @@
-//! Helpers for the cross-process tests: build and start the real binaries.
+//! Helpers for the cross-process tests: find the real binaries, start them
+//! on port 0, learn their addresses, stop them.
+//!
+//! The binaries are the workspace's own debug builds (`target/debug/`);
+//! `scripts/test.sh` builds them (`cargo build --workspace --bins`) before
+//! running the tests. A missing binary is a clear failure, never a skip.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// `target/<profile>/`, found from the test executable (`target/<profile>/deps/`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent().and_then(Path::parent).expect("target/<profile>/deps").to_path_buf()
+}
+
+/// The path of a workspace binary; panics with the command to build it.
+pub fn binary(name: &str) -> PathBuf {
+    let path = bin_dir().join(name);
+    assert!(path.exists(), "{} is missing: run `cargo build --workspace --bins` first (scripts/test.sh does)", path.display());
+    path
+}
+
+/// The repository root (for models/).
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ is inside the repo").to_path_buf()
+}
+
+/// A child process killed when dropped.
+pub struct Running {
+    pub child: Child,
+    pub url: String,
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `program args` and waits for its `... http://ADDR` stdout line.
+pub fn start_listening(program: &Path, args: &[&str], log: &Path) -> Running {
+    let mut child = Command::new(program)
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(log).expect("log file"))
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
+    let mut reader = BufReader::new(child.stdout.take().expect("piped"));
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = reader.read_line(&mut line).expect("read stdout");
+        assert!(n > 0, "{} exited before listening; log:\n{}", program.display(), std::fs::read_to_string(log).unwrap_or_default());
+        if let Some(at) = line.find("http://") {
+            // Keep draining stdout so the child never blocks on a full pipe.
+            std::thread::spawn(move || for _ in reader.lines() {});
+            return Running { child, url: line[at..].trim().to_owned() };
+        }
+    }
+}
+
+/// Sends SIGTERM and waits up to `grace`; then SIGKILL. Returns whether it exited 0.
+pub fn terminate(child: &mut Child, grace: Duration) -> bool {
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM);
+    let deadline = std::time::Instant::now() + grace;
+    while std::time::Instant::now() < deadline {
+        if let Ok(Some(status)) = child.try_wait() {
+            return status.success();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    false
+}
