@@ -156,6 +156,7 @@ impl Scan {
 /// `f32::floor` without the libm call (baseline x86-64 has no SSE4.1
 /// `roundss`); NaN, infinities and huge values pass through unchanged.
 #[inline]
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN takes the early return
 fn ffloor(v: f32) -> f32 {
     if !(v.abs() < 1.0e9) {
         return v;
