@@ -164,13 +164,26 @@ fn binary_runs_stops_on_sigterm_and_prints_one_json_summary() {
         (sim, server)
     });
     let model = models_dir().join("test-policy.onnx");
+    let metrics_addr = closed_port_url().trim_start_matches("http://").to_string();
     let child = Command::new(BIN)
-        .args(["--policy", model.to_str().unwrap(), "--sim", &sim, "--server", &server, "--stochastic", "--metrics-listen", "127.0.0.1:0"])
+        .args(["--policy", model.to_str().unwrap(), "--sim", &sim, "--server", &server, "--stochastic", "--metrics-listen", &metrics_addr])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // wait (bounded) until it has made some decisions, read from its /metrics
+    let t = std::time::Instant::now();
+    let decisions = |body: &str| -> u64 {
+        body.lines().find(|l| l.starts_with("lcx_agent_decisions_total")).and_then(|l| l.rsplit(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(0)
+    };
+    loop {
+        let body = rt.block_on(async { reqwest::get(format!("http://{metrics_addr}/metrics")).await.ok()?.text().await.ok() }).unwrap_or_default();
+        if decisions(&body) > 20 {
+            break;
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "no decisions after 60 s: {body}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
     // SIGTERM
     let pid = child.id().to_string();
     assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());

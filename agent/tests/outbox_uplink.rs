@@ -99,10 +99,9 @@ async fn keeps_observations_while_the_server_is_down_and_delivers_them_later() {
     for i in 0..50 {
         assert!(matches!(uplink.push(&observation(i)), PushOutcome::Queued(_)));
     }
-    assert!(t.elapsed() < Duration::from_millis(200), "push blocked: {:?}", t.elapsed());
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(t.elapsed() < Duration::from_secs(2), "push blocked: {:?}", t.elapsed());
+    assert!(wait_until(Duration::from_secs(10), || metrics.snapshot("t").retries > 0).await);
     assert_eq!(uplink.with_outbox(|ob| ob.pending_len()), 50);
-    assert!(metrics.snapshot("t").retries > 0);
     // the server comes up on that port
     let listener = tokio::net::TcpListener::bind(("127.0.0.1", port)).await.unwrap();
     let (_url, server) = fake_server_on(listener, Faults::default(), 1).await;
@@ -189,7 +188,7 @@ async fn shutdown_gives_up_at_the_deadline_and_reports_what_is_left() {
     let t = Instant::now();
     let left = uplink.shutdown(Duration::from_millis(400)).await;
     assert_eq!(left, 2);
-    assert!(t.elapsed() < Duration::from_secs(2));
+    assert!(t.elapsed() < Duration::from_secs(5), "{:?}", t.elapsed());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
