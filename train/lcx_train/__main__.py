@@ -1,0 +1,178 @@
+"""Command line: python -m lcx_train {train,export,bench,plot} ...
+
+  train  --config train/config/paper.yaml --run-dir runs/train-X [--resume] [--max-wall-minutes M]
+         [--set poca.learning_rate=1e-4 ...]
+  export --checkpoint runs/train-X/checkpoint.pt --out models/policy.onnx [--yaml models/policy.yaml]
+  bench  [--worlds 16 --agents 4 --decisions 500]   env steps/s through the bindings, actor samples/s
+  plot   --run-dir runs/train-X
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import yaml
+
+
+def _parse_set(items):
+    out = {}
+    for it in items or []:
+        key, _, val = it.partition("=")
+        d = out
+        parts = key.split(".")
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = yaml.safe_load(val)
+    return out
+
+
+def cmd_train(a):
+    from . import config
+    from .trainer import Trainer
+
+    if a.resume and os.path.exists(os.path.join(a.run_dir, "checkpoint.pt")) and not a.config:
+        import torch
+
+        cfg = torch.load(os.path.join(a.run_dir, "checkpoint.pt"), weights_only=False)["cfg"]
+        cfg = config._merge(cfg, _parse_set(a.set))
+    else:
+        cfg = config.load(a.config, _parse_set(a.set))
+    print(f"run dir {a.run_dir}; buffer {config.buffer_size(cfg)} agent samples per update; "
+          f"{cfg['env']['worlds']} worlds x {cfg['env']['agents']} agents", file=sys.stderr)
+    tr = Trainer(cfg, a.run_dir, resume=a.resume)
+    res = tr.run(max_wall_s=None if a.max_wall_minutes is None else 60.0 * a.max_wall_minutes)
+    print(json.dumps(res), flush=True)
+    if a.export:
+        from .export import export
+
+        export(tr.actor, a.export, doc=f"lcx-train {a.run_dir} steps {tr.steps}")
+        print(f"exported {a.export}", file=sys.stderr)
+
+
+def cmd_export(a):
+    import torch
+
+    from .export import export
+    from .networks import Actor
+
+    ck = torch.load(a.checkpoint, weights_only=False)
+    cfg = ck["cfg"]
+    actor = Actor(cfg["network"]["hidden_units"], cfg["network"]["num_layers"])
+    actor.load_state_dict(ck["actor"])
+    export(actor, a.out, doc=f"lcx-train {a.checkpoint} steps {ck['steps']}")
+    print(f"exported {a.out} ({os.path.getsize(a.out)} bytes) from {a.checkpoint}: {ck['steps']} steps", file=sys.stderr)
+    if a.yaml:
+        from .trainer import Trainer  # noqa: F401 (import check only)
+
+        meta = {
+            "model": os.path.basename(a.out),
+            "format": "ML-Agents 2.0 ONNX layout (DESIGN 6), opset 9",
+            "algorithm": "MA-POCA (lcx_train, PyTorch)",
+            "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%MZ"),
+            "seed": cfg["seed"],
+            "steps": int(ck["steps"]),
+            "updates": int(ck["updates"]),
+            "episodes": int(ck["episodes"]),
+            "wall_s": round(float(ck["wall_s"]), 1),
+            "steps_per_s": round(ck["steps"] / max(ck["wall_s"], 1e-9), 1),
+            "config": cfg,
+            "evaluation": a.evaluation or "not evaluated",
+        }
+        if cfg.get("curriculum"):
+            import lcx_env
+
+            from .trainer import _curriculum_kwargs
+
+            c = lcx_env.Curriculum(**_curriculum_kwargs(cfg))
+            for d in ck["episode_ends"]:
+                c.episode_finished(d)
+            meta["final_curriculum"] = dict(c.current())
+        with open(a.yaml, "w") as f:
+            yaml.safe_dump(meta, f, sort_keys=False)
+        print(f"wrote {a.yaml}", file=sys.stderr)
+
+
+def cmd_bench(a):
+    import torch
+
+    import lcx_env
+
+    from .networks import Actor
+
+    if a.torch_threads:
+        torch.set_num_threads(a.torch_threads)
+    env = lcx_env.BatchedEnv(a.worlds, a.agents, 1, a.obstacles, 0.0, threads=a.threads)
+    k = a.worlds * a.agents
+    rng = np.random.default_rng(0)
+    cont = rng.uniform(-1, 1, (k, 3)).astype(np.float32)
+    disc = (rng.random(k) < 0.1).astype(np.uint8)
+    env.reset(1)
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    for i in range(a.decisions):
+        if i % 10 == 0:
+            cont = rng.uniform(-1, 1, (k, 3)).astype(np.float32)
+        env.step(cont, disc)
+    dt_env = time.perf_counter() - t0
+    cpu_env = time.process_time() - cpu0
+    actor = Actor(256, 2)
+    obs = torch.from_numpy(env.observations())
+    actor.act(obs)
+    n = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < a.secs:
+        actor.act(obs)
+        n += k
+    dt_act = time.perf_counter() - t0
+    res = {
+        "worlds": a.worlds, "agents": a.agents, "obstacles": a.obstacles, "decisions": a.decisions,
+        "env_agent_steps_per_s": round(a.decisions * k / dt_env), "env_agent_steps_per_cpu_s": round(a.decisions * k / max(cpu_env, 1e-9)),
+        "actor_samples_per_s": round(n / dt_act), "torch_threads": torch.get_num_threads(),
+        "loadavg": os.getloadavg()[0],
+    }
+    print(json.dumps(res))
+
+
+def cmd_plot(a):
+    from .plot import plot_run
+
+    print(plot_run(a.run_dir))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m lcx_train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train")
+    t.add_argument("--config")
+    t.add_argument("--run-dir", required=True)
+    t.add_argument("--resume", action="store_true")
+    t.add_argument("--max-wall-minutes", type=float)
+    t.add_argument("--export", help="write an ONNX policy here at the end")
+    t.add_argument("--set", action="append", help="override, e.g. poca.learning_rate=1e-4")
+    e = sub.add_parser("export")
+    e.add_argument("--checkpoint", required=True)
+    e.add_argument("--out", required=True)
+    e.add_argument("--yaml")
+    e.add_argument("--evaluation", help="evaluation status text for the YAML")
+    b = sub.add_parser("bench")
+    b.add_argument("--worlds", type=int, default=16)
+    b.add_argument("--agents", type=int, default=4)
+    b.add_argument("--obstacles", type=int, default=10)
+    b.add_argument("--decisions", type=int, default=300)
+    b.add_argument("--threads", type=int, default=1)
+    b.add_argument("--torch-threads", type=int, default=0)
+    b.add_argument("--secs", type=float, default=3.0)
+    p = sub.add_parser("plot")
+    p.add_argument("--run-dir", required=True)
+    a = ap.parse_args(argv)
+    {"train": cmd_train, "export": cmd_export, "bench": cmd_bench, "plot": cmd_plot}[a.cmd](a)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,139 @@
+"""The lcx_env bindings and the PettingZoo wrapper."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import lcx_env
+
+
+def acts(k, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1, 1, (k, 3)).astype(np.float32), (rng.random(k) < 0.3).astype(np.int64)
+
+
+def test_shapes_dtypes_and_info():
+    env = lcx_env.BatchedEnv(3, 4, 7, 5, 0.0)
+    obs = env.reset(7)
+    assert obs.shape == (12, 4, 30, 30) and obs.dtype == np.float32
+    assert set(np.unique(obs)) <= {0.0, 1.0}
+    c, d = acts(12)
+    obs, rew, term, trunc, info = env.step(c, d)
+    assert obs.shape == (12, 4, 30, 30)
+    assert rew.shape == (12,) and rew.dtype == np.float32
+    assert term.shape == trunc.shape == (12,) and term.dtype == bool
+    assert info["group_rewards"].shape == (3,)
+    assert info["counts"].shape == (3, 3)
+    np.testing.assert_allclose(info["group_rewards"], -1.0)  # -0.2 x 5 physics steps
+    assert (info["obstacles"] == 5).all()
+    assert info["total_decisions"] == 3
+
+
+def test_deterministic_and_seeded():
+    a = lcx_env.BatchedEnv(2, 4, 1, 3, 0.0)
+    b = lcx_env.BatchedEnv(2, 4, 1, 3, 0.0, threads=2)
+    oa, ob = a.reset(5), b.reset(5)
+    np.testing.assert_array_equal(oa, ob)
+    for i in range(10):
+        c, d = acts(8, i)
+        ra = a.step(c, d)
+        rb = b.step(c, d)
+        np.testing.assert_array_equal(ra[0], rb[0])
+        np.testing.assert_array_equal(ra[1], rb[1])
+    a.reset(6)
+    b.reset(5)
+    assert (a.info()["seed"] != b.info()["seed"]).all()  # other maps
+
+
+def test_observe_gives_simplex_reward():
+    env = lcx_env.BatchedEnv(1, 4, 0, 0, 0.0)
+    env.reset(3)
+    c = np.zeros((4, 3), np.float32)
+    d = np.array([1, 0, 0, 0])
+    _, rew, _, _, info = env.step(c, d)
+    assert rew[0] > 0 and info["observations"][0] == 1
+    assert rew[1] == 0.0
+    # discrete actions as bool work as well
+    _, rew, _, _, _ = env.step(c, np.array([True, False, False, False]))
+    assert rew[0] == -2.0  # nothing new: only the communication cost
+
+
+def test_bad_shapes_are_errors():
+    env = lcx_env.BatchedEnv(1, 2, 0)
+    with pytest.raises(ValueError, match="actions_cont"):
+        env.step(np.zeros((3, 3), np.float32), np.zeros(2, np.int64))
+    with pytest.raises(ValueError, match="actions_disc"):
+        env.step(np.zeros((2, 3), np.float32), np.zeros(3, np.int64))
+    with pytest.raises(ValueError):
+        lcx_env.BatchedEnv(0, 2, 0)
+
+
+def test_autoreset_after_truncation():
+    env = lcx_env.BatchedEnv(1, 2, 0, max_steps=10)
+    c, d = np.zeros((2, 3), np.float32), np.zeros(2, np.int64)
+    env.step(c, d)
+    _, _, term, trunc, _ = env.step(c, d)
+    assert trunc.all() and not term.any()
+    _, rew, _, trunc, info = env.step(c, d)
+    assert info["reset"][0] and info["episode"][0] == 1 and (rew == 0).all() and not trunc.any()
+
+
+def _python_progress_during(call):
+    """Iterations another Python thread makes strictly inside `call` (0 if `call` holds the GIL)."""
+    stamps = []
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            stamps.append(time.perf_counter())
+
+    th = threading.Thread(target=spin)
+    th.start()
+    time.sleep(0.01)
+    t0 = time.perf_counter()
+    call()
+    t1 = time.perf_counter()
+    stop.set()
+    th.join()
+    margin = 0.1 * (t1 - t0)
+    return sum(1 for s in stamps if t0 + margin < s < t1 - margin), t1 - t0
+
+
+def test_gil_is_released_while_stepping():
+    # max_steps 5: every other step regenerates all 64 maps inside the Rust call,
+    # which makes one step() long enough to watch another thread during it
+    env = lcx_env.BatchedEnv(64, 4, 0, 10, 0.2, max_steps=5)
+    c, d = acts(256)
+    env.step(c, d)  # every world truncates
+    n_step, dt = _python_progress_during(lambda: env.step(c, d))
+    assert n_step > 0, f"no Python progress during a {dt:.3f} s step: GIL held?"
+    n_reset, dt = _python_progress_during(lambda: env.reset(1))
+    assert n_reset > 0, f"no Python progress during a {dt:.3f} s reset: GIL held?"
+
+
+def test_parallel_api_test():
+    from pettingzoo.test import parallel_api_test
+
+    env = lcx_env.LcxParallelEnv(agents=3, obstacles=2, max_steps=300)
+    parallel_api_test(env, num_cycles=100)
+
+
+def test_pettingzoo_rewards_and_end():
+    env = lcx_env.LcxParallelEnv(agents=2, max_steps=15)
+    obs, infos = env.reset(seed=4)
+    assert set(obs) == {"agent_0", "agent_1"} and obs["agent_0"].shape == (4, 30, 30)
+    assert env.observation_space("agent_0").contains(obs["agent_0"])
+    a = {ag: {"move": np.array([1, 0, 0], np.float32), "observe": 1 if ag == "agent_0" else 0} for ag in env.agents}
+    _, r, term, trunc, info = env.step(a)
+    # POCA reward: everyone gets the sum of individual rewards + the group reward
+    assert r["agent_0"] == r["agent_1"]
+    assert r["agent_0"] == pytest.approx(info["agent_0"]["individual_reward"] + info["agent_1"]["individual_reward"] - 1.0)
+    steps = 1
+    while env.agents:
+        _, r, term, trunc, _ = env.step({ag: env.action_space(ag).sample() for ag in env.agents})
+        steps += 1
+    assert steps == 3 and all(trunc.values())
+    with pytest.raises(RuntimeError):
+        env.step({})

@@ -1,0 +1,78 @@
+"""A few hundred steps of training end to end: logs, curve, checkpoint, resume, export."""
+
+import csv
+import os
+
+import numpy as np
+import pytest
+
+from lcx_train import config
+from lcx_train.export import export, onnx_run, torch_deterministic
+from lcx_train.trainer import Trainer
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    cfg = config.load(os.path.join(os.path.dirname(__file__), "..", "config", "smoke.yaml"))
+    d = str(tmp_path_factory.mktemp("run"))
+    tr = Trainer(cfg, d, quiet=True)
+    res = tr.run()
+    return cfg, d, tr, res
+
+
+def test_smoke_run_goes_through_the_curriculum(run):
+    cfg, d, tr, res = run
+    assert res["steps"] >= cfg["max_steps"]
+    assert res["episodes"] >= 4
+    assert res["stage"]["stage"] == 3  # stage_steps 128: all three stages in 512 steps
+    rows = list(csv.DictReader(open(os.path.join(d, "progress.csv"))))
+    assert len(rows) == res["updates"]
+    assert all(np.isfinite(float(r["policy_loss"])) and np.isfinite(float(r["value_loss"])) for r in rows)
+    eps = list(csv.DictReader(open(os.path.join(d, "episodes.csv"))))
+    assert {int(e["stage"]) for e in eps} >= {1, 2, 3}
+    assert max(int(e["obstacles"]) for e in eps) >= 1
+    assert os.path.getsize(os.path.join(d, "learning_curve.png")) > 1000
+    assert os.path.exists(os.path.join(d, "checkpoint.pt"))
+
+
+def test_resume_continues(run):
+    cfg, d, tr, res = run
+    cfg2 = config._merge(cfg, {"max_steps": res["steps"] + 200})
+    tr2 = Trainer(cfg2, d, resume=True, quiet=True)
+    assert tr2.steps == res["steps"] and tr2.updates == res["updates"]
+    assert tr2.stage() == tr.stage()  # the curriculum replays to the same state
+    res2 = tr2.run()
+    assert res2["steps"] >= res["steps"] + 200 and res2["updates"] > res["updates"]
+    rows = list(csv.DictReader(open(os.path.join(d, "progress.csv"))))
+    assert len(rows) == res2["updates"]
+
+
+def test_export_of_the_trained_actor(run, tmp_path):
+    _, _, tr, _ = run
+    path = export(tr.actor, str(tmp_path / "p.onnx"))
+    obs = tr.obs
+    want_c, want_d = torch_deterministic(tr.actor, obs)
+    got = onnx_run(path, obs)
+    assert np.abs(got["deterministic_continuous_actions"] - want_c).max() <= 1e-4
+    np.testing.assert_array_equal(got["deterministic_discrete_actions"], want_d)
+
+
+def test_cli_train_and_export(tmp_path):
+    import subprocess
+    import sys
+
+    train_dir = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    run_dir = tmp_path / "cli"
+    r = subprocess.run([sys.executable, "-m", "lcx_train", "train", "--config", "config/smoke.yaml", "--run-dir", str(run_dir),
+                        "--set", "max_steps=200"], cwd=train_dir, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "upd 1 steps" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "lcx_train", "export", "--checkpoint", str(run_dir / "checkpoint.pt"),
+                        "--out", str(tmp_path / "p.onnx"), "--yaml", str(tmp_path / "p.yaml")],
+                       cwd=train_dir, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    import yaml
+
+    meta = yaml.safe_load(open(tmp_path / "p.yaml"))
+    assert meta["steps"] >= 200 and meta["evaluation"] == "not evaluated"
+    assert onnx_run(str(tmp_path / "p.onnx"), np.zeros((1, 4, 30, 30), np.float32))["version_number"][0] == 3.0
