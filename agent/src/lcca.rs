@@ -28,7 +28,6 @@
 use std::time::Duration;
 
 use rand::{Rng, SeedableRng};
-use serde::{Deserialize, Serialize};
 
 use crate::policy::{Action, ActionMask, Policy, PolicyError, Sensed};
 
@@ -45,21 +44,8 @@ const SPEED: f32 = 2.0;
 /// Turn rate at rotate = 1, rad/s.
 const MAX_YAW_RATE: f32 = 5.0 * std::f32::consts::PI / 3.0;
 
-/// `POST /v1/lcca/plan` body (mirrors `lcx_proto::server_api::PlanRequest`).
-#[derive(Clone, Debug, Serialize)]
-pub struct PlanRequest {
-    pub agent: u64,
-    pub visible: Vec<u32>,
-}
-
-/// The server's answer (mirrors `lcx_proto::server_api::Plan`).
-#[derive(Clone, Debug, Deserialize, PartialEq, Eq)]
-pub struct Plan {
-    pub goal: Option<u32>,
-    pub route: Vec<u32>,
-    #[serde(default)]
-    pub cell_size: usize,
-}
+/// `POST /v1/lcca/plan` body and answer (`docs/server-api.md`).
+pub use lcx_proto::server_api::{Plan, PlanRequest};
 
 /// Which way a segment bends.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
