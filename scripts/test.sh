@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite, from a fresh clone: sets up what it needs (the
 # project's Python venv with ONNX Runtime from PyPI), then runs every Rust
-# test of the workspace (unit, property, HTTP, cross-process).
+# test of the workspace (unit, property, HTTP, cross-process), then the
+# Python suite (bindings, MA-POCA trainer, ONNX export) with torch from PyPI.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -16,3 +17,6 @@ cargo build --workspace --bins --locked
 
 echo "== cargo test --workspace"
 cargo test --workspace --locked --no-fail-fast
+
+echo "== Python: bindings (PyO3), trainer, export (pytest)"
+scripts/test-python.sh
