@@ -122,6 +122,8 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         args.clock.clone(),
         "--agents".into(),
         args.agents.to_string(),
+        "--wait-for".into(),
+        args.agents.to_string(),
         "--seed".into(),
         args.seed.to_string(),
         "--destroy".into(),

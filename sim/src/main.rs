@@ -75,6 +75,10 @@ enum Cmd {
         /// Rapier solver iterations.
         #[arg(long, default_value_t = 4)]
         solver_iterations: usize,
+        /// Lockstep: hold tick 0 until this many agents have registered (at
+        /// most 30 s), so nobody gets a head start. 0 = no wait.
+        #[arg(long, default_value_t = 0)]
+        wait_for: usize,
     },
 }
 
@@ -166,7 +170,7 @@ fn main() -> anyhow::Result<()> {
             lcx_sim::render::render_observation_png(&obs, &png, cell_px)?;
             Ok(())
         }
-        Cmd::Serve { map, mut scen, clock, listen, agents, timeout, max_ticks, solver_iterations } => {
+        Cmd::Serve { map, mut scen, clock, listen, agents, timeout, max_ticks, solver_iterations, wait_for } => {
             let map = match map {
                 Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
                 None => {
@@ -181,6 +185,8 @@ fn main() -> anyhow::Result<()> {
                 timeout: Duration::from_secs_f64(timeout),
                 max_agents: agents,
                 max_ticks,
+                wait_for,
+                start_grace: Duration::from_secs(30),
                 world: WorldConfig { solver_iterations, ..Default::default() },
             };
             let rt = tokio::runtime::Runtime::new()?;
@@ -195,7 +201,15 @@ fn main() -> anyhow::Result<()> {
                 }
                 let server = SimServer::new(map, cfg);
                 let shutdown = async {
-                    let _ = tokio::signal::ctrl_c().await;
+                    let term = async {
+                        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                            Ok(mut s) => {
+                                s.recv().await;
+                            }
+                            Err(_) => std::future::pending::<()>().await,
+                        }
+                    };
+                    tokio::select! { _ = tokio::signal::ctrl_c() => {}, _ = term => {} }
                     tracing::info!("shutting down");
                 };
                 lcx_sim::server::run(listener, server, shutdown).await?;

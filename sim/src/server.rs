@@ -62,12 +62,26 @@ pub struct ServerConfig {
     pub max_agents: usize,
     /// The world is done after this many decision ticks.
     pub max_ticks: Option<u64>,
+    /// Lockstep holds tick 0 until this many agents have registered (or
+    /// `start_grace` has passed), so no agent gets a head start while the
+    /// others are still starting. 0 = start with the first agent.
+    pub wait_for: usize,
+    /// Longest wait for `wait_for` agents.
+    pub start_grace: Duration,
     pub world: WorldConfig,
 }
 
 impl Default for ServerConfig {
     fn default() -> Self {
-        ServerConfig { clock: Clock::Lockstep, timeout: Duration::from_secs(2), max_agents: 4, max_ticks: None, world: WorldConfig::default() }
+        ServerConfig {
+            clock: Clock::Lockstep,
+            timeout: Duration::from_secs(2),
+            max_agents: 4,
+            max_ticks: None,
+            wait_for: 0,
+            start_grace: Duration::from_secs(30),
+            world: WorldConfig::default(),
+        }
     }
 }
 
@@ -84,6 +98,8 @@ struct Inner {
     agents: Vec<AgentSlot>,
     tick: u64,
     done: bool,
+    /// When the server was made (for `start_grace`).
+    started: Instant,
 }
 
 /// The shared server state (cheap to clone).
@@ -115,7 +131,7 @@ impl SimServer {
         let world = World::new(map, cfg.world.clone());
         let (tx, _rx) = watch::channel(0u64);
         SimServer {
-            inner: Arc::new(Mutex::new(Inner { world, agents: Vec::new(), tick: 0, done: false })),
+            inner: Arc::new(Mutex::new(Inner { world, agents: Vec::new(), tick: 0, done: false, started: Instant::now() })),
             tick_tx: Arc::new(tx),
             cfg: Arc::new(cfg),
         }
@@ -168,6 +184,9 @@ impl SimServer {
             return;
         }
         let tick = g.tick;
+        if tick == 0 && g.agents.len() < self.cfg.wait_for && g.started.elapsed() < self.cfg.start_grace {
+            return;
+        }
         let any_live = g.agents.iter().any(|a| a.live);
         if any_live && g.agents.iter().all(|a| !a.live || a.acted == Some(tick)) {
             g.world.decision_step();
@@ -201,7 +220,8 @@ impl SimServer {
                 changed = true;
             }
         }
-        if changed {
+        // Also re-checked at tick 0, where `start_grace` may just have run out.
+        if changed || tick == 0 {
             self.try_advance(&mut g);
         }
     }

@@ -199,3 +199,20 @@ async fn max_ticks_ends_the_world() {
     assert!(s.world_state().done);
     assert_eq!(s.world_state().step, 15);
 }
+
+#[tokio::test]
+async fn lockstep_waits_for_the_expected_agents_before_the_first_tick() {
+    let s = SimServer::new(map(), ServerConfig { wait_for: 2, timeout: std::time::Duration::from_secs(5), ..Default::default() });
+    let first = s.register(lcx_proto::sim_api::RegisterRequest { name: None }).unwrap();
+    // Agent 0 acts alone: the world must not advance while agent 1 is missing.
+    let early = tokio::spawn({
+        let s = s.clone();
+        async move { s.act(lcx_proto::sim_api::ActRequest { agent: first.agent, action: [1.0, 0.0, 0.0] }).await }
+    });
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    assert!(!early.is_finished(), "tick 0 advanced before the second agent registered");
+    let second = s.register(lcx_proto::sim_api::RegisterRequest { name: None }).unwrap();
+    let late = s.act(lcx_proto::sim_api::ActRequest { agent: second.agent, action: [0.0; 3] }).await.unwrap();
+    assert_eq!(late.tick, 1);
+    assert_eq!(early.await.unwrap().unwrap().tick, 1);
+}
