@@ -36,8 +36,10 @@ class Table:
         self.rows = []  # (key, figure, unit, target, measured, verdict)
         self.problems = []
 
-    def add(self, key, figure, unit, target, measured, verdict=""):
-        self.rows.append((key, figure, unit, target, measured, verdict))
+    def add(self, key, figure, unit, target, measured, verdict="", value=None, value2=None):
+        """value/value2: the numbers in the CSV (for "p50 / p99" rows, p50 and p99;
+        for env rows, wall rate and per-CPU-second rate)."""
+        self.rows.append((key, figure, unit, target, measured, verdict, value, value2))
 
     def missing(self, key, figure, unit, target, why):
         self.problems.append(f"{figure}: {why}")
@@ -70,7 +72,7 @@ def complex_insert(t, logdir, steps):
             )
         if m:
             rate = float(m.group(1)) * UNITS[m.group(2)]
-            t.add(f"complex_insert_{n}", fig, "observations/s", "none stated (report)", fmt(rate))
+            t.add(f"complex_insert_{n}", fig, "observations/s", "none stated (report)", fmt(rate), value=rate)
         else:
             t.missing(f"complex_insert_{n}", fig, "observations/s", "none stated (report)", why or "no 'thrpt:' line in complex.log")
 
@@ -99,7 +101,7 @@ def server_load(t, logdir, steps):
         ("server_rps_grown", f"server acknowledged requests/s, 64 clients, {grown} (1 obs/request)", late),
     ):
         if ph:
-            t.add(key, label, unit, target, fmt(ph["rps"]), "ok" if ph["rps"] >= 5000 else "BELOW TARGET")
+            t.add(key, label, unit, target, fmt(ph["rps"]), "ok" if ph["rps"] >= 5000 else "BELOW TARGET", value=ph["rps"])
         else:
             t.missing(key, label, unit, target, why or "phase line not found in load.log")
     for key, label, ph in (
@@ -107,16 +109,16 @@ def server_load(t, logdir, steps):
         ("server_latency_grown", f"server latency p50 / p99, 64 clients, {grown}", late),
     ):
         if ph:
-            t.add(key, label, "ms", "report", f"{ph['p50']:.2f} / {ph['p99']:.2f}")
+            t.add(key, label, "ms", "report", f"{ph['p50']:.2f} / {ph['p99']:.2f}", value=ph["p50"], value2=ph["p99"])
         else:
             t.missing(key, label, "ms", "report", why or "phase line not found in load.log")
     if early and late:
         r = late["rps"] / early["rps"]
-        t.add("server_ratio", "server rate after growth / before (no slow-down)", "ratio", "~1 (>= 0.9)", f"{r:.2f}", "ok" if r >= 0.9 else "SLOWER")
+        t.add("server_ratio", "server rate after growth / before (no slow-down)", "ratio", "~1 (>= 0.9)", f"{r:.2f}", "ok" if r >= 0.9 else "SLOWER", value=r)
     else:
         t.missing("server_ratio", "server rate after growth / before (no slow-down)", "ratio", "~1 (>= 0.9)", why or "phases missing")
     if batched:
-        t.add("server_rps_batched", "server requests/s after growth, 4 obs/request", unit, "report", f"{fmt(batched['rps'])} (p50 {batched['p50']:.2f} ms, p99 {batched['p99']:.2f} ms)")
+        t.add("server_rps_batched", "server requests/s after growth, 4 obs/request", unit, "report", f"{fmt(batched['rps'])} (p50 {batched['p50']:.2f} ms, p99 {batched['p99']:.2f} ms)", value=batched["rps"])
 
 
 def env(t, logdir, steps):
@@ -140,7 +142,7 @@ def env(t, logdir, steps):
             if v:
                 measured = f"{fmt(v[0])} wall" + (f" ({fmt(v[1])} per CPU-second)" if v[1] is not None else "")
                 verdict = ("ok" if v[0] >= 100000 else "BELOW TARGET") if target != "report" else ""
-                t.add(key, label, "agent-decisions/s", target, measured, verdict)
+                t.add(key, label, "agent-decisions/s", target, measured, verdict, value=v[0], value2=v[1])
             else:
                 t.missing(key, label, "agent-decisions/s", target, why or "result line not found in env.log")
 
@@ -151,7 +153,7 @@ def lockstep(t, logdir, steps):
     m = re.search(r"= (\d+) ticks/s = (\d+) agent-decisions/s", text)
     label = "lockstep sim over HTTP, 4 agents (loopback)"
     if m:
-        t.add("lockstep_http", label, "agent-decisions/s", "report", f"{fmt(float(m.group(2)))} ({fmt(float(m.group(1)))} ticks/s)")
+        t.add("lockstep_http", label, "agent-decisions/s", "report", f"{fmt(float(m.group(2)))} ({fmt(float(m.group(1)))} ticks/s)", value=float(m.group(2)))
     else:
         t.missing("lockstep_http", label, "agent-decisions/s", "report", why or "result line not found in lockstep.log")
 
@@ -170,14 +172,14 @@ def inference(t, logdir, steps):
     ):
         v = rows.get(name)
         if v:
-            t.add(key, label, "us", "report", f"{v[0]:.1f} / {v[1]:.1f} (mean {v[2]:.1f})")
+            t.add(key, label, "us", "report", f"{v[0]:.1f} / {v[1]:.1f} (mean {v[2]:.1f})", value=v[0], value2=v[1])
         else:
             t.missing(key, label, "us", "report", why or f"'{name}' line not found in inference.log")
     for key, name in (("criterion_det", "onnx_deterministic_infer"), ("criterion_sto", "onnx_stochastic_infer")):
         m = re.search(rf"{name}\s.*?time:\s*\[\s*[\d.]+ \S+\s+([\d.]+) (\S+)", text, re.S)
         if m and m.group(2) in TIME_UNITS:
             us = float(m.group(1)) * TIME_UNITS[m.group(2)] * 1e6
-            t.add(key, f"criterion {name} (median of means)", "us", "report", f"{us:.1f}")
+            t.add(key, f"criterion {name} (median of means)", "us", "report", f"{us:.1f}", value=us)
 
 
 def runs(t, logdir, steps, meta):
@@ -207,7 +209,7 @@ def runs(t, logdir, steps, meta):
         if why or j.get("failures") or (j.get("observations") or 0) < obs_target:
             verdict = "FAILED" if why or j.get("failures") else "short"
             t.problems.append(f"{fig}: {why or ''} {'; '.join(j.get('failures') or [])}".strip())
-        t.add(key, fig, "s", "report", measured, verdict)
+        t.add(key, fig, "s", "report", measured, verdict, value=j["wall_s"])
 
 
 def main():
@@ -281,9 +283,9 @@ def main():
 
     with open(out_csv, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(["key", "figure", "unit", "target", "measured", "verdict", "date_utc", "commit", "nproc", "load_before", "load_after"])
+        w.writerow(["key", "figure", "unit", "target", "measured", "verdict", "value", "value2", "date_utc", "commit", "nproc", "load_before", "load_after"])
         for r in t.rows:
-            w.writerow(list(r) + [meta.get("date_utc", ""), meta.get("commit_short", ""), meta.get("nproc", ""),
+            w.writerow(list(r[:6]) + ["" if x is None else f"{x:.6g}" for x in r[6:]] + [meta.get("date_utc", ""), meta.get("commit_short", ""), meta.get("nproc", ""),
                                   meta.get("load_before", ""), meta.get("load_after", "")])
     if t.problems:
         print("\nproblems:", *t.problems, sep="\n- ")
