@@ -207,7 +207,7 @@ def runs(t, logdir, steps, meta):
         )
         verdict = ""
         if why or j.get("failures") or (j.get("observations") or 0) < obs_target:
-            verdict = "FAILED" if why or j.get("failures") else "short"
+            verdict = ("FAILED: " + "; ".join(j.get("failures") or [why])) if why or j.get("failures") else "short"
             t.problems.append(f"{fig}: {why or ''} {'; '.join(j.get('failures') or [])}".strip())
         t.add(key, fig, "s", "report", measured, verdict, value=j["wall_s"])
 

@@ -48,6 +48,7 @@ PY="$(command -v python3 || true)"
 [[ -z "$PY" && -x "$ROOT/.venv/bin/python" ]] && PY="$ROOT/.venv/bin/python"
 if [[ -z "$PY" ]]; then echo "error: python3 is needed to parse the results" >&2; exit 1; fi
 
+export NO_COLOR=1 # plain logs
 T0=$(date +%s)
 elapsed() { local s=$(( $(date +%s) - T0 )); printf '%dm%02ds' $((s / 60)) $((s % 60)); }
 loadavg() { cut -d' ' -f1-3 /proc/loadavg; }
@@ -134,12 +135,14 @@ if [[ $QUICK == 1 ]]; then
     LOAD=(--quick)
     SECS=1
     OBS=300
+    UP_MAX=120
     export LCX_BENCH_QUICK=1
 else
     CRIT=()
     LOAD=()
     SECS=5
     OBS=1500
+    UP_MAX=300 # an LCCA run takes about 40 s under load 6; a policy that stalls is cut off here
     unset LCX_BENCH_QUICK
 fi
 
@@ -159,7 +162,7 @@ up() {
     local key="$1" name="$2"
     shift 2
     local out="$TMP/$key"
-    step "$key" "$name" 1200 target/release/lcx up "$@" --observations "$OBS" --seed 1 --quiet --max-seconds 1100 --out "$out"
+    step "$key" "$name" $((UP_MAX + 120)) target/release/lcx up "$@" --observations "$OBS" --seed 1 --quiet --max-seconds "$UP_MAX" --out "$out"
     [[ -f "$out/summary.json" ]] && cp "$out/summary.json" "$LOGS/$key.summary.json"
 }
 up up-lcca "lcx up --policy lcca ($OBS observations)" --policy lcca
