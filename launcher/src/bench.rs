@@ -54,6 +54,12 @@ pub struct BenchArgs {
     /// Per-run wall-time limit, seconds.
     #[arg(long, default_value_t = 900)]
     pub max_seconds: u64,
+    /// A run also stops after this many sim decision ticks, so a policy that
+    /// rarely observes (greedy once little is left in sight) cannot run for
+    /// hours; such a run is reported at its last observation and counted
+    /// under `short_runs`. LCCA needs about 78,000 ticks for 1500 observations.
+    #[arg(long, default_value_t = 200_000)]
+    pub max_ticks: u64,
 }
 
 /// One world setting of a sweep.
@@ -202,7 +208,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
                 agents: 4,
                 clock: "lockstep".into(),
                 observations: args.observations,
-                ticks: None,
+                ticks: Some(args.max_ticks),
                 max_seconds: args.max_seconds,
                 out: Some(spec.dir.clone()),
                 bin_dir: args.bin_dir.clone(),
@@ -255,7 +261,7 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
     let at = |runs: &Vec<Vec<[f64; 5]>>, k: usize| -> Vec<f64> {
         runs.iter().filter_map(|r| r.get(n_obs.saturating_sub(1)).or(r.last()).map(|row| row[k])).collect()
     };
-    let mut csv = String::from("sweep,condition,x,policy,runs,c0_mean,c0_ci95,c1_mean,c1_ci95,c2_mean,c2_ci95,requests_mean,requests_per_simplex\n");
+    let mut csv = String::from("sweep,condition,x,policy,runs,c0_mean,c0_ci95,c1_mean,c1_ci95,c2_mean,c2_ci95,requests_mean,requests_per_simplex,short_runs\n");
     let mut md = format!(
         "# Sweep results\n\nSimplices in the server's complex at {} observations, mean ± 95% CI over seeds \
          (Student's t), 4 agents, lockstep. Produced by `lcx bench{}` (command line in `command.txt`).\n",
@@ -296,7 +302,13 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
                 }
                 let (req, _) = mean_ci(&at(runs, 3));
                 let found: f64 = m3.iter().sum();
-                let _ = writeln!(csv, "{line},{req:.1},{:.4}", if found > 0.0 { req / found } else { f64::NAN });
+                let short = runs.iter().filter(|r| r.len() < n_obs).count();
+                let _ = writeln!(csv, "{line},{req:.1},{:.4},{short}", if found > 0.0 { req / found } else { f64::NAN });
+                if short > 0 {
+                    // Mark the policy's last cell: some runs ended before N observations.
+                    row.truncate(row.len() - 2);
+                    let _ = write!(row, " ({short} short) |");
+                }
                 means.insert(p.label.as_str(), m3);
             }
             if has_ratio {

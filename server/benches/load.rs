@@ -55,6 +55,7 @@ async fn phase(
     total_requests: u64,
     per_batch: u64,
     next_seq: &Arc<Vec<AtomicU64>>,
+    replica_version: &Arc<Vec<AtomicU64>>,
 ) -> Phase {
     let client = reqwest::Client::builder().pool_max_idle_per_host(128).build().unwrap();
     let remaining = Arc::new(AtomicU64::new(total_requests));
@@ -62,11 +63,14 @@ async fn phase(
     let mut tasks = Vec::new();
     for agent in 0..CLIENTS {
         let (client, remaining, next_seq) = (client.clone(), Arc::clone(&remaining), Arc::clone(next_seq));
+        let replica_version = Arc::clone(replica_version);
         let url = format!("http://{addr}/v1/observations");
         tasks.push(tokio::spawn(async move {
             let mut rng = ChaCha8Rng::seed_from_u64(agent);
             let mut hist = Histogram::<u64>::new(3).unwrap();
-            let mut since = 0u64;
+            // Like a real agent, a client keeps its replica across phases, so
+            // each answer carries only what it has not seen yet.
+            let mut since = replica_version[agent as usize].load(Ordering::Relaxed);
             let mut batch_no = 0u64;
             while remaining.fetch_update(Ordering::AcqRel, Ordering::Acquire, |r| r.checked_sub(1)).is_ok() {
                 let seq0 = next_seq[agent as usize].fetch_add(per_batch, Ordering::Relaxed);
@@ -85,6 +89,7 @@ async fn phase(
                 assert_eq!(ack.accepted, per_batch);
                 since = ack.version;
             }
+            replica_version[agent as usize].store(since, Ordering::Relaxed);
             hist
         }));
     }
@@ -124,16 +129,17 @@ fn main() {
 
     let client_rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let next_seq: Arc<Vec<AtomicU64>> = Arc::new((0..CLIENTS).map(|_| AtomicU64::new(0)).collect());
+    let versions: Arc<Vec<AtomicU64>> = Arc::new((0..CLIENTS).map(|_| AtomicU64::new(0)).collect());
     println!("lcx-server load: {CLIENTS} clients on loopback, durable commits (WAL, synchronous=FULL)");
     let fill_to: u64 = if quick { 20_000 } else { 100_000 };
     let measure: u64 = if quick { 5_000 } else { 20_000 };
     client_rt.block_on(async {
-        let first = phase("first 1,000 observations (1 obs/request)", &addr, 1_000, 1, &next_seq).await;
+        let first = phase("first 1,000 observations (1 obs/request)", &addr, 1_000, 1, &next_seq, &versions).await;
         let r_first = report(&first);
-        let early = phase("empty complex, 1 obs/request", &addr, measure, 1, &next_seq).await;
+        let early = phase("empty complex, 1 obs/request", &addr, measure, 1, &next_seq, &versions).await;
         let r_early = report(&early);
         let so_far = 1_000 + measure;
-        let fill = phase("(fill, 100 obs/request)", &addr, (fill_to - so_far) / 100, 100, &next_seq).await;
+        let fill = phase("(fill, 100 obs/request)", &addr, (fill_to - so_far) / 100, 100, &next_seq, &versions).await;
         report(&fill);
         let late = phase(
             if quick { "after 20,000 observations, 1 obs/request" } else { "after 100,000 observations, 1 obs/request" },
@@ -141,10 +147,11 @@ fn main() {
             measure,
             1,
             &next_seq,
+            &versions,
         )
         .await;
         let r_late = report(&late);
-        let batched = phase("after that, 4 obs/request", &addr, measure, 4, &next_seq).await;
+        let batched = phase("after that, 4 obs/request", &addr, measure, 4, &next_seq, &versions).await;
         report(&batched);
         println!();
         println!("figure                                   target      measured");
