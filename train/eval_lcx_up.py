@@ -34,15 +34,18 @@ def run_one(lcx, policy, seed, out, a):
            "--observations", str(a.observations), "--max-seconds", str(a.max_seconds), "--quiet", "--out", out]
     if a.ticks:
         cmd += ["--ticks", str(a.ticks)]
+    if a.stochastic and policy.endswith(".onnx"):
+        cmd += ["--stochastic"]
     t0 = time.time()
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     path = os.path.join(out, "summary.json")
-    if r.returncode != 0 or not os.path.exists(path):
+    # `lcx up` exits non-zero when it gives up at --max-seconds; its summary is still written
+    if not os.path.exists(path):
         return {"policy": policy, "seed": seed, "error": (r.stderr or r.stdout)[-2000:], "rc": r.returncode}
     s = json.load(open(path))
     reached = s["observations"] >= a.observations
     counts = s["counts_at_target"] if reached and s.get("counts_at_target") else s["counts_final"]
-    return {"policy": policy, "seed": seed, "reached": reached, "observations": s["observations"], "counts": counts,
+    return {"policy": policy, "seed": seed, "stochastic": bool(a.stochastic and policy.endswith(".onnx")), "reached": reached, "rc": r.returncode, "observations": s["observations"], "counts": counts,
             "ticks": s["ticks"], "wall_s": round(time.time() - t0, 1)}
 
 
@@ -54,6 +57,7 @@ def main():
     ap.add_argument("--destroy", type=float, default=0.0)
     ap.add_argument("--observations", type=int, default=1500)
     ap.add_argument("--ticks", type=int)
+    ap.add_argument("--stochastic", action="store_true", help="sampled outputs of ONNX policies")
     ap.add_argument("--max-seconds", type=int, default=300)
     ap.add_argument("--out", required=True)
     ap.add_argument("--lcx", default=os.path.join(ROOT, "target", "release", "lcx"))
