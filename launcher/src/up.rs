@@ -182,14 +182,8 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         if !failures.is_empty() {
             break false;
         }
-        let health: Value = match client.get(format!("{server_url}/healthz")).send().await {
-            Ok(r) => r.json().await.unwrap_or(Value::Null),
-            Err(_) => Value::Null,
-        };
-        let sim_health: Value = match client.get(format!("{sim_url}/healthz")).send().await {
-            Ok(r) => r.json().await.unwrap_or(Value::Null),
-            Err(_) => Value::Null,
-        };
+        let health: Value = get_json(&client, &format!("{server_url}/healthz")).await.unwrap_or(Value::Null);
+        let sim_health: Value = get_json(&client, &format!("{sim_url}/healthz")).await.unwrap_or(Value::Null);
         ticks = sim_health["tick"].as_u64().unwrap_or(ticks);
         let observations = health["observations"].as_u64().unwrap_or(0);
         let rate = observations as f64 / started.elapsed().as_secs_f64().max(1e-3);
@@ -223,10 +217,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
             failures.push(format!("{} did not exit cleanly ({status:?}); see {}", a.name, a.log.display()));
         }
     }
-    let curve: Option<Curve> = match client.get(format!("{server_url}/complex/curve")).send().await {
-        Ok(r) => r.json().await.ok(),
-        Err(_) => None,
-    };
+    let curve: Option<Curve> = get_json(&client, &format!("{server_url}/complex/curve")).await;
     let _ = sim.stop(Duration::from_secs(5)).await;
     let (server_status, _) = server.stop(Duration::from_secs(10)).await;
     if !server_status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
@@ -268,6 +259,12 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         bail!("run failed:\n{}", failures.join("\n"));
     }
     Ok(report)
+}
+
+/// GET `url` as JSON; `None` when the request or the parse fails (a child
+/// that is busy or gone is reported elsewhere, by its exit status).
+async fn get_json<T: serde::de::DeserializeOwned>(client: &reqwest::Client, url: &str) -> Option<T> {
+    client.get(url).send().await.ok()?.json().await.ok()
 }
 
 fn short(policy: &str) -> &str {
