@@ -5,6 +5,7 @@
   export --checkpoint runs/train-X/checkpoint.pt --out models/policy.onnx [--yaml models/policy.yaml]
   bench  [--worlds 16 --agents 4 --decisions 500]   env steps/s through the bindings, actor samples/s
   plot   --run-dir runs/train-X
+  env-eval [--teacher greedy_plus | --checkpoint C [--stochastic]] [--worlds 4 --obstacles 10 --target 1500]
 """
 
 from __future__ import annotations
@@ -139,6 +140,33 @@ def cmd_bench(a):
     print(json.dumps(res))
 
 
+def cmd_env_eval(a):
+    """Teacher or checkpoint in the training env until 1500 observations (a quick stand-in for eval_lcx_up.py)."""
+    import torch
+
+    from . import bc
+
+    if a.torch_threads:
+        torch.set_num_threads(a.torch_threads)
+    if a.checkpoint:
+        from .networks import Actor
+
+        ck = torch.load(a.checkpoint, weights_only=False)
+        actor = Actor(ck["cfg"]["network"]["hidden_units"], ck["cfg"]["network"]["num_layers"])
+        actor.load_state_dict(ck["actor"])
+        pol = bc.actor_policy(actor, deterministic=not a.stochastic, generator=torch.Generator().manual_seed(a.seed))
+        name = a.checkpoint + (" stochastic" if a.stochastic else " deterministic")
+    else:
+        from .teacher import teacher_actions
+
+        pol = lambda o: teacher_actions(o, a.teacher)  # noqa: E731
+        name = "teacher " + a.teacher
+    res = bc.env_eval(pol, worlds=a.worlds, seed=a.seed, obstacles=a.obstacles, target=a.target, max_decisions=a.max_decisions,
+                      log=lambda s: print(s, file=sys.stderr, flush=True))
+    res["policy"] = name
+    print(json.dumps(res))
+
+
 def cmd_plot(a):
     from .plot import plot_run
 
@@ -168,10 +196,20 @@ def main(argv=None):
     b.add_argument("--threads", type=int, default=1)
     b.add_argument("--torch-threads", type=int, default=0)
     b.add_argument("--secs", type=float, default=3.0)
+    v = sub.add_parser("env-eval", help="a teacher or a checkpoint in the training env until 1500 observations")
+    v.add_argument("--teacher", default="greedy_plus")
+    v.add_argument("--checkpoint")
+    v.add_argument("--stochastic", action="store_true")
+    v.add_argument("--worlds", type=int, default=4)
+    v.add_argument("--seed", type=int, default=1)
+    v.add_argument("--obstacles", type=int, default=10)
+    v.add_argument("--target", type=int, default=1500)
+    v.add_argument("--max-decisions", type=int, default=100_000)
+    v.add_argument("--torch-threads", type=int, default=1)
     p = sub.add_parser("plot")
     p.add_argument("--run-dir", required=True)
     a = ap.parse_args(argv)
-    {"train": cmd_train, "export": cmd_export, "bench": cmd_bench, "plot": cmd_plot}[a.cmd](a)
+    {"train": cmd_train, "export": cmd_export, "bench": cmd_bench, "plot": cmd_plot, "env-eval": cmd_env_eval}[a.cmd](a)
 
 
 if __name__ == "__main__":

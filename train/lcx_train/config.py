@@ -53,6 +53,26 @@ DEFAULTS = {
         "reward_strength": 1.0,  # ML-Agents' extrinsic 'strength'
         "max_grad_norm": None,
     },
+    "bc": {  # behaviour-cloning initialisation from a scripted teacher (lcx_train/bc.py); off by default
+        "enabled": False,
+        "teacher": "greedy_plus",  # greedy | greedy_plus (lcx_train/teacher.py)
+        "samples": 200_000,  # teacher-labelled agent decisions
+        "worlds": 8,
+        "episode_decisions": 1000,
+        "obstacles": [0, 15],  # each collection episode draws its obstacle count from this range (p_l 0)
+        "action_noise": 0.3,  # std of the noise on the teacher's [-1, 1] motion while collecting
+        "observe_flip": 0.05,  # probability of flipping the teacher's observe flag while collecting
+        "dagger_fraction": 0.0,  # share of the samples collected with the fitted actor driving (DAgger)
+        "epochs": 4,
+        "batch_size": 256,
+        "learning_rate": 1.0e-3,
+        "observe_weight": "auto",  # weight of the observe class in the cross-entropy, or "auto" (inverse frequency, cap 5)
+        "log_sigma": -0.5,  # the actor's log sigma after the fit
+        "critic_warmup_updates": 5,  # MA-POCA updates with the actor frozen, after the fit
+        "keep_weight": 0.0,  # BC loss on each rollout (teacher labels) added to the MA-POCA loss, decaying to 0
+        "keep_steps": 500_000,  # ... over this many agent steps
+        "log_every": 200,  # fit minibatches between progress lines
+    },
 }
 
 

@@ -41,7 +41,7 @@ from .networks import Actor, PocaCritic
 CSV_FIELDS = [
     "update", "steps", "decisions", "wall_s", "steps_per_s", "env_steps_per_s", "stage", "obstacles", "destroy",
     "episodes", "ep_return", "ep_len", "ep_c0", "ep_c1", "ep_c2", "ep_observations", "ep_collisions", "completed",
-    "policy_loss", "value_loss", "baseline_loss", "entropy", "value_mean", "lr", "beta", "epsilon",
+    "policy_loss", "value_loss", "baseline_loss", "entropy", "value_mean", "lr", "beta", "epsilon", "bc_loss", "ep_obs_per_c0",
 ]
 
 
@@ -86,6 +86,8 @@ class Trainer:
         self.episodes = 0
         self.wall_before = 0.0  # wall seconds of earlier sittings
         self.episode_ends = []  # world-decision clock at each finished episode (replays the curriculum on resume)
+        self.bc_summary = None  # set once the BC initialisation (cfg["bc"]) has run
+        self.freeze_actor = False
         self.curriculum = lcx_env.Curriculum(**_curriculum_kwargs(cfg)) if cfg.get("curriculum") else None
         self.ckpt_path = os.path.join(run_dir, "checkpoint.pt")
         if resume and os.path.exists(self.ckpt_path):
@@ -232,7 +234,14 @@ class Trainer:
         old_v = torch.from_numpy(values[:t_len]).reshape(t_len * m)
         old_b = torch.from_numpy(baselines).view(t_len * m, n)
         groups = max(1, p["batch_size"] // n)
-        stats = {"policy_loss": [], "value_loss": [], "baseline_loss": [], "entropy": []}
+        stats = {"policy_loss": [], "value_loss": [], "baseline_loss": [], "entropy": [], "bc_loss": []}
+        keep = self._bc_keep_weight()
+        if keep > 0:
+            from .teacher import teacher_actions
+
+            tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, 4, 30, 30), self.cfg["bc"]["teacher"])
+            t_cont = torch.from_numpy(tc).view(t_len * m, n, 3)
+            t_obs = torch.from_numpy(to.astype(np.int64)).view(t_len * m, n)
         for _ in range(p["num_epoch"]):
             perm = idx[np.random.permutation(len(idx))]
             for s in range(0, len(perm), groups):
@@ -249,7 +258,16 @@ class Trainer:
                 vl = poca.value_loss(v, old_v[mb], ret_t[mb], torch.ones(b), eps)
                 bl_est = self.critic.baseline(enc, cont[mb], disc[mb], absent)
                 bl = poca.value_loss(bl_est, old_b[mb], ret_t[mb].unsqueeze(-1).expand(b, n), torch.ones(b, n), eps)
-                loss = poca.poca_loss(pl, vl, bl, ent, ones, beta)
+                if self.freeze_actor:  # critic warm-up after BC: value and baseline only
+                    loss = 0.5 * (vl + 0.5 * bl)
+                else:
+                    loss = poca.poca_loss(pl, vl, bl, ent, ones, beta)
+                if keep > 0 and not self.freeze_actor:
+                    from .bc import bc_loss
+
+                    bcl, _, _ = bc_loss(self.actor, o.view(b * n, 4, 30, 30), t_cont[mb].view(b * n, 3), t_obs[mb].view(b * n))
+                    loss = loss + keep * bcl
+                    stats["bc_loss"].append(bcl.item())
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 if p.get("max_grad_norm"):
@@ -271,7 +289,7 @@ class Trainer:
         torch.save({
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "opt": self.opt.state_dict(),
             "steps": self.steps, "decisions": self.decisions, "updates": self.updates, "episodes": self.episodes,
-            "wall_s": self.wall(), "episode_ends": self.episode_ends, "cfg": self.cfg,
+            "wall_s": self.wall(), "episode_ends": self.episode_ends, "cfg": self.cfg, "bc": self.bc_summary,
             "torch_rng": torch.get_rng_state(), "gen": self.gen.get_state(), "np_rng": np.random.get_state(),
         }, tmp)
         os.replace(tmp, path)
@@ -285,6 +303,7 @@ class Trainer:
         self.steps, self.decisions, self.updates, self.episodes = ck["steps"], ck["decisions"], ck["updates"], ck["episodes"]
         self.wall_before = ck["wall_s"]
         self.episode_ends = list(ck["episode_ends"])
+        self.bc_summary = ck.get("bc")
         torch.set_rng_state(ck["torch_rng"])
         self.gen.set_state(ck["gen"])
         np.random.set_state(ck["np_rng"])
@@ -300,11 +319,15 @@ class Trainer:
     # --- main loop ---------------------------------------------------------------------
     def run(self, max_wall_s=None):
         self._t0 = time.time()
+        sitting_t0 = self._t0
         last_ckpt = time.time()
         steps0 = self.steps
         every = self.cfg["checkpoint_minutes"] * 60.0
+        if self.cfg.get("bc", {}).get("enabled") and self.bc_summary is None:
+            self.pretrain_bc()
+            last_ckpt = time.time()
         while self.steps < self.cfg["max_steps"]:
-            if max_wall_s is not None and time.time() - self._t0 >= max_wall_s:
+            if max_wall_s is not None and time.time() - sitting_t0 >= max_wall_s:
                 break
             t0 = time.perf_counter()
             s0 = self.steps
@@ -318,6 +341,46 @@ class Trainer:
         self.checkpoint()
         return {"steps": self.steps, "steps_this_sitting": self.steps - steps0, "wall_s": self.wall(),
                 "updates": self.updates, "episodes": self.episodes, "stage": self.stage()}
+
+    def _bc_keep_weight(self):
+        b = self.cfg.get("bc") or {}
+        if not b.get("enabled") or not b.get("keep_weight"):
+            return 0.0
+        return float(b["keep_weight"]) * max(0.0, 1.0 - self.steps / max(1.0, float(b["keep_steps"])))
+
+    def pretrain_bc(self):
+        """BC initialisation (lcx_train/bc.py), then critic warm-up updates with the actor frozen; checkpointed."""
+        from . import bc
+
+        log = None if self.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+        t0 = time.time()
+        summary = bc.pretrain(self, log=log)
+        warm = int(self.cfg["bc"]["critic_warmup_updates"])
+        self.freeze_actor = True
+        steps0, dec0, ep0, ends0 = self.steps, self.decisions, self.episodes, list(self.episode_ends)
+        for i in range(warm):
+            roll = self.collect()
+            st = self.update(roll)
+            if log:
+                log(f"critic warm-up {i + 1}/{warm}: vl {st['value_loss']:.3g} bl {st['baseline_loss']:.3g}")
+        self.freeze_actor = False
+        # warm-up steps are not training steps of the policy: the clocks and the curriculum restart from 0
+        self.steps, self.decisions, self.episodes, self.updates = steps0, dec0, ep0, 0
+        self.episode_ends = ends0
+        self.curriculum = lcx_env.Curriculum(**_curriculum_kwargs(self.cfg)) if self.cfg.get("curriculum") else None
+        self._stage = None
+        self._apply_stage()
+        self.recent = []
+        summary["critic_warmup_updates"] = warm
+        summary["wall_s_with_warmup"] = round(time.time() - t0, 1)
+        self.bc_summary = summary
+        self.wall_before += time.time() - t0  # BC time counts in the run's wall time
+        self._t0 = time.time()
+        self.save()
+        self.save(os.path.join(self.run_dir, "checkpoint-bc.pt"))
+        with open(os.path.join(self.run_dir, "bc.json"), "w") as f:
+            json.dump(summary, f, indent=1)
+        return summary
 
     def checkpoint(self):
         self.save()
@@ -343,7 +406,8 @@ class Trainer:
                "obstacles": st_p["obstacles"], "destroy": round(float(st_p["destroy"]), 4), "episodes": self.episodes,
                "ep_return": mean("ret"), "ep_len": mean("len"), "ep_c0": mean("c0"), "ep_c1": mean("c1"), "ep_c2": mean("c2"),
                "ep_observations": mean("observations"), "ep_collisions": mean("collisions"), "completed": mean("completed")}
-        row.update({k: st[k] for k in ("policy_loss", "value_loss", "baseline_loss", "entropy", "value_mean", "lr", "beta", "epsilon")})
+        row.update({k: st[k] for k in ("policy_loss", "value_loss", "baseline_loss", "entropy", "value_mean", "lr", "beta", "epsilon", "bc_loss")})
+        row["ep_obs_per_c0"] = mean("observations") / mean("c0") if rec and mean("c0") > 0 else math.nan
         self.csv.writerow(row)
         if self.updates % max(1, self.cfg["log_every_updates"]) == 0:
             self.csv_file.flush()
@@ -354,4 +418,5 @@ class Trainer:
                 print(f"[{frac:5.1f}%] upd {self.updates} steps {self.steps} ({sps:.0f}/s) stage {st_p['stage']} "
                       f"obst {st_p['obstacles']} p_l {float(st_p['destroy']):.2f} eps {self.episodes}{ep} "
                       f"pl {st['policy_loss']:.3f} vl {st['value_loss']:.3g} bl {st['baseline_loss']:.3g} "
-                      f"ent {st['entropy']:.2f}", flush=True)
+                      f"ent {st['entropy']:.2f}" + (f" obs/c0 {row['ep_obs_per_c0']:.2f}" if rec else "")
+                      + (f" bc {st['bc_loss']:.3f}" if not math.isnan(st["bc_loss"]) else ""), flush=True)
