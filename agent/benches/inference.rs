@@ -78,13 +78,13 @@ fn main() {
     let mut obs2 = Box::new([0.0f32; OBS_LEN]);
     percentiles("decision: encode + onnx deterministic", n, || {
         encode_into(&scan, |id| id % 2 == 0, &mut obs2[..]);
-        let s = Sensed { obs: &obs2, scan: &scan, undetected_in_sight: 2 };
+        let s = Sensed { obs: &obs2, scan: &scan, undetected_in_sight: 2, elapsed: 1 };
         black_box(det.decide(&s, mask).unwrap());
     });
     let mut greedy = GreedyPolicy::new(0);
     percentiles("decision: encode + greedy", n, || {
         encode_into(&scan, |id| id % 2 == 0, &mut obs2[..]);
-        let s = Sensed { obs: &obs2, scan: &scan, undetected_in_sight: 2 };
+        let s = Sensed { obs: &obs2, scan: &scan, undetected_in_sight: 2, elapsed: 1 };
         black_box(greedy.decide(&s, mask).unwrap());
     });
 

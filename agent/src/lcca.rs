@@ -258,23 +258,24 @@ impl Policy for LccaPolicy {
     }
 
     fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError> {
-        let mut observe = false;
-        let seg = match self.current {
-            Some((seg, left)) if left > 0 => {
-                self.current = Some((seg, left - 1));
-                seg
-            }
+        // `current` holds the segment and its ticks not yet driven; the ticks
+        // since the previous decision were driven on it
+        let (seg, left) = match self.current {
+            Some((seg, left)) if left > sensed.elapsed => (seg, left - sensed.elapsed),
             prev => {
                 // a segment ended (or this is the first decision): observe, then plan the next
-                observe = prev.is_some();
+                let observe = prev.is_some() && mask.observe_allowed;
                 let seg = self.next_segment(sensed);
                 self.segments += 1;
                 self.last = Some(seg);
-                self.current = Some((seg, seg.decisions(self.period_s).saturating_sub(1)));
-                seg
+                let left = seg.decisions(self.period_s).max(1);
+                self.current = Some((seg, left));
+                // the whole segment is one open-loop command: one hold
+                return Ok(Action { forward: 1.0, right: 0.0, rotate: seg.rotate(), observe, hold: left, ..Action::default() });
             }
         };
-        Ok(Action { forward: 1.0, right: 0.0, rotate: seg.rotate(), observe: observe && mask.observe_allowed })
+        self.current = Some((seg, left));
+        Ok(Action { forward: 1.0, right: 0.0, rotate: seg.rotate(), observe: false, hold: left, ..Action::default() })
     }
 }
 
@@ -305,7 +306,7 @@ mod tests {
     fn drive(p: &mut LccaPolicy, n: usize) -> Vec<Action> {
         let obs = [0.0f32; OBS_LEN];
         let scan = scan();
-        (0..n).map(|_| p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0 }, ActionMask::default()).unwrap()).collect()
+        (0..n).map(|_| p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed: 1 }, ActionMask::default()).unwrap()).collect()
     }
 
     #[test]
@@ -372,10 +373,46 @@ mod tests {
         for _ in 0..(MAX_NAV_IN_A_ROW as usize + 2) {
             // force a segment end on every decision
             p.current = None;
-            p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0 }, ActionMask::default()).unwrap();
+            p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed: 1 }, ActionMask::default()).unwrap();
             kinds.push(p.last_segment().unwrap().navigating);
         }
         assert!(kinds[..MAX_NAV_IN_A_ROW as usize].iter().all(|n| *n));
         assert!(!kinds[MAX_NAV_IN_A_ROW as usize]);
+    }
+
+    /// Per-tick commands and observation ticks of a policy driven for `ticks`
+    /// ticks, deciding at every tick (`holds == false`) or following its holds.
+    fn commands(p: &mut LccaPolicy, ticks: u32, holds: bool) -> (Vec<[f32; 3]>, Vec<u32>, u32) {
+        let obs = [0.0f32; OBS_LEN];
+        let scan = scan();
+        let (mut cmds, mut observed, mut decisions) = (Vec::new(), Vec::new(), 0);
+        let mut elapsed = 0;
+        while (cmds.len() as u32) < ticks {
+            let a = p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed }, ActionMask::default()).unwrap();
+            decisions += 1;
+            if a.observe {
+                observed.push(cmds.len() as u32);
+            }
+            let n = if holds { a.hold.max(1) } else { 1 };
+            cmds.extend(std::iter::repeat_n(a.command(), n as usize));
+            elapsed = n;
+        }
+        cmds.truncate(ticks as usize);
+        observed.retain(|t| *t < ticks);
+        (cmds, observed, decisions)
+    }
+
+    #[test]
+    fn holding_segments_drives_exactly_what_deciding_every_tick_does() {
+        let plan = || Plan { goal: Some(6), route: (0..12).chain([6]).collect(), cell_size: 20 };
+        let mut every = LccaPolicy::new(Box::new(Fixed(Ok(plan()), vec![])), 4);
+        let mut held = LccaPolicy::new(Box::new(Fixed(Ok(plan()), vec![])), 4);
+        let (c1, o1, d1) = commands(&mut every, 30_000, false);
+        let (c2, o2, d2) = commands(&mut held, 30_000, true);
+        assert_eq!(c1, c2, "same command at every tick");
+        assert_eq!(o1, o2, "same observation ticks");
+        assert!(o1.len() > 50);
+        assert_eq!(d1, 30_000);
+        assert!(d2 <= o2.len() as u32 + 2, "one decision per segment with holds, got {d2} for {} segments", o2.len());
     }
 }

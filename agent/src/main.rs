@@ -71,6 +71,11 @@ struct Cli {
     /// Write the local replica to this file on exit (JSON: agent, version, simplices).
     #[arg(long)]
     replica_out: Option<std::path::PathBuf>,
+    /// Decide at every tick, even where the policy could hold its command
+    /// over several ticks in one sim request (LCCA segments, greedy wander).
+    /// Same behaviour, many more requests: for comparisons and debugging.
+    #[arg(long)]
+    no_hold: bool,
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -136,6 +141,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     config.log_every = secs(cli.log_every);
     config.observations_log = cli.observations_log;
     config.replica_out = cli.replica_out;
+    config.holds = !cli.no_hold;
     match runner::run(config, policy, metrics, stop_rx).await {
         Ok(summary) => {
             println!("{}", serde_json::to_string(&summary)?);

@@ -12,6 +12,9 @@ pub struct AgentMetrics {
     pub agent: AtomicU64,
     /// Decisions taken (policy calls).
     pub decisions: AtomicU64,
+    /// Sim decision ticks lived through (more than `decisions` when the
+    /// policy holds its command over several ticks).
+    pub ticks: AtomicU64,
     /// Times the policy chose to observe.
     pub observe_decisions: AtomicU64,
     /// Observations put into the outbox (each is sent until acknowledged).
@@ -73,6 +76,7 @@ pub struct MetricsSnapshot {
     pub agent: u64,
     pub policy: String,
     pub decisions: u64,
+    pub ticks: u64,
     pub observe_decisions: u64,
     pub observations: u64,
     pub observations_acked: u64,
@@ -111,6 +115,7 @@ impl AgentMetrics {
         Self {
             agent: AtomicU64::new(0),
             decisions: AtomicU64::new(0),
+            ticks: AtomicU64::new(0),
             observe_decisions: AtomicU64::new(0),
             observations: AtomicU64::new(0),
             observations_acked: AtomicU64::new(0),
@@ -151,6 +156,7 @@ impl AgentMetrics {
             agent: g(&self.agent),
             policy: policy.to_string(),
             decisions: g(&self.decisions),
+            ticks: g(&self.ticks),
             observe_decisions: g(&self.observe_decisions),
             observations: g(&self.observations),
             observations_acked: g(&self.observations_acked),
@@ -180,6 +186,7 @@ impl AgentMetrics {
             out.push_str(&format!("# HELP lcx_agent_{name} {help}\n# TYPE lcx_agent_{name} counter\nlcx_agent_{name}{{{labels}}} {v}\n"));
         };
         counter("decisions_total", "Decisions taken.", s.decisions);
+        counter("ticks_total", "Sim decision ticks lived through.", s.ticks);
         counter("observe_decisions_total", "Decisions to observe.", s.observe_decisions);
         counter("observations_total", "Observations queued for the server.", s.observations);
         counter("observations_acked_total", "Observations acknowledged by the server.", s.observations_acked);

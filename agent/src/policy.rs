@@ -16,6 +16,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, CHANNELS, GRID, OBS_LEN, Scan};
+pub use lcx_proto::sim_api::WakeOn;
 use ort::session::Session;
 use ort::value::{TensorElementType, TensorRef, ValueType};
 
@@ -45,6 +46,13 @@ pub struct Action {
     pub rotate: f32,
     /// Observe now: the landmarks in sight form an observation sent to the server.
     pub observe: bool,
+    /// Decision ticks to keep this command before deciding again (0 and 1
+    /// both mean: decide at the next tick). A hint: the agent may decide
+    /// sooner (`--no-hold`, a `wake` condition), and tells the policy how many
+    /// ticks really passed in [`Sensed::elapsed`].
+    pub hold: u32,
+    /// What should end the hold early (the sim watches for it).
+    pub wake: WakeOn,
 }
 
 impl Action {
@@ -84,6 +92,9 @@ pub struct Sensed<'a> {
     /// Landmarks in line of sight that are not in the agent's complex yet
     /// (neither in the replica nor in its own pending observations).
     pub undetected_in_sight: usize,
+    /// Decision ticks since the previous decision (0 at the first one; 1
+    /// without holds, unless a realtime agent fell behind).
+    pub elapsed: u32,
 }
 
 /// Errors while deciding.
@@ -378,7 +389,7 @@ impl OnnxPolicy {
             None
         }
         .ok_or(PolicyError::BadOutput { tensor: disc_name, problem: "no int64, int32 or float32 value".into() })?;
-        Ok(Action { forward: c[0], right: c[1], rotate: c[2], observe: choice == 1 && mask.observe_allowed })
+        Ok(Action { forward: c[0], right: c[1], rotate: c[2], observe: choice == 1 && mask.observe_allowed, ..Action::default() })
     }
 }
 
@@ -394,20 +405,80 @@ impl Policy for OnnxPolicy {
 /// Greedy baseline (DESIGN 9): drive toward the nearest undetected landmark on
 /// the grid (channel 0), observe only when an undetected landmark is in line
 /// of sight. With none on the grid it wanders: straight ahead, a random turn
-/// now and then, turning on the spot while an obstacle blocks the way ahead.
-/// Obstacles close by push it away in every case.
+/// now and then (1% per decision), turning on the spot while an obstacle
+/// blocks the way ahead. Obstacles close by push it away in every case.
+///
+/// A chase that has not led to an observation within [`GREEDY_CHASE_LIMIT`]
+/// decisions (the landmark is on the grid but behind an obstacle, so pushing
+/// at it only presses the robot against the obstacle) is given up: the robot
+/// wanders for [`GREEDY_GIVE_UP_TICKS`] decisions ignoring the grid's targets.
+///
+/// A wander leg (straight or turning, nothing within [`GREEDY_WAKE_OBSTACLE_M`])
+/// is sent as one hold that a landmark entering sensor range or an obstacle
+/// coming close ends early, because until then every decision would repeat
+/// the same command; the random turn is drawn up front with the same
+/// distribution as a per-decision coin.
 pub struct GreedyPolicy {
     rng: rand::rngs::StdRng,
     /// Direction of the current or last turn: +1 counter-clockwise, -1 clockwise.
     turn: f32,
     /// Decisions left in the current wander turn.
     turning: u32,
+    /// Decisions of straight wander left before the next random turn (0 = draw anew).
+    straight: u32,
+    /// Which wander counter the previous command consumed.
+    last: WanderLeg,
+    /// Decisions spent chasing since the last observation.
+    chasing: u32,
+    /// Ticks left of wandering after a chase was given up.
+    given_up: u32,
+    /// Chases given up so far (for the exit summary).
+    chases_given_up: u64,
 }
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum WanderLeg {
+    None,
+    Straight,
+    Turning,
+}
+
+/// Chance per decision that a straight wander turns (about every 10 s).
+const GREEDY_TURN_CHANCE: f64 = 0.01;
+/// Obstacle cells within this distance (cell centre) push the greedy robot away.
+const GREEDY_REPEL_M: f32 = 4.0;
+/// A wander hold ends when an obstacle comes this close: the repulsion radius
+/// plus half a cell diagonal, so no obstacle cell within [`GREEDY_REPEL_M`] is missed.
+pub const GREEDY_WAKE_OBSTACLE_M: f32 = 5.0;
+/// Decisions a chase may last without an observation (10 s: 20 m of driving,
+/// more than the way to anything on the 15 m grid).
+pub const GREEDY_CHASE_LIMIT: u32 = 100;
+/// Decisions of wander after a chase was given up.
+pub const GREEDY_GIVE_UP_TICKS: u32 = 100;
 
 impl GreedyPolicy {
     pub fn new(seed: u64) -> Self {
         use rand::SeedableRng;
-        Self { rng: rand::rngs::StdRng::seed_from_u64(seed), turn: 1.0, turning: 0 }
+        Self {
+            rng: rand::rngs::StdRng::seed_from_u64(seed),
+            turn: 1.0,
+            turning: 0,
+            straight: 0,
+            last: WanderLeg::None,
+            chasing: 0,
+            given_up: 0,
+            chases_given_up: 0,
+        }
+    }
+
+    /// Decisions until the per-decision coin first comes up (>= 1).
+    fn draw_straight_run(&mut self) -> u32 {
+        use rand::Rng;
+        let mut n = 1;
+        while n < lcx_proto::sim_api::MAX_HOLD_TICKS && !self.rng.random_bool(GREEDY_TURN_CHANCE) {
+            n += 1;
+        }
+        n
     }
 }
 
@@ -423,14 +494,35 @@ impl Policy for GreedyPolicy {
         "greedy"
     }
 
+    fn stats(&self) -> serde_json::Value {
+        serde_json::json!({ "chases_given_up": self.chases_given_up })
+    }
+
     fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError> {
         use rand::Rng;
+        // the ticks since the previous decision drove the previous wander leg
+        match self.last {
+            WanderLeg::Straight => {
+                self.straight = self.straight.saturating_sub(sensed.elapsed);
+                if self.straight == 0 {
+                    // the coin came up: a random turn of 15 degrees a decision
+                    // (0.5 x 300 deg/s for 0.1 s), 2 to 12 decisions long
+                    self.turn = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                    self.turning = self.rng.random_range(2..=12);
+                }
+            }
+            WanderLeg::Turning => self.turning = self.turning.saturating_sub(sensed.elapsed),
+            WanderLeg::None => {}
+        }
+        self.last = WanderLeg::None;
+        self.given_up = self.given_up.saturating_sub(sensed.elapsed);
         let cells = GRID * GRID;
         let obs = sensed.obs;
         // nearest undetected landmark
         let mut target: Option<(f32, f32, f32)> = None;
         // obstacle repulsion, and whether the way ahead is blocked
         let (mut rx, mut ry) = (0.0f32, 0.0f32);
+        let mut near_obstacle = false;
         let mut blocked_ahead = false;
         for row in 0..GRID {
             for col in 0..GRID {
@@ -440,17 +532,33 @@ impl Policy for GreedyPolicy {
                 if obs[CH_UNDETECTED * cells + i] > 0.5 && target.is_none_or(|t| d2 < t.2) {
                     target = Some((x, y, d2));
                 }
-                if obs[CH_OBSTACLE * cells + i] > 0.5 && d2 < 16.0 {
+                if obs[CH_OBSTACLE * cells + i] > 0.5 && d2 < GREEDY_REPEL_M * GREEDY_REPEL_M {
+                    near_obstacle = true;
                     let d = d2.sqrt().max(0.3);
                     rx -= x / (d * d * d);
                     ry -= y / (d * d * d);
-                    if x > 0.0 && x < 4.0 && y.abs() < 2.0 {
+                    if x > 0.0 && x < GREEDY_REPEL_M && y.abs() < 2.0 {
                         blocked_ahead = true;
                     }
                 }
             }
         }
+        let observe = mask.observe_allowed && sensed.undetected_in_sight > 0;
+        if observe || target.is_none() {
+            self.chasing = 0;
+        } else if self.given_up == 0 {
+            self.chasing += 1;
+            if self.chasing > GREEDY_CHASE_LIMIT {
+                self.chasing = 0;
+                self.given_up = GREEDY_GIVE_UP_TICKS;
+                self.chases_given_up += 1;
+            }
+        }
+        if self.given_up > 0 {
+            target = None;
+        }
         let (mut fwd, mut left, rotate);
+        let mut hold = 1;
         if let Some((x, y, d2)) = target {
             let d = d2.sqrt().max(1e-3);
             // holonomic: move straight at it, and turn to face it
@@ -458,8 +566,6 @@ impl Policy for GreedyPolicy {
             left = y / d;
             rotate = (y.atan2(x) / std::f32::consts::PI * 2.0).clamp(-1.0, 1.0);
         } else {
-            // wander: straight lines, a random turn now and then (about every
-            // 10 s), turning on the spot while something blocks the way ahead
             fwd = 1.0;
             left = 0.0;
             if blocked_ahead {
@@ -467,15 +573,16 @@ impl Policy for GreedyPolicy {
                 rotate = self.turn;
                 self.turning = 0;
             } else if self.turning > 0 {
-                self.turning -= 1;
                 rotate = 0.5 * self.turn;
+                self.last = WanderLeg::Turning;
+                hold = self.turning;
             } else {
-                if self.rng.random_bool(0.01) {
-                    self.turn = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                    // 0.5 x 300 deg/s for 0.1 s per decision: 15 degrees a decision
-                    self.turning = self.rng.random_range(2..=12);
+                if self.straight == 0 {
+                    self.straight = self.draw_straight_run();
                 }
                 rotate = 0.0;
+                self.last = WanderLeg::Straight;
+                hold = self.straight;
             }
         }
         fwd += 2.0 * rx;
@@ -485,7 +592,20 @@ impl Policy for GreedyPolicy {
             fwd /= n;
             left /= n;
         }
-        Ok(Action { forward: fwd, right: -left, rotate, observe: mask.observe_allowed && sensed.undetected_in_sight > 0 })
+        // a hold only while the command cannot change: nothing to chase, nothing to avoid
+        if near_obstacle || observe {
+            hold = 1;
+        }
+        if self.given_up > 0 {
+            // decide again when the grid's targets count again
+            hold = hold.min(self.given_up);
+        }
+        let wake = if hold > 1 {
+            WakeOn { landmark_enters_range: self.given_up == 0, obstacle_within_m: Some(GREEDY_WAKE_OBSTACLE_M) }
+        } else {
+            WakeOn::default()
+        };
+        Ok(Action { forward: fwd, right: -left, rotate, observe, hold, wake })
     }
 }
 
@@ -541,7 +661,7 @@ mod tests {
     use super::*;
 
     fn sensed<'a>(obs: &'a [f32; OBS_LEN], scan: &'a Scan, undetected: usize) -> Sensed<'a> {
-        Sensed { obs, scan, undetected_in_sight: undetected }
+        Sensed { obs, scan, undetected_in_sight: undetected, elapsed: 1 }
     }
 
     #[test]
@@ -577,7 +697,7 @@ mod tests {
 
     #[test]
     fn action_command_is_clamped() {
-        let a = Action { forward: 3.0, right: -7.0, rotate: f32::NAN, observe: false };
+        let a = Action { forward: 3.0, right: -7.0, rotate: f32::NAN, ..Action::default() };
         assert_eq!(a.command(), [1.0, -1.0, 0.0]);
     }
 
@@ -602,5 +722,65 @@ mod tests {
         let symbolic = DeclaredShape(vec![Dim::Dynamic("batch".into()), Dim::Dynamic("unk__7".into())]);
         assert!(shape_matches(&symbolic, &[None, Some(3)]));
         assert!(!shape_matches(&symbolic, &[None, Some(3), Some(1)]));
+    }
+
+    /// Drives a greedy policy over a fixed grid for `ticks` ticks, at every
+    /// tick or following its holds; returns the per-tick commands and the
+    /// number of decisions.
+    fn greedy_commands(g: &mut GreedyPolicy, obs: &[f32; OBS_LEN], ticks: usize, holds: bool) -> (Vec<[f32; 3]>, usize) {
+        let scan = Scan::default();
+        let (mut cmds, mut decisions, mut elapsed) = (Vec::new(), 0, 0);
+        while cmds.len() < ticks {
+            let a = g.decide(&Sensed { obs, scan: &scan, undetected_in_sight: 0, elapsed }, ActionMask::default()).unwrap();
+            decisions += 1;
+            let n = if holds { a.hold.max(1) as usize } else { 1 };
+            if n > 1 {
+                assert!(a.wake.obstacle_within_m.is_some(), "a wander hold must wake near obstacles");
+            }
+            cmds.extend(std::iter::repeat_n(a.command(), n));
+            elapsed = n as u32;
+        }
+        cmds.truncate(ticks);
+        (cmds, decisions)
+    }
+
+    #[test]
+    fn greedy_wander_holds_drive_what_deciding_every_tick_does() {
+        let obs = [0.0f32; OBS_LEN];
+        let (c1, d1) = greedy_commands(&mut GreedyPolicy::new(5), &obs, 20_000, false);
+        let (c2, d2) = greedy_commands(&mut GreedyPolicy::new(5), &obs, 20_000, true);
+        assert_eq!(c1, c2);
+        assert_eq!(d1, 20_000);
+        assert!(d2 < 1_000, "{d2} decisions for 20000 ticks of wander");
+        // it does turn now and then (about 1% of decisions start a turn)
+        let turning = c1.iter().filter(|c| c[2] != 0.0).count();
+        assert!(turning > 200 && turning < 4_000, "{turning} turning ticks");
+    }
+
+    #[test]
+    fn greedy_gives_up_a_chase_that_never_comes_into_sight() {
+        let mut obs = [0.0f32; OBS_LEN];
+        // an undetected landmark 5.5 m ahead that never comes into line of sight
+        obs[CH_UNDETECTED * GRID * GRID + 9 * GRID + 14] = 1.0;
+        let scan = Scan::default();
+        let mut g = GreedyPolicy::new(2);
+        let mut chase = 0;
+        for _ in 0..GREEDY_CHASE_LIMIT {
+            let a = g.decide(&sensed(&obs, &scan, 0), ActionMask::default()).unwrap();
+            assert_eq!(a.hold, 1, "a chase decides every tick");
+            chase += usize::from(a.rotate.abs() > 0.0 || a.right != 0.0);
+        }
+        assert!(chase > 0, "it turned toward the landmark");
+        // given up: wander straight ahead, holding, with the landmark ignored
+        let a = g.decide(&sensed(&obs, &scan, 0), ActionMask::default()).unwrap();
+        assert!(a.hold > 1 && a.hold <= GREEDY_GIVE_UP_TICKS, "{a:?}");
+        assert!(!a.wake.landmark_enters_range);
+        assert_eq!(g.stats()["chases_given_up"], 1);
+        // after the wander it chases again
+        let a = g.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed: GREEDY_GIVE_UP_TICKS }, ActionMask::default()).unwrap();
+        assert_eq!(a.hold, 1, "{a:?}");
+        // an undetected landmark in sight is observed at once
+        let a = g.decide(&sensed(&obs, &scan, 1), ActionMask::default()).unwrap();
+        assert!(a.observe);
     }
 }

@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
-use lcx_proto::sim_api::{ActRequest, ActResponse, RegisterRequest, RegisterResponse};
+use lcx_proto::sim_api::{ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterRequest, RegisterResponse};
 use serde::Serialize;
 use tokio::sync::watch;
 
@@ -47,6 +47,9 @@ pub struct RunConfig {
     pub observations_log: Option<PathBuf>,
     /// Write the replica here on exit: `{"agent":A,"version":V,"simplices":[[...],...]}`.
     pub replica_out: Option<PathBuf>,
+    /// Send a policy's hold hints to the sim (one request per open-loop leg);
+    /// false decides at every tick (`--no-hold`).
+    pub holds: bool,
 }
 
 impl RunConfig {
@@ -65,6 +68,7 @@ impl RunConfig {
             log_every: Duration::from_secs(10),
             observations_log: None,
             replica_out: None,
+            holds: true,
         }
     }
 }
@@ -198,6 +202,10 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
 
     let act_url = format!("{}/v1/act", config.sim);
     let mut scan: Scan = reg.scan;
+    let period_s = reg.decision_steps as f32 * reg.dt;
+    // ticks since the previous decision (0 before the first)
+    let mut tick = reg.tick;
+    let mut elapsed = 0u32;
     let mut obs = Box::new([0.0f32; OBS_LEN]);
     let started = Instant::now();
     let mut last_log = Instant::now();
@@ -219,7 +227,7 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
             (n, ob.is_full())
         });
         let mask = ActionMask { observe_allowed: !full };
-        let sensed = Sensed { obs: &obs, scan: &scan, undetected_in_sight };
+        let sensed = Sensed { obs: &obs, scan: &scan, undetected_in_sight, elapsed };
         let ti = Instant::now();
         let action = match policy.decide(&sensed, mask) {
             Ok(a) => a,
@@ -249,13 +257,19 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
         metrics.record_decision(t0.elapsed());
 
         // act, retrying while the sim hiccups
-        let req = ActRequest { agent: reg.agent, action: action.command() };
+        let mut req = ActRequest::new(reg.agent, action.command());
+        if config.holds && action.hold > 1 {
+            req.hold = action.hold.min(MAX_HOLD_TICKS);
+            req.wake = action.wake;
+        }
+        // a realtime hold takes its length in world time
+        let sim_timeout = config.sim_timeout + Duration::from_secs_f32(period_s * req.hold as f32);
         let mut backoff = Backoff::new(Duration::from_millis(50), Duration::from_secs(2));
         let failing_since = Instant::now();
         let resp: ActResponse = loop {
             AgentMetrics::add(&metrics.sim_requests, 1);
             let r = tokio::select! {
-                r = post_json::<_, ActResponse>(&client, &act_url, &req, config.sim_timeout) => r,
+                r = post_json::<_, ActResponse>(&client, &act_url, &req, sim_timeout) => r,
                 _ = stop.wait_for(|s| *s) => break None,
             };
             match r {
@@ -279,6 +293,9 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
             break;
         }
         AgentMetrics::add(&metrics.collisions, resp.collisions.len() as u64);
+        elapsed = u32::try_from(resp.tick.saturating_sub(tick)).unwrap_or(u32::MAX);
+        tick = resp.tick;
+        AgentMetrics::add(&metrics.ticks, u64::from(elapsed));
         scan = resp.scan;
         if resp.done {
             stop_reason = StopReason::SimDone;

@@ -57,8 +57,9 @@ pub struct BenchArgs {
     /// A run also stops after this many sim decision ticks, so a policy that
     /// rarely observes (greedy once little is left in sight) cannot run for
     /// hours; such a run is reported at its last observation and counted
-    /// under `short_runs`. LCCA needs about 78,000 ticks for 1500 observations.
-    #[arg(long, default_value_t = 200_000)]
+    /// under `short_runs`. LCCA needs about 80,000 ticks for 1500
+    /// observations; 120,000 ticks are 12,000 s (3.3 h) of robot time.
+    #[arg(long, default_value_t = 120_000)]
     pub max_ticks: u64,
 }
 
@@ -201,6 +202,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
             let up_args = UpArgs {
                 policy: Some(spec.policy.arg.clone()),
                 stochastic: false,
+                no_hold: false,
                 seed: spec.seed,
                 obstacles: spec.condition.obstacles,
                 occupancy: spec.condition.occupancy,

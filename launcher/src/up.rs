@@ -21,6 +21,10 @@ pub struct UpArgs {
     /// Use the sampled outputs of an ONNX policy.
     #[arg(long)]
     pub stochastic: bool,
+    /// Agents decide at every tick, even where the policy could hold its
+    /// command over several ticks in one request (same behaviour, more requests).
+    #[arg(long)]
+    pub no_hold: bool,
     /// Map seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -155,6 +159,9 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         ];
         if args.stochastic {
             a.push("--stochastic".into());
+        }
+        if args.no_hold {
+            a.push("--no-hold".into());
         }
         agents.push(Proc::spawn(&format!("agent-{i}"), &bin("lcx-agent"), &a, out.join(format!("agent-{i}.log")))?);
     }

@@ -88,7 +88,16 @@ pub struct RegisterResponse {
     pub clock: String,
 }
 
-/// `POST /v1/act` body: the action to hold until the next decision.
+/// Longest hold one `act` may ask for, in decision ticks (1000 s of world time).
+pub const MAX_HOLD_TICKS: u32 = 10_000;
+
+/// `POST /v1/act` body: the action to hold until the agent's next decision.
+///
+/// By default the next decision is at the next tick. A policy whose action
+/// does not depend on what it senses meanwhile (an LCCA segment, a straight
+/// wander) asks to `hold` it for several ticks instead, optionally ending early
+/// on a `wake` condition: the physics is the same as acting at every tick with
+/// the same action, but it costs one request instead of `hold`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActRequest {
@@ -97,6 +106,48 @@ pub struct ActRequest {
     /// scaled by 2 m/s, 2 m/s and 5 pi / 3 rad/s. rotate > 0 turns
     /// counter-clockwise; right > 0 moves to the robot's right.
     pub action: [f32; 3],
+    /// Decision ticks to hold the action, `1..=MAX_HOLD_TICKS`; the answer
+    /// comes when they have passed (or a `wake` condition ended the hold).
+    #[serde(default = "one_tick", skip_serializing_if = "is_one")]
+    pub hold: u32,
+    /// Conditions that end a hold early, checked at every tick of it.
+    #[serde(default, skip_serializing_if = "WakeOn::is_never")]
+    pub wake: WakeOn,
+}
+
+fn one_tick() -> u32 {
+    1
+}
+
+fn is_one(v: &u32) -> bool {
+    *v == 1
+}
+
+impl ActRequest {
+    /// Act for one tick (the plain lockstep step).
+    pub fn new(agent: u32, action: [f32; 3]) -> Self {
+        ActRequest { agent, action, hold: 1, wake: WakeOn::default() }
+    }
+}
+
+/// Conditions that end a hold before its last tick (all off by default).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WakeOn {
+    /// A live landmark comes within sensor range that was not within range
+    /// when the hold began (line of sight not required, as on the grid).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub landmark_enters_range: bool,
+    /// An obstacle or wall comes within this distance of the agent's centre, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obstacle_within_m: Option<f32>,
+}
+
+impl WakeOn {
+    /// No condition set: the hold runs its full length.
+    pub fn is_never(&self) -> bool {
+        !self.landmark_enters_range && self.obstacle_within_m.is_none()
+    }
 }
 
 /// What a contact was with.
@@ -187,6 +238,18 @@ mod tests {
         assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0]}"#).is_ok());
         assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0]}"#).is_err());
         assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0],"x":1}"#).is_err());
+        assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0],"wake":{"x":1}}"#).is_err());
+    }
+
+    #[test]
+    fn act_hold_defaults_and_round_trip() {
+        let plain: ActRequest = serde_json::from_str(r#"{"agent":1,"action":[0,0,0]}"#).unwrap();
+        assert_eq!(plain, ActRequest::new(1, [0.0; 3]));
+        assert_eq!(serde_json::to_string(&plain).unwrap(), r#"{"agent":1,"action":[0.0,0.0,0.0]}"#);
+        let held = ActRequest { hold: 40, wake: WakeOn { landmark_enters_range: true, obstacle_within_m: Some(4.5) }, ..ActRequest::new(2, [1.0, 0.0, 0.5]) };
+        let s = serde_json::to_string(&held).unwrap();
+        assert_eq!(serde_json::from_str::<ActRequest>(&s).unwrap(), held);
+        assert!(s.contains(r#""hold":40"#), "{s}");
     }
 
     #[test]

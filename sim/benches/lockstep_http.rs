@@ -36,7 +36,7 @@ fn main() {
                 let mut n = 0u64;
                 while !done.load(std::sync::atomic::Ordering::Relaxed) {
                     let a = [1.0, 0.0, if n % 40 < 20 { 0.5 } else { -0.5 }];
-                    let r: ActResponse = c.post(format!("{base}/v1/act")).json(&ActRequest { agent: i, action: a }).send().await.unwrap().json().await.unwrap();
+                    let r: ActResponse = c.post(format!("{base}/v1/act")).json(&ActRequest::new(i, a)).send().await.unwrap().json().await.unwrap();
                     n += 1;
                     std::hint::black_box(r.tick);
                 }

@@ -2,8 +2,10 @@
 //!
 //! Endpoints (bodies in [`lcx_proto::sim_api`]):
 //! - `POST /v1/register` -> agent id, start pose, first scan, tick
-//! - `POST /v1/act` -> waits for the next decision tick, then the scan, the
-//!   contacts since the agent's previous decision, the tick and `done`
+//! - `POST /v1/act` -> waits for the agent's next decision tick (the next
+//!   tick, or after `hold` ticks, or when a `wake` condition ends the hold
+//!   early), then the scan, the contacts since the agent's previous decision,
+//!   the tick and `done`
 //! - `GET /world` -> ground truth (for viewers and benchmarks only)
 //! - `GET /healthz`
 //!
@@ -28,7 +30,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::sim_api::{
-    ActRequest, ActResponse, AgentState, ErrorBody, Health, RegisterRequest, RegisterResponse, WorldState,
+    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, RegisterRequest, RegisterResponse, WakeOn, WorldState,
 };
 use tokio::sync::watch;
 
@@ -89,8 +91,25 @@ struct AgentSlot {
     name: Option<String>,
     last_seen: Instant,
     live: bool,
-    /// The tick this agent last acted for.
-    acted: Option<u64>,
+    /// The tick of this agent's next decision: it has acted for every tick
+    /// before `due` (lockstep waits for it at `due`; its answer is sent then).
+    due: u64,
+    /// The hold in progress, when it can end early.
+    wake: Option<Wake>,
+}
+
+/// An early end of a hold the server watches for.
+struct Wake {
+    on: WakeOn,
+    /// Landmarks in range when the hold began (sorted), for `landmark_enters_range`.
+    known: Vec<u32>,
+}
+
+impl Wake {
+    fn fired(&self, world: &World, agent: usize) -> bool {
+        self.on.obstacle_within_m.is_some_and(|r| world.obstacle_distance(agent) <= r)
+            || (self.on.landmark_enters_range && world.landmark_in_range_outside(agent, &self.known))
+    }
 }
 
 struct Inner {
@@ -178,29 +197,48 @@ impl SimServer {
         }
     }
 
-    /// Lockstep: advance while every live agent has acted for the current tick.
+    /// Lockstep: advance while every live agent has acted for the current
+    /// tick (several ticks at once while every agent holds its action).
     fn try_advance(&self, g: &mut Inner) {
         if self.cfg.clock != Clock::Lockstep || g.done {
             return;
         }
-        let tick = g.tick;
-        if tick == 0 && g.agents.len() < self.cfg.wait_for && g.started.elapsed() < self.cfg.start_grace {
+        if g.tick == 0 && g.agents.len() < self.cfg.wait_for && g.started.elapsed() < self.cfg.start_grace {
             return;
         }
-        let any_live = g.agents.iter().any(|a| a.live);
-        if any_live && g.agents.iter().all(|a| !a.live || a.acted == Some(tick)) {
+        let mut advanced = false;
+        while !g.done && g.agents.iter().any(|a| a.live) && g.agents.iter().all(|a| !a.live || a.due > g.tick) {
             g.world.decision_step();
-            self.finish_tick(g);
+            Self::next_tick(&self.cfg, g);
+            advanced = true;
+        }
+        if advanced {
+            self.tick_tx.send_replace(g.tick);
         }
     }
 
-    fn finish_tick(&self, g: &mut Inner) {
+    /// One tick passed: count it, end holds whose wake condition fired.
+    fn next_tick(cfg: &ServerConfig, g: &mut Inner) {
         g.tick += 1;
-        if let Some(max) = self.cfg.max_ticks
+        if let Some(max) = cfg.max_ticks
             && g.tick >= max
         {
             g.done = true;
         }
+        let tick = g.tick;
+        let Inner { world, agents, .. } = g;
+        for (i, a) in agents.iter_mut().enumerate() {
+            if a.due > tick && a.wake.as_ref().is_some_and(|w| w.fired(world, i)) {
+                a.due = tick;
+            }
+            if a.due <= tick {
+                a.wake = None;
+            }
+        }
+    }
+
+    fn finish_tick(&self, g: &mut Inner) {
+        Self::next_tick(&self.cfg, g);
         self.tick_tx.send_replace(g.tick);
     }
 
@@ -212,7 +250,7 @@ impl SimServer {
         let mut changed = false;
         for i in 0..g.agents.len() {
             let a = &g.agents[i];
-            let waiting_on = a.acted != Some(tick);
+            let waiting_on = a.due <= tick;
             if a.live && waiting_on && now.duration_since(a.last_seen) > self.cfg.timeout {
                 tracing::info!(agent = i, tick, "agent silent past the timeout: stopped");
                 g.agents[i].live = false;
@@ -274,7 +312,8 @@ impl SimServer {
         let k = g.agents.len();
         let start = g.world.start_pose(k);
         let idx = g.world.add_agent(start);
-        g.agents.push(AgentSlot { name: req.name.clone(), last_seen: Instant::now(), live: true, acted: None });
+        let due = g.tick;
+        g.agents.push(AgentSlot { name: req.name.clone(), last_seen: Instant::now(), live: true, due, wake: None });
         tracing::info!(agent = idx, name = ?req.name, "agent registered");
         Ok(RegisterResponse {
             agent: idx as u32,
@@ -291,9 +330,17 @@ impl SimServer {
         if req.action.iter().any(|v| !v.is_finite()) {
             return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, "action values must be finite".into()));
         }
+        if !(1..=MAX_HOLD_TICKS).contains(&req.hold) {
+            return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("hold must be 1..={MAX_HOLD_TICKS} ticks, got {}", req.hold)));
+        }
+        if let Some(r) = req.wake.obstacle_within_m
+            && !(r.is_finite() && r >= 0.0)
+        {
+            return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("wake.obstacle_within_m must be a finite distance >= 0, got {r}")));
+        }
         let idx = req.agent as usize;
         let mut rx = self.tick_tx.subscribe();
-        let my_tick = {
+        {
             let mut g = self.lock();
             if idx >= g.agents.len() {
                 return Err(ApiError(StatusCode::NOT_FOUND, format!("no agent {}", req.agent)));
@@ -303,15 +350,34 @@ impl SimServer {
             }
             g.world.set_action(idx, req.action);
             let tick = g.tick;
+            let wake = (!req.wake.is_never()).then(|| Wake {
+                on: req.wake,
+                known: if req.wake.landmark_enters_range { g.world.landmarks_in_range(idx) } else { Vec::new() },
+            });
             let a = &mut g.agents[idx];
             a.last_seen = Instant::now();
             a.live = true;
-            a.acted = Some(tick);
+            a.due = tick + u64::from(req.hold);
+            a.wake = wake;
             self.try_advance(&mut g);
-            tick
-        };
-        let limit = self.cfg.timeout * 4 + Duration::from_secs(1);
-        let _ = tokio::time::timeout(limit, rx.wait_for(|t| *t > my_tick)).await;
+        }
+        // Answer at the agent's next decision tick; a realtime hold takes its
+        // length in world time, lockstep as long as the slowest agent.
+        let held = Duration::from_secs_f32(self.cfg.world.dt * self.cfg.world.decision_steps as f32 * req.hold as f32);
+        let limit = self.cfg.timeout * 4 + Duration::from_secs(1) + held;
+        let _ = tokio::time::timeout(limit, async {
+            loop {
+                rx.borrow_and_update();
+                let ready = {
+                    let g = self.lock();
+                    g.done || g.tick >= g.agents[idx].due
+                };
+                if ready || rx.changed().await.is_err() {
+                    return;
+                }
+            }
+        })
+        .await;
         let mut g = self.lock();
         g.agents[idx].last_seen = Instant::now();
         let collisions = g.world.drain_events(idx);

@@ -405,6 +405,41 @@ impl World {
         }
     }
 
+    /// Ids of the live landmarks within sensor range of `agent` (line of
+    /// sight not required), sorted.
+    pub fn landmarks_in_range(&self, agent: usize) -> Vec<u32> {
+        let p = self.pose(agent);
+        let r2 = SENSOR_RANGE * SENSOR_RANGE;
+        let mut ids = Vec::new();
+        self.lm_grid.for_each_near([p.x, p.y], |id, q| {
+            if (q[0] - p.x).powi(2) + (q[1] - p.y).powi(2) <= r2 {
+                ids.push(id);
+            }
+        });
+        ids.sort_unstable();
+        ids
+    }
+
+    /// Whether a live landmark within sensor range of `agent` is missing from
+    /// `known` (sorted ids).
+    pub fn landmark_in_range_outside(&self, agent: usize, known: &[u32]) -> bool {
+        let p = self.pose(agent);
+        let r2 = SENSOR_RANGE * SENSOR_RANGE;
+        let mut found = false;
+        self.lm_grid.for_each_near([p.x, p.y], |id, q| {
+            if !found && (q[0] - p.x).powi(2) + (q[1] - p.y).powi(2) <= r2 && known.binary_search(&id).is_err() {
+                found = true;
+            }
+        });
+        found
+    }
+
+    /// Distance from `agent`'s centre to the nearest obstacle or wall, metres.
+    pub fn obstacle_distance(&self, agent: usize) -> f32 {
+        let p = self.pose(agent);
+        self.boxes.iter().map(|b| point_rect_distance([p.x, p.y], b)).fold(f32::INFINITY, f32::min)
+    }
+
     /// The sensor scan of `agent`.
     pub fn scan(&self, agent: usize) -> Scan {
         let mut s = Scan::default();

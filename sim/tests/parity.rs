@@ -48,7 +48,7 @@ async fn server_scan_plus_agent_encoder_equals_batched_env() {
             let futs = (0..n).map(|a| {
                 let c = c.clone();
                 let url = format!("{base}/v1/act");
-                let body = ActRequest { agent: a as u32, action: motion[a] };
+                let body = ActRequest::new(a as u32, motion[a]);
                 async move { c.post(url).json(&body).send().await.unwrap().text().await.unwrap() }
             });
             let texts = futures_join_all(futs).await;

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use http_body_util::BodyExt;
-use lcx_proto::sim_api::{ActRequest, ActResponse, ErrorBody, Health, RegisterRequest, RegisterResponse, WorldState};
+use lcx_proto::sim_api::{ActRequest, ActResponse, ErrorBody, Health, RegisterRequest, RegisterResponse, WakeOn, WorldState};
 use lcx_sim::server::{Clock, ServerConfig, SimServer, app};
 use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig};
 use tower::ServiceExt;
@@ -105,8 +105,9 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     assert_eq!((a.agent, b.agent), (0, 1));
     // both act: each round advances exactly one tick
     for round in 1..=5u64 {
-        let fa = post::<ActResponse>(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [1.0, 0.0, 0.0] });
-        let fb = post::<ActResponse>(&c, format!("{base}/v1/act"), &ActRequest { agent: 1, action: [1.0, 0.0, 5.0] });
+        let (qa, qb) = (ActRequest::new(0, [1.0, 0.0, 0.0]), ActRequest::new(1, [1.0, 0.0, 5.0]));
+        let fa = post::<ActResponse>(&c, format!("{base}/v1/act"), &qa);
+        let fb = post::<ActResponse>(&c, format!("{base}/v1/act"), &qb);
         let (ra, rb) = tokio::join!(fa, fb);
         assert_eq!((ra.tick, rb.tick), (round, round));
         assert!(!ra.done);
@@ -115,7 +116,7 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     // agent 1 goes silent: agent 0 is answered after about the timeout, and
     // agent 1 is stopped
     let t = Instant::now();
-    let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [0.0, 0.0, 0.0] }).await;
+    let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [0.0, 0.0, 0.0])).await;
     let waited = t.elapsed();
     assert_eq!(r.tick, 6);
     assert!(waited >= Duration::from_millis(200) && waited < Duration::from_millis(1500), "{waited:?}");
@@ -125,7 +126,7 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     // once stopped, agent 0 alone drives the clock at full speed
     let t = Instant::now();
     for k in 7..=26u64 {
-        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [0.5, 0.0, 0.0] }).await;
+        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [0.5, 0.0, 0.0])).await;
         assert_eq!(r.tick, k);
     }
     assert!(t.elapsed() < Duration::from_millis(2000));
@@ -133,10 +134,10 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     // (agent 1 acts first: agent 0 is live and owes an action, so the world waits)
     let c1 = c.clone();
     let b1 = base.clone();
-    let fb = tokio::spawn(async move { post::<ActResponse>(&c1, format!("{b1}/v1/act"), &ActRequest { agent: 1, action: [0.0; 3] }).await });
+    let fb = tokio::spawn(async move { post::<ActResponse>(&c1, format!("{b1}/v1/act"), &ActRequest::new(1, [0.0; 3])).await });
     tokio::time::sleep(Duration::from_millis(50)).await;
     assert_eq!(s.tick(), 26);
-    let ra: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [0.0; 3] }).await;
+    let ra: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [0.0; 3])).await;
     let rb = fb.await.unwrap();
     assert_eq!((ra.tick, rb.tick), (27, 27));
     assert!(s.world_state().agents[1].live);
@@ -153,7 +154,7 @@ async fn collisions_are_reported_to_the_agent() {
     // start pose is 5 m from both walls facing the centre: back into the corner
     let mut events = Vec::new();
     for _ in 0..40 {
-        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [-1.0, 0.0, 0.0] }).await;
+        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [-1.0, 0.0, 0.0])).await;
         events.extend(r.collisions);
     }
     assert!(!events.is_empty());
@@ -171,7 +172,7 @@ async fn realtime_clock_runs_at_50_hz() {
     let t = Instant::now();
     let mut last = 0;
     for _ in 0..5 {
-        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest { agent: 0, action: [1.0, 0.0, 0.0] }).await;
+        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [1.0, 0.0, 0.0])).await;
         assert!(r.tick > last);
         last = r.tick;
     }
@@ -190,7 +191,7 @@ async fn max_ticks_ends_the_world() {
     let s = SimServer::new(map(), ServerConfig { max_ticks: Some(3), ..Default::default() });
     s.register(RegisterRequest::default()).unwrap();
     for t in 1..=3u64 {
-        let r = s.act(ActRequest { agent: 0, action: [1.0, 0.0, 0.0] }).await.unwrap();
+        let r = s.act(ActRequest::new(0, [1.0, 0.0, 0.0])).await.unwrap();
         assert_eq!(r.tick, t);
         assert_eq!(r.done, t == 3);
     }
@@ -207,12 +208,119 @@ async fn lockstep_waits_for_the_expected_agents_before_the_first_tick() {
     // Agent 0 acts alone: the world must not advance while agent 1 is missing.
     let early = tokio::spawn({
         let s = s.clone();
-        async move { s.act(lcx_proto::sim_api::ActRequest { agent: first.agent, action: [1.0, 0.0, 0.0] }).await }
+        async move { s.act(lcx_proto::sim_api::ActRequest::new(first.agent, [1.0, 0.0, 0.0])).await }
     });
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
     assert!(!early.is_finished(), "tick 0 advanced before the second agent registered");
     let second = s.register(lcx_proto::sim_api::RegisterRequest { name: None }).unwrap();
-    let late = s.act(lcx_proto::sim_api::ActRequest { agent: second.agent, action: [0.0; 3] }).await.unwrap();
+    let late = s.act(lcx_proto::sim_api::ActRequest::new(second.agent, [0.0; 3])).await.unwrap();
     assert_eq!(late.tick, 1);
     assert_eq!(early.await.unwrap().unwrap().tick, 1);
+}
+
+fn dist_to_nearest_box(w: &WorldState, x: f32, y: f32) -> f32 {
+    let a = w.arena;
+    let walls = (x - a.x_min).min(a.x_max - x).min(y - a.y_min).min(a.y_max - y);
+    w.obstacles.iter().fold(walls, |d, o| {
+        let dx = (o.x_min - x).max(0.0).max(x - o.x_max);
+        let dy = (o.y_min - y).max(0.0).max(y - o.y_max);
+        d.min((dx * dx + dy * dy).sqrt())
+    })
+}
+
+#[tokio::test]
+async fn a_hold_is_one_request_with_the_physics_of_acting_every_tick() {
+    let action = [1.0, 0.2, 0.3];
+    let held = SimServer::new(map(), ServerConfig::default());
+    held.register(RegisterRequest::default()).unwrap();
+    let r = held.act(ActRequest { hold: 40, ..ActRequest::new(0, action) }).await.unwrap();
+    assert_eq!(r.tick, 40);
+    let stepped = SimServer::new(map(), ServerConfig::default());
+    stepped.register(RegisterRequest::default()).unwrap();
+    for _ in 0..40 {
+        stepped.act(ActRequest::new(0, action)).await.unwrap();
+    }
+    let (a, b) = (held.world_state(), stepped.world_state());
+    assert_eq!(a.tick, 40);
+    assert_eq!(a.step, b.step);
+    assert_eq!(a.agents[0].pose, b.agents[0].pose);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lockstep_runs_the_other_agents_through_a_hold() {
+    let s = SimServer::new(map(), ServerConfig { timeout: Duration::from_secs(5), ..Default::default() });
+    s.register(RegisterRequest::default()).unwrap();
+    s.register(RegisterRequest::default()).unwrap();
+    let holder = tokio::spawn({
+        let s = s.clone();
+        async move { s.act(ActRequest { hold: 10, ..ActRequest::new(0, [1.0, 0.0, 0.0]) }).await.unwrap() }
+    });
+    for t in 1..=10u64 {
+        let r = s.act(ActRequest::new(1, [0.5, 0.0, 0.0])).await.unwrap();
+        assert_eq!(r.tick, t, "the other agent steps every tick during the hold");
+    }
+    let r = holder.await.unwrap();
+    assert_eq!(r.tick, 10, "the holder is answered when its hold ends");
+    // now both must act again for tick 10 -> 11
+    let next = tokio::spawn({
+        let s = s.clone();
+        async move { s.act(ActRequest::new(0, [0.0; 3])).await.unwrap() }
+    });
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(!next.is_finished(), "tick 10 advanced without agent 1");
+    assert_eq!(s.act(ActRequest::new(1, [0.0; 3])).await.unwrap().tick, 11);
+    assert_eq!(next.await.unwrap().tick, 11);
+}
+
+#[tokio::test]
+async fn wake_conditions_end_a_hold_early() {
+    // backing into the start corner: the wall comes within reach
+    let s = SimServer::new(map(), ServerConfig::default());
+    s.register(RegisterRequest::default()).unwrap();
+    let w = s.world_state();
+    let p = w.agents[0].pose;
+    let d0 = dist_to_nearest_box(&w, p.x, p.y);
+    assert!(d0 > 2.0, "start pose {p:?} is {d0} m from a box");
+    let within = d0 - 1.0;
+    let wake = WakeOn { obstacle_within_m: Some(within), ..WakeOn::default() };
+    let r = s.act(ActRequest { hold: 5000, wake, ..ActRequest::new(0, [-1.0, 0.0, 0.0]) }).await.unwrap();
+    assert!(r.tick < 5000, "the hold ran to its end");
+    let w = s.world_state();
+    let p = w.agents[0].pose;
+    let d = dist_to_nearest_box(&w, p.x, p.y);
+    assert!(d <= within + 1e-3 && d > within - 0.3, "woke at {d} m, asked for {within} m, tick {}", r.tick);
+
+    // driving forward: a new landmark comes within range
+    let s = SimServer::new(map(), ServerConfig::default());
+    let reg = s.register(RegisterRequest::default()).unwrap();
+    let before: Vec<u32> = reg.scan.landmarks.iter().map(|l| l.id).collect();
+    let wake = WakeOn { landmark_enters_range: true, ..WakeOn::default() };
+    let r = s.act(ActRequest { hold: 5000, wake, ..ActRequest::new(0, [1.0, 0.0, 0.0]) }).await.unwrap();
+    assert!(r.tick < 5000, "no landmark came within range");
+    assert!(r.scan.landmarks.iter().any(|l| !before.contains(&l.id)), "woke at tick {} without a new landmark", r.tick);
+    // one tick earlier nothing new was in range: a hold of r.tick - 1 ticks runs to its end
+    let s2 = SimServer::new(map(), ServerConfig::default());
+    s2.register(RegisterRequest::default()).unwrap();
+    if r.tick > 1 {
+        let r2 = s2.act(ActRequest { hold: (r.tick - 1) as u32, wake, ..ActRequest::new(0, [1.0, 0.0, 0.0]) }).await.unwrap();
+        assert_eq!(r2.tick, r.tick - 1);
+    }
+}
+
+#[tokio::test]
+async fn bad_holds_are_refused() {
+    let s = server(Clock::Lockstep, 2000);
+    s.register(RegisterRequest::default()).unwrap();
+    for body in [
+        r#"{"agent":0,"action":[0,0,0],"hold":0}"#,
+        r#"{"agent":0,"action":[0,0,0],"hold":10001}"#,
+        r#"{"agent":0,"action":[0,0,0],"hold":-3}"#,
+        r#"{"agent":0,"action":[0,0,0],"hold":5,"wake":{"obstacle_within_m":-1}}"#,
+        r#"{"agent":0,"action":[0,0,0],"hold":5,"wake":{"landmark_enters_range":1}}"#,
+        r#"{"agent":0,"action":[0,0,0],"hold":5,"wake":{"soon":true}}"#,
+    ] {
+        let (st, v) = call(app(s.clone()), "POST", "/v1/act", body).await;
+        assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{body}: {v}");
+    }
+    assert_eq!(s.tick(), 0, "a refused act must not advance the world");
 }
