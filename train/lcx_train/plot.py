@@ -37,7 +37,7 @@ def plot_run(run_dir, out=None):
         ax.set_title("episode return (all agents, individual + group)")
     ax = axes[0][1]
     if eps:
-        for k, lab in (("c0", "0-simplices"), ("c1", "1-simplices"), ("c2", "2-simplices")):
+        for k, lab in (("c0", "0-simplices"), ("c1", "1-simplices"), ("c2", "2-simplices"), ("observations", "observations")):
             ax.plot(xs, [_f(r[k]) for r in eps], ".", ms=3, alpha=0.5, label=lab)
         ax.set_yscale("symlog")
         ax.legend()
