@@ -166,7 +166,8 @@ up() {
     [[ -f "$out/summary.json" ]] && cp "$out/summary.json" "$LOGS/$key.summary.json"
 }
 up up-lcca "lcx up --policy lcca ($OBS observations)" --policy lcca
-up up-greedy "lcx up --policy greedy ($OBS observations)" --policy greedy
+# greedy rarely observes once little is left in sight: capped as in `lcx bench`
+up up-greedy "lcx up --policy greedy ($OBS observations or 120000 ticks)" --policy greedy --ticks 120000
 up up-onnx "lcx up --policy models/test-policy.onnx --stochastic ($OBS observations)" --policy models/test-policy.onnx --stochastic
 
 echo "load_after=$(loadavg)" >> "$LOGS/meta.env"
