@@ -146,6 +146,21 @@ impl Outbox {
         self.replica.contains_vertex(id) || self.pending_landmarks.contains_key(&id)
     }
 
+    /// Every detected landmark (see [`Self::is_detected`]) as a bitset for
+    /// the sim's `known_landmarks`.
+    pub fn detected_bitset(&self) -> Vec<u32> {
+        let mut bits = Vec::new();
+        for s in self.replica.simplices() {
+            if let Simplex::Vertex(id) = s {
+                lcx_proto::sim_api::bitset_insert(&mut bits, *id);
+            }
+        }
+        for id in self.pending_landmarks.keys() {
+            lcx_proto::sim_api::bitset_insert(&mut bits, *id);
+        }
+        bits
+    }
+
     /// Whether every face (up to dimension 2) of the observation is in the replica.
     fn known_to_replica(&self, ids: &[LandmarkId]) -> bool {
         let k = ids.len();

@@ -261,6 +261,10 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
         if config.holds && action.hold > 1 {
             req.hold = action.hold.min(MAX_HOLD_TICKS);
             req.wake = action.wake;
+            if req.wake.landmark_enters_range {
+                // only landmarks new to this robot should end the hold
+                req.known_landmarks = uplink.with_outbox(|ob| ob.detected_bitset());
+            }
         }
         // a realtime hold takes its length in world time
         let sim_timeout = config.sim_timeout + Duration::from_secs_f32(period_s * req.hold as f32);

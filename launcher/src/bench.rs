@@ -226,10 +226,17 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
             Ok(r) => bar.set_message(format!("{name}: c0 {} at {}", r.counts_at_target[0], args.observations)),
             Err(e) => {
                 bar.println(format!("run {name} failed: {e:#}"));
-                failures.push(name);
+                failures.push(name.clone());
             }
         }
         bar.inc(1);
+        if bar.is_hidden() {
+            // no terminal (a log file, CI): a log line per run instead of the bar
+            let (done, all) = (bar.position(), bar.length().unwrap_or(0));
+            let per_run = started.elapsed().as_secs_f64() / done.max(1) as f64;
+            let eta_s = (per_run * (all - done) as f64).round() as u64;
+            tracing::info!(run = %name, done, of = all, elapsed_s = started.elapsed().as_secs(), eta_s, "run finished");
+        }
     }
     bar.finish_and_clear();
     tracing::info!(elapsed_s = started.elapsed().as_secs(), failed = failures.len(), "runs finished");

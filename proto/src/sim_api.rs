@@ -90,6 +90,8 @@ pub struct RegisterResponse {
 
 /// Longest hold one `act` may ask for, in decision ticks (1000 s of world time).
 pub const MAX_HOLD_TICKS: u32 = 10_000;
+/// Most words of [`ActRequest::known_landmarks`] (ids below 2^21).
+pub const MAX_KNOWN_WORDS: usize = 1 << 16;
 
 /// `POST /v1/act` body: the action to hold until the agent's next decision.
 ///
@@ -113,6 +115,25 @@ pub struct ActRequest {
     /// Conditions that end a hold early, checked at every tick of it.
     #[serde(default, skip_serializing_if = "WakeOn::is_never")]
     pub wake: WakeOn,
+    /// Landmarks the agent already knows, as a bitset (bit `id % 32` of word
+    /// `id / 32`): `wake.landmark_enters_range` ignores them, so a robot that
+    /// only cares about new landmarks is not woken by every known one it passes.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub known_landmarks: Vec<u32>,
+}
+
+/// Sets bit `id` of a [`ActRequest::known_landmarks`] bitset, growing it.
+pub fn bitset_insert(bits: &mut Vec<u32>, id: u32) {
+    let w = (id / 32) as usize;
+    if bits.len() <= w {
+        bits.resize(w + 1, 0);
+    }
+    bits[w] |= 1 << (id % 32);
+}
+
+/// Whether bit `id` of a bitset is set (false past its end).
+pub fn bitset_contains(bits: &[u32], id: u32) -> bool {
+    bits.get((id / 32) as usize).is_some_and(|w| w & (1 << (id % 32)) != 0)
 }
 
 fn one_tick() -> u32 {
@@ -126,7 +147,7 @@ fn is_one(v: &u32) -> bool {
 impl ActRequest {
     /// Act for one tick (the plain lockstep step).
     pub fn new(agent: u32, action: [f32; 3]) -> Self {
-        ActRequest { agent, action, hold: 1, wake: WakeOn::default() }
+        ActRequest { agent, action, hold: 1, wake: WakeOn::default(), known_landmarks: Vec::new() }
     }
 }
 
@@ -135,7 +156,8 @@ impl ActRequest {
 #[serde(deny_unknown_fields)]
 pub struct WakeOn {
     /// A live landmark comes within sensor range that was not within range
-    /// when the hold began (line of sight not required, as on the grid).
+    /// when the hold began and is not in `known_landmarks` (line of sight not
+    /// required, as on the grid).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub landmark_enters_range: bool,
     /// An obstacle or wall comes within this distance of the agent's centre, metres.
@@ -250,6 +272,13 @@ mod tests {
         let s = serde_json::to_string(&held).unwrap();
         assert_eq!(serde_json::from_str::<ActRequest>(&s).unwrap(), held);
         assert!(s.contains(r#""hold":40"#), "{s}");
+        let mut bits = Vec::new();
+        for id in [0, 31, 32, 700] {
+            bitset_insert(&mut bits, id);
+        }
+        assert_eq!(bits.len(), 22);
+        assert!([0, 31, 32, 700].iter().all(|&i| bitset_contains(&bits, i)));
+        assert!(![1, 33, 699, 701, 100_000].iter().any(|&i| bitset_contains(&bits, i)));
     }
 
     #[test]

@@ -30,7 +30,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::sim_api::{
-    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, RegisterRequest, RegisterResponse, WakeOn, WorldState,
+    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS, RegisterRequest, RegisterResponse, WakeOn, WorldState,
 };
 use tokio::sync::watch;
 
@@ -103,12 +103,14 @@ struct Wake {
     on: WakeOn,
     /// Landmarks in range when the hold began (sorted), for `landmark_enters_range`.
     known: Vec<u32>,
+    /// The agent's known landmarks (bitset), ignored by `landmark_enters_range`.
+    known_bits: Vec<u32>,
 }
 
 impl Wake {
     fn fired(&self, world: &World, agent: usize) -> bool {
         self.on.obstacle_within_m.is_some_and(|r| world.obstacle_distance(agent) <= r)
-            || (self.on.landmark_enters_range && world.landmark_in_range_outside(agent, &self.known))
+            || (self.on.landmark_enters_range && world.landmark_in_range_outside(agent, &self.known, &self.known_bits))
     }
 }
 
@@ -326,7 +328,7 @@ impl SimServer {
         })
     }
 
-    pub async fn act(&self, req: ActRequest) -> Result<ActResponse, ApiError> {
+    pub async fn act(&self, mut req: ActRequest) -> Result<ActResponse, ApiError> {
         if req.action.iter().any(|v| !v.is_finite()) {
             return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, "action values must be finite".into()));
         }
@@ -337,6 +339,9 @@ impl SimServer {
             && !(r.is_finite() && r >= 0.0)
         {
             return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("wake.obstacle_within_m must be a finite distance >= 0, got {r}")));
+        }
+        if req.known_landmarks.len() > MAX_KNOWN_WORDS {
+            return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("known_landmarks has more than {MAX_KNOWN_WORDS} words")));
         }
         let idx = req.agent as usize;
         let mut rx = self.tick_tx.subscribe();
@@ -353,6 +358,7 @@ impl SimServer {
             let wake = (!req.wake.is_never()).then(|| Wake {
                 on: req.wake,
                 known: if req.wake.landmark_enters_range { g.world.landmarks_in_range(idx) } else { Vec::new() },
+                known_bits: std::mem::take(&mut req.known_landmarks),
             });
             let a = &mut g.agents[idx];
             a.last_seen = Instant::now();

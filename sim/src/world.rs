@@ -421,13 +421,17 @@ impl World {
     }
 
     /// Whether a live landmark within sensor range of `agent` is missing from
-    /// `known` (sorted ids).
-    pub fn landmark_in_range_outside(&self, agent: usize, known: &[u32]) -> bool {
+    /// both `known` (sorted ids) and the bitset `known_bits`.
+    pub fn landmark_in_range_outside(&self, agent: usize, known: &[u32], known_bits: &[u32]) -> bool {
         let p = self.pose(agent);
         let r2 = SENSOR_RANGE * SENSOR_RANGE;
         let mut found = false;
         self.lm_grid.for_each_near([p.x, p.y], |id, q| {
-            if !found && (q[0] - p.x).powi(2) + (q[1] - p.y).powi(2) <= r2 && known.binary_search(&id).is_err() {
+            if !found
+                && (q[0] - p.x).powi(2) + (q[1] - p.y).powi(2) <= r2
+                && !lcx_proto::sim_api::bitset_contains(known_bits, id)
+                && known.binary_search(&id).is_err()
+            {
                 found = true;
             }
         });

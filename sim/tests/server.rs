@@ -298,6 +298,15 @@ async fn wake_conditions_end_a_hold_early() {
     let r = s.act(ActRequest { hold: 5000, wake, ..ActRequest::new(0, [1.0, 0.0, 0.0]) }).await.unwrap();
     assert!(r.tick < 5000, "no landmark came within range");
     assert!(r.scan.landmarks.iter().any(|l| !before.contains(&l.id)), "woke at tick {} without a new landmark", r.tick);
+    // the same hold with every landmark known to the agent is not woken by any
+    let s3 = SimServer::new(map(), ServerConfig::default());
+    s3.register(RegisterRequest::default()).unwrap();
+    let mut known = Vec::new();
+    for l in &s3.world_state().landmarks {
+        lcx_proto::sim_api::bitset_insert(&mut known, l.id);
+    }
+    let all_known = ActRequest { hold: 300, wake, known_landmarks: known, ..ActRequest::new(0, [1.0, 0.0, 0.0]) };
+    assert_eq!(s3.act(all_known).await.unwrap().tick, 300);
     // one tick earlier nothing new was in range: a hold of r.tick - 1 ticks runs to its end
     let s2 = SimServer::new(map(), ServerConfig::default());
     s2.register(RegisterRequest::default()).unwrap();
@@ -318,6 +327,7 @@ async fn bad_holds_are_refused() {
         r#"{"agent":0,"action":[0,0,0],"hold":5,"wake":{"obstacle_within_m":-1}}"#,
         r#"{"agent":0,"action":[0,0,0],"hold":5,"wake":{"landmark_enters_range":1}}"#,
         r#"{"agent":0,"action":[0,0,0],"hold":5,"wake":{"soon":true}}"#,
+        r#"{"agent":0,"action":[0,0,0],"hold":5,"known_landmarks":[-1]}"#,
     ] {
         let (st, v) = call(app(s.clone()), "POST", "/v1/act", body).await;
         assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{body}: {v}");
