@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 
 use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, CHANNELS, GRID, OBS_LEN, Scan};
 pub use lcx_proto::sim_api::WakeOn;
-use ort::session::Session;
+use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions, Session};
 use ort::value::{TensorElementType, TensorRef, ValueType};
 
 use crate::runtime::{self, RuntimeError};
@@ -195,6 +195,9 @@ impl Default for OnnxOptions {
 /// A policy in the ML-Agents 2.0 ONNX layout.
 pub struct OnnxPolicy {
     session: Session,
+    /// Asks only for the two outputs `sampling` reads, so ONNX Runtime can
+    /// skip the other heads (the sampling nodes, or the deterministic ones).
+    run_options: RunOptions<HasSelectedOutputs>,
     path: PathBuf,
     has_mask: bool,
     sampling: Sampling,
@@ -252,7 +255,11 @@ impl OnnxPolicy {
             .map_err(|e| load_err(e.to_string()))?;
         let has_mask = Self::check(&session, &path)?;
         let name = format!("onnx:{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("model"));
-        let mut policy = Self { session, path, has_mask, sampling: options.sampling, name };
+        let (cont_name, disc_name) = Self::output_names(options.sampling);
+        let run_options = RunOptions::new()
+            .map_err(|e| load_err(e.to_string()))?
+            .with_outputs(OutputSelector::no_default().with(cont_name).with(disc_name));
+        let mut policy = Self { session, run_options, path, has_mask, sampling: options.sampling, name };
         policy.probe()?;
         tracing::info!(model = %policy.path.display(), has_mask, sampling = ?options.sampling, "loaded policy");
         Ok(policy)
@@ -358,20 +365,25 @@ impl OnnxPolicy {
         Ok(has_mask)
     }
 
+    /// The (continuous, discrete) outputs read with `sampling`.
+    fn output_names(sampling: Sampling) -> (&'static str, &'static str) {
+        match sampling {
+            Sampling::Deterministic => (OUT_CONT_DET, OUT_DISC_DET),
+            Sampling::Stochastic => (OUT_CONT, OUT_DISC),
+        }
+    }
+
     /// Runs the model on one observation.
     pub fn infer(&mut self, obs: &[f32; OBS_LEN], mask: ActionMask) -> Result<Action, PolicyError> {
         let inf = |e: ort::Error| PolicyError::Inference(e.to_string());
         let obs_t = TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..])).map_err(inf)?;
         let mask_in = mask.as_input();
-        let (cont_name, disc_name) = match self.sampling {
-            Sampling::Deterministic => (OUT_CONT_DET, OUT_DISC_DET),
-            Sampling::Stochastic => (OUT_CONT, OUT_DISC),
-        };
+        let (cont_name, disc_name) = Self::output_names(self.sampling);
         let outputs = if self.has_mask {
             let mask_t = TensorRef::from_array_view(([1usize, OBSERVE_BRANCH], &mask_in[..])).map_err(inf)?;
-            self.session.run(ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t]).map_err(inf)?
+            self.session.run_with_options(ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t], &self.run_options).map_err(inf)?
         } else {
-            self.session.run(ort::inputs![INPUT_OBS => obs_t]).map_err(inf)?
+            self.session.run_with_options(ort::inputs![INPUT_OBS => obs_t], &self.run_options).map_err(inf)?
         };
         let cont = outputs.get(cont_name).ok_or(PolicyError::BadOutput { tensor: cont_name, problem: "missing".into() })?;
         let (_, c) = cont.try_extract_tensor::<f32>().map_err(|e| PolicyError::BadOutput { tensor: cont_name, problem: e.to_string() })?;
