@@ -9,7 +9,8 @@
 //! - `aggregate.csv`: mean and CI per condition and policy;
 //! - `<sweep>-at-<N>.png`: counts at N observations per condition with CI bars;
 //! - `<condition>-curves.png`: counts vs observations with shaded CI bands;
-//! - `summary.md`: the tables, with learned/LCCA ratios.
+//! - `summary.md`: the tables, with the ratios to LCCA of every learned policy
+//!   (`learned` = models/policy.onnx, and each ONNX file given).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -290,9 +291,11 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
             let _ = write!(header, " {} c0 | c1 | c2 |", p.label);
             rule.push_str("---|---|---|");
         }
-        let has_ratio = pols.iter().any(|p| p.label == "learned") && pols.iter().any(|p| p.label == "lcca");
-        if has_ratio {
-            header.push_str(" learned/LCCA c0 | c1 | c2 |");
+        // ratios to LCCA for every learned policy (models/policy.onnx and ONNX files)
+        let learned: Vec<&str> =
+            if pols.iter().any(|p| p.label == "lcca") { pols.iter().map(|p| p.label.as_str()).filter(|l| *l != "lcca" && *l != "greedy").collect() } else { Vec::new() };
+        for l in &learned {
+            let _ = write!(header, " {l}/LCCA c0 | c1 | c2 |");
             rule.push_str("---|---|---|");
         }
         let _ = writeln!(md, "{header}\n{rule}");
@@ -320,9 +323,9 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
                 }
                 means.insert(p.label.as_str(), m3);
             }
-            if has_ratio {
+            for l in &learned {
                 for k in 0..3 {
-                    let _ = write!(row, " {:.2} |", means["learned"][k] / means["lcca"][k]);
+                    let _ = write!(row, " {:.2} |", means[l][k] / means["lcca"][k]);
                 }
             }
             let _ = writeln!(md, "{row}");
