@@ -1,5 +1,5 @@
-# The run that fits one 2-core machine in about an hour (what produced
-# models/policy.onnx). Paper hyper-parameters (paper.yaml) except:
+# The run that fits one 2-core machine in about an hour (docs/training.md
+# section 6; its policy was not shipped). Paper hyper-parameters (paper.yaml) except:
 # - 16 worlds (buffer 64 x 16 x 4 = 4096 agent samples per update, batch 1024),
 # - stages of 600 k agent steps instead of 5 M,
 # - episodes of 5000 physics steps (1000 decisions) instead of 20000, so the

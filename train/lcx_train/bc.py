@@ -161,7 +161,7 @@ def pretrain(trainer, log=None):
         hist += hist2
     with torch.no_grad():
         trainer.actor.log_sigma.fill_(float(b["log_sigma"]))
-    held = collect(cfg, 2048, cfg["seed"] * 7919 + 17)
+    held = collect(cfg, min(2048, max(256, n_total // 4)), cfg["seed"] * 7919 + 17)  # held out, for the agreement figures
     summary = {"samples": int(len(data[0])), "dagger_samples": n_dagger, "collect_s": round(t_collect, 1),
                "wall_s": round(time.time() - t0, 1), "first_loss": hist[0][0], "final_loss": float(np.mean([h[0] for h in hist[-50:]])),
                "observe_weight": list(w), "held_out": agreement(trainer.actor, held)}

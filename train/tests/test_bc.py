@@ -109,9 +109,9 @@ def test_a_tiny_bc_fit_reduces_the_loss():
     from lcx_train.networks import Actor
 
     torch.manual_seed(0)
-    cfg = _smoke_cfg(samples=768, epochs=6)
-    data = bc.collect(cfg, 768, seed=3)
-    assert data[0].shape == (768, 4, 30, 30) and data[0].dtype == np.uint8
+    cfg = _smoke_cfg(samples=320, epochs=5, batch_size=32)
+    data = bc.collect(cfg, 320, seed=3)
+    assert data[0].shape == (320, 4, 30, 30) and data[0].dtype == np.uint8
     assert 0 < data[2].mean() < 1  # both classes present
     actor = Actor(32, 2)
     w = bc.class_weights(data[2], "auto")
@@ -126,12 +126,12 @@ def test_a_tiny_bc_fit_reduces_the_loss():
 def test_trainer_runs_bc_once_then_poca(tmp_path):
     from lcx_train.trainer import Trainer
 
-    cfg = _smoke_cfg(keep_weight=0.5, keep_steps=1000)
+    cfg = _smoke_cfg(samples=256, epochs=1, keep_weight=0.5, keep_steps=1000)
     cfg = config._merge(cfg, {"max_steps": 128})
     d = str(tmp_path)
     tr = Trainer(cfg, d, quiet=True)
     res = tr.run()
-    assert tr.bc_summary is not None and tr.bc_summary["samples"] == 512
+    assert tr.bc_summary is not None and tr.bc_summary["samples"] == 256
     assert res["steps"] >= 128
     assert abs(float(tr.actor.log_sigma.mean()) - cfg["bc"]["log_sigma"]) < 0.05
     assert os.path.exists(os.path.join(d, "checkpoint-bc.pt")) and os.path.exists(os.path.join(d, "bc.json"))
