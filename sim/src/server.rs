@@ -101,16 +101,15 @@ struct AgentSlot {
 /// An early end of a hold the server watches for.
 struct Wake {
     on: WakeOn,
-    /// Landmarks in range when the hold began (sorted), for `landmark_enters_range`.
+    /// Landmarks `landmark_enters_range` ignores (bitset): the agent's known
+    /// ones plus those in range when the hold began.
     known: Vec<u32>,
-    /// The agent's known landmarks (bitset), ignored by `landmark_enters_range`.
-    known_bits: Vec<u32>,
 }
 
 impl Wake {
     fn fired(&self, world: &World, agent: usize) -> bool {
         self.on.obstacle_within_m.is_some_and(|r| world.obstacle_distance(agent) <= r)
-            || (self.on.landmark_enters_range && world.landmark_in_range_outside(agent, &self.known, &self.known_bits))
+            || (self.on.landmark_enters_range && world.landmark_in_range_outside(agent, &self.known))
     }
 }
 
@@ -355,10 +354,12 @@ impl SimServer {
             }
             g.world.set_action(idx, req.action);
             let tick = g.tick;
-            let wake = (!req.wake.is_never()).then(|| Wake {
-                on: req.wake,
-                known: if req.wake.landmark_enters_range { g.world.landmarks_in_range(idx) } else { Vec::new() },
-                known_bits: std::mem::take(&mut req.known_landmarks),
+            let wake = (!req.wake.is_never()).then(|| {
+                let mut known = std::mem::take(&mut req.known_landmarks);
+                if req.wake.landmark_enters_range {
+                    g.world.insert_in_range(idx, &mut known);
+                }
+                Wake { on: req.wake, known }
             });
             let a = &mut g.agents[idx];
             a.last_seen = Instant::now();

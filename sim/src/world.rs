@@ -405,36 +405,27 @@ impl World {
         }
     }
 
-    /// Ids of the live landmarks within sensor range of `agent` (line of
-    /// sight not required), sorted.
-    pub fn landmarks_in_range(&self, agent: usize) -> Vec<u32> {
+    /// Calls `f` with the id of every live landmark within sensor range of
+    /// `agent` (line of sight not required).
+    fn for_each_in_range(&self, agent: usize, mut f: impl FnMut(u32)) {
         let p = self.pose(agent);
         let r2 = SENSOR_RANGE * SENSOR_RANGE;
-        let mut ids = Vec::new();
         self.lm_grid.for_each_near([p.x, p.y], |id, q| {
             if (q[0] - p.x).powi(2) + (q[1] - p.y).powi(2) <= r2 {
-                ids.push(id);
+                f(id);
             }
         });
-        ids.sort_unstable();
-        ids
     }
 
-    /// Whether a live landmark within sensor range of `agent` is missing from
-    /// both `known` (sorted ids) and the bitset `known_bits`.
-    pub fn landmark_in_range_outside(&self, agent: usize, known: &[u32], known_bits: &[u32]) -> bool {
-        let p = self.pose(agent);
-        let r2 = SENSOR_RANGE * SENSOR_RANGE;
+    /// Adds the live landmarks within sensor range of `agent` to the bitset `bits`.
+    pub fn insert_in_range(&self, agent: usize, bits: &mut Vec<u32>) {
+        self.for_each_in_range(agent, |id| lcx_proto::sim_api::bitset_insert(bits, id));
+    }
+
+    /// Whether a live landmark within sensor range of `agent` is missing from the bitset `known`.
+    pub fn landmark_in_range_outside(&self, agent: usize, known: &[u32]) -> bool {
         let mut found = false;
-        self.lm_grid.for_each_near([p.x, p.y], |id, q| {
-            if !found
-                && (q[0] - p.x).powi(2) + (q[1] - p.y).powi(2) <= r2
-                && !lcx_proto::sim_api::bitset_contains(known_bits, id)
-                && known.binary_search(&id).is_err()
-            {
-                found = true;
-            }
-        });
+        self.for_each_in_range(agent, |id| found |= !lcx_proto::sim_api::bitset_contains(known, id));
         found
     }
 
