@@ -76,6 +76,10 @@ struct Cli {
     /// Same behaviour, many more requests: for comparisons and debugging.
     #[arg(long)]
     no_hold: bool,
+    /// How acts travel to the sim: `ws` (one WebSocket kept open, GET
+    /// /v1/stream) or `http` (a POST /v1/act per act).
+    #[arg(long, value_enum, default_value = "ws")]
+    sim_transport: runner::SimTransport,
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -142,6 +146,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     config.observations_log = cli.observations_log;
     config.replica_out = cli.replica_out;
     config.holds = !cli.no_hold;
+    config.sim_transport = cli.sim_transport;
     match runner::run(config, policy, metrics, stop_rx).await {
         Ok(summary) => {
             println!("{}", serde_json::to_string(&summary)?);
@@ -162,7 +167,10 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+    // One thread: the loop, the act stream and the uplink take turns on it.
+    // A multi-threaded runtime woke another thread for every sim answer
+    // (about 12% more CPU per lockstep tick, measured on `lcx up`).
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("lcx-agent: cannot start the runtime: {e}");

@@ -83,6 +83,12 @@ pub struct Outbox {
     /// Landmark set -> number of pending observations with exactly that set.
     pending_sets: HashMap<Vec<LandmarkId>, u32>,
     replica: LandmarkComplex,
+    /// The replica's vertices as a bitset, kept up to date incrementally
+    /// (the replica log only grows; a reset starts it again) so that a hold
+    /// request does not walk the whole log.
+    replica_vertex_bits: Vec<u32>,
+    /// How much of the replica log `replica_vertex_bits` covers.
+    replica_vertex_bits_upto: usize,
     needs_resync: bool,
     acked_total: u64,
     /// Highest sequence number ever put in a request.
@@ -105,6 +111,8 @@ impl Outbox {
             pending_landmarks: HashMap::new(),
             pending_sets: HashMap::new(),
             replica: LandmarkComplex::new(),
+            replica_vertex_bits: Vec::new(),
+            replica_vertex_bits_upto: 0,
             needs_resync: false,
             acked_total: 0,
             highest_sent: 0,
@@ -148,13 +156,15 @@ impl Outbox {
 
     /// Every detected landmark (see [`Self::is_detected`]) as a bitset for
     /// the sim's `known_landmarks`.
-    pub fn detected_bitset(&self) -> Vec<u32> {
-        let mut bits = Vec::new();
-        for s in self.replica.simplices() {
+    pub fn detected_bitset(&mut self) -> Vec<u32> {
+        let log = self.replica.simplices();
+        for s in &log[self.replica_vertex_bits_upto.min(log.len())..] {
             if let Simplex::Vertex(id) = s {
-                lcx_proto::sim_api::bitset_insert(&mut bits, *id);
+                lcx_proto::sim_api::bitset_insert(&mut self.replica_vertex_bits, *id);
             }
         }
+        self.replica_vertex_bits_upto = log.len();
+        let mut bits = self.replica_vertex_bits.clone();
         for id in self.pending_landmarks.keys() {
             lcx_proto::sim_api::bitset_insert(&mut bits, *id);
         }
@@ -265,6 +275,8 @@ impl Outbox {
         let mut fresh = LandmarkComplex::new();
         fresh.apply_delta(delta)?;
         self.replica = fresh;
+        self.replica_vertex_bits.clear();
+        self.replica_vertex_bits_upto = 0;
         self.needs_resync = false;
         Ok(())
     }
@@ -540,6 +552,33 @@ async fn resync_replica(shared: &Shared, config: &UplinkConfig, client: &reqwest
 mod tests {
     use super::*;
     use lcx_proto::server_api::DimCounts;
+
+    #[test]
+    fn detected_bitset_follows_the_replica_and_the_pending_observations() {
+        use lcx_proto::sim_api::bitset_contains;
+        let mut ob = Outbox::new(1);
+        let mut server = LandmarkComplex::new();
+        server.insert_observation(&[1, 2]).unwrap();
+        ob.reset_replica(&server.delta_since(0)).unwrap();
+        ob.push(&[40, 41]);
+        let bits = ob.detected_bitset();
+        for id in [1, 2, 40, 41] {
+            assert!(bitset_contains(&bits, id), "{id}");
+        }
+        assert!(!bitset_contains(&bits, 3));
+        // the replica grows: the cached part is extended, not rebuilt wrong
+        server.insert_observation(&[3, 70]).unwrap();
+        ob.reset_replica(&server.delta_since(0)).unwrap();
+        let bits = ob.detected_bitset();
+        assert!([1, 2, 3, 70, 40].iter().all(|id| bitset_contains(&bits, *id)));
+        // a replica replaced by a smaller one forgets what it no longer holds
+        let mut other = LandmarkComplex::new();
+        other.insert_observation(&[9]).unwrap();
+        ob.reset_replica(&other.delta_since(0)).unwrap();
+        let bits = ob.detected_bitset();
+        assert!(bitset_contains(&bits, 9) && bitset_contains(&bits, 40));
+        assert!(![1, 2, 3, 70].iter().any(|id| bitset_contains(&bits, *id)));
+    }
 
     fn ack_for(server: &mut LandmarkComplex, batch: &ObservationBatch) -> ObservationAck {
         let mut added = [0u64; 3];

@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
-use lcx_proto::sim_api::{ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterRequest, RegisterResponse};
+use lcx_proto::sim_api::{ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER, StreamError};
 use serde::Serialize;
 use tokio::sync::watch;
 
@@ -50,6 +50,19 @@ pub struct RunConfig {
     /// Send a policy's hold hints to the sim (one request per open-loop leg);
     /// false decides at every tick (`--no-hold`).
     pub holds: bool,
+    /// How acts travel to the sim: one kept-open WebSocket (the default) or
+    /// one HTTP request each.
+    pub sim_transport: SimTransport,
+}
+
+/// How the agent sends its acts to the sim.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SimTransport {
+    /// `GET /v1/stream`, a WebSocket kept open for the run: no HTTP request
+    /// per tick (about half the CPU of a lockstep tick went to HTTP).
+    Ws,
+    /// `POST /v1/act`, one request per act.
+    Http,
 }
 
 impl RunConfig {
@@ -69,6 +82,7 @@ impl RunConfig {
             observations_log: None,
             replica_out: None,
             holds: true,
+            sim_transport: SimTransport::Ws,
         }
     }
 }
@@ -138,6 +152,121 @@ enum SimCallError {
     Http(#[from] reqwest::Error),
     #[error("sim answered {status}: {body}")]
     Status { status: u16, body: String },
+    #[error("act stream: {0}")]
+    Stream(String),
+    /// The sim answered the WebSocket upgrade with this HTTP status: it has
+    /// no act stream (an older or a different sim).
+    #[error("the sim has no act stream (upgrade answered {0})")]
+    NoStream(u16),
+    #[error("no answer from the sim within {0:?}")]
+    Timeout(Duration),
+}
+
+type WsStream = tokio_tungstenite::WebSocketStream<tokio::net::TcpStream>;
+
+/// The agent's end of the act exchange with the sim.
+struct SimLink {
+    transport: SimTransport,
+    client: reqwest::Client,
+    /// `{sim}/v1/act`
+    act_url: String,
+    /// `ws://host:port/v1/stream`
+    stream_url: String,
+    /// The open stream; dropped on any error and reopened by the next act.
+    ws: Option<WsStream>,
+}
+
+impl SimLink {
+    fn new(sim: &str, transport: SimTransport, client: reqwest::Client) -> Self {
+        let base = sim.trim_end_matches('/');
+        // plain ws:// only, like the rest of the loopback/LAN links (no TLS)
+        let ws_base = base.strip_prefix("http://").map(|r| format!("ws://{r}"));
+        Self {
+            transport,
+            client,
+            act_url: format!("{base}/v1/act"),
+            stream_url: format!("{}{STREAM_PATH}", ws_base.unwrap_or_else(|| base.to_string())),
+            ws: None,
+        }
+    }
+
+    /// What error messages name.
+    fn url(&self) -> &str {
+        match self.transport {
+            SimTransport::Ws => &self.stream_url,
+            SimTransport::Http => &self.act_url,
+        }
+    }
+
+    async fn act(&mut self, req: &ActRequest, timeout: Duration) -> Result<ActResponse, SimCallError> {
+        match self.transport {
+            SimTransport::Http => post_json(&self.client, &self.act_url, req, timeout).await,
+            SimTransport::Ws => match tokio::time::timeout(timeout, self.stream_act(req)).await {
+                Ok(Ok(r)) => Ok(r),
+                Ok(Err(SimCallError::NoStream(status))) => {
+                    tracing::warn!(status, url = %self.stream_url, "the sim has no act stream; sending acts as HTTP requests");
+                    self.transport = SimTransport::Http;
+                    post_json(&self.client, &self.act_url, req, timeout).await
+                }
+                Ok(Err(e)) => {
+                    // a refused request leaves the stream usable; anything else reconnects
+                    if !matches!(e, SimCallError::Status { .. }) {
+                        self.ws = None;
+                    }
+                    Err(e)
+                }
+                Err(_) => {
+                    // an answer may still be on its way: never read it as the next one's
+                    self.ws = None;
+                    Err(SimCallError::Timeout(timeout))
+                }
+            },
+        }
+    }
+
+    async fn stream_act(&mut self, req: &ActRequest) -> Result<ActResponse, SimCallError> {
+        use futures_util::{SinkExt, StreamExt};
+        use tokio_tungstenite::tungstenite::Message;
+        let ws = match &mut self.ws {
+            Some(ws) => ws,
+            None => self.ws.insert(connect_stream(&self.stream_url).await?),
+        };
+        let body = serde_json::to_string(req).map_err(|e| SimCallError::Stream(e.to_string()))?;
+        ws.send(Message::text(body)).await.map_err(|e| SimCallError::Stream(chain(&e)))?;
+        loop {
+            let msg = match ws.next().await {
+                Some(Ok(m)) => m,
+                Some(Err(e)) => return Err(SimCallError::Stream(chain(&e))),
+                None => return Err(SimCallError::Stream("the sim closed the stream".into())),
+            };
+            let text = match &msg {
+                Message::Text(t) => t.as_str(),
+                Message::Binary(b) => std::str::from_utf8(b).map_err(|e| SimCallError::Stream(e.to_string()))?,
+                Message::Close(_) => return Err(SimCallError::Stream("the sim closed the stream".into())),
+                _ => continue,
+            };
+            return match serde_json::from_str::<ActResponse>(text) {
+                Ok(r) => Ok(r),
+                Err(e) => match serde_json::from_str::<StreamError>(text) {
+                    Ok(err) => Err(SimCallError::Status { status: err.status, body: err.error.chars().take(300).collect() }),
+                    Err(_) => Err(SimCallError::Stream(format!("unreadable answer ({e}): {}", text.chars().take(200).collect::<String>()))),
+                },
+            };
+        }
+    }
+}
+
+async fn connect_stream(url: &str) -> Result<WsStream, SimCallError> {
+    let addr = url.strip_prefix("ws://").and_then(|r| r.split('/').next()).ok_or_else(|| SimCallError::Stream(format!("not a ws:// URL: {url}")))?;
+    let tcp = tokio::net::TcpStream::connect(addr).await.map_err(|e| SimCallError::Stream(format!("connecting to {addr}: {e}")))?;
+    // one small message each way per tick: no Nagle delay
+    let _ = tcp.set_nodelay(true);
+    let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default().read_buffer_size(STREAM_READ_BUFFER);
+    let (ws, _) = tokio_tungstenite::client_async_with_config(url, tcp, Some(config)).await.map_err(|e| match e {
+        tokio_tungstenite::tungstenite::Error::Http(resp) => SimCallError::NoStream(resp.status().as_u16()),
+        e => SimCallError::Stream(chain(&e)),
+    })?;
+    Ok(ws)
 }
 
 async fn post_json<B: Serialize, R: serde::de::DeserializeOwned>(client: &reqwest::Client, url: &str, body: &B, timeout: Duration) -> Result<R, SimCallError> {
@@ -200,7 +329,7 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
     };
     let mut uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
 
-    let act_url = format!("{}/v1/act", config.sim);
+    let mut link = SimLink::new(&config.sim, config.sim_transport, client.clone());
     let mut scan: Scan = reg.scan;
     let period_s = reg.decision_steps as f32 * reg.dt;
     // ticks since the previous decision (0 before the first)
@@ -273,7 +402,7 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
         let resp: ActResponse = loop {
             AgentMetrics::add(&metrics.sim_requests, 1);
             let r = tokio::select! {
-                r = post_json::<_, ActResponse>(&client, &act_url, &req, sim_timeout) => r,
+                r = link.act(&req, sim_timeout) => r,
                 _ = stop.wait_for(|s| *s) => break None,
             };
             match r {
@@ -284,7 +413,7 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
                         let unacked = uplink.shutdown(config.final_flush).await;
                         tracing::error!(unacked, "giving up on the sim");
                         let summary = Box::new(summary(StopReason::SimLost, unacked, started, &metrics, policy.as_ref(), replica_counts));
-                        return Err(RunError::SimLost { url: act_url, secs: failing_since.elapsed().as_secs_f64(), last: e.to_string(), summary });
+                        return Err(RunError::SimLost { url: link.url().to_string(), secs: failing_since.elapsed().as_secs_f64(), last: e.to_string(), summary });
                     }
                     tracing::warn!(error = %e, "act failed; retrying");
                     tokio::time::sleep(backoff.fail()).await;

@@ -25,6 +25,10 @@ pub struct UpArgs {
     /// command over several ticks in one request (same behaviour, more requests).
     #[arg(long)]
     pub no_hold: bool,
+    /// How agents send acts to the sim: `ws` (one WebSocket each) or `http`
+    /// (a request per act; slower, for comparisons).
+    #[arg(long, default_value = "ws", value_parser = ["ws", "http"])]
+    pub sim_transport: String,
     /// Map seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -163,6 +167,8 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         if args.no_hold {
             a.push("--no-hold".into());
         }
+        a.push("--sim-transport".into());
+        a.push(args.sim_transport.clone());
         agents.push(Proc::spawn(&format!("agent-{i}"), &bin("lcx-agent"), &a, out.join(format!("agent-{i}.log")))?);
     }
 

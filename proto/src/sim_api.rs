@@ -2,6 +2,9 @@
 //!
 //! - `POST /v1/register`: [`RegisterRequest`] -> [`RegisterResponse`]
 //! - `POST /v1/act`: [`ActRequest`] -> [`ActResponse`]
+//! - `GET /v1/stream`: a WebSocket carrying the same exchange as `act`, one
+//!   [`ActRequest`] text message answered by one [`ActResponse`] (or a
+//!   [`StreamError`]) text message, in order, on one kept-open connection
 //! - `GET /world`: [`WorldState`] (ground truth, for viewers and benchmarks only)
 //! - `GET /healthz`: [`Health`]
 //! - any error: a 4xx/5xx status with [`ErrorBody`] (`{"error": "..."}`)
@@ -245,6 +248,24 @@ pub struct Health {
 /// Every error answer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ErrorBody {
+    pub error: String,
+}
+
+/// Path of the WebSocket act stream.
+pub const STREAM_PATH: &str = "/v1/stream";
+
+/// Read buffer of either end of the act stream, bytes. A scan answer is a
+/// few KiB; longer messages take more reads. (WebSocket libraries zero their
+/// read buffer before each read, so the usual 128 KiB cost a memset of
+/// 128 KiB per message.)
+pub const STREAM_READ_BUFFER: usize = 16 * 1024;
+
+/// An error answer on the act stream: what `POST /v1/act` would have
+/// answered, with its HTTP status. The connection stays open.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StreamError {
+    /// The HTTP status `POST /v1/act` gives the same request (422, 404, 409, 400).
+    pub status: u16,
     pub error: String,
 }
 

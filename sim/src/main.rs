@@ -189,7 +189,9 @@ fn main() -> anyhow::Result<()> {
                 start_grace: Duration::from_secs(30),
                 world: WorldConfig { solver_iterations, ..Default::default() },
             };
-            let rt = tokio::runtime::Runtime::new()?;
+            // One thread: the world is one mutex, and the acts of a tick wake one
+            // another; across threads each wake cost a futex round trip.
+            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
             rt.block_on(async move {
                 let listener = tokio::net::TcpListener::bind(&listen).await.with_context(|| format!("binding {listen}"))?;
                 // one stdout line with the bound address (useful with --listen 127.0.0.1:0)

@@ -6,6 +6,9 @@
 //!   tick, or after `hold` ticks, or when a `wake` condition ends the hold
 //!   early), then the scan, the contacts since the agent's previous decision,
 //!   the tick and `done`
+//! - `GET /v1/stream` -> a WebSocket: each text message is an act request,
+//!   answered in order by the act response (or a status + error); the same
+//!   exchange as `POST /v1/act` without an HTTP request per tick
 //! - `GET /world` -> ground truth (for viewers and benchmarks only)
 //! - `GET /healthz`
 //!
@@ -25,12 +28,15 @@ use std::time::{Duration, Instant};
 
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
+use axum::serve::ListenerExt;
 use axum::{Json, Router};
 use lcx_proto::sim_api::{
-    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS, RegisterRequest, RegisterResponse, WakeOn, WorldState,
+    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS, RegisterRequest, RegisterResponse, STREAM_PATH, StreamError, WakeOn,
+    WorldState,
 };
 use tokio::sync::watch;
 
@@ -402,6 +408,55 @@ async fn act(State(s): State<SimServer>, body: Result<Json<ActRequest>, JsonReje
     Ok(Json(s.act(req).await?))
 }
 
+async fn stream(State(s): State<SimServer>, ws: WebSocketUpgrade) -> Response {
+    // Messages are a few KiB; the 128 KiB default read buffer is zeroed
+    // before every read, which cost more than the rest of the exchange.
+    ws.read_buffer_size(STREAM_READ_BUFFER).on_upgrade(move |socket| serve_stream(s, socket))
+}
+
+/// Read buffer of an act stream, bytes (both ends use this size).
+pub const STREAM_READ_BUFFER: usize = lcx_proto::sim_api::STREAM_READ_BUFFER;
+
+/// One agent's act stream: requests are answered one at a time, in order.
+async fn serve_stream(s: SimServer, mut socket: WebSocket) {
+    while let Some(msg) = socket.recv().await {
+        let text = match msg {
+            Ok(Message::Text(t)) => t,
+            Ok(Message::Binary(b)) => match String::from_utf8(b.to_vec()) {
+                Ok(t) => t.into(),
+                Err(_) => {
+                    if send_stream_error(&mut socket, StatusCode::BAD_REQUEST, "act messages are UTF-8 JSON".into()).await.is_err() {
+                        return;
+                    }
+                    continue;
+                }
+            },
+            Ok(Message::Close(_)) | Err(_) => return,
+            // pings are answered by the WebSocket layer
+            Ok(Message::Ping(_) | Message::Pong(_)) => continue,
+        };
+        let reply = match serde_json::from_str::<ActRequest>(text.as_str()) {
+            Ok(req) => s.act(req).await,
+            Err(e) => Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("bad act request: {e}"))),
+        };
+        let sent = match reply {
+            Ok(resp) => match serde_json::to_string(&resp) {
+                Ok(body) => socket.send(Message::Text(body.into())).await,
+                Err(e) => send_stream_error(&mut socket, StatusCode::INTERNAL_SERVER_ERROR, e.to_string()).await,
+            },
+            Err(ApiError(status, error)) => send_stream_error(&mut socket, status, error).await,
+        };
+        if sent.is_err() {
+            return;
+        }
+    }
+}
+
+async fn send_stream_error(socket: &mut WebSocket, status: StatusCode, error: String) -> Result<(), axum::Error> {
+    let body = serde_json::to_string(&StreamError { status: status.as_u16(), error }).unwrap_or_default();
+    socket.send(Message::Text(body.into())).await
+}
+
 async fn world(State(s): State<SimServer>) -> Json<WorldState> {
     Json(s.world_state())
 }
@@ -420,6 +475,7 @@ pub fn app(state: SimServer) -> Router {
     Router::new()
         .route("/v1/register", post(register))
         .route("/v1/act", post(act))
+        .route(STREAM_PATH, get(stream))
         .route("/world", get(world))
         .route("/healthz", get(healthz))
         .fallback(not_found)
@@ -431,6 +487,12 @@ pub async fn run(listener: tokio::net::TcpListener, state: SimServer, shutdown: 
     let addr = listener.local_addr()?;
     tracing::info!(%addr, clock = state.cfg.clock.as_str(), "sim server listening");
     let clock = tokio::spawn(state.clone().clock_loop());
+    // small request/answer messages: no Nagle delay behind the previous answer
+    let listener = listener.tap_io(|tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::debug!(error = %e, "cannot set TCP_NODELAY");
+        }
+    });
     let res = axum::serve(listener, app(state)).with_graceful_shutdown(shutdown).await;
     clock.abort();
     res

@@ -334,3 +334,62 @@ async fn bad_holds_are_refused() {
     }
     assert_eq!(s.tick(), 0, "a refused act must not advance the world");
 }
+
+/// The WebSocket stream answers acts in order with the same bodies as
+/// `POST /v1/act`, refuses a bad message with its status and stays open.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
+    use futures_util::{SinkExt, StreamExt};
+    use lcx_proto::sim_api::StreamError;
+    use tokio_tungstenite::tungstenite::Message;
+
+    async fn next_text(ws: &mut (impl StreamExt<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin)) -> String {
+        loop {
+            match ws.next().await.expect("stream open").expect("no stream error") {
+                Message::Text(t) => return t.to_string(),
+                Message::Ping(_) | Message::Pong(_) => continue,
+                other => panic!("unexpected message {other:?}"),
+            }
+        }
+    }
+
+    let action = [1.0, -0.3, 0.4];
+    // reference: the same acts over HTTP on a second world
+    let reference = server(Clock::Lockstep, 2000);
+    reference.register(RegisterRequest::default()).unwrap();
+    let mut want = Vec::new();
+    for hold in [1, 7, 1] {
+        want.push(reference.act(ActRequest { hold, ..ActRequest::new(0, action) }).await.unwrap());
+    }
+
+    let s = server(Clock::Lockstep, 2000);
+    let (base, stop, handle) = spawn(s.clone()).await;
+    let c = reqwest::Client::new();
+    let _: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let url = format!("{}/v1/stream", base.replace("http://", "ws://"));
+    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let mut got = Vec::new();
+    for (k, hold) in [1, 7, 1].into_iter().enumerate() {
+        if k == 1 {
+            // bad messages between good ones: a clear status each, nothing advances
+            for (bad, status) in [("not json", 422), (r#"{"agent":0,"action":[0,0,0],"hold":0}"#, 422), (r#"{"agent":9,"action":[0,0,0]}"#, 404)] {
+                ws.send(Message::text(bad)).await.unwrap();
+                let e: StreamError = serde_json::from_str(&next_text(&mut ws).await).unwrap();
+                assert_eq!(e.status, status, "{bad}: {}", e.error);
+                assert!(!e.error.is_empty());
+            }
+            assert_eq!(s.tick(), 1, "a refused act must not advance the world");
+        }
+        let req = ActRequest { hold, ..ActRequest::new(0, action) };
+        ws.send(Message::text(serde_json::to_string(&req).unwrap())).await.unwrap();
+        got.push(serde_json::from_str::<ActResponse>(&next_text(&mut ws).await).unwrap());
+    }
+    assert_eq!(got.iter().map(|r| r.tick).collect::<Vec<_>>(), vec![1, 8, 9]);
+    for (g, w) in got.iter().zip(&want) {
+        assert_eq!(serde_json::to_value(g).unwrap(), serde_json::to_value(w).unwrap());
+    }
+    assert_eq!(s.world_state().agents[0].pose, reference.world_state().agents[0].pose);
+    let _ = ws.close(None).await;
+    let _ = stop.send(());
+    handle.await.unwrap().unwrap();
+}
