@@ -4,80 +4,19 @@
 //! ack lost). Then the server restarts on a fresh database (it forgot
 //! everything) and the agent must resync.
 
+mod common;
+
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
+use common::proxy;
 use lcx_agent::metrics::AgentMetrics;
 use lcx_agent::outbox::{Outbox, PushOutcome, Uplink, UplinkConfig};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::ComplexSnapshot;
-use rand::Rng;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpListener;
 
-struct Proxy {
-    url: String,
-    killed: Arc<AtomicU64>,
-    upstream: Arc<std::sync::Mutex<String>>,
-    lossy: Arc<AtomicBool>,
-}
-
-/// Forwards to `upstream`; each chunk in either direction kills the
-/// connection with probability `p` while `lossy` is on.
-async fn proxy(upstream: String, p: f64) -> Proxy {
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let url = format!("http://{}", listener.local_addr().unwrap());
-    let killed = Arc::new(AtomicU64::new(0));
-    let up = Arc::new(std::sync::Mutex::new(upstream));
-    let lossy = Arc::new(AtomicBool::new(true));
-    let (k, u, l) = (killed.clone(), up.clone(), lossy.clone());
-    tokio::spawn(async move {
-        loop {
-            let Ok((client, _)) = listener.accept().await else { return };
-            let target = u.lock().unwrap().clone();
-            let (k, l) = (k.clone(), l.clone());
-            tokio::spawn(async move {
-                let Ok(server) = TcpStream::connect(&target).await else { return };
-                let (mut cr, mut cw) = client.into_split();
-                let (mut sr, mut sw) = server.into_split();
-                let (k1, l1) = (k.clone(), l.clone());
-                let up = tokio::spawn(async move {
-                    let mut buf = vec![0u8; 1 << 16];
-                    loop {
-                        let n = match cr.read(&mut buf).await {
-                            Ok(0) | Err(_) => return,
-                            Ok(n) => n,
-                        };
-                        if l1.load(Relaxed) && rand::rng().random_bool(p) {
-                            k1.fetch_add(1, Relaxed);
-                            return;
-                        }
-                        if sw.write_all(&buf[..n]).await.is_err() {
-                            return;
-                        }
-                    }
-                });
-                let mut buf = vec![0u8; 1 << 16];
-                loop {
-                    let n = match sr.read(&mut buf).await {
-                        Ok(0) | Err(_) => break,
-                        Ok(n) => n,
-                    };
-                    if l.load(Relaxed) && rand::rng().random_bool(p) {
-                        k.fetch_add(1, Relaxed);
-                        break;
-                    }
-                    if cw.write_all(&buf[..n]).await.is_err() {
-                        break;
-                    }
-                }
-                up.abort();
-            });
-        }
-    });
-    Proxy { url, killed, upstream: up, lossy }
-}
 
 async fn start_server(db: std::path::PathBuf) -> (String, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>) {
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();

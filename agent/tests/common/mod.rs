@@ -1,7 +1,9 @@
-//! Test doubles: a fake LCX server that loses requests and answers, and a fake sim.
+//! Test doubles: a fake LCX server that loses requests and answers, a fake
+//! sim, and a TCP proxy that kills connections at random.
 #![allow(dead_code)]
 
 use std::collections::HashSet;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -15,6 +17,8 @@ use lcx_proto::sensor::{Scan, ScanLandmark};
 use lcx_proto::server_api::{ComplexSnapshot, DimCounts, ObservationAck, ObservationBatch};
 use lcx_proto::sim_api::{ActRequest, ActResponse, Pose, RegisterRequest, RegisterResponse};
 use rand::{Rng, SeedableRng};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
 
 /// How the fake server misbehaves, per request.
 #[derive(Clone, Copy, Debug, Default)]
@@ -222,4 +226,71 @@ pub async fn fake_sim(ticks: u64, landmarks: u32) -> (String, SimShared) {
 /// The repository's models folder.
 pub fn models_dir() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("models")
+}
+
+/// A TCP proxy that kills connections at random (see [`proxy`]).
+pub struct Proxy {
+    pub url: String,
+    /// Connections killed so far.
+    pub killed: Arc<AtomicU64>,
+    /// Where new connections go (`host:port`).
+    pub upstream: Arc<std::sync::Mutex<String>>,
+    /// Kill at random only while this is on.
+    pub lossy: Arc<AtomicBool>,
+}
+
+/// Forwards to `upstream`; each chunk in either direction kills the
+/// connection with probability `p` while `lossy` is on.
+pub async fn proxy(upstream: String, p: f64) -> Proxy {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let killed = Arc::new(AtomicU64::new(0));
+    let up = Arc::new(std::sync::Mutex::new(upstream));
+    let lossy = Arc::new(AtomicBool::new(true));
+    let (k, u, l) = (killed.clone(), up.clone(), lossy.clone());
+    tokio::spawn(async move {
+        loop {
+            let Ok((client, _)) = listener.accept().await else { return };
+            let target = u.lock().unwrap().clone();
+            let (k, l) = (k.clone(), l.clone());
+            tokio::spawn(async move {
+                let Ok(server) = TcpStream::connect(&target).await else { return };
+                let (mut cr, mut cw) = client.into_split();
+                let (mut sr, mut sw) = server.into_split();
+                let (k1, l1) = (k.clone(), l.clone());
+                let up = tokio::spawn(async move {
+                    let mut buf = vec![0u8; 1 << 16];
+                    loop {
+                        let n = match cr.read(&mut buf).await {
+                            Ok(0) | Err(_) => return,
+                            Ok(n) => n,
+                        };
+                        if l1.load(Relaxed) && rand::rng().random_bool(p) {
+                            k1.fetch_add(1, Relaxed);
+                            return;
+                        }
+                        if sw.write_all(&buf[..n]).await.is_err() {
+                            return;
+                        }
+                    }
+                });
+                let mut buf = vec![0u8; 1 << 16];
+                loop {
+                    let n = match sr.read(&mut buf).await {
+                        Ok(0) | Err(_) => break,
+                        Ok(n) => n,
+                    };
+                    if l.load(Relaxed) && rand::rng().random_bool(p) {
+                        k.fetch_add(1, Relaxed);
+                        break;
+                    }
+                    if cw.write_all(&buf[..n]).await.is_err() {
+                        break;
+                    }
+                }
+                up.abort();
+            });
+        }
+    });
+    Proxy { url, killed, upstream: up, lossy }
 }
