@@ -255,42 +255,33 @@ pub async fn proxy(upstream: String, p: f64) -> Proxy {
             let (k, l) = (k.clone(), l.clone());
             tokio::spawn(async move {
                 let Ok(server) = TcpStream::connect(&target).await else { return };
-                let (mut cr, mut cw) = client.into_split();
-                let (mut sr, mut sw) = server.into_split();
-                let (k1, l1) = (k.clone(), l.clone());
-                let up = tokio::spawn(async move {
-                    let mut buf = vec![0u8; 1 << 16];
-                    loop {
-                        let n = match cr.read(&mut buf).await {
-                            Ok(0) | Err(_) => return,
-                            Ok(n) => n,
-                        };
-                        if l1.load(Relaxed) && rand::rng().random_bool(p) {
-                            k1.fetch_add(1, Relaxed);
-                            return;
-                        }
-                        if sw.write_all(&buf[..n]).await.is_err() {
-                            return;
-                        }
-                    }
-                });
-                let mut buf = vec![0u8; 1 << 16];
-                loop {
-                    let n = match sr.read(&mut buf).await {
-                        Ok(0) | Err(_) => break,
-                        Ok(n) => n,
-                    };
-                    if l.load(Relaxed) && rand::rng().random_bool(p) {
-                        k.fetch_add(1, Relaxed);
-                        break;
-                    }
-                    if cw.write_all(&buf[..n]).await.is_err() {
-                        break;
-                    }
-                }
+                let (cr, cw) = client.into_split();
+                let (sr, sw) = server.into_split();
+                let up = tokio::spawn(pump(cr, sw, p, k.clone(), l.clone()));
+                pump(sr, cw, p, k, l).await;
                 up.abort();
             });
         }
     });
     Proxy { url, killed, upstream: up, lossy }
+}
+
+/// Copies `from` to `to` chunk by chunk until either side closes, or until a
+/// chunk draws the kill (probability `p` while `lossy` is on): then both
+/// halves are dropped without forwarding it.
+async fn pump(mut from: tokio::net::tcp::OwnedReadHalf, mut to: tokio::net::tcp::OwnedWriteHalf, p: f64, killed: Arc<AtomicU64>, lossy: Arc<AtomicBool>) {
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = match from.read(&mut buf).await {
+            Ok(0) | Err(_) => return,
+            Ok(n) => n,
+        };
+        if lossy.load(Relaxed) && rand::rng().random_bool(p) {
+            killed.fetch_add(1, Relaxed);
+            return;
+        }
+        if to.write_all(&buf[..n]).await.is_err() {
+            return;
+        }
+    }
 }
