@@ -150,12 +150,15 @@ def env(t, logdir, steps):
 def lockstep(t, logdir, steps):
     text = read(logdir, "lockstep.log") or ""
     why = step_status(steps, "lockstep")
-    m = re.search(r"= (\d+) ticks/s = (\d+) agent-decisions/s", text)
-    label = "lockstep sim over HTTP, 4 agents (loopback)"
-    if m:
-        t.add("lockstep_http", label, "agent-decisions/s", "report", f"{fmt(float(m.group(2)))} ({fmt(float(m.group(1)))} ticks/s)", value=float(m.group(2)))
-    else:
-        t.missing("lockstep_http", label, "agent-decisions/s", "report", why or "result line not found in lockstep.log")
+    for key, name, label in (
+        ("lockstep_http", "HTTP", "lockstep sim over HTTP, 4 agents (loopback)"),
+        ("lockstep_stream", "the act stream", "lockstep sim over the act stream (WebSocket), 4 agents (loopback)"),
+    ):
+        m = re.search(r"lockstep over " + re.escape(name) + r", 4 agents: .*?= (\d+) ticks/s = (\d+) agent-decisions/s", text)
+        if m:
+            t.add(key, label, "agent-decisions/s", "report", f"{fmt(float(m.group(2)))} ({fmt(float(m.group(1)))} ticks/s)", value=float(m.group(2)))
+        else:
+            t.missing(key, label, "agent-decisions/s", "report", why or "result line not found in lockstep.log")
 
 
 def inference(t, logdir, steps):

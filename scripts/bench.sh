@@ -10,7 +10,7 @@
 #   1. complex insertions/s           cargo bench -p lcx-proto  --bench complex_insert
 #   2. server req/s, p50/p99, 64 cl.  cargo bench -p lcx-server --bench load
 #   3. env agent-decisions/s          cargo bench -p lcx-sim    --bench env_throughput -- --secs 5
-#   4. lockstep over HTTP             cargo bench -p lcx-sim    --bench lockstep_http -- --secs 5
+#   4. lockstep, HTTP and stream     cargo bench -p lcx-sim    --bench lockstep_http -- --secs 5
 #   5. policy inference p50/p99       cargo bench -p lcx-agent  --bench inference
 #   6. 4-agent 1500-observation runs  target/release/lcx up --policy {lcca,greedy,models/test-policy.onnx --stochastic}
 #
@@ -152,7 +152,7 @@ step load "server load (64 clients, durable commits)" 900 \
     cargo bench -p lcx-server --bench load -- "${LOAD[@]}"
 step env "batched env agent-decisions/s (--secs $SECS)" 600 \
     cargo bench -p lcx-sim --bench env_throughput -- --secs "$SECS"
-step lockstep "lockstep sim over HTTP (--secs $SECS)" 300 \
+step lockstep "lockstep sim over HTTP and over the act stream (--secs $SECS each)" 300 \
     cargo bench -p lcx-sim --bench lockstep_http -- --secs "$SECS"
 step inference "policy inference latency (ONNX, batch 1)" 600 \
     cargo bench -p lcx-agent --bench inference
