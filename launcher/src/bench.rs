@@ -307,9 +307,9 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
                 let runs = &curves[&(c.label.clone(), p.label.clone())];
                 let mut m3 = [0.0; 3];
                 let mut line = format!("{sweep},{},{},{},{}", c.label, c.x, p.label, runs.len());
-                for k in 0..3 {
+                for (k, mk) in m3.iter_mut().enumerate() {
                     let (m, h) = mean_ci(&at(runs, k));
-                    m3[k] = m;
+                    *mk = m;
                     let _ = write!(line, ",{m:.1},{h:.1}");
                     let _ = write!(row, " {m:.0} ± {h:.0} |");
                 }
@@ -325,8 +325,8 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
                 means.insert(p.label.as_str(), m3);
             }
             for l in &learned {
-                for k in 0..3 {
-                    let _ = write!(row, " {:.2} |", means[l][k] / means["lcca"][k]);
+                for (learned_k, lcca_k) in means[l].iter().zip(&means["lcca"]) {
+                    let _ = write!(row, " {:.2} |", learned_k / lcca_k);
                 }
             }
             let _ = writeln!(md, "{row}");

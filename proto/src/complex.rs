@@ -308,8 +308,8 @@ impl LandmarkComplex {
         let ids = Self::validate_observation(landmarks)?;
         let mut added = Added::default();
         let k = ids.len();
-        for i in 0..k {
-            self.add(Simplex::Vertex(ids[i]), &mut added);
+        for &id in &ids {
+            self.add(Simplex::Vertex(id), &mut added);
         }
         if self.max_dim >= 1 {
             for i in 0..k {

@@ -89,7 +89,7 @@ impl Store {
             let blob: Vec<u8> = row.get(3)?;
             let requests: i64 = row.get(4)?;
             let bytes: i64 = row.get(5)?;
-            if blob.len() % 4 != 0 {
+            if !blob.len().is_multiple_of(4) {
                 return Err(StoreError::Corrupt { row: id, len: blob.len() });
             }
             let landmarks = blob.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
