@@ -35,7 +35,7 @@ use axum::routing::{get, post};
 use axum::serve::ListenerExt;
 use axum::{Json, Router};
 use lcx_proto::sim_api::{
-    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS, RegisterRequest, RegisterResponse, STREAM_PATH, StreamError, WakeOn,
+    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS, RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER, StreamError, WakeOn,
     WorldState,
 };
 use tokio::sync::watch;
@@ -413,9 +413,6 @@ async fn stream(State(s): State<SimServer>, ws: WebSocketUpgrade) -> Response {
     // before every read, which cost more than the rest of the exchange.
     ws.read_buffer_size(STREAM_READ_BUFFER).on_upgrade(move |socket| serve_stream(s, socket))
 }
-
-/// Read buffer of an act stream, bytes (both ends use this size).
-pub const STREAM_READ_BUFFER: usize = lcx_proto::sim_api::STREAM_READ_BUFFER;
 
 /// One agent's act stream: requests are answered one at a time, in order.
 async fn serve_stream(s: SimServer, mut socket: WebSocket) {
