@@ -13,17 +13,8 @@ VENV="$ROOT/.venv"
 ORT_VERSION="1.31.1"
 LIB_REL="lib/python3.11/site-packages/onnxruntime/capi/libonnxruntime.so.$ORT_VERSION"
 LIB="$VENV/$LIB_REL"
-
-pick_python() {
-    if [[ -n "${PYTHON:-}" ]]; then echo "$PYTHON"; return; fi
-    for p in python3.11 python3; do
-        if command -v "$p" >/dev/null 2>&1 && "$p" -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)' 2>/dev/null; then
-            echo "$p"; return
-        fi
-    done
-    echo "error: Python 3.11 is needed (the onnxruntime $ORT_VERSION wheel used here is cp311); set PYTHON=/path/to/python3.11" >&2
-    exit 1
-}
+# shellcheck source=python-common.sh
+source "$ROOT/scripts/python-common.sh"
 
 have_all() {
     [[ -x "$VENV/bin/python" && -f "$LIB" ]] || return 1

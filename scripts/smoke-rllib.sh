@@ -21,6 +21,8 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv-rllib"
 PY="$VENV/bin/python"
+# shellcheck source=python-common.sh
+source "$ROOT/scripts/python-common.sh"
 OUT="$ROOT/train/results/rllib-smoke"
 RAY_VERSION="${RAY_VERSION:-2.61.0}"
 SETUP_ONLY=0
@@ -39,13 +41,7 @@ t_setup0=$(date +%s)
 
 # --- venv -----------------------------------------------------------------
 if [[ ! -x "$PY" ]]; then
-    BASE=""
-    for p in ${PYTHON:-} python3.11 python3; do
-        if command -v "$p" >/dev/null 2>&1 && "$p" -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)' 2>/dev/null; then
-            BASE="$p"; break
-        fi
-    done
-    [[ -n "$BASE" ]] || { say "error: Python 3.11 is needed; set PYTHON=/path/to/python3.11"; exit 1; }
+    BASE="$(pick_python)"
     say "creating $VENV with $BASE"
     "$BASE" -m venv "$VENV"
     "${PIP[@]}" install --quiet --upgrade pip
@@ -84,8 +80,7 @@ fi
 STAMP="$VENV/.lcx_env-wheel.stamp"
 need_build=1
 if [[ -f "$STAMP" ]] && (cd /tmp && "$PY" -c 'import lcx_env') 2>/dev/null; then
-    newer="$(find "$ROOT/train/lcx_env" "$ROOT/sim/src" "$ROOT/sim/Cargo.toml" "$ROOT/proto/src" "$ROOT/proto/Cargo.toml" "$ROOT/Cargo.lock" \
-        -newer "$STAMP" -type f \( -name '*.rs' -o -name '*.toml' -o -name '*.lock' -o -name '*.py' \) -not -path '*/target/*' 2>/dev/null | head -1)"
+    newer="$(lcx_env_changed_since "$STAMP" "$ROOT" py)"
     [[ -z "$newer" ]] && need_build=0
 fi
 if [[ $need_build == 1 ]]; then

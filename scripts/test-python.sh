@@ -19,6 +19,8 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
 PY="$VENV/bin/python"
+# shellcheck source=python-common.sh
+source "$ROOT/scripts/python-common.sh"
 SETUP_ONLY=0
 PYTEST_ARGS=()
 while [[ $# -gt 0 ]]; do
@@ -55,8 +57,7 @@ fi
 STAMP="$VENV/.lcx_env.stamp"
 need_build=1
 if [[ -f "$STAMP" ]] && "$PY" -c 'import lcx_env' 2>/dev/null; then
-    newer="$(find "$ROOT/train/lcx_env" "$ROOT/sim/src" "$ROOT/sim/Cargo.toml" "$ROOT/proto/src" "$ROOT/proto/Cargo.toml" "$ROOT/Cargo.lock" \
-        -newer "$STAMP" -type f \( -name '*.rs' -o -name '*.toml' -o -name '*.lock' \) -not -path '*/target/*' 2>/dev/null | head -1)"
+    newer="$(lcx_env_changed_since "$STAMP" "$ROOT")"
     [[ -z "$newer" ]] && need_build=0
 fi
 if [[ $need_build == 1 ]]; then
