@@ -21,6 +21,7 @@ use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 
+use crate::children::{CpuList, available_cpus, job_cpus};
 use crate::stats::mean_ci;
 use crate::up::{UpArgs, up};
 
@@ -46,9 +47,14 @@ pub struct BenchArgs {
     /// Stop each run at this many observations.
     #[arg(long, default_value_t = 1500)]
     pub observations: u64,
-    /// Runs at once (default: the number of cores).
+    /// Runs at once (default: the number of CPUs this process may use).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Let the OS move every run's processes over every CPU, instead of
+    /// pinning each concurrent run to CPUs of its own (pinning is faster:
+    /// a run's processes wake each other on one core and keep its caches).
+    #[arg(long)]
+    pub no_pin: bool,
     /// Folder holding the binaries (default: next to lcx).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
@@ -172,7 +178,12 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
     let conds = conditions(&args.sweep, args.quick)?;
     let pols = policies(&args.policies)?;
     let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { 10 });
-    let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2)).max(1);
+    let cpus = available_cpus();
+    let jobs = args.jobs.unwrap_or(cpus.len()).max(1);
+    // CPUs of each job slot; a run takes a free slot and gives it back when done
+    let slot_cpus: Vec<Option<CpuList>> =
+        if args.no_pin { vec![None; jobs] } else { job_cpus(&cpus, jobs).into_iter().map(|c| (!c.is_empty()).then_some(CpuList(c))).collect() };
+    let mut free_slots: Vec<usize> = (0..jobs).rev().collect();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
 
     let mut specs = Vec::new();
@@ -186,7 +197,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
     }
     let todo: Vec<&RunSpec> = specs.iter().filter(|s| !finished(&s.dir)).collect();
     let total = specs.len();
-    tracing::info!(runs = total, already_done = total - todo.len(), jobs, out = %args.out.display(), "sweep");
+    tracing::info!(runs = total, already_done = total - todo.len(), jobs, pinned = !args.no_pin, out = %args.out.display(), "sweep");
     let bar = ProgressBar::new(todo.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} runs, ETA {eta}  {msg}")
@@ -198,8 +209,9 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
     let mut queue = todo.into_iter();
     let mut running = tokio::task::JoinSet::new();
     loop {
-        while running.len() < jobs {
+        while let Some(&slot) = free_slots.last() {
             let Some(spec) = queue.next() else { break };
+            free_slots.pop();
             let up_args = UpArgs {
                 policy: Some(spec.policy.arg.clone()),
                 stochastic: false,
@@ -216,14 +228,16 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
                 max_seconds: args.max_seconds,
                 out: Some(spec.dir.clone()),
                 bin_dir: args.bin_dir.clone(),
+                cpus: slot_cpus[slot].clone(),
                 quiet: true,
                 embedded: true,
             };
             let name = format!("{}/{}/seed-{}", spec.condition.label, spec.policy.label, spec.seed);
-            running.spawn(async move { (name, up(up_args).await) });
+            running.spawn(async move { (name, slot, up(up_args).await) });
         }
         let Some(done) = running.join_next().await else { break };
-        let (name, result) = done.context("a run task panicked")?;
+        let (name, slot, result) = done.context("a run task panicked")?;
+        free_slots.push(slot);
         match result {
             Ok(r) => bar.set_message(format!("{name}: c0 {} at {}", r.counts_at_target[0], args.observations)),
             Err(e) => {

@@ -1,11 +1,14 @@
-//! Child processes of a run: start a binary, learn its address from its
-//! first stdout line, keep its logs, stop it with SIGTERM then SIGKILL.
+//! Child processes of a run: start a binary (optionally pinned to some CPUs),
+//! learn its address from its first stdout line, keep its logs, stop it with
+//! SIGTERM then SIGKILL.
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
+use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
+use nix::unistd::Pid;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, BufReader};
 use tokio::process::{Child, ChildStdout, Command};
 
@@ -30,17 +33,18 @@ pub fn binary(bin_dir: Option<&Path>, name: &str) -> PathBuf {
 }
 
 impl Proc {
-    /// Spawns `program args`, stderr into `log`.
-    pub fn spawn(name: &str, program: &Path, args: &[String], log: PathBuf) -> anyhow::Result<Self> {
+    /// Spawns `program args`, stderr into `log`; with `cpus`, the child and
+    /// every thread it starts may run only on those CPUs.
+    pub fn spawn(name: &str, program: &Path, args: &[String], log: PathBuf, cpus: Option<&[usize]>) -> anyhow::Result<Self> {
         let log_file = std::fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
-        let mut child = Command::new(program)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::from(log_file))
-            .kill_on_drop(true)
-            .spawn()
-            .with_context(|| format!("cannot start {} ({}); build it with `cargo build --release`", name, program.display()))?;
+        let mut command = Command::new(program);
+        command.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::from(log_file)).kill_on_drop(true);
+        let spawned = match cpus {
+            None => command.spawn(),
+            Some(cpus) => spawn_pinned(command, cpus)?,
+        };
+        let mut child =
+            spawned.with_context(|| format!("cannot start {} ({}); build it with `cargo build --release`", name, program.display()))?;
         let stdout = child.stdout.take().map(BufReader::new);
         Ok(Self { name: name.to_owned(), child, log, stdout })
     }
@@ -103,9 +107,149 @@ impl Proc {
     }
 }
 
+/// Spawns `command` from a short-lived thread pinned to `cpus`: a child
+/// inherits the affinity of the thread that forks it, so it is pinned from its
+/// first instruction (setting it on the pid afterwards would race with the
+/// threads the child starts, and `pre_exec` needs `unsafe`). The outer error is
+/// a bad CPU list, the inner one a failed spawn.
+fn spawn_pinned(mut command: Command, cpus: &[usize]) -> anyhow::Result<std::io::Result<Child>> {
+    let set = cpu_set(cpus)?;
+    let runtime = tokio::runtime::Handle::current();
+    let spawner = std::thread::spawn(move || {
+        // the child's reaper registers with the runtime that spawns it
+        let _runtime = runtime.enter();
+        sched_setaffinity(Pid::from_raw(0), &set).map_err(std::io::Error::from)?;
+        command.spawn()
+    });
+    spawner.join().map_err(|_| anyhow::anyhow!("the thread spawning a pinned child panicked"))
+}
+
+fn cpu_set(cpus: &[usize]) -> anyhow::Result<CpuSet> {
+    anyhow::ensure!(!cpus.is_empty(), "an empty CPU list");
+    let mut set = CpuSet::new();
+    for &cpu in cpus {
+        set.set(cpu).map_err(|_| anyhow::anyhow!("CPU {cpu} is past the largest CPU number this system supports ({})", CpuSet::count()))?;
+    }
+    Ok(set)
+}
+
+/// The CPUs this process may run on (its affinity mask, which honours
+/// `taskset` and container CPU sets), in increasing order.
+pub fn available_cpus() -> Vec<usize> {
+    match sched_getaffinity(Pid::from_raw(0)) {
+        Ok(set) => (0..CpuSet::count()).filter(|&c| set.is_set(c).unwrap_or(false)).collect(),
+        Err(_) => (0..std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).collect(),
+    }
+}
+
+/// CPUs to pin a run's processes to (`lcx up --cpus 0,2`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CpuList(pub Vec<usize>);
+
+impl std::str::FromStr for CpuList {
+    type Err = anyhow::Error;
+
+    fn from_str(list: &str) -> anyhow::Result<Self> {
+        parse_cpus(list).map(CpuList)
+    }
+}
+
+/// Parses a CPU list such as `0`, `0,2` or `0-3,6`; every CPU must be one this
+/// process may run on.
+pub fn parse_cpus(list: &str) -> anyhow::Result<Vec<usize>> {
+    let mut cpus = Vec::new();
+    for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let parse = |s: &str| s.trim().parse::<usize>().with_context(|| format!("`{s}` in CPU list `{list}` is not a CPU number"));
+        match part.split_once('-') {
+            Some((lo, hi)) => {
+                let (lo, hi) = (parse(lo)?, parse(hi)?);
+                if lo > hi {
+                    bail!("CPU range `{part}` in `{list}` runs backwards");
+                }
+                cpus.extend(lo..=hi);
+            }
+            None => cpus.push(parse(part)?),
+        }
+    }
+    if cpus.is_empty() {
+        bail!("CPU list `{list}` names no CPU");
+    }
+    cpus.sort_unstable();
+    cpus.dedup();
+    let allowed = available_cpus();
+    if let Some(bad) = cpus.iter().find(|c| !allowed.contains(c)) {
+        bail!("CPU {bad} in `{list}` is not available to this process (available: {allowed:?})");
+    }
+    Ok(cpus)
+}
+
+/// CPUs for each of `jobs` concurrent runs on `cpus`: with at least as many
+/// CPUs as jobs, each job gets its own CPUs (job i every CPU whose position is
+/// i modulo `jobs`); with more jobs than CPUs, job i shares CPU i modulo the
+/// CPU count. A run's processes then wake each other on one core and keep its
+/// caches, instead of every run's processes migrating over every core.
+pub fn job_cpus(cpus: &[usize], jobs: usize) -> Vec<Vec<usize>> {
+    let jobs = jobs.max(1);
+    (0..jobs)
+        .map(|job| {
+            if cpus.is_empty() {
+                Vec::new()
+            } else if jobs <= cpus.len() {
+                cpus.iter().enumerate().filter(|(k, _)| k % jobs == job).map(|(_, &c)| c).collect()
+            } else {
+                vec![cpus[job % cpus.len()]]
+            }
+        })
+        .collect()
+}
+
 /// The last lines of a log file, for error messages.
 pub fn tail(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let lines: Vec<&str> = text.lines().collect();
     lines[lines.len().saturating_sub(8)..].join("\n")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_lists_parse_ranges_and_refuse_what_this_process_cannot_use() {
+        let first = available_cpus()[0];
+        assert_eq!(parse_cpus(&format!("{first}")).unwrap(), vec![first]);
+        assert_eq!(parse_cpus(&format!("{first}-{first}, {first}")).unwrap(), vec![first]);
+        for bad in ["", " , ", "x", "1-0", "3-x", "100000"] {
+            assert!(parse_cpus(bad).is_err(), "`{bad}` was accepted");
+        }
+        let missing = (0..4096).find(|c| !available_cpus().contains(c)).unwrap();
+        let err = parse_cpus(&missing.to_string()).unwrap_err().to_string();
+        assert!(err.contains("not available"), "{err}");
+    }
+
+    #[test]
+    fn concurrent_jobs_get_disjoint_cpus_while_there_are_enough() {
+        assert_eq!(job_cpus(&[0, 1], 2), vec![vec![0], vec![1]]);
+        assert_eq!(job_cpus(&[0, 1, 2, 3], 2), vec![vec![0, 2], vec![1, 3]]);
+        assert_eq!(job_cpus(&[0, 1], 1), vec![vec![0, 1]]);
+        assert_eq!(job_cpus(&[4, 6], 3), vec![vec![4], vec![6], vec![4]]);
+        assert_eq!(job_cpus(&[0, 1, 2], 0), vec![vec![0, 1, 2]]);
+    }
+
+    #[tokio::test]
+    async fn a_pinned_child_runs_only_on_its_cpu() {
+        let cpu = *available_cpus().last().unwrap();
+        let dir = std::env::temp_dir().join(format!("lcx-pin-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // the child reports its own affinity as the kernel sees it
+        let args = vec!["-c".to_string(), "grep Cpus_allowed_list /proc/self/status".to_string()];
+        let mut child = Proc::spawn("probe", Path::new("/bin/sh"), &args, dir.join("probe.log"), Some(&[cpu])).unwrap();
+        let exit = tokio::time::timeout(Duration::from_secs(10), child.child.wait()).await.unwrap().unwrap();
+        let (_, out) = child.stop(Duration::from_secs(5)).await;
+        assert!(exit.success(), "{out}");
+        assert_eq!(out.split(':').nth(1).map(str::trim), Some(cpu.to_string().as_str()), "{out}");
+        let err = Proc::spawn("probe", Path::new("/bin/sh"), &args, dir.join("probe.log"), Some(&[])).err().unwrap();
+        assert!(err.to_string().contains("empty CPU list"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

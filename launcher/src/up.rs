@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use lcx_proto::server_api::Curve;
 use serde_json::Value;
 
-use crate::children::{Proc, binary, tail};
+use crate::children::{CpuList, Proc, binary, tail};
 use crate::plot;
 
 /// Everything `lcx up` can be told.
@@ -62,6 +62,11 @@ pub struct UpArgs {
     /// Folder holding lcx-server, lcx-sim and lcx-agent (default: next to lcx).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Run server, sim and agents only on these CPUs, e.g. `0` or `0-1,4`
+    /// (default: wherever the OS puts them). `lcx bench` gives each
+    /// concurrent run its own.
+    #[arg(long)]
+    pub cpus: Option<CpuList>,
     /// No progress bar (logs a line every few seconds instead).
     #[arg(long)]
     pub quiet: bool,
@@ -107,6 +112,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         bail!("policy file {policy} does not exist");
     }
     let bin = |name| binary(args.bin_dir.as_deref(), name);
+    let cpus = args.cpus.as_ref().map(|c| c.0.as_slice());
     let started = Instant::now();
 
     // Server on a fresh database in the run folder.
@@ -119,6 +125,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         &bin("lcx-server"),
         &["--listen".into(), "127.0.0.1:0".into(), "--db".into(), db.display().to_string()],
         out.join("server.log"),
+        cpus,
     )?;
     let server_url = server.address(Duration::from_secs(30)).await?;
 
@@ -143,7 +150,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         Some(o) => sim_args.extend(["--occupancy".into(), o.to_string()]),
         None => sim_args.extend(["--obstacles".into(), args.obstacles.to_string()]),
     }
-    let mut sim = Proc::spawn("sim", &bin("lcx-sim"), &sim_args, out.join("sim.log"))?;
+    let mut sim = Proc::spawn("sim", &bin("lcx-sim"), &sim_args, out.join("sim.log"), cpus)?;
     let sim_url = sim.address(Duration::from_secs(60)).await?;
     tracing::debug!(%server_url, %sim_url, %policy, out = %out.display(), "server and sim up");
 
@@ -169,7 +176,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         }
         a.push("--sim-transport".into());
         a.push(args.sim_transport.clone());
-        agents.push(Proc::spawn(&format!("agent-{i}"), &bin("lcx-agent"), &a, out.join(format!("agent-{i}.log")))?);
+        agents.push(Proc::spawn(&format!("agent-{i}"), &bin("lcx-agent"), &a, out.join(format!("agent-{i}.log")), cpus)?);
     }
 
     let client = reqwest::Client::builder().timeout(Duration::from_secs(5)).build()?;
