@@ -2,7 +2,8 @@
 //! (models/test-policy.onnx: Conv 16@8x8/4, Conv 32@4x4/2, Dense 256, 2 x [256, Swish]).
 //!
 //! `cargo bench -p lcx-agent --bench inference` prints p50/p99 from a timed loop
-//! (hdrhistogram over 20,000 single-observation calls, one intra-op thread),
+//! (hdrhistogram over 20,000 single-observation calls, one intra-op thread;
+//! the agent's pruned graph, and the whole graph for comparison),
 //! then runs criterion on the same calls. Needs ONNX Runtime 1.31.1
 //! (`scripts/setup-python.sh`). `LCX_BENCH_QUICK=1` shortens it.
 
@@ -51,15 +52,17 @@ fn main() {
     let quick = std::env::var_os("LCX_BENCH_QUICK").is_some();
     let n = if quick { 2_000 } else { 20_000 };
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/test-policy.onnx");
-    let load = |sampling| match OnnxPolicy::load(&model, &OnnxOptions { sampling, intra_threads: 1 }) {
+    let load_with = |sampling, prune_graph| match OnnxPolicy::load(&model, &OnnxOptions { sampling, intra_threads: 1, prune_graph }) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("bench: {e}");
             std::process::exit(1);
         }
     };
+    let load = |sampling| load_with(sampling, true);
     let mut det = load(Sampling::Deterministic);
     let mut sto = load(Sampling::Stochastic);
+    let mut det_whole = load_with(Sampling::Deterministic, false);
     let scan = scan();
     let mut obs = Box::new([0.0f32; OBS_LEN]);
     encode_into(&scan, |id| id % 2 == 0, &mut obs[..]);
@@ -74,6 +77,9 @@ fn main() {
     });
     percentiles("onnx stochastic (infer)", n, || {
         black_box(sto.infer(black_box(&obs), mask).unwrap());
+    });
+    percentiles("onnx deterministic, whole graph", n, || {
+        black_box(det_whole.infer(black_box(&obs), mask).unwrap());
     });
     let mut obs2 = Box::new([0.0f32; OBS_LEN]);
     percentiles("decision: encode + onnx deterministic", n, || {

@@ -6,6 +6,7 @@
 
 pub mod lcca;
 pub mod metrics;
+pub mod onnx_prune;
 pub mod outbox;
 pub mod policy;
 pub mod runner;

@@ -83,6 +83,10 @@ struct Cli {
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// Run every node of the ONNX model, as the file has it, instead of a
+    /// copy cut down to the outputs the agent reads (slower; for comparisons).
+    #[arg(long)]
+    full_graph: bool,
 }
 
 fn secs(s: f64) -> Duration {
@@ -115,7 +119,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     {
         anyhow::bail!("model file {} does not exist (pass an ONNX model in the ML-Agents 2.0 layout, or --policy greedy)", p.display());
     }
-    let options = OnnxOptions { sampling: if cli.stochastic { Sampling::Stochastic } else { Sampling::Deterministic }, intra_threads: cli.threads };
+    let options = OnnxOptions { sampling: if cli.stochastic { Sampling::Stochastic } else { Sampling::Deterministic }, intra_threads: cli.threads, prune_graph: !cli.full_graph };
     let policy = cli.policy.build(&options, cli.seed, Some(&cli.server)).context("cannot load the policy")?;
     let policy_name = policy.name().to_string();
 

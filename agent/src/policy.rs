@@ -184,20 +184,44 @@ pub struct OnnxOptions {
     pub sampling: Sampling,
     /// ONNX Runtime intra-op threads (1 suits one process per robot).
     pub intra_threads: usize,
+    /// Run a copy of the model cut down to the two outputs `sampling` reads
+    /// (see [`crate::onnx_prune`]); false runs every node of the file.
+    pub prune_graph: bool,
 }
 
 impl Default for OnnxOptions {
     fn default() -> Self {
-        Self { sampling: Sampling::Deterministic, intra_threads: 1 }
+        Self { sampling: Sampling::Deterministic, intra_threads: 1, prune_graph: true }
     }
+}
+
+/// Grids to compare two copies of a model on: empty, and three with a few
+/// cells set in every channel (a fixed pattern, no randomness).
+fn test_grids() -> Vec<Box<[f32; OBS_LEN]>> {
+    (0..4u32)
+        .map(|k| {
+            let mut grid = Box::new([0.0f32; OBS_LEN]);
+            if k > 0 {
+                for (i, cell) in grid.iter_mut().enumerate() {
+                    let h = (i as u32).wrapping_mul(2_654_435_761).wrapping_add(k * 97) >> 24;
+                    if h < 8 * k {
+                        *cell = 1.0;
+                    }
+                }
+            }
+            grid
+        })
+        .collect()
 }
 
 /// A policy in the ML-Agents 2.0 ONNX layout.
 pub struct OnnxPolicy {
     session: Session,
-    /// Asks only for the two outputs `sampling` reads, so ONNX Runtime can
-    /// skip the other heads (the sampling nodes, or the deterministic ones).
+    /// Asks only for the two outputs `sampling` reads (ONNX Runtime still runs
+    /// every node of the graph it holds: the pruned copy is what saves time).
     run_options: RunOptions<HasSelectedOutputs>,
+    /// Whether `session` holds the pruned copy of the model.
+    pruned: bool,
     path: PathBuf,
     has_mask: bool,
     sampling: Sampling,
@@ -243,26 +267,84 @@ impl OnnxPolicy {
         if !path.is_file() {
             return Err(ModelError::MissingFile { path });
         }
-        let env = runtime::environment()?;
         let load_err = |reason: String| ModelError::Load { path: path.clone(), reason };
-        let session = Session::builder(&env)
-            .map_err(|e| load_err(e.to_string()))?
-            .with_intra_threads(options.intra_threads.max(1))
-            .map_err(|e| load_err(e.to_string()))?
-            .with_inter_threads(1)
-            .map_err(|e| load_err(e.to_string()))?
-            .commit_from_file(&path)
-            .map_err(|e| load_err(e.to_string()))?;
+        let bytes = std::fs::read(&path).map_err(|e| load_err(format!("cannot read it: {e}")))?;
+        let session = Self::session(&bytes, options).map_err(load_err)?;
         let has_mask = Self::check(&session, &path)?;
         let name = format!("onnx:{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("model"));
         let (cont_name, disc_name) = Self::output_names(options.sampling);
         let run_options = RunOptions::new()
             .map_err(|e| load_err(e.to_string()))?
             .with_outputs(OutputSelector::no_default().with(cont_name).with(disc_name));
-        let mut policy = Self { session, run_options, path, has_mask, sampling: options.sampling, name };
+        let mut policy = Self { session, run_options, pruned: false, path, has_mask, sampling: options.sampling, name };
         policy.probe()?;
-        tracing::info!(model = %policy.path.display(), has_mask, sampling = ?options.sampling, "loaded policy");
+        if options.prune_graph {
+            policy.use_pruned_copy(&bytes, options);
+        }
+        tracing::info!(model = %policy.path.display(), has_mask, sampling = ?options.sampling, pruned = policy.pruned, "loaded policy");
         Ok(policy)
+    }
+
+    /// A session on model bytes, with the agent's thread settings.
+    fn session(bytes: &[u8], options: &OnnxOptions) -> Result<Session, String> {
+        let env = runtime::environment().map_err(|e| e.to_string())?;
+        Session::builder(&env)
+            .map_err(|e| e.to_string())?
+            .with_intra_threads(options.intra_threads.max(1))
+            .map_err(|e| e.to_string())?
+            .with_inter_threads(1)
+            .map_err(|e| e.to_string())?
+            .commit_from_memory(bytes)
+            .map_err(|e| e.to_string())
+    }
+
+    /// Swaps in the model cut down to the outputs it reads, if that copy
+    /// builds and gives the same actions as the whole model on a few test
+    /// grids; otherwise keeps the whole model and says why.
+    fn use_pruned_copy(&mut self, bytes: &[u8], options: &OnnxOptions) {
+        let (cont_name, disc_name) = Self::output_names(self.sampling);
+        let pruned = match crate::onnx_prune::keep_outputs(bytes, &[cont_name, disc_name]) {
+            Ok(pruned) => pruned,
+            Err(e) => {
+                tracing::warn!(model = %self.path.display(), "running the whole model: cannot prune it ({e})");
+                return;
+            }
+        };
+        let session = match Self::session(&pruned, options) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!(model = %self.path.display(), "running the whole model: the pruned copy does not load ({e})");
+                return;
+            }
+        };
+        // Sampled outputs differ from call to call, so only the
+        // deterministic ones can be compared.
+        let grids = test_grids();
+        let masks = [ActionMask::default(), ActionMask { observe_allowed: false }];
+        let whole: Vec<_> = if self.sampling == Sampling::Deterministic {
+            grids.iter().flat_map(|g| masks.map(|m| self.infer(g, m))).collect()
+        } else {
+            Vec::new()
+        };
+        let full_session = std::mem::replace(&mut self.session, session);
+        let same = whole.iter().zip(grids.iter().flat_map(|g| masks.map(|m| (g, m)))).all(|(w, (g, m))| match (w, self.infer(g, m)) {
+            (Ok(a), Ok(b)) => {
+                a.observe == b.observe && [a.forward - b.forward, a.right - b.right, a.rotate - b.rotate].iter().all(|d| d.abs() <= 1e-5)
+            }
+            _ => false,
+        });
+        let runs = self.infer(&grids[0], ActionMask::default());
+        if !same || runs.is_err() {
+            tracing::warn!(model = %self.path.display(), "running the whole model: the pruned copy gives other actions");
+            self.session = full_session;
+            return;
+        }
+        self.pruned = true;
+    }
+
+    /// Whether the pruned copy of the model is the one running.
+    pub fn is_pruned(&self) -> bool {
+        self.pruned
     }
 
     /// Runs the model once on an empty grid and checks the shapes it really

@@ -8,7 +8,7 @@ use lcx_agent::policy::{ActionMask, ModelError, OnnxOptions, OnnxPolicy, Samplin
 use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN};
 
 fn load(name: &str, sampling: Sampling) -> Result<OnnxPolicy, ModelError> {
-    OnnxPolicy::load(common::models_dir().join(name), &OnnxOptions { sampling, intra_threads: 1 })
+    OnnxPolicy::load(common::models_dir().join(name), &OnnxOptions { sampling, ..OnnxOptions::default() })
 }
 
 fn must_load(name: &str, sampling: Sampling) -> OnnxPolicy {
@@ -134,4 +134,31 @@ fn a_model_declaring_a_symbolic_size_that_is_really_wrong_is_refused() {
     let msg = err.to_string();
     assert!(matches!(err, ModelError::Shape { .. }), "{err:?}");
     assert!(msg.contains("deterministic_continuous_actions") && msg.contains(", 2]") && msg.contains("[batch, 3]"), "{msg}");
+}
+
+#[test]
+fn the_pruned_model_acts_like_the_whole_one() {
+    // the shipped policy and the committed test models, both samplings
+    let shipped = common::models_dir().join("policy.onnx");
+    let files = [shipped, common::models_dir().join("test-policy.onnx"), common::models_dir().join("test-nomask-float.onnx")];
+    for file in &files {
+        let opts = |prune_graph| OnnxOptions { prune_graph, ..OnnxOptions::default() };
+        let mut whole = OnnxPolicy::load(file, &opts(false)).unwrap();
+        let mut pruned = OnnxPolicy::load(file, &opts(true)).unwrap();
+        assert!(!whole.is_pruned());
+        assert!(pruned.is_pruned(), "{} was not pruned (see the agent's warning)", file.display());
+        for seed in 0..50 {
+            for mask in [ActionMask::default(), ActionMask { observe_allowed: false }] {
+                let (a, b) = (whole.infer(&grid(seed), mask).unwrap(), pruned.infer(&grid(seed), mask).unwrap());
+                assert_eq!(a.observe, b.observe, "{} seed {seed}", file.display());
+                for (x, y) in [(a.forward, b.forward), (a.right, b.right), (a.rotate, b.rotate)] {
+                    assert!((x - y).abs() <= 1e-5, "{} seed {seed}: {a:?} vs {b:?}", file.display());
+                }
+            }
+        }
+        let mut sampled = OnnxPolicy::load(file, &OnnxOptions { sampling: Sampling::Stochastic, ..opts(true) }).unwrap();
+        assert!(sampled.is_pruned());
+        let a = sampled.infer(&grid(3), ActionMask::default()).unwrap();
+        assert!([a.forward, a.right, a.rotate].iter().all(|v| v.is_finite()));
+    }
 }
