@@ -214,6 +214,13 @@ fn test_grids() -> Vec<Box<[f32; OBS_LEN]>> {
         .collect()
 }
 
+/// What a deterministic model answered last.
+struct LastDecision {
+    grid: Box<[f32; OBS_LEN]>,
+    mask: ActionMask,
+    action: Action,
+}
+
 /// A policy in the ML-Agents 2.0 ONNX layout.
 pub struct OnnxPolicy {
     session: Session,
@@ -222,6 +229,12 @@ pub struct OnnxPolicy {
     run_options: RunOptions<HasSelectedOutputs>,
     /// Whether `session` holds the pruned copy of the model.
     pruned: bool,
+    /// The previous deterministic decision, reused when the same grid and
+    /// mask come again (only the previous one: a 64-entry cache found under
+    /// 1% more repeats than this in a 15,000-tick run).
+    last_decision: Option<LastDecision>,
+    /// Decisions answered from `last_decision` instead of a model run.
+    repeated_grids: u64,
     path: PathBuf,
     has_mask: bool,
     sampling: Sampling,
@@ -276,7 +289,7 @@ impl OnnxPolicy {
         let run_options = RunOptions::new()
             .map_err(|e| load_err(e.to_string()))?
             .with_outputs(OutputSelector::no_default().with(cont_name).with(disc_name));
-        let mut policy = Self { session, run_options, pruned: false, path, has_mask, sampling: options.sampling, name };
+        let mut policy = Self { session, run_options, pruned: false, last_decision: None, repeated_grids: 0, path, has_mask, sampling: options.sampling, name };
         policy.probe()?;
         if options.prune_graph {
             policy.use_pruned_copy(&bytes, options);
@@ -492,7 +505,31 @@ impl Policy for OnnxPolicy {
         &self.name
     }
     fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError> {
-        self.infer(sensed.obs, mask)
+        // The model is a pure function of (grid, mask): a grid equal to the
+        // previous one (a robot pressed against a wall, or turning where
+        // nothing is in range) gets the previous answer without a run.
+        let deterministic = self.sampling == Sampling::Deterministic;
+        if deterministic && let Some(last) = &self.last_decision {
+            if last.mask == mask && last.grid[..] == sensed.obs[..] {
+                self.repeated_grids += 1;
+                return Ok(last.action);
+            }
+        }
+        let a = self.infer(sensed.obs, mask)?;
+        if deterministic {
+            match &mut self.last_decision {
+                Some(last) => {
+                    last.grid.copy_from_slice(&sensed.obs[..]);
+                    last.mask = mask;
+                    last.action = a;
+                }
+                None => self.last_decision = Some(LastDecision { grid: Box::new(*sensed.obs), mask, action: a }),
+            }
+        }
+        Ok(a)
+    }
+    fn stats(&self) -> serde_json::Value {
+        serde_json::json!({ "repeated_grids": self.repeated_grids, "pruned_graph": self.pruned })
     }
 }
 

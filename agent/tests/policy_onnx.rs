@@ -4,7 +4,8 @@
 
 mod common;
 
-use lcx_agent::policy::{ActionMask, ModelError, OnnxOptions, OnnxPolicy, Sampling};
+use lcx_agent::policy::{ActionMask, ModelError, OnnxOptions, OnnxPolicy, Policy, Sampling, Sensed};
+use lcx_proto::sensor::Scan;
 use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN};
 
 fn load(name: &str, sampling: Sampling) -> Result<OnnxPolicy, ModelError> {
@@ -161,4 +162,32 @@ fn the_pruned_model_acts_like_the_whole_one() {
         let a = sampled.infer(&grid(3), ActionMask::default()).unwrap();
         assert!([a.forward, a.right, a.rotate].iter().all(|v| v.is_finite()));
     }
+}
+
+#[test]
+fn a_repeated_grid_gets_the_same_decision_without_a_model_run() {
+    let mut p = must_load("policy.onnx", Sampling::Deterministic);
+    let scan = Scan { landmarks: vec![], agents: vec![], obstacles: vec![] };
+    let repeats = |p: &OnnxPolicy| p.stats()["repeated_grids"].as_u64().unwrap();
+    let decide = |p: &mut OnnxPolicy, seed: u32, mask: ActionMask| {
+        let obs = grid(seed);
+        p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed: 1 }, mask).unwrap()
+    };
+    let first = decide(&mut p, 1, ActionMask::default());
+    assert_eq!(decide(&mut p, 1, ActionMask::default()), first);
+    assert_eq!(repeats(&p), 1);
+    // another mask, another grid, then the first grid again: three model runs
+    let masked = decide(&mut p, 1, ActionMask { observe_allowed: false });
+    assert!(!masked.observe);
+    decide(&mut p, 2, ActionMask::default());
+    assert_eq!(decide(&mut p, 1, ActionMask::default()), first);
+    assert_eq!(repeats(&p), 1);
+    assert_eq!(p.infer(&grid(1), ActionMask::default()).unwrap(), first, "the reused answer is the model's");
+
+    // sampled outputs are never reused
+    let mut s = must_load("policy.onnx", Sampling::Stochastic);
+    for _ in 0..3 {
+        decide(&mut s, 1, ActionMask::default());
+    }
+    assert_eq!(repeats(&s), 0);
 }
