@@ -509,11 +509,13 @@ impl Policy for OnnxPolicy {
         // previous one (a robot pressed against a wall, or turning where
         // nothing is in range) gets the previous answer without a run.
         let deterministic = self.sampling == Sampling::Deterministic;
-        if deterministic && let Some(last) = &self.last_decision {
-            if last.mask == mask && last.grid[..] == sensed.obs[..] {
-                self.repeated_grids += 1;
-                return Ok(last.action);
-            }
+        if deterministic
+            && let Some(last) = &self.last_decision
+            && last.mask == mask
+            && last.grid[..] == sensed.obs[..]
+        {
+            self.repeated_grids += 1;
+            return Ok(last.action);
         }
         let a = self.infer(sensed.obs, mask)?;
         if deterministic {
