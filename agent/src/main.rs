@@ -80,6 +80,10 @@ struct Cli {
     /// /v1/stream) or `http` (a POST /v1/act per act).
     #[arg(long, value_enum, default_value = "ws")]
     sim_transport: runner::SimTransport,
+    /// With `--sim-transport ws`: open the act stream on this Unix socket of
+    /// the sim (`lcx-sim serve --socket PATH`) instead of its TCP port.
+    #[arg(long)]
+    sim_socket: Option<std::path::PathBuf>,
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -151,6 +155,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     config.replica_out = cli.replica_out;
     config.holds = !cli.no_hold;
     config.sim_transport = cli.sim_transport;
+    config.sim_socket = cli.sim_socket;
     match runner::run(config, policy, metrics, stop_rx).await {
         Ok(summary) => {
             println!("{}", serde_json::to_string(&summary)?);

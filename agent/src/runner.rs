@@ -53,6 +53,10 @@ pub struct RunConfig {
     /// How acts travel to the sim: one kept-open WebSocket (the default) or
     /// one HTTP request each.
     pub sim_transport: SimTransport,
+    /// Open the act stream on this Unix socket of the sim (`lcx-sim serve
+    /// --socket`) instead of its TCP port: same messages, less kernel time
+    /// per tick. Registration and HTTP acts still use `sim`.
+    pub sim_socket: Option<std::path::PathBuf>,
 }
 
 /// How the agent sends its acts to the sim.
@@ -83,6 +87,7 @@ impl RunConfig {
             replica_out: None,
             holds: true,
             sim_transport: SimTransport::Ws,
+            sim_socket: None,
         }
     }
 }
@@ -162,7 +167,11 @@ enum SimCallError {
     Timeout(Duration),
 }
 
-type WsStream = tokio_tungstenite::WebSocketStream<tokio::net::TcpStream>;
+/// A TCP or Unix-socket connection under the act stream.
+trait StreamIo: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
+impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> StreamIo for T {}
+
+type WsStream = tokio_tungstenite::WebSocketStream<Box<dyn StreamIo>>;
 
 /// The agent's end of the act exchange with the sim.
 struct SimLink {
@@ -172,12 +181,14 @@ struct SimLink {
     act_url: String,
     /// `ws://host:port/v1/stream`
     stream_url: String,
+    /// Where the stream connects instead of the URL's host and port.
+    socket: Option<std::path::PathBuf>,
     /// The open stream; dropped on any error and reopened by the next act.
     ws: Option<WsStream>,
 }
 
 impl SimLink {
-    fn new(sim: &str, transport: SimTransport, client: reqwest::Client) -> Self {
+    fn new(sim: &str, transport: SimTransport, socket: Option<std::path::PathBuf>, client: reqwest::Client) -> Self {
         let base = sim.trim_end_matches('/');
         // plain ws:// only, like the rest of the loopback/LAN links (no TLS)
         let ws_base = base.strip_prefix("http://").map(|r| format!("ws://{r}"));
@@ -186,6 +197,7 @@ impl SimLink {
             client,
             act_url: format!("{base}/v1/act"),
             stream_url: format!("{}{STREAM_PATH}", ws_base.unwrap_or_else(|| base.to_string())),
+            socket,
             ws: None,
         }
     }
@@ -229,7 +241,7 @@ impl SimLink {
         use tokio_tungstenite::tungstenite::Message;
         let ws = match &mut self.ws {
             Some(ws) => ws,
-            None => self.ws.insert(connect_stream(&self.stream_url).await?),
+            None => self.ws.insert(connect_stream(&self.stream_url, self.socket.as_deref()).await?),
         };
         let body = serde_json::to_string(req).map_err(|e| SimCallError::Stream(e.to_string()))?;
         ws.send(Message::text(body)).await.map_err(|e| SimCallError::Stream(chain(&e)))?;
@@ -256,13 +268,21 @@ impl SimLink {
     }
 }
 
-async fn connect_stream(url: &str) -> Result<WsStream, SimCallError> {
-    let addr = url.strip_prefix("ws://").and_then(|r| r.split('/').next()).ok_or_else(|| SimCallError::Stream(format!("not a ws:// URL: {url}")))?;
-    let tcp = tokio::net::TcpStream::connect(addr).await.map_err(|e| SimCallError::Stream(format!("connecting to {addr}: {e}")))?;
-    // one small message each way per tick: no Nagle delay
-    let _ = tcp.set_nodelay(true);
+async fn connect_stream(url: &str, socket: Option<&std::path::Path>) -> Result<WsStream, SimCallError> {
+    let io: Box<dyn StreamIo> = match socket {
+        Some(path) => Box::new(
+            tokio::net::UnixStream::connect(path).await.map_err(|e| SimCallError::Stream(format!("connecting to the sim's Unix socket {}: {e}", path.display())))?,
+        ),
+        None => {
+            let addr = url.strip_prefix("ws://").and_then(|r| r.split('/').next()).ok_or_else(|| SimCallError::Stream(format!("not a ws:// URL: {url}")))?;
+            let tcp = tokio::net::TcpStream::connect(addr).await.map_err(|e| SimCallError::Stream(format!("connecting to {addr}: {e}")))?;
+            // one small message each way per tick: no Nagle delay
+            let _ = tcp.set_nodelay(true);
+            Box::new(tcp)
+        }
+    };
     let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default().read_buffer_size(STREAM_READ_BUFFER);
-    let (ws, _) = tokio_tungstenite::client_async_with_config(url, tcp, Some(config)).await.map_err(|e| match e {
+    let (ws, _) = tokio_tungstenite::client_async_with_config(url, io, Some(config)).await.map_err(|e| match e {
         tokio_tungstenite::tungstenite::Error::Http(resp) => SimCallError::NoStream(resp.status().as_u16()),
         e => SimCallError::Stream(chain(&e)),
     })?;
@@ -329,7 +349,7 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
     };
     let mut uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
 
-    let mut link = SimLink::new(&config.sim, config.sim_transport, client.clone());
+    let mut link = SimLink::new(&config.sim, config.sim_transport, config.sim_socket.clone(), client.clone());
     let mut scan: Scan = reg.scan;
     let period_s = reg.decision_steps as f32 * reg.dt;
     // ticks since the previous decision (0 before the first)

@@ -216,7 +216,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
                 policy: Some(spec.policy.arg.clone()),
                 stochastic: false,
                 no_hold: false,
-                sim_transport: "ws".into(),
+                sim_transport: "unix".into(),
                 seed: spec.seed,
                 obstacles: spec.condition.obstacles,
                 occupancy: spec.condition.occupancy,

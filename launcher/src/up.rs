@@ -25,9 +25,10 @@ pub struct UpArgs {
     /// command over several ticks in one request (same behaviour, more requests).
     #[arg(long)]
     pub no_hold: bool,
-    /// How agents send acts to the sim: `ws` (one WebSocket each) or `http`
-    /// (a request per act; slower, for comparisons).
-    #[arg(long, default_value = "ws", value_parser = ["ws", "http"])]
+    /// How agents send acts to the sim: `unix` (one WebSocket each, on a
+    /// Unix socket of the sim), `ws` (the same on its TCP port) or `http` (a
+    /// request per act). The last two are slower; for comparisons.
+    #[arg(long, default_value = "unix", value_parser = ["unix", "ws", "http"])]
     pub sim_transport: String,
     /// Map seed.
     #[arg(long, default_value_t = 1)]
@@ -150,6 +151,16 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         Some(o) => sim_args.extend(["--occupancy".into(), o.to_string()]),
         None => sim_args.extend(["--obstacles".into(), args.obstacles.to_string()]),
     }
+    // A short path in the temp folder: a socket path has at most 107 bytes,
+    // and run folders can be deep. The sim removes it when it exits.
+    let socket = (args.sim_transport == "unix").then(|| {
+        static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        std::env::temp_dir().join(format!("lcx-sim-{}-{n}.sock", std::process::id()))
+    });
+    if let Some(path) = &socket {
+        sim_args.extend(["--socket".into(), path.display().to_string()]);
+    }
     let mut sim = Proc::spawn("sim", &bin("lcx-sim"), &sim_args, out.join("sim.log"), cpus)?;
     let sim_url = sim.address(Duration::from_secs(60)).await?;
     tracing::debug!(%server_url, %sim_url, %policy, out = %out.display(), "server and sim up");
@@ -175,7 +186,10 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
             a.push("--no-hold".into());
         }
         a.push("--sim-transport".into());
-        a.push(args.sim_transport.clone());
+        match &socket {
+            Some(path) => a.extend(["ws".into(), "--sim-socket".into(), path.display().to_string()]),
+            None => a.push(args.sim_transport.clone()),
+        }
         agents.push(Proc::spawn(&format!("agent-{i}"), &bin("lcx-agent"), &a, out.join(format!("agent-{i}.log")), cpus)?);
     }
 
@@ -239,6 +253,10 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     }
     let curve: Option<Curve> = get_json(&client, &format!("{server_url}/complex/curve")).await;
     let _ = sim.stop(Duration::from_secs(5)).await;
+    if let Some(path) = &socket {
+        // a sim that had to be killed leaves its socket file behind
+        let _ = std::fs::remove_file(path);
+    }
     let (server_status, _) = server.stop(Duration::from_secs(10)).await;
     if !server_status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
         failures.push(format!("server did not exit cleanly ({server_status:?})"));

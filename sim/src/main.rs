@@ -63,6 +63,11 @@ enum Cmd {
         clock: Clock,
         #[arg(long, default_value = "127.0.0.1:7100", env = "LCX_SIM_LISTEN")]
         listen: String,
+        /// Also serve the API on this Unix socket (agents on this machine:
+        /// `lcx-agent --sim-socket PATH`); a stale socket file is replaced,
+        /// and the file is removed on exit.
+        #[arg(long, env = "LCX_SIM_SOCKET")]
+        socket: Option<std::path::PathBuf>,
         /// Most agents that may register.
         #[arg(long, default_value_t = 4)]
         agents: usize,
@@ -170,7 +175,7 @@ fn main() -> anyhow::Result<()> {
             lcx_sim::render::render_observation_png(&obs, &png, cell_px)?;
             Ok(())
         }
-        Cmd::Serve { map, mut scen, clock, listen, agents, timeout, max_ticks, solver_iterations, wait_for } => {
+        Cmd::Serve { map, mut scen, clock, listen, socket, agents, timeout, max_ticks, solver_iterations, wait_for } => {
             let map = match map {
                 Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
                 None => {
@@ -201,8 +206,17 @@ fn main() -> anyhow::Result<()> {
                     writeln!(out, "lcx-sim listening on http://{}", listener.local_addr()?)?;
                     out.flush()?;
                 }
+                let unix = match &socket {
+                    Some(path) => Some(bind_unix(path)?),
+                    None => None,
+                };
                 let server = SimServer::new(map, cfg);
-                let shutdown = async {
+                let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+                let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+                    let _ = rx.wait_for(|stop| *stop).await;
+                };
+                let unix_task = unix.map(|l| tokio::spawn(lcx_sim::server::run_unix(l, server.clone(), stopped(stop_rx.clone()))));
+                let signal = async move {
                     let term = async {
                         match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
                             Ok(mut s) => {
@@ -213,10 +227,34 @@ fn main() -> anyhow::Result<()> {
                     };
                     tokio::select! { _ = tokio::signal::ctrl_c() => {}, _ = term => {} }
                     tracing::info!("shutting down");
+                    let _ = stop_tx.send(true);
                 };
-                lcx_sim::server::run(listener, server, shutdown).await?;
+                tokio::spawn(signal);
+                let served = lcx_sim::server::run(listener, server, stopped(stop_rx)).await;
+                if let Some(task) = unix_task {
+                    match task.await {
+                        Ok(Err(e)) => tracing::warn!(error = %e, "the Unix socket server failed"),
+                        Err(e) => tracing::warn!(error = %e, "the Unix socket server panicked"),
+                        Ok(Ok(())) => {}
+                    }
+                }
+                if let Some(path) = &socket {
+                    let _ = std::fs::remove_file(path);
+                }
+                served?;
                 Ok(())
             })
         }
     }
+}
+
+/// Binds a Unix socket at `path`, replacing a stale socket file left by a
+/// killed sim (any other kind of file is an error, not overwritten).
+fn bind_unix(path: &std::path::Path) -> anyhow::Result<tokio::net::UnixListener> {
+    use std::os::unix::fs::FileTypeExt;
+    if let Ok(meta) = std::fs::symlink_metadata(path) {
+        anyhow::ensure!(meta.file_type().is_socket(), "--socket {}: the file exists and is not a socket", path.display());
+        std::fs::remove_file(path).with_context(|| format!("removing the stale socket {}", path.display()))?;
+    }
+    tokio::net::UnixListener::bind(path).with_context(|| format!("binding the Unix socket {}", path.display()))
 }

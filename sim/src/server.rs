@@ -479,6 +479,17 @@ pub fn app(state: SimServer) -> Router {
         .with_state(state)
 }
 
+/// Serve the same API on a Unix socket until `shutdown` resolves, for agents
+/// on this machine (`lcx-sim serve --socket PATH`): a lockstep tick costs
+/// less kernel time than over loopback TCP. Runs no clock task: [`run`] does,
+/// and both must share one `state`.
+pub async fn run_unix(listener: tokio::net::UnixListener, state: SimServer, shutdown: impl Future<Output = ()> + Send + 'static) -> std::io::Result<()> {
+    if let Ok(addr) = listener.local_addr() {
+        tracing::info!(socket = ?addr.as_pathname(), "sim server listening on a Unix socket too");
+    }
+    axum::serve(listener, app(state)).with_graceful_shutdown(shutdown).await
+}
+
 /// Serve until `shutdown` resolves; runs the clock task alongside.
 pub async fn run(listener: tokio::net::TcpListener, state: SimServer, shutdown: impl Future<Output = ()> + Send + 'static) -> std::io::Result<()> {
     let addr = listener.local_addr()?;

@@ -393,3 +393,45 @@ async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
     let _ = stop.send(());
     handle.await.unwrap().unwrap();
 }
+
+/// The same world over TCP and over the Unix socket: an agent registered over
+/// HTTP acts on the Unix socket's stream and on TCP HTTP in lockstep.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_unix_socket_serves_the_same_world_as_the_tcp_port() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+
+    let s = server(Clock::Lockstep, 2000);
+    let (base, stop, handle) = spawn(s.clone()).await;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sim.sock");
+    let unix = tokio::net::UnixListener::bind(&path).unwrap();
+    let (stop_unix, stopped) = tokio::sync::oneshot::channel::<()>();
+    let unix_handle = tokio::spawn(lcx_sim::server::run_unix(unix, s.clone(), async {
+        let _ = stopped.await;
+    }));
+
+    let c = reqwest::Client::new();
+    let a: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let b: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let io = tokio::net::UnixStream::connect(&path).await.unwrap();
+    let (mut ws, _) = tokio_tungstenite::client_async("ws://localhost/v1/stream", io).await.unwrap();
+    for tick in 1..=3u64 {
+        // agent a on the Unix socket, agent b over TCP: the tick needs both
+        let req = ActRequest::new(a.agent, [1.0, 0.0, 0.0]);
+        ws.send(Message::text(serde_json::to_string(&req).unwrap())).await.unwrap();
+        let over_tcp: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(b.agent, [0.0, 1.0, 0.0])).await;
+        let over_unix: ActResponse = loop {
+            if let Message::Text(t) = ws.next().await.unwrap().unwrap() {
+                break serde_json::from_str(t.as_str()).unwrap();
+            }
+        };
+        assert_eq!((over_unix.tick, over_tcp.tick), (tick, tick));
+    }
+    assert_eq!(s.tick(), 3);
+    let _ = ws.close(None).await;
+    let _ = stop_unix.send(());
+    let _ = stop.send(());
+    unix_handle.await.unwrap().unwrap();
+    handle.await.unwrap().unwrap();
+}

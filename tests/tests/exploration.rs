@@ -1,5 +1,6 @@
 //! Whole runs through the real processes: lcx-server + lcx-sim + 4 lcx-agent,
-//! to 300 observations, with the test ONNX model and with LCCA.
+//! to 300 observations, with the test ONNX model (acts on the sim's TCP
+//! port) and with LCCA (acts on the sim's Unix socket).
 //!
 //! Asserts what a user relies on: the server's complex is exactly the union
 //! of the observations the agents made, each observation counted once, every
@@ -17,9 +18,14 @@ use serde_json::Value;
 
 const TARGET: u64 = 300;
 
-fn explore(policy: &str, extra: &[&str]) {
+fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("server.db");
+    let socket = dir.path().join("sim.sock");
+    let mut sim_args = vec!["serve", "--listen", "127.0.0.1:0", "--clock", "lockstep", "--agents", "4", "--seed", "3", "--obstacles", "10"];
+    if unix_socket {
+        sim_args.extend(["--socket", socket.to_str().unwrap()]);
+    }
     let server = start_listening(
         &binary("lcx-server"),
         &["--listen", "127.0.0.1:0", "--db", db.to_str().unwrap()],
@@ -27,7 +33,7 @@ fn explore(policy: &str, extra: &[&str]) {
     );
     let sim = start_listening(
         &binary("lcx-sim"),
-        &["serve", "--listen", "127.0.0.1:0", "--clock", "lockstep", "--agents", "4", "--seed", "3", "--obstacles", "10"],
+        &sim_args,
         &dir.path().join("sim.log"),
     );
     let mut agents = Vec::new();
@@ -41,6 +47,9 @@ fn explore(policy: &str, extra: &[&str]) {
             "--replica-out".into(), replica.display().to_string(),
         ];
         args.extend(extra.iter().map(|s| s.to_string()));
+        if unix_socket {
+            args.extend(["--sim-socket".into(), socket.display().to_string()]);
+        }
         let child = Command::new(binary("lcx-agent"))
             .args(&args)
             .stdout(std::fs::File::create(dir.path().join(format!("agent-{i}.out"))).unwrap())
@@ -118,16 +127,21 @@ fn explore(policy: &str, extra: &[&str]) {
     }
     drop(sim);
     drop(server);
+    if unix_socket {
+        // with --sim-socket an agent's acts have no other way to the sim
+        let log = std::fs::read_to_string(dir.path().join("sim.log")).unwrap_or_default();
+        assert!(log.contains("listening on a Unix socket"), "the sim did not serve its Unix socket:\n{log}");
+    }
 }
 
 #[test]
 fn four_agents_with_the_test_onnx_model_build_the_union_of_their_observations() {
     let model = repo_root().join("models/test-policy.onnx");
     assert!(model.exists(), "{} is missing", model.display());
-    explore(model.to_str().unwrap(), &["--stochastic"]);
+    explore(model.to_str().unwrap(), &["--stochastic"], false);
 }
 
 #[test]
 fn four_lcca_agents_build_the_union_of_their_observations() {
-    explore("lcca", &[]);
+    explore("lcca", &[], true);
 }
