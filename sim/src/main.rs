@@ -199,6 +199,11 @@ fn main() -> anyhow::Result<()> {
             let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
             rt.block_on(async move {
                 let listener = tokio::net::TcpListener::bind(&listen).await.with_context(|| format!("binding {listen}"))?;
+                // bound before the address line: whoever reads it may connect to both
+                let unix = match &socket {
+                    Some(path) => Some(bind_unix(path)?),
+                    None => None,
+                };
                 // one stdout line with the bound address (useful with --listen 127.0.0.1:0)
                 {
                     use std::io::Write;
@@ -206,10 +211,6 @@ fn main() -> anyhow::Result<()> {
                     writeln!(out, "lcx-sim listening on http://{}", listener.local_addr()?)?;
                     out.flush()?;
                 }
-                let unix = match &socket {
-                    Some(path) => Some(bind_unix(path)?),
-                    None => None,
-                };
                 let server = SimServer::new(map, cfg);
                 let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
                 let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
@@ -232,9 +233,14 @@ fn main() -> anyhow::Result<()> {
                 tokio::spawn(signal);
                 let served = lcx_sim::server::run(listener, server, stopped(stop_rx)).await;
                 if let Some(task) = unix_task {
+                    if served.is_err() {
+                        // no stop signal is coming: the TCP side failed
+                        task.abort();
+                    }
                     match task.await {
                         Ok(Err(e)) => tracing::warn!(error = %e, "the Unix socket server failed"),
-                        Err(e) => tracing::warn!(error = %e, "the Unix socket server panicked"),
+                        Err(e) if e.is_panic() => tracing::warn!(error = %e, "the Unix socket server panicked"),
+                        Err(_) => {}
                         Ok(Ok(())) => {}
                     }
                 }

@@ -43,13 +43,15 @@ impl Drop for Running {
 
 /// Starts `program args` and waits for its `... http://ADDR` stdout line.
 pub fn start_listening(program: &Path, args: &[&str], log: &Path) -> Running {
-    let mut child = Command::new(program)
+    let child = Command::new(program)
         .args(args)
         .stdout(Stdio::piped())
         .stderr(std::fs::File::create(log).expect("log file"))
         .spawn()
         .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
-    let mut reader = BufReader::new(child.stdout.take().expect("piped"));
+    // owned by a `Running` from here on, so a failed start is killed and reaped too
+    let mut running = Running { child, url: String::new() };
+    let mut reader = BufReader::new(running.child.stdout.take().expect("piped"));
     let mut line = String::new();
     loop {
         line.clear();
@@ -58,7 +60,8 @@ pub fn start_listening(program: &Path, args: &[&str], log: &Path) -> Running {
         if let Some(at) = line.find("http://") {
             // Keep draining stdout so the child never blocks on a full pipe.
             std::thread::spawn(move || for _ in reader.lines() {});
-            return Running { child, url: line[at..].trim().to_owned() };
+            running.url = line[at..].trim().to_owned();
+            return running;
         }
     }
 }
