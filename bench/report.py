@@ -170,7 +170,8 @@ def inference(t, logdir, steps):
     for key, name, label in (
         ("inference_det", "onnx deterministic (infer)", "policy inference p50 / p99, ONNX deterministic, batch 1, 1 thread"),
         ("inference_sto", "onnx stochastic (infer)", "policy inference p50 / p99, ONNX stochastic, batch 1, 1 thread"),
-        ("decision_onnx", "decision: encode + onnx deterministic", "decision p50 / p99: encode + ONNX deterministic"),
+        ("inference_whole", "onnx deterministic, whole graph", "policy inference p50 / p99, ONNX deterministic, whole graph (--full-graph)"),
+        ("decision_onnx", "decision: encode + onnx deterministic", "decision p50 / p99: encode + ONNX deterministic (a new grid each call)"),
         ("decision_greedy", "decision: encode + greedy", "decision p50 / p99: encode + greedy"),
     ):
         v = rows.get(name)

@@ -82,9 +82,18 @@ fn main() {
         black_box(det_whole.infer(black_box(&obs), mask).unwrap());
     });
     let mut obs2 = Box::new([0.0f32; OBS_LEN]);
+    // two scans in turn: the policy reuses its answer for a grid equal to the
+    // previous one, which would time that shortcut instead of a decision
+    let mut moved = scan.clone();
+    for l in &mut moved.landmarks {
+        l.x += 2.0;
+    }
+    let scans = [scan.clone(), moved];
+    let mut turn = 0;
     percentiles("decision: encode + onnx deterministic", n, || {
-        encode_into(&scan, |id| id % 2 == 0, &mut obs2[..]);
-        let s = Sensed { obs: &obs2, scan: &scan, undetected_in_sight: 2, elapsed: 1 };
+        turn ^= 1;
+        encode_into(&scans[turn], |id| id % 2 == 0, &mut obs2[..]);
+        let s = Sensed { obs: &obs2, scan: &scans[turn], undetected_in_sight: 2, elapsed: 1 };
         black_box(det.decide(&s, mask).unwrap());
     });
     let mut greedy = GreedyPolicy::new(0);
