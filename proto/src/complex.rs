@@ -531,7 +531,7 @@ mod tests {
             for o in &obs { c.insert_observation(o).unwrap(); }
             prop_assert_eq!(c.curve().len(), obs.len());
             for w in c.curve().windows(2) {
-                for k in 0..3 { prop_assert!(w[0][k] <= w[1][k]); }
+                for (before, after) in w[0].iter().zip(&w[1]) { prop_assert!(before <= after); }
             }
         }
     }

@@ -147,7 +147,7 @@ mod tests {
         {
             let mut store = Store::open(&path).unwrap();
             assert_eq!(store.insert_group(&[a.clone(), b.clone()]).unwrap(), vec![true, true]);
-            assert_eq!(store.insert_group(&[a.clone()]).unwrap(), vec![false]);
+            assert_eq!(store.insert_group(std::slice::from_ref(&a)).unwrap(), vec![false]);
             store.close().unwrap();
         }
         let store = Store::open(&path).unwrap();
