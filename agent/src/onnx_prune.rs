@@ -112,17 +112,18 @@ fn fields(bytes: &[u8]) -> Result<Vec<Field<'_>>, PruneError> {
     Ok(out)
 }
 
-/// The strings of field `number` of a message.
-fn strings(message: &[u8], number: u64) -> Result<Vec<&str>, PruneError> {
-    fields(message)?
-        .into_iter()
+/// The strings of field `number` among a message's parsed fields.
+fn strings<'a>(fields: &[Field<'a>], number: u64) -> Result<Vec<&'a str>, PruneError> {
+    fields
+        .iter()
         .filter(|f| f.number == number && f.wire == WIRE_LEN)
         .map(|f| std::str::from_utf8(f.payload).map_err(|_| PruneError::Malformed("a name is not UTF-8")))
         .collect()
 }
 
+/// The first string of field `number` of a message.
 fn first_string(message: &[u8], number: u64) -> Result<Option<&str>, PruneError> {
-    Ok(strings(message, number)?.into_iter().next())
+    Ok(strings(&fields(message)?, number)?.into_iter().next())
 }
 
 fn put_len_field(out: &mut Vec<u8>, number: u64, payload: &[u8]) {
@@ -147,31 +148,26 @@ pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneErro
 
     // Nodes are topologically sorted (an ONNX requirement), so one backward
     // pass finds every node the kept outputs depend on.
-    let nodes: Vec<&Field<'_>> = graph_fields.iter().filter(|f| f.number == GRAPH_NODE).collect();
     let mut needed: HashSet<&str> = outputs.iter().copied().collect();
-    let mut keep_node = vec![false; nodes.len()];
-    for (k, node) in nodes.iter().enumerate().rev() {
+    let mut node_kept = vec![false; graph_fields.len()];
+    for (k, node) in graph_fields.iter().enumerate().rev().filter(|(_, f)| f.number == GRAPH_NODE) {
         let node_fields = fields(node.payload)?;
         for attribute in node_fields.iter().filter(|f| f.number == NODE_ATTRIBUTE) {
             if fields(attribute.payload)?.iter().any(|f| f.number == ATTRIBUTE_GRAPH || f.number == ATTRIBUTE_GRAPHS) {
-                let name = first_string(node.payload, NODE_NAME)?.unwrap_or("(unnamed)");
+                let name = strings(&node_fields, NODE_NAME)?.first().copied().unwrap_or("(unnamed)");
                 return Err(PruneError::SubGraph(name.to_string()));
             }
         }
-        if strings(node.payload, NODE_OUTPUT)?.iter().any(|o| needed.contains(o)) {
-            keep_node[k] = true;
-            needed.extend(strings(node.payload, NODE_INPUT)?.into_iter().filter(|i| !i.is_empty()));
+        if strings(&node_fields, NODE_OUTPUT)?.iter().any(|o| needed.contains(o)) {
+            node_kept[k] = true;
+            needed.extend(strings(&node_fields, NODE_INPUT)?.into_iter().filter(|i| !i.is_empty()));
         }
     }
 
     let mut graph = Vec::with_capacity(model_fields[graph_at].payload.len());
-    let mut node_index = 0;
-    for field in &graph_fields {
+    for (k, field) in graph_fields.iter().enumerate() {
         let keep = match field.number {
-            GRAPH_NODE => {
-                node_index += 1;
-                keep_node[node_index - 1]
-            }
+            GRAPH_NODE => node_kept[k],
             GRAPH_OUTPUT => first_string(field.payload, VALUE_INFO_NAME)?.is_some_and(|n| outputs.contains(&n)),
             // an initializer may also be a graph output; both sets are in `needed`
             GRAPH_INITIALIZER => first_string(field.payload, TENSOR_NAME)?.is_some_and(|n| needed.contains(n)),
