@@ -331,23 +331,24 @@ impl OnnxPolicy {
             }
         };
         // Sampled outputs differ from call to call, so only the
-        // deterministic ones can be compared.
+        // deterministic ones can be compared; sampled ones must still run.
         let grids = test_grids();
-        let masks = [ActionMask::default(), ActionMask { observe_allowed: false }];
-        let whole: Vec<_> = if self.sampling == Sampling::Deterministic {
-            grids.iter().flat_map(|g| masks.map(|m| self.infer(g, m))).collect()
-        } else {
-            Vec::new()
-        };
+        let mut cases: Vec<(&[f32; OBS_LEN], ActionMask)> =
+            grids.iter().flat_map(|g| [ActionMask::default(), ActionMask { observe_allowed: false }].map(|m| (&**g, m))).collect();
+        let sampled = self.sampling == Sampling::Stochastic;
+        if sampled {
+            cases.truncate(1);
+        }
+        let whole: Vec<_> = cases.iter().map(|&(g, m)| self.infer(g, m)).collect();
         let full_session = std::mem::replace(&mut self.session, session);
-        let same = whole.iter().zip(grids.iter().flat_map(|g| masks.map(|m| (g, m)))).all(|(w, (g, m))| match (w, self.infer(g, m)) {
+        let same = cases.iter().zip(&whole).all(|(&(g, m), w)| match (w, self.infer(g, m)) {
+            (Ok(_), Ok(_)) if sampled => true,
             (Ok(a), Ok(b)) => {
                 a.observe == b.observe && [a.forward - b.forward, a.right - b.right, a.rotate - b.rotate].iter().all(|d| d.abs() <= 1e-5)
             }
             _ => false,
         });
-        let runs = self.infer(&grids[0], ActionMask::default());
-        if !same || runs.is_err() {
+        if !same {
             tracing::warn!(model = %self.path.display(), "running the whole model: the pruned copy gives other actions");
             self.session = full_session;
             return;
