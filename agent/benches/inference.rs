@@ -12,20 +12,30 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use criterion::Criterion;
-use lcx_agent::policy::{ActionMask, GreedyPolicy, OnnxOptions, OnnxPolicy, Policy, Sampling, Sensed};
+use lcx_agent::policy::{
+    ActionMask, GreedyPolicy, OnnxOptions, OnnxPolicy, Policy, Sampling, Sensed,
+};
 use lcx_proto::sensor::{OBS_LEN, Scan, ScanBox, ScanLandmark, encode_into};
 
 fn scan() -> Scan {
     let landmarks = (0..7)
         .map(|i| {
             let a = i as f32 * 0.9;
-            ScanLandmark { id: i, x: 11.0 * a.cos(), y: 11.0 * a.sin(), in_sight: i % 3 != 0 }
+            ScanLandmark {
+                id: i,
+                x: 11.0 * a.cos(),
+                y: 11.0 * a.sin(),
+                in_sight: i % 3 != 0,
+            }
         })
         .collect();
     Scan {
         landmarks,
         agents: vec![[6.0, -4.0]],
-        obstacles: vec![ScanBox::from_world_aabb([4.0, 3.0], [30.0, 20.0], 0.8, 0.6), ScanBox::from_world_aabb([-20.0, -16.0], [20.0, -12.0], 1.0, 0.0)],
+        obstacles: vec![
+            ScanBox::from_world_aabb([4.0, 3.0], [30.0, 20.0], 0.8, 0.6),
+            ScanBox::from_world_aabb([-20.0, -16.0], [20.0, -12.0], 1.0, 0.0),
+        ],
     }
 }
 
@@ -52,7 +62,14 @@ fn main() {
     let quick = std::env::var_os("LCX_BENCH_QUICK").is_some();
     let n = if quick { 2_000 } else { 20_000 };
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/test-policy.onnx");
-    let load_with = |sampling, prune_graph| match OnnxPolicy::load(&model, &OnnxOptions { sampling, intra_threads: 1, prune_graph }) {
+    let load_with = |sampling, prune_graph| match OnnxPolicy::load(
+        &model,
+        &OnnxOptions {
+            sampling,
+            intra_threads: 1,
+            prune_graph,
+        },
+    ) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("bench: {e}");
@@ -93,13 +110,23 @@ fn main() {
     percentiles("decision: encode + onnx deterministic", n, || {
         turn ^= 1;
         encode_into(&scans[turn], |id| id % 2 == 0, &mut obs2[..]);
-        let s = Sensed { obs: &obs2, scan: &scans[turn], undetected_in_sight: 2, elapsed: 1 };
+        let s = Sensed {
+            obs: &obs2,
+            scan: &scans[turn],
+            undetected_in_sight: 2,
+            elapsed: 1,
+        };
         black_box(det.decide(&s, mask).unwrap());
     });
     let mut greedy = GreedyPolicy::new(0);
     percentiles("decision: encode + greedy", n, || {
         encode_into(&scan, |id| id % 2 == 0, &mut obs2[..]);
-        let s = Sensed { obs: &obs2, scan: &scan, undetected_in_sight: 2, elapsed: 1 };
+        let s = Sensed {
+            obs: &obs2,
+            scan: &scan,
+            undetected_in_sight: 2,
+            elapsed: 1,
+        };
         black_box(greedy.decide(&s, mask).unwrap());
     });
 
@@ -107,7 +134,11 @@ fn main() {
         .configure_from_args()
         .warm_up_time(Duration::from_millis(if quick { 200 } else { 1000 }))
         .measurement_time(Duration::from_secs(if quick { 1 } else { 3 }));
-    c.bench_function("onnx_deterministic_infer", |b| b.iter(|| det.infer(black_box(&obs), mask).unwrap()));
-    c.bench_function("onnx_stochastic_infer", |b| b.iter(|| sto.infer(black_box(&obs), mask).unwrap()));
+    c.bench_function("onnx_deterministic_infer", |b| {
+        b.iter(|| det.infer(black_box(&obs), mask).unwrap())
+    });
+    c.bench_function("onnx_stochastic_infer", |b| {
+        b.iter(|| sto.infer(black_box(&obs), mask).unwrap())
+    });
     c.final_summary();
 }

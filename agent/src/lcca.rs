@@ -109,36 +109,55 @@ pub struct HttpPlanner {
     requests: std::sync::mpsc::Sender<PlanJob>,
 }
 
-type PlanJob = (PlanRequest, std::sync::mpsc::SyncSender<Result<Plan, String>>);
+type PlanJob = (
+    PlanRequest,
+    std::sync::mpsc::SyncSender<Result<Plan, String>>,
+);
 
 impl HttpPlanner {
     pub fn new(server: &str) -> Self {
         let url = format!("{}/v1/lcca/plan", server.trim_end_matches('/'));
         let (tx, rx) = std::sync::mpsc::channel::<PlanJob>();
-        let spawned = std::thread::Builder::new().name("lcca-planner".into()).spawn(move || {
-            let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
-                Ok(rt) => rt,
-                Err(e) => {
-                    for (_, reply) in rx {
-                        let _ = reply.send(Err(format!("the planner has no runtime: {e}")));
+        let spawned = std::thread::Builder::new()
+            .name("lcca-planner".into())
+            .spawn(move || {
+                let rt = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt,
+                    Err(e) => {
+                        for (_, reply) in rx {
+                            let _ = reply.send(Err(format!("the planner has no runtime: {e}")));
+                        }
+                        return;
                     }
-                    return;
+                };
+                let client = reqwest::Client::new();
+                for (req, reply) in rx {
+                    let answer = rt.block_on(async {
+                        let resp = client
+                            .post(&url)
+                            .timeout(PLAN_TIMEOUT)
+                            .json(&req)
+                            .send()
+                            .await
+                            .map_err(|e| crate::runner::chain(&e))?;
+                        let status = resp.status();
+                        if !status.is_success() {
+                            let body = resp.text().await.unwrap_or_default();
+                            return Err(format!(
+                                "server answered {status}: {}",
+                                body.chars().take(200).collect::<String>()
+                            ));
+                        }
+                        resp.json::<Plan>()
+                            .await
+                            .map_err(|e| crate::runner::chain(&e))
+                    });
+                    let _ = reply.send(answer);
                 }
-            };
-            let client = reqwest::Client::new();
-            for (req, reply) in rx {
-                let answer = rt.block_on(async {
-                    let resp = client.post(&url).timeout(PLAN_TIMEOUT).json(&req).send().await.map_err(|e| crate::runner::chain(&e))?;
-                    let status = resp.status();
-                    if !status.is_success() {
-                        let body = resp.text().await.unwrap_or_default();
-                        return Err(format!("server answered {status}: {}", body.chars().take(200).collect::<String>()));
-                    }
-                    resp.json::<Plan>().await.map_err(|e| crate::runner::chain(&e))
-                });
-                let _ = reply.send(answer);
-            }
-        });
+            });
         if let Err(e) = spawned {
             tracing::error!(error = %e, "cannot start the LCCA planner thread; plans will fail (random walks)");
         }
@@ -149,12 +168,29 @@ impl HttpPlanner {
 impl Planner for HttpPlanner {
     fn plan(&mut self, agent: u64, visible: &[u32]) -> Result<Plan, String> {
         let (reply_tx, reply_rx) = std::sync::mpsc::sync_channel(1);
-        self.requests.send((PlanRequest { agent, visible: visible.to_vec() }, reply_tx)).map_err(|_| "the planner thread is gone".to_string())?;
-        let wait = || reply_rx.recv_timeout(PLAN_TIMEOUT + Duration::from_secs(1)).map_err(|e| format!("no plan: {e}"));
+        self.requests
+            .send((
+                PlanRequest {
+                    agent,
+                    visible: visible.to_vec(),
+                },
+                reply_tx,
+            ))
+            .map_err(|_| "the planner thread is gone".to_string())?;
+        let wait = || {
+            reply_rx
+                .recv_timeout(PLAN_TIMEOUT + Duration::from_secs(1))
+                .map_err(|e| format!("no plan: {e}"))
+        };
         // On a multi-threaded runtime, let its other tasks (maybe the very
         // server being asked, in tests) move off this worker while it waits.
-        let multi_thread = tokio::runtime::Handle::try_current().is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread);
-        if multi_thread { tokio::task::block_in_place(wait)? } else { wait()? }
+        let multi_thread = tokio::runtime::Handle::try_current()
+            .is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread);
+        if multi_thread {
+            tokio::task::block_in_place(wait)?
+        } else {
+            wait()?
+        }
     }
 }
 
@@ -215,7 +251,12 @@ impl LccaPolicy {
             1 => Turn::Right,
             _ => Turn::Straight,
         };
-        Segment { radius_m: self.rng.random_range(5.0..=200.0), arc_m: self.rng.random_range(1.0..=100.0), turn, navigating: false }
+        Segment {
+            radius_m: self.rng.random_range(5.0..=200.0),
+            arc_m: self.rng.random_range(1.0..=100.0),
+            turn,
+            navigating: false,
+        }
     }
 
     fn next_segment(&mut self, sensed: &Sensed<'_>) -> Segment {
@@ -238,11 +279,22 @@ impl LccaPolicy {
             }
             Ok(_) if self.nav_in_row >= MAX_NAV_IN_A_ROW => None,
             Ok(plan) => {
-                let target = plan.route.iter().rev().find_map(|id| sensed.scan.landmarks.iter().find(|l| l.in_sight && l.id == *id));
+                let target = plan.route.iter().rev().find_map(|id| {
+                    sensed
+                        .scan
+                        .landmarks
+                        .iter()
+                        .find(|l| l.in_sight && l.id == *id)
+                });
                 if target.is_none() {
                     self.no_route_in_sight += 1;
                 }
-                target.map(|l| Segment { radius_m: NAV_RADIUS_M, arc_m: NAV_ARC_M, turn: sector(l.x, l.y), navigating: true })
+                target.map(|l| Segment {
+                    radius_m: NAV_RADIUS_M,
+                    arc_m: NAV_ARC_M,
+                    turn: sector(l.x, l.y),
+                    navigating: true,
+                })
             }
         };
         match nav {
@@ -297,11 +349,25 @@ impl Policy for LccaPolicy {
                 let left = seg.decisions(self.period_s).max(1);
                 self.current = Some((seg, left));
                 // the whole segment is one open-loop command: one hold
-                return Ok(Action { forward: 1.0, right: 0.0, rotate: seg.rotate(), observe, hold: left, ..Action::default() });
+                return Ok(Action {
+                    forward: 1.0,
+                    right: 0.0,
+                    rotate: seg.rotate(),
+                    observe,
+                    hold: left,
+                    ..Action::default()
+                });
             }
         };
         self.current = Some((seg, left));
-        Ok(Action { forward: 1.0, right: 0.0, rotate: seg.rotate(), observe: false, hold: left, ..Action::default() })
+        Ok(Action {
+            forward: 1.0,
+            right: 0.0,
+            rotate: seg.rotate(),
+            observe: false,
+            hold: left,
+            ..Action::default()
+        })
     }
 }
 
@@ -321,9 +387,24 @@ mod tests {
     fn scan() -> Scan {
         Scan {
             landmarks: vec![
-                ScanLandmark { id: 5, x: 10.0, y: 1.0, in_sight: true },
-                ScanLandmark { id: 6, x: 1.0, y: 8.0, in_sight: true },
-                ScanLandmark { id: 7, x: -3.0, y: -8.0, in_sight: false },
+                ScanLandmark {
+                    id: 5,
+                    x: 10.0,
+                    y: 1.0,
+                    in_sight: true,
+                },
+                ScanLandmark {
+                    id: 6,
+                    x: 1.0,
+                    y: 8.0,
+                    in_sight: true,
+                },
+                ScanLandmark {
+                    id: 7,
+                    x: -3.0,
+                    y: -8.0,
+                    in_sight: false,
+                },
             ],
             ..Default::default()
         }
@@ -332,15 +413,40 @@ mod tests {
     fn drive(p: &mut LccaPolicy, n: usize) -> Vec<Action> {
         let obs = [0.0f32; OBS_LEN];
         let scan = scan();
-        (0..n).map(|_| p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed: 1 }, ActionMask::default()).unwrap()).collect()
+        (0..n)
+            .map(|_| {
+                p.decide(
+                    &Sensed {
+                        obs: &obs,
+                        scan: &scan,
+                        undetected_in_sight: 0,
+                        elapsed: 1,
+                    },
+                    ActionMask::default(),
+                )
+                .unwrap()
+            })
+            .collect()
     }
 
     #[test]
     fn segments_geometry() {
-        let s = Segment { radius_m: 10.0, arc_m: 10.0, turn: Turn::Left, navigating: true };
+        let s = Segment {
+            radius_m: 10.0,
+            arc_m: 10.0,
+            turn: Turn::Left,
+            navigating: true,
+        };
         assert!((s.rotate() - 0.2 / MAX_YAW_RATE).abs() < 1e-6);
         assert_eq!(s.decisions(0.1), 50);
-        assert_eq!(Segment { turn: Turn::Right, ..s }.rotate(), -s.rotate());
+        assert_eq!(
+            Segment {
+                turn: Turn::Right,
+                ..s
+            }
+            .rotate(),
+            -s.rotate()
+        );
         assert_eq!(sector(10.0, 1.0), Turn::Straight);
         assert_eq!(sector(1.0, 8.0), Turn::Left);
         assert_eq!(sector(-3.0, -8.0), Turn::Right);
@@ -348,7 +454,11 @@ mod tests {
 
     #[test]
     fn one_observation_per_segment_and_random_warmup() {
-        let plan = Plan { goal: Some(6), route: (0..12).chain([6]).collect(), cell_size: 20 };
+        let plan = Plan {
+            goal: Some(6),
+            route: (0..12).chain([6]).collect(),
+            cell_size: 20,
+        };
         let mut p = LccaPolicy::new(Box::new(Fixed(Ok(plan), vec![])), 1);
         p.on_registered(3, 0.1);
         let actions = drive(&mut p, 20_000);
@@ -363,7 +473,14 @@ mod tests {
     fn navigates_toward_the_farthest_route_landmark_in_sight() {
         // route ... 5 ... 6 (6 farther along, in sight to the left), > 10 hops
         let route: Vec<u32> = [100, 101, 102, 103, 104, 5, 105, 106, 107, 108, 109, 6, 7].into();
-        let planner = Fixed(Ok(Plan { goal: Some(7), route, cell_size: 30 }), vec![]);
+        let planner = Fixed(
+            Ok(Plan {
+                goal: Some(7),
+                route,
+                cell_size: 30,
+            }),
+            vec![],
+        );
         let mut p = LccaPolicy::new(Box::new(planner), 1);
         p.on_registered(0, 0.1);
         p.random_left = 0;
@@ -376,7 +493,17 @@ mod tests {
 
     #[test]
     fn short_routes_and_failures_give_random_bursts() {
-        let mut p = LccaPolicy::new(Box::new(Fixed(Ok(Plan { goal: Some(5), route: vec![6, 5], cell_size: 2 }), vec![])), 1);
+        let mut p = LccaPolicy::new(
+            Box::new(Fixed(
+                Ok(Plan {
+                    goal: Some(5),
+                    route: vec![6, 5],
+                    cell_size: 2,
+                }),
+                vec![],
+            )),
+            1,
+        );
         p.random_left = 0;
         drive(&mut p, 1);
         assert!(!p.last_segment().unwrap().navigating);
@@ -391,7 +518,17 @@ mod tests {
     #[test]
     fn at_most_ten_navigation_segments_in_a_row() {
         let route: Vec<u32> = (200..215).chain([6]).collect();
-        let mut p = LccaPolicy::new(Box::new(Fixed(Ok(Plan { goal: Some(6), route, cell_size: 30 }), vec![])), 1);
+        let mut p = LccaPolicy::new(
+            Box::new(Fixed(
+                Ok(Plan {
+                    goal: Some(6),
+                    route,
+                    cell_size: 30,
+                }),
+                vec![],
+            )),
+            1,
+        );
         p.random_left = 0;
         let obs = [0.0f32; OBS_LEN];
         let scan = scan();
@@ -399,7 +536,16 @@ mod tests {
         for _ in 0..(MAX_NAV_IN_A_ROW as usize + 2) {
             // force a segment end on every decision
             p.current = None;
-            p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed: 1 }, ActionMask::default()).unwrap();
+            p.decide(
+                &Sensed {
+                    obs: &obs,
+                    scan: &scan,
+                    undetected_in_sight: 0,
+                    elapsed: 1,
+                },
+                ActionMask::default(),
+            )
+            .unwrap();
             kinds.push(p.last_segment().unwrap().navigating);
         }
         assert!(kinds[..MAX_NAV_IN_A_ROW as usize].iter().all(|n| *n));
@@ -414,7 +560,17 @@ mod tests {
         let (mut cmds, mut observed, mut decisions) = (Vec::new(), Vec::new(), 0);
         let mut elapsed = 0;
         while (cmds.len() as u32) < ticks {
-            let a = p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed }, ActionMask::default()).unwrap();
+            let a = p
+                .decide(
+                    &Sensed {
+                        obs: &obs,
+                        scan: &scan,
+                        undetected_in_sight: 0,
+                        elapsed,
+                    },
+                    ActionMask::default(),
+                )
+                .unwrap();
             decisions += 1;
             if a.observe {
                 observed.push(cmds.len() as u32);
@@ -430,7 +586,11 @@ mod tests {
 
     #[test]
     fn holding_segments_drives_exactly_what_deciding_every_tick_does() {
-        let plan = || Plan { goal: Some(6), route: (0..12).chain([6]).collect(), cell_size: 20 };
+        let plan = || Plan {
+            goal: Some(6),
+            route: (0..12).chain([6]).collect(),
+            cell_size: 20,
+        };
         let mut every = LccaPolicy::new(Box::new(Fixed(Ok(plan()), vec![])), 4);
         let mut held = LccaPolicy::new(Box::new(Fixed(Ok(plan()), vec![])), 4);
         let (c1, o1, d1) = commands(&mut every, 30_000, false);
@@ -439,6 +599,10 @@ mod tests {
         assert_eq!(o1, o2, "same observation ticks");
         assert!(o1.len() > 50);
         assert_eq!(d1, 30_000);
-        assert!(d2 <= o2.len() as u32 + 2, "one decision per segment with holds, got {d2} for {} segments", o2.len());
+        assert!(
+            d2 <= o2.len() as u32 + 2,
+            "one decision per segment with holds, got {d2} for {} segments",
+            o2.len()
+        );
     }
 }

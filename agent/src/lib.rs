@@ -12,4 +12,6 @@ pub mod policy;
 pub mod runner;
 pub mod runtime;
 
-pub use policy::{Action, ActionMask, GreedyPolicy, OnnxOptions, OnnxPolicy, Policy, PolicySpec, Sampling};
+pub use policy::{
+    Action, ActionMask, GreedyPolicy, OnnxOptions, OnnxPolicy, Policy, PolicySpec, Sampling,
+};

@@ -101,13 +101,14 @@ async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
-        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(t) => t,
-            Err(_) => {
-                let _ = ctrl_c.await;
-                return;
-            }
-        };
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(t) => t,
+                Err(_) => {
+                    let _ = ctrl_c.await;
+                    return;
+                }
+            };
         tokio::select! {
             _ = ctrl_c => {}
             _ = term.recv() => {}
@@ -121,10 +122,24 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     if let PolicySpec::Onnx(p) = &cli.policy
         && !p.is_file()
     {
-        anyhow::bail!("model file {} does not exist (pass an ONNX model in the ML-Agents 2.0 layout, or --policy greedy)", p.display());
+        anyhow::bail!(
+            "model file {} does not exist (pass an ONNX model in the ML-Agents 2.0 layout, or --policy greedy)",
+            p.display()
+        );
     }
-    let options = OnnxOptions { sampling: if cli.stochastic { Sampling::Stochastic } else { Sampling::Deterministic }, intra_threads: cli.threads, prune_graph: !cli.full_graph };
-    let policy = cli.policy.build(&options, cli.seed, Some(&cli.server)).context("cannot load the policy")?;
+    let options = OnnxOptions {
+        sampling: if cli.stochastic {
+            Sampling::Stochastic
+        } else {
+            Sampling::Deterministic
+        },
+        intra_threads: cli.threads,
+        prune_graph: !cli.full_graph,
+    };
+    let policy = cli
+        .policy
+        .build(&options, cli.seed, Some(&cli.server))
+        .context("cannot load the policy")?;
     let policy_name = policy.name().to_string();
 
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -136,9 +151,16 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
 
     let metrics = Arc::new(AgentMetrics::new());
     if let Some(addr) = &cli.metrics_listen {
-        let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("cannot listen on {addr} for metrics"))?;
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .with_context(|| format!("cannot listen on {addr} for metrics"))?;
         tracing::info!(addr = %listener.local_addr()?, "serving /metrics");
-        tokio::spawn(runner::serve_metrics(listener, metrics.clone(), policy_name.clone(), stop_rx.clone()));
+        tokio::spawn(runner::serve_metrics(
+            listener,
+            metrics.clone(),
+            policy_name.clone(),
+            stop_rx.clone(),
+        ));
     }
 
     let mut config = RunConfig::new(cli.sim, cli.server);
@@ -172,14 +194,19 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
     // One thread: the loop, the act stream and the uplink take turns on it.
     // A multi-threaded runtime woke another thread for every sim answer
     // (about 12% more CPU per lockstep tick, measured on `lcx up`).
-    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("lcx-agent: cannot start the runtime: {e}");
@@ -194,4 +221,3 @@ fn main() -> ExitCode {
         }
     }
 }
-

@@ -142,12 +142,18 @@ impl AgentMetrics {
 
     pub fn record_inference(&self, d: Duration) {
         let ns = (d.as_nanos() as u64).clamp(1, 100_000_000_000);
-        self.inference_ns.lock().unwrap_or_else(|e| e.into_inner()).saturating_record(ns);
+        self.inference_ns
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .saturating_record(ns);
     }
 
     pub fn record_decision(&self, d: Duration) {
         let ns = (d.as_nanos() as u64).clamp(1, 100_000_000_000);
-        self.step_ns.lock().unwrap_or_else(|e| e.into_inner()).saturating_record(ns);
+        self.step_ns
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .saturating_record(ns);
     }
 
     pub fn snapshot(&self, policy: &str) -> MetricsSnapshot {
@@ -180,33 +186,101 @@ impl AgentMetrics {
     /// Prometheus text exposition (version 0.0.4).
     pub fn prometheus(&self, policy: &str) -> String {
         let s = self.snapshot(policy);
-        let labels = format!("agent=\"{}\",policy=\"{}\"", s.agent, s.policy.replace('\\', "\\\\").replace('"', "\\\""));
+        let labels = format!(
+            "agent=\"{}\",policy=\"{}\"",
+            s.agent,
+            s.policy.replace('\\', "\\\\").replace('"', "\\\"")
+        );
         let mut out = String::new();
         let mut counter = |name: &str, help: &str, v: u64| {
             out.push_str(&format!("# HELP lcx_agent_{name} {help}\n# TYPE lcx_agent_{name} counter\nlcx_agent_{name}{{{labels}}} {v}\n"));
         };
         counter("decisions_total", "Decisions taken.", s.decisions);
         counter("ticks_total", "Sim decision ticks lived through.", s.ticks);
-        counter("observe_decisions_total", "Decisions to observe.", s.observe_decisions);
-        counter("observations_total", "Observations queued for the server.", s.observations);
-        counter("observations_acked_total", "Observations acknowledged by the server.", s.observations_acked);
-        counter("observations_dropped_redundant_total", "Redundant observations not queued while the outbox was full.", s.observations_dropped_redundant);
-        counter("observations_refused_full_total", "Observe decisions refused while the outbox was full.", s.observations_refused_full);
-        counter("requests_total", "Observation requests sent to the server.", s.requests);
-        counter("retries_total", "Failed observation requests (retried).", s.retries);
-        counter("resyncs_total", "Replica resyncs from version 0.", s.resyncs);
-        counter("seq_collisions_total", "Observations the server already held under this agent id but this agent never sent.", s.seq_collisions);
-        counter("bytes_up_total", "Request body bytes sent to the server.", s.bytes_up);
-        counter("bytes_down_total", "Response body bytes received from the server.", s.bytes_down);
+        counter(
+            "observe_decisions_total",
+            "Decisions to observe.",
+            s.observe_decisions,
+        );
+        counter(
+            "observations_total",
+            "Observations queued for the server.",
+            s.observations,
+        );
+        counter(
+            "observations_acked_total",
+            "Observations acknowledged by the server.",
+            s.observations_acked,
+        );
+        counter(
+            "observations_dropped_redundant_total",
+            "Redundant observations not queued while the outbox was full.",
+            s.observations_dropped_redundant,
+        );
+        counter(
+            "observations_refused_full_total",
+            "Observe decisions refused while the outbox was full.",
+            s.observations_refused_full,
+        );
+        counter(
+            "requests_total",
+            "Observation requests sent to the server.",
+            s.requests,
+        );
+        counter(
+            "retries_total",
+            "Failed observation requests (retried).",
+            s.retries,
+        );
+        counter(
+            "resyncs_total",
+            "Replica resyncs from version 0.",
+            s.resyncs,
+        );
+        counter(
+            "seq_collisions_total",
+            "Observations the server already held under this agent id but this agent never sent.",
+            s.seq_collisions,
+        );
+        counter(
+            "bytes_up_total",
+            "Request body bytes sent to the server.",
+            s.bytes_up,
+        );
+        counter(
+            "bytes_down_total",
+            "Response body bytes received from the server.",
+            s.bytes_down,
+        );
         counter("sim_requests_total", "Requests to the sim.", s.sim_requests);
-        counter("collisions_total", "Collisions reported by the sim.", s.collisions);
+        counter(
+            "collisions_total",
+            "Collisions reported by the sim.",
+            s.collisions,
+        );
         let mut gauge = |name: &str, help: &str, v: f64| {
             out.push_str(&format!("# HELP lcx_agent_{name} {help}\n# TYPE lcx_agent_{name} gauge\nlcx_agent_{name}{{{labels}}} {v}\n"));
         };
-        gauge("observations_pending", "Observations in the outbox, not yet acknowledged.", s.observations_pending as f64);
-        gauge("replica_version", "Version of the local replica of the complex.", s.replica_version as f64);
-        gauge("inference_p50_seconds", "Policy inference latency, median.", s.inference.p50_us / 1e6);
-        gauge("inference_p99_seconds", "Policy inference latency, 99th percentile.", s.inference.p99_us / 1e6);
+        gauge(
+            "observations_pending",
+            "Observations in the outbox, not yet acknowledged.",
+            s.observations_pending as f64,
+        );
+        gauge(
+            "replica_version",
+            "Version of the local replica of the complex.",
+            s.replica_version as f64,
+        );
+        gauge(
+            "inference_p50_seconds",
+            "Policy inference latency, median.",
+            s.inference.p50_us / 1e6,
+        );
+        gauge(
+            "inference_p99_seconds",
+            "Policy inference latency, 99th percentile.",
+            s.inference.p99_us / 1e6,
+        );
         out
     }
 }
@@ -227,7 +301,10 @@ mod tests {
         assert_eq!(s.inference.count, 4);
         assert!((s.inference.p50_us - 20.0).abs() < 0.1, "{:?}", s.inference);
         let text = m.prometheus("greedy");
-        assert!(text.contains("lcx_agent_decisions_total{agent=\"0\",policy=\"greedy\"} 3"), "{text}");
+        assert!(
+            text.contains("lcx_agent_decisions_total{agent=\"0\",policy=\"greedy\"} 3"),
+            "{text}"
+        );
         let json = serde_json::to_string(&s).unwrap();
         assert!(json.contains("\"decisions\":3"));
     }

@@ -61,7 +61,9 @@ struct Field<'a> {
 fn varint(bytes: &[u8], at: &mut usize) -> Result<u64, PruneError> {
     let mut value = 0u64;
     for shift in (0..64).step_by(7) {
-        let byte = *bytes.get(*at).ok_or(PruneError::Malformed("varint runs past the end"))?;
+        let byte = *bytes
+            .get(*at)
+            .ok_or(PruneError::Malformed("varint runs past the end"))?;
         *at += 1;
         value |= u64::from(byte & 0x7f) << shift;
         if byte & 0x80 == 0 {
@@ -97,17 +99,29 @@ fn fields(bytes: &[u8]) -> Result<Vec<Field<'_>>, PruneError> {
                 payload_start = at;
             }
             WIRE_LEN => {
-                let len = usize::try_from(varint(bytes, &mut at)?).map_err(|_| PruneError::Malformed("length too large"))?;
+                let len = usize::try_from(varint(bytes, &mut at)?)
+                    .map_err(|_| PruneError::Malformed("length too large"))?;
                 payload_start = at;
-                at = at.checked_add(len).ok_or(PruneError::Malformed("length too large"))?;
+                at = at
+                    .checked_add(len)
+                    .ok_or(PruneError::Malformed("length too large"))?;
             }
             _ => return Err(PruneError::Malformed("unsupported wire type (groups)")),
         }
         if at > bytes.len() {
             return Err(PruneError::Malformed("field runs past the end"));
         }
-        let payload = if wire == WIRE_LEN { &bytes[payload_start..at] } else { &[][..] };
-        out.push(Field { number, wire, raw: &bytes[start..at], payload });
+        let payload = if wire == WIRE_LEN {
+            &bytes[payload_start..at]
+        } else {
+            &[][..]
+        };
+        out.push(Field {
+            number,
+            wire,
+            raw: &bytes[start..at],
+            payload,
+        });
     }
     Ok(out)
 }
@@ -117,7 +131,9 @@ fn strings<'a>(fields: &[Field<'a>], number: u64) -> Result<Vec<&'a str>, PruneE
     fields
         .iter()
         .filter(|f| f.number == number && f.wire == WIRE_LEN)
-        .map(|f| std::str::from_utf8(f.payload).map_err(|_| PruneError::Malformed("a name is not UTF-8")))
+        .map(|f| {
+            std::str::from_utf8(f.payload).map_err(|_| PruneError::Malformed("a name is not UTF-8"))
+        })
         .collect()
 }
 
@@ -136,11 +152,17 @@ fn put_len_field(out: &mut Vec<u8>, number: u64, payload: &[u8]) {
 /// `outputs` and the nodes and initializers they need.
 pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneError> {
     let model_fields = fields(model)?;
-    let graph_at = model_fields.iter().position(|f| f.number == MODEL_GRAPH && f.wire == WIRE_LEN).ok_or(PruneError::NoGraph)?;
+    let graph_at = model_fields
+        .iter()
+        .position(|f| f.number == MODEL_GRAPH && f.wire == WIRE_LEN)
+        .ok_or(PruneError::NoGraph)?;
     let graph_fields = fields(model_fields[graph_at].payload)?;
 
     for &name in outputs {
-        let declared = graph_fields.iter().filter(|f| f.number == GRAPH_OUTPUT).any(|f| first_string(f.payload, VALUE_INFO_NAME).ok().flatten() == Some(name));
+        let declared = graph_fields
+            .iter()
+            .filter(|f| f.number == GRAPH_OUTPUT)
+            .any(|f| first_string(f.payload, VALUE_INFO_NAME).ok().flatten() == Some(name));
         if !declared {
             return Err(PruneError::MissingOutput(name.to_string()));
         }
@@ -150,17 +172,35 @@ pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneErro
     // pass finds every node the kept outputs depend on.
     let mut needed: HashSet<&str> = outputs.iter().copied().collect();
     let mut node_kept = vec![false; graph_fields.len()];
-    for (k, node) in graph_fields.iter().enumerate().rev().filter(|(_, f)| f.number == GRAPH_NODE) {
+    for (k, node) in graph_fields
+        .iter()
+        .enumerate()
+        .rev()
+        .filter(|(_, f)| f.number == GRAPH_NODE)
+    {
         let node_fields = fields(node.payload)?;
         for attribute in node_fields.iter().filter(|f| f.number == NODE_ATTRIBUTE) {
-            if fields(attribute.payload)?.iter().any(|f| f.number == ATTRIBUTE_GRAPH || f.number == ATTRIBUTE_GRAPHS) {
-                let name = strings(&node_fields, NODE_NAME)?.first().copied().unwrap_or("(unnamed)");
+            if fields(attribute.payload)?
+                .iter()
+                .any(|f| f.number == ATTRIBUTE_GRAPH || f.number == ATTRIBUTE_GRAPHS)
+            {
+                let name = strings(&node_fields, NODE_NAME)?
+                    .first()
+                    .copied()
+                    .unwrap_or("(unnamed)");
                 return Err(PruneError::SubGraph(name.to_string()));
             }
         }
-        if strings(&node_fields, NODE_OUTPUT)?.iter().any(|o| needed.contains(o)) {
+        if strings(&node_fields, NODE_OUTPUT)?
+            .iter()
+            .any(|o| needed.contains(o))
+        {
             node_kept[k] = true;
-            needed.extend(strings(&node_fields, NODE_INPUT)?.into_iter().filter(|i| !i.is_empty()));
+            needed.extend(
+                strings(&node_fields, NODE_INPUT)?
+                    .into_iter()
+                    .filter(|i| !i.is_empty()),
+            );
         }
     }
 
@@ -168,9 +208,13 @@ pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneErro
     for (k, field) in graph_fields.iter().enumerate() {
         let keep = match field.number {
             GRAPH_NODE => node_kept[k],
-            GRAPH_OUTPUT => first_string(field.payload, VALUE_INFO_NAME)?.is_some_and(|n| outputs.contains(&n)),
+            GRAPH_OUTPUT => {
+                first_string(field.payload, VALUE_INFO_NAME)?.is_some_and(|n| outputs.contains(&n))
+            }
             // an initializer may also be a graph output; both sets are in `needed`
-            GRAPH_INITIALIZER => first_string(field.payload, TENSOR_NAME)?.is_some_and(|n| needed.contains(n)),
+            GRAPH_INITIALIZER => {
+                first_string(field.payload, TENSOR_NAME)?.is_some_and(|n| needed.contains(n))
+            }
             _ => true,
         };
         if keep {
@@ -232,17 +276,43 @@ mod tests {
     }
 
     fn graph_of(model: &[u8]) -> Vec<u8> {
-        fields(model).unwrap().into_iter().find(|f| f.number == MODEL_GRAPH).unwrap().payload.to_vec()
+        fields(model)
+            .unwrap()
+            .into_iter()
+            .find(|f| f.number == MODEL_GRAPH)
+            .unwrap()
+            .payload
+            .to_vec()
     }
 
     fn node_names(model: &[u8]) -> Vec<String> {
         let g = graph_of(model);
-        fields(&g).unwrap().iter().filter(|f| f.number == GRAPH_NODE).map(|f| first_string(f.payload, NODE_NAME).unwrap().unwrap().to_string()).collect()
+        fields(&g)
+            .unwrap()
+            .iter()
+            .filter(|f| f.number == GRAPH_NODE)
+            .map(|f| {
+                first_string(f.payload, NODE_NAME)
+                    .unwrap()
+                    .unwrap()
+                    .to_string()
+            })
+            .collect()
     }
 
     fn names(model: &[u8], number: u64, name_field: u64) -> Vec<String> {
         let g = graph_of(model);
-        fields(&g).unwrap().iter().filter(|f| f.number == number).map(|f| first_string(f.payload, name_field).unwrap().unwrap().to_string()).collect()
+        fields(&g)
+            .unwrap()
+            .iter()
+            .filter(|f| f.number == number)
+            .map(|f| {
+                first_string(f.payload, name_field)
+                    .unwrap()
+                    .unwrap()
+                    .to_string()
+            })
+            .collect()
     }
 
     #[test]
@@ -252,7 +322,11 @@ mod tests {
         assert_eq!(node_names(&pruned), ["C", "D"]);
         assert_eq!(names(&pruned, GRAPH_OUTPUT, VALUE_INFO_NAME), ["out2"]);
         assert_eq!(names(&pruned, GRAPH_INITIALIZER, TENSOR_NAME), ["w2"]);
-        assert_eq!(names(&pruned, 11, VALUE_INFO_NAME), ["a"], "inputs are kept");
+        assert_eq!(
+            names(&pruned, 11, VALUE_INFO_NAME),
+            ["a"],
+            "inputs are kept"
+        );
         // the fields around the graph are copied
         let top: Vec<u64> = fields(&pruned).unwrap().iter().map(|f| f.number).collect();
         assert_eq!(top, [1, MODEL_GRAPH, 2]);
@@ -263,8 +337,14 @@ mod tests {
 
     #[test]
     fn refuses_what_it_cannot_prune_safely() {
-        assert_eq!(keep_outputs(&model(), &["nope"]), Err(PruneError::MissingOutput("nope".into())));
-        assert!(matches!(keep_outputs(&[0xff], &["a"]), Err(PruneError::Malformed(_))));
+        assert_eq!(
+            keep_outputs(&model(), &["nope"]),
+            Err(PruneError::MissingOutput("nope".into()))
+        );
+        assert!(matches!(
+            keep_outputs(&[0xff], &["a"]),
+            Err(PruneError::Malformed(_))
+        ));
         assert_eq!(keep_outputs(&[], &["a"]), Err(PruneError::NoGraph));
         let mut m = model();
         m.truncate(m.len() - 3);
@@ -280,6 +360,9 @@ mod tests {
         put_len_field(&mut g, GRAPH_OUTPUT, &string_field(VALUE_INFO_NAME, "out1"));
         let mut m = Vec::new();
         put_len_field(&mut m, MODEL_GRAPH, &g);
-        assert_eq!(keep_outputs(&m, &["out1"]), Err(PruneError::SubGraph("If".into())));
+        assert_eq!(
+            keep_outputs(&m, &["out1"]),
+            Err(PruneError::SubGraph("If".into()))
+        );
     }
 }

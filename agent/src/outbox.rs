@@ -38,7 +38,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use lcx_proto::complex::{ComplexError, Delta, LandmarkComplex, LandmarkId, MAX_DIM, Simplex};
-use lcx_proto::server_api::{ComplexSnapshot, MAX_BATCH_OBSERVATIONS, Observation, ObservationAck, ObservationBatch};
+use lcx_proto::server_api::{
+    ComplexSnapshot, MAX_BATCH_OBSERVATIONS, Observation, ObservationAck, ObservationBatch,
+};
 use rand::Rng;
 use tokio::sync::{Notify, watch};
 
@@ -180,7 +182,14 @@ impl Outbox {
             2 => self.replica.contains(&Simplex::Edge(ids[0], ids[1])),
             _ => {
                 debug_assert_eq!(MAX_DIM, 2);
-                (0..k).all(|i| (i + 1..k).all(|j| (j + 1..k).all(|l| self.replica.contains(&Simplex::Triangle(ids[i], ids[j], ids[l])))))
+                (0..k).all(|i| {
+                    (i + 1..k).all(|j| {
+                        (j + 1..k).all(|l| {
+                            self.replica
+                                .contains(&Simplex::Triangle(ids[i], ids[j], ids[l]))
+                        })
+                    })
+                })
             }
         }
     }
@@ -203,7 +212,10 @@ impl Outbox {
             *self.pending_landmarks.entry(id).or_insert(0) += 1;
         }
         *self.pending_sets.entry(ids.clone()).or_insert(0) += 1;
-        self.pending.push_back(Observation { seq, landmarks: ids });
+        self.pending.push_back(Observation {
+            seq,
+            landmarks: ids,
+        });
         PushOutcome::Queued(seq)
     }
 
@@ -213,7 +225,12 @@ impl Outbox {
         if self.pending.is_empty() {
             return None;
         }
-        Some(ObservationBatch { agent: self.agent, batch: batch_no, since: self.replica.version(), observations: self.pending.iter().cloned().collect() })
+        Some(ObservationBatch {
+            agent: self.agent,
+            batch: batch_no,
+            since: self.replica.version(),
+            observations: self.pending.iter().cloned().collect(),
+        })
     }
 
     /// Records that a request carried sequence numbers up to `up_to`;
@@ -262,7 +279,11 @@ impl Outbox {
                 }
             }
         }
-        AckOutcome { acked, replica_added, needs_resync: self.needs_resync }
+        AckOutcome {
+            acked,
+            replica_added,
+            needs_resync: self.needs_resync,
+        }
     }
 
     /// Marks the replica stale (e.g. after a 409).
@@ -292,7 +313,11 @@ pub struct Backoff {
 
 impl Backoff {
     pub fn new(base: Duration, max: Duration) -> Self {
-        Self { base, max, failures: 0 }
+        Self {
+            base,
+            max,
+            failures: 0,
+        }
     }
     /// The wait after one more failure: `min(max, base * 2^failures)`, scaled
     /// by a uniform factor in `[0.5, 1]`.
@@ -323,7 +348,12 @@ pub struct UplinkConfig {
 
 impl UplinkConfig {
     pub fn new(server: impl Into<String>) -> Self {
-        Self { server: server.into().trim_end_matches('/').to_string(), request_timeout: Duration::from_secs(2), backoff_base: Duration::from_millis(50), backoff_max: Duration::from_secs(5) }
+        Self {
+            server: server.into().trim_end_matches('/').to_string(),
+            request_timeout: Duration::from_secs(2),
+            backoff_base: Duration::from_millis(50),
+            backoff_max: Duration::from_secs(5),
+        }
     }
 }
 
@@ -358,9 +388,16 @@ pub struct Uplink {
 impl Uplink {
     /// Starts the task (on the current tokio runtime).
     pub fn start(outbox: Outbox, config: UplinkConfig, metrics: Arc<AgentMetrics>) -> Self {
-        let shared = Arc::new(Shared { outbox: Mutex::new(outbox), notify: Notify::new(), metrics });
+        let shared = Arc::new(Shared {
+            outbox: Mutex::new(outbox),
+            notify: Notify::new(),
+            metrics,
+        });
         let (stop, stop_rx) = watch::channel(false);
-        let client = reqwest::Client::builder().pool_idle_timeout(Duration::from_secs(30)).build().unwrap_or_else(|_| reqwest::Client::new());
+        let client = reqwest::Client::builder()
+            .pool_idle_timeout(Duration::from_secs(30))
+            .build()
+            .unwrap_or_else(|_| reqwest::Client::new());
         let task = tokio::spawn(run_uplink(shared.clone(), config, client, stop_rx));
         Self { shared, stop, task }
     }
@@ -375,7 +412,10 @@ impl Uplink {
     pub fn push(&self, landmarks: &[LandmarkId]) -> PushOutcome {
         let out = self.with_outbox(|ob| {
             let o = ob.push(landmarks);
-            self.shared.metrics.pending.store(ob.pending_len() as u64, Relaxed);
+            self.shared
+                .metrics
+                .pending
+                .store(ob.pending_len() as u64, Relaxed);
             o
         });
         let m = &self.shared.metrics;
@@ -386,7 +426,9 @@ impl Uplink {
             }
             PushOutcome::Redundant => AgentMetrics::add(&m.observations_dropped_redundant, 1),
             PushOutcome::Full => AgentMetrics::add(&m.observations_refused_full, 1),
-            PushOutcome::Invalid(e) => tracing::warn!(error = %e, "observation not queued: invalid"),
+            PushOutcome::Invalid(e) => {
+                tracing::warn!(error = %e, "observation not queued: invalid")
+            }
         }
         out
     }
@@ -402,15 +444,28 @@ impl Uplink {
     pub async fn shutdown_keep(&mut self, deadline: Duration) -> usize {
         let _ = self.stop.send(true);
         self.shared.notify.notify_one();
-        if !self.task.is_finished() && tokio::time::timeout(deadline, &mut self.task).await.is_err() {
+        if !self.task.is_finished()
+            && tokio::time::timeout(deadline, &mut self.task)
+                .await
+                .is_err()
+        {
             self.task.abort();
             let _ = (&mut self.task).await;
         }
-        self.shared.outbox.lock().unwrap_or_else(|e| e.into_inner()).pending_len()
+        self.shared
+            .outbox
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .pending_len()
     }
 }
 
-async fn run_uplink(shared: Arc<Shared>, config: UplinkConfig, client: reqwest::Client, mut stop: watch::Receiver<bool>) {
+async fn run_uplink(
+    shared: Arc<Shared>,
+    config: UplinkConfig,
+    client: reqwest::Client,
+    mut stop: watch::Receiver<bool>,
+) {
     let mut backoff = Backoff::new(config.backoff_base, config.backoff_max);
     let mut retry_at: Option<Instant> = None;
     let mut batch_no = 0u64;
@@ -434,7 +489,11 @@ async fn run_uplink(shared: Arc<Shared>, config: UplinkConfig, client: reqwest::
             let now = Instant::now();
             if now < at {
                 // While stopping, keep trying at a short interval until the deadline.
-                let wait = if stopping { (at - now).min(Duration::from_millis(100)) } else { at - now };
+                let wait = if stopping {
+                    (at - now).min(Duration::from_millis(100))
+                } else {
+                    at - now
+                };
                 tokio::select! {
                     _ = tokio::time::sleep(wait) => {}
                     _ = stop.changed() => {}
@@ -444,7 +503,9 @@ async fn run_uplink(shared: Arc<Shared>, config: UplinkConfig, client: reqwest::
                 }
             }
         }
-        let result = if resync { resync_replica(&shared, &config, &client).await } else {
+        let result = if resync {
+            resync_replica(&shared, &config, &client).await
+        } else {
             batch_no += 1;
             flush_once(&shared, &config, &client, batch_no).await
         };
@@ -467,7 +528,12 @@ async fn run_uplink(shared: Arc<Shared>, config: UplinkConfig, client: reqwest::
 }
 
 /// One `POST /v1/observations` carrying the whole outbox.
-async fn flush_once(shared: &Shared, config: &UplinkConfig, client: &reqwest::Client, batch_no: u64) -> Result<(), UplinkError> {
+async fn flush_once(
+    shared: &Shared,
+    config: &UplinkConfig,
+    client: &reqwest::Client,
+    batch_no: u64,
+) -> Result<(), UplinkError> {
     let (batch, prev_sent) = {
         let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
         let Some(batch) = ob.batch(batch_no) else {
@@ -478,7 +544,11 @@ async fn flush_once(shared: &Shared, config: &UplinkConfig, client: &reqwest::Cl
     };
     let up_to = batch.observations.last().map_or(0, |o| o.seq);
     // observations sent before may have reached the server already (lost answer)
-    let resent = batch.observations.iter().filter(|o| o.seq <= prev_sent).count() as u64;
+    let resent = batch
+        .observations
+        .iter()
+        .filter(|o| o.seq <= prev_sent)
+        .count() as u64;
     let since = batch.since;
     let body = serde_json::to_vec(&batch)?;
     let m = &shared.metrics;
@@ -496,11 +566,21 @@ async fn flush_once(shared: &Shared, config: &UplinkConfig, client: &reqwest::Cl
     AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
     if status == reqwest::StatusCode::CONFLICT {
         // Our `since` is ahead of the server: rebuild the replica, then resend.
-        shared.outbox.lock().unwrap_or_else(|e| e.into_inner()).mark_resync();
-        return Err(UplinkError::Status { status: status.as_u16(), body: String::from_utf8_lossy(&bytes).into_owned() });
+        shared
+            .outbox
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .mark_resync();
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: String::from_utf8_lossy(&bytes).into_owned(),
+        });
     }
     if !status.is_success() {
-        return Err(UplinkError::Status { status: status.as_u16(), body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned() });
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
+        });
     }
     let ack: ObservationAck = serde_json::from_slice(&bytes)?;
     if ack.duplicates > resent {
@@ -528,15 +608,26 @@ async fn flush_once(shared: &Shared, config: &UplinkConfig, client: &reqwest::Cl
 }
 
 /// `GET /complex?since=0` and rebuild the replica.
-async fn resync_replica(shared: &Shared, config: &UplinkConfig, client: &reqwest::Client) -> Result<(), UplinkError> {
+async fn resync_replica(
+    shared: &Shared,
+    config: &UplinkConfig,
+    client: &reqwest::Client,
+) -> Result<(), UplinkError> {
     let m = &shared.metrics;
     AgentMetrics::add(&m.requests, 1);
-    let resp = client.get(format!("{}/complex?since=0", config.server)).timeout(config.request_timeout.max(Duration::from_secs(5))).send().await?;
+    let resp = client
+        .get(format!("{}/complex?since=0", config.server))
+        .timeout(config.request_timeout.max(Duration::from_secs(5)))
+        .send()
+        .await?;
     let status = resp.status();
     let bytes = resp.bytes().await?;
     AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
     if !status.is_success() {
-        return Err(UplinkError::Status { status: status.as_u16(), body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned() });
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
+        });
     }
     let snap: ComplexSnapshot = serde_json::from_slice(&bytes)?;
     let delta = snap.update.ok_or(UplinkError::NoUpdate)?;
@@ -544,7 +635,10 @@ async fn resync_replica(shared: &Shared, config: &UplinkConfig, client: &reqwest
     ob.reset_replica(&delta)?;
     m.replica_version.store(ob.replica().version(), Relaxed);
     AgentMetrics::add(&m.resyncs, 1);
-    tracing::info!(version = ob.replica().version(), "replica resynced from version 0");
+    tracing::info!(
+        version = ob.replica().version(),
+        "replica resynced from version 0"
+    );
     Ok(())
 }
 
@@ -570,7 +664,11 @@ mod tests {
         server.insert_observation(&[3, 70]).unwrap();
         ob.reset_replica(&server.delta_since(0)).unwrap();
         let bits = ob.detected_bitset();
-        assert!([1, 2, 3, 70, 40].iter().all(|id| bitset_contains(&bits, *id)));
+        assert!(
+            [1, 2, 3, 70, 40]
+                .iter()
+                .all(|id| bitset_contains(&bits, *id))
+        );
         // a replica replaced by a smaller one forgets what it no longer holds
         let mut other = LandmarkComplex::new();
         other.insert_observation(&[9]).unwrap();
@@ -588,7 +686,13 @@ mod tests {
                 *sum += n;
             }
         }
-        ObservationAck { version: server.version(), accepted: batch.observations.len() as u64, duplicates: 0, added: DimCounts::from(added), update: server.delta_since(batch.since) }
+        ObservationAck {
+            version: server.version(),
+            accepted: batch.observations.len() as u64,
+            duplicates: 0,
+            added: DimCounts::from(added),
+            update: server.delta_since(batch.since),
+        }
     }
 
     #[test]

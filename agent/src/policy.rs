@@ -72,7 +72,9 @@ pub struct ActionMask {
 
 impl Default for ActionMask {
     fn default() -> Self {
-        Self { observe_allowed: true }
+        Self {
+            observe_allowed: true,
+        }
     }
 }
 
@@ -103,7 +105,10 @@ pub enum PolicyError {
     #[error("inference failed: {0}")]
     Inference(String),
     #[error("model output {tensor}: {problem}")]
-    BadOutput { tensor: &'static str, problem: String },
+    BadOutput {
+        tensor: &'static str,
+        problem: String,
+    },
 }
 
 /// A policy: one decision per call.
@@ -159,11 +164,28 @@ pub enum ModelError {
     #[error("ONNX Runtime could not load the model {}: {reason}", path.display())]
     Load { path: PathBuf, reason: String },
     #[error("model {}: {kind} `{tensor}` is missing (expected {expected}); a policy must use the ML-Agents 2.0 layout (DESIGN section 6)", path.display())]
-    MissingTensor { path: PathBuf, kind: &'static str, tensor: &'static str, expected: String },
+    MissingTensor {
+        path: PathBuf,
+        kind: &'static str,
+        tensor: &'static str,
+        expected: String,
+    },
     #[error("model {}: {kind} `{tensor}` has shape {found}, but the agent needs {expected} (the 4 x 30 x 30 grid encoder, 3 continuous actions, one discrete branch of 2)", path.display())]
-    Shape { path: PathBuf, kind: &'static str, tensor: String, expected: String, found: DeclaredShape },
+    Shape {
+        path: PathBuf,
+        kind: &'static str,
+        tensor: String,
+        expected: String,
+        found: DeclaredShape,
+    },
     #[error("model {}: {kind} `{tensor}` has element type {found}, but the agent needs {expected}", path.display())]
-    ElementType { path: PathBuf, kind: &'static str, tensor: String, expected: String, found: String },
+    ElementType {
+        path: PathBuf,
+        kind: &'static str,
+        tensor: String,
+        expected: String,
+        found: String,
+    },
     #[error("model {}: it needs input `{tensor}`, which the agent does not provide (only `obs_0` and `action_masks`)", path.display())]
     UnknownInput { path: PathBuf, tensor: String },
 }
@@ -191,7 +213,11 @@ pub struct OnnxOptions {
 
 impl Default for OnnxOptions {
     fn default() -> Self {
-        Self { sampling: Sampling::Deterministic, intra_threads: 1, prune_graph: true }
+        Self {
+            sampling: Sampling::Deterministic,
+            intra_threads: 1,
+            prune_graph: true,
+        }
     }
 }
 
@@ -243,11 +269,21 @@ pub struct OnnxPolicy {
 
 fn declared(vt: &ValueType) -> Option<(TensorElementType, DeclaredShape)> {
     match vt {
-        ValueType::Tensor { ty, shape, dimension_symbols } => {
+        ValueType::Tensor {
+            ty,
+            shape,
+            dimension_symbols,
+        } => {
             let dims = shape
                 .iter()
                 .enumerate()
-                .map(|(i, &d)| if d >= 0 { Dim::Fixed(d) } else { Dim::Dynamic(dimension_symbols.get(i).cloned().unwrap_or_default()) })
+                .map(|(i, &d)| {
+                    if d >= 0 {
+                        Dim::Fixed(d)
+                    } else {
+                        Dim::Dynamic(dimension_symbols.get(i).cloned().unwrap_or_default())
+                    }
+                })
                 .collect();
             Some((*ty, DeclaredShape(dims)))
         }
@@ -269,7 +305,10 @@ fn shape_matches(shape: &DeclaredShape, want: &[Option<i64>]) -> bool {
 }
 
 fn want_str(want: &[Option<i64>]) -> String {
-    let parts: Vec<String> = want.iter().map(|w| w.map_or("batch".to_string(), |n| n.to_string())).collect();
+    let parts: Vec<String> = want
+        .iter()
+        .map(|w| w.map_or("batch".to_string(), |n| n.to_string()))
+        .collect();
     format!("[{}]", parts.join(", "))
 }
 
@@ -280,16 +319,32 @@ impl OnnxPolicy {
         if !path.is_file() {
             return Err(ModelError::MissingFile { path });
         }
-        let load_err = |reason: String| ModelError::Load { path: path.clone(), reason };
+        let load_err = |reason: String| ModelError::Load {
+            path: path.clone(),
+            reason,
+        };
         let bytes = std::fs::read(&path).map_err(|e| load_err(format!("cannot read it: {e}")))?;
         let session = Self::session(&bytes, options).map_err(load_err)?;
         let has_mask = Self::check(&session, &path)?;
-        let name = format!("onnx:{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("model"));
+        let name = format!(
+            "onnx:{}",
+            path.file_name().and_then(|n| n.to_str()).unwrap_or("model")
+        );
         let (cont_name, disc_name) = Self::output_names(options.sampling);
         let run_options = RunOptions::new()
             .map_err(|e| load_err(e.to_string()))?
             .with_outputs(OutputSelector::no_default().with(cont_name).with(disc_name));
-        let mut policy = Self { session, run_options, pruned: false, last_decision: None, repeated_grids: 0, path, has_mask, sampling: options.sampling, name };
+        let mut policy = Self {
+            session,
+            run_options,
+            pruned: false,
+            last_decision: None,
+            repeated_grids: 0,
+            path,
+            has_mask,
+            sampling: options.sampling,
+            name,
+        };
         policy.probe()?;
         if options.prune_graph {
             policy.use_pruned_copy(&bytes, options);
@@ -333,21 +388,41 @@ impl OnnxPolicy {
         // Sampled outputs differ from call to call, so only the
         // deterministic ones can be compared; sampled ones must still run.
         let grids = test_grids();
-        let mut cases: Vec<(&[f32; OBS_LEN], ActionMask)> =
-            grids.iter().flat_map(|g| [ActionMask::default(), ActionMask { observe_allowed: false }].map(|m| (&**g, m))).collect();
+        let mut cases: Vec<(&[f32; OBS_LEN], ActionMask)> = grids
+            .iter()
+            .flat_map(|g| {
+                [
+                    ActionMask::default(),
+                    ActionMask {
+                        observe_allowed: false,
+                    },
+                ]
+                .map(|m| (&**g, m))
+            })
+            .collect();
         let sampled = self.sampling == Sampling::Stochastic;
         if sampled {
             cases.truncate(1);
         }
         let whole: Vec<_> = cases.iter().map(|&(g, m)| self.infer(g, m)).collect();
         let full_session = std::mem::replace(&mut self.session, session);
-        let same = cases.iter().zip(&whole).all(|(&(g, m), w)| match (w, self.infer(g, m)) {
-            (Ok(_), Ok(_)) if sampled => true,
-            (Ok(a), Ok(b)) => {
-                a.observe == b.observe && [a.forward - b.forward, a.right - b.right, a.rotate - b.rotate].iter().all(|d| d.abs() <= 1e-5)
-            }
-            _ => false,
-        });
+        let same = cases
+            .iter()
+            .zip(&whole)
+            .all(|(&(g, m), w)| match (w, self.infer(g, m)) {
+                (Ok(_), Ok(_)) if sampled => true,
+                (Ok(a), Ok(b)) => {
+                    a.observe == b.observe
+                        && [
+                            a.forward - b.forward,
+                            a.right - b.right,
+                            a.rotate - b.rotate,
+                        ]
+                        .iter()
+                        .all(|d| d.abs() <= 1e-5)
+                }
+                _ => false,
+            });
         if !same {
             tracing::warn!(model = %self.path.display(), "running the whole model: the pruned copy gives other actions");
             self.session = full_session;
@@ -365,22 +440,42 @@ impl OnnxPolicy {
     /// produces (declared shapes may leave sizes symbolic).
     fn probe(&mut self) -> Result<(), ModelError> {
         let path = self.path.clone();
-        let load_err = |reason: String| ModelError::Load { path: path.clone(), reason: format!("probe run failed: {reason}") };
+        let load_err = |reason: String| ModelError::Load {
+            path: path.clone(),
+            reason: format!("probe run failed: {reason}"),
+        };
         let obs = vec![0.0f32; OBS_LEN];
         let mask = ActionMask::default().as_input();
-        let obs_t = TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..])).map_err(|e| load_err(e.to_string()))?;
+        let obs_t = TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..]))
+            .map_err(|e| load_err(e.to_string()))?;
         let outputs = if self.has_mask {
-            let mask_t = TensorRef::from_array_view(([1usize, OBSERVE_BRANCH], &mask[..])).map_err(|e| load_err(e.to_string()))?;
-            self.session.run(ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t])
+            let mask_t = TensorRef::from_array_view(([1usize, OBSERVE_BRANCH], &mask[..]))
+                .map_err(|e| load_err(e.to_string()))?;
+            self.session
+                .run(ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t])
         } else {
             self.session.run(ort::inputs![INPUT_OBS => obs_t])
         }
         .map_err(|e| load_err(e.to_string()))?;
-        for (name, want) in [(OUT_CONT_DET, CONT_ACTIONS as i64), (OUT_CONT, CONT_ACTIONS as i64), (OUT_DISC_DET, 1), (OUT_DISC, 1)] {
+        for (name, want) in [
+            (OUT_CONT_DET, CONT_ACTIONS as i64),
+            (OUT_CONT, CONT_ACTIONS as i64),
+            (OUT_DISC_DET, 1),
+            (OUT_DISC, 1),
+        ] {
             let Some(v) = outputs.get(name) else {
-                return Err(ModelError::MissingTensor { path: path.clone(), kind: "output", tensor: name, expected: format!("[batch, {want}]") });
+                return Err(ModelError::MissingTensor {
+                    path: path.clone(),
+                    kind: "output",
+                    tensor: name,
+                    expected: format!("[batch, {want}]"),
+                });
             };
-            let shape: Vec<i64> = v.dtype().tensor_shape().map(|s| s.to_vec()).unwrap_or_default();
+            let shape: Vec<i64> = v
+                .dtype()
+                .tensor_shape()
+                .map(|s| s.to_vec())
+                .unwrap_or_default();
             if shape != [1, want] {
                 return Err(ModelError::Shape {
                     path: path.clone(),
@@ -406,22 +501,54 @@ impl OnnxPolicy {
 
     /// Checks the declared inputs and outputs; returns whether `action_masks` is declared.
     fn check(session: &Session, path: &Path) -> Result<bool, ModelError> {
-        let obs_want = [None, Some(CHANNELS as i64), Some(GRID as i64), Some(GRID as i64)];
+        let obs_want = [
+            None,
+            Some(CHANNELS as i64),
+            Some(GRID as i64),
+            Some(GRID as i64),
+        ];
         let mask_want = [None, Some(OBSERVE_BRANCH as i64)];
         let cont_want = [None, Some(CONT_ACTIONS as i64)];
         let disc_want = [None, Some(1)];
 
-        let check_one = |kind: &'static str, name: &str, vt: &ValueType, want: &[Option<i64>], types: &[TensorElementType]| -> Result<(), ModelError> {
+        let check_one = |kind: &'static str,
+                         name: &str,
+                         vt: &ValueType,
+                         want: &[Option<i64>],
+                         types: &[TensorElementType]|
+         -> Result<(), ModelError> {
             let expected = want_str(want);
             let Some((ty, shape)) = declared(vt) else {
-                return Err(ModelError::ElementType { path: path.to_path_buf(), kind, tensor: name.into(), expected: format!("a tensor {expected}"), found: vt.to_string() });
+                return Err(ModelError::ElementType {
+                    path: path.to_path_buf(),
+                    kind,
+                    tensor: name.into(),
+                    expected: format!("a tensor {expected}"),
+                    found: vt.to_string(),
+                });
             };
             if !types.contains(&ty) {
-                let expected = types.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(" or ");
-                return Err(ModelError::ElementType { path: path.to_path_buf(), kind, tensor: name.into(), expected, found: ty.to_string() });
+                let expected = types
+                    .iter()
+                    .map(|t| t.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" or ");
+                return Err(ModelError::ElementType {
+                    path: path.to_path_buf(),
+                    kind,
+                    tensor: name.into(),
+                    expected,
+                    found: ty.to_string(),
+                });
             }
             if !shape_matches(&shape, want) {
-                return Err(ModelError::Shape { path: path.to_path_buf(), kind, tensor: name.into(), expected, found: shape });
+                return Err(ModelError::Shape {
+                    path: path.to_path_buf(),
+                    kind,
+                    tensor: name.into(),
+                    expected,
+                    found: shape,
+                });
             }
             Ok(())
         };
@@ -431,21 +558,47 @@ impl OnnxPolicy {
         for input in session.inputs() {
             match input.name() {
                 INPUT_OBS => {
-                    check_one("input", INPUT_OBS, input.dtype(), &obs_want, &[TensorElementType::Float32])?;
+                    check_one(
+                        "input",
+                        INPUT_OBS,
+                        input.dtype(),
+                        &obs_want,
+                        &[TensorElementType::Float32],
+                    )?;
                     has_obs = true;
                 }
                 INPUT_MASK => {
-                    check_one("input", INPUT_MASK, input.dtype(), &mask_want, &[TensorElementType::Float32])?;
+                    check_one(
+                        "input",
+                        INPUT_MASK,
+                        input.dtype(),
+                        &mask_want,
+                        &[TensorElementType::Float32],
+                    )?;
                     has_mask = true;
                 }
-                other => return Err(ModelError::UnknownInput { path: path.to_path_buf(), tensor: other.to_string() }),
+                other => {
+                    return Err(ModelError::UnknownInput {
+                        path: path.to_path_buf(),
+                        tensor: other.to_string(),
+                    });
+                }
             }
         }
         if !has_obs {
-            return Err(ModelError::MissingTensor { path: path.to_path_buf(), kind: "input", tensor: INPUT_OBS, expected: format!("float32 {}", want_str(&obs_want)) });
+            return Err(ModelError::MissingTensor {
+                path: path.to_path_buf(),
+                kind: "input",
+                tensor: INPUT_OBS,
+                expected: format!("float32 {}", want_str(&obs_want)),
+            });
         }
         let float = [TensorElementType::Float32];
-        let discrete = [TensorElementType::Int64, TensorElementType::Int32, TensorElementType::Float32];
+        let discrete = [
+            TensorElementType::Int64,
+            TensorElementType::Int32,
+            TensorElementType::Float32,
+        ];
         for (name, want, types) in [
             (OUT_CONT_DET, &cont_want[..], &float[..]),
             (OUT_CONT, &cont_want[..], &float[..]),
@@ -454,7 +607,12 @@ impl OnnxPolicy {
         ] {
             let Some(out) = session.outputs().iter().find(|o| o.name() == name) else {
                 let ty = if types.len() == 1 { "float32" } else { "int64" };
-                return Err(ModelError::MissingTensor { path: path.to_path_buf(), kind: "output", tensor: name, expected: format!("{ty} {}", want_str(want)) });
+                return Err(ModelError::MissingTensor {
+                    path: path.to_path_buf(),
+                    kind: "output",
+                    tensor: name,
+                    expected: format!("{ty} {}", want_str(want)),
+                });
             };
             check_one("output", name, out.dtype(), want, types)?;
         }
@@ -472,21 +630,44 @@ impl OnnxPolicy {
     /// Runs the model on one observation.
     pub fn infer(&mut self, obs: &[f32; OBS_LEN], mask: ActionMask) -> Result<Action, PolicyError> {
         let inf = |e: ort::Error| PolicyError::Inference(e.to_string());
-        let obs_t = TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..])).map_err(inf)?;
+        let obs_t =
+            TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..])).map_err(inf)?;
         let mask_in = mask.as_input();
         let (cont_name, disc_name) = Self::output_names(self.sampling);
         let outputs = if self.has_mask {
-            let mask_t = TensorRef::from_array_view(([1usize, OBSERVE_BRANCH], &mask_in[..])).map_err(inf)?;
-            self.session.run_with_options(ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t], &self.run_options).map_err(inf)?
+            let mask_t = TensorRef::from_array_view(([1usize, OBSERVE_BRANCH], &mask_in[..]))
+                .map_err(inf)?;
+            self.session
+                .run_with_options(
+                    ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t],
+                    &self.run_options,
+                )
+                .map_err(inf)?
         } else {
-            self.session.run_with_options(ort::inputs![INPUT_OBS => obs_t], &self.run_options).map_err(inf)?
+            self.session
+                .run_with_options(ort::inputs![INPUT_OBS => obs_t], &self.run_options)
+                .map_err(inf)?
         };
-        let cont = outputs.get(cont_name).ok_or(PolicyError::BadOutput { tensor: cont_name, problem: "missing".into() })?;
-        let (_, c) = cont.try_extract_tensor::<f32>().map_err(|e| PolicyError::BadOutput { tensor: cont_name, problem: e.to_string() })?;
+        let cont = outputs.get(cont_name).ok_or(PolicyError::BadOutput {
+            tensor: cont_name,
+            problem: "missing".into(),
+        })?;
+        let (_, c) = cont
+            .try_extract_tensor::<f32>()
+            .map_err(|e| PolicyError::BadOutput {
+                tensor: cont_name,
+                problem: e.to_string(),
+            })?;
         if c.len() < CONT_ACTIONS {
-            return Err(PolicyError::BadOutput { tensor: cont_name, problem: format!("{} values, expected {CONT_ACTIONS}", c.len()) });
+            return Err(PolicyError::BadOutput {
+                tensor: cont_name,
+                problem: format!("{} values, expected {CONT_ACTIONS}", c.len()),
+            });
         }
-        let disc = outputs.get(disc_name).ok_or(PolicyError::BadOutput { tensor: disc_name, problem: "missing".into() })?;
+        let disc = outputs.get(disc_name).ok_or(PolicyError::BadOutput {
+            tensor: disc_name,
+            problem: "missing".into(),
+        })?;
         let choice: i64 = if let Ok((_, d)) = disc.try_extract_tensor::<i64>() {
             d.first().copied()
         } else if let Ok((_, d)) = disc.try_extract_tensor::<i32>() {
@@ -496,8 +677,17 @@ impl OnnxPolicy {
         } else {
             None
         }
-        .ok_or(PolicyError::BadOutput { tensor: disc_name, problem: "no int64, int32 or float32 value".into() })?;
-        Ok(Action { forward: c[0], right: c[1], rotate: c[2], observe: choice == 1 && mask.observe_allowed, ..Action::default() })
+        .ok_or(PolicyError::BadOutput {
+            tensor: disc_name,
+            problem: "no int64, int32 or float32 value".into(),
+        })?;
+        Ok(Action {
+            forward: c[0],
+            right: c[1],
+            rotate: c[2],
+            observe: choice == 1 && mask.observe_allowed,
+            ..Action::default()
+        })
     }
 }
 
@@ -526,7 +716,13 @@ impl Policy for OnnxPolicy {
                     last.mask = mask;
                     last.action = a;
                 }
-                None => self.last_decision = Some(LastDecision { grid: Box::new(*sensed.obs), mask, action: a }),
+                None => {
+                    self.last_decision = Some(LastDecision {
+                        grid: Box::new(*sensed.obs),
+                        mask,
+                        action: a,
+                    })
+                }
             }
         }
         Ok(a)
@@ -735,11 +931,21 @@ impl Policy for GreedyPolicy {
             hold = hold.min(self.given_up);
         }
         let wake = if hold > 1 {
-            WakeOn { landmark_enters_range: self.given_up == 0, obstacle_within_m: Some(GREEDY_WAKE_OBSTACLE_M) }
+            WakeOn {
+                landmark_enters_range: self.given_up == 0,
+                obstacle_within_m: Some(GREEDY_WAKE_OBSTACLE_M),
+            }
         } else {
             WakeOn::default()
         };
-        Ok(Action { forward: fwd, right: -left, rotate, observe, hold, wake })
+        Ok(Action {
+            forward: fwd,
+            right: -left,
+            rotate,
+            observe,
+            hold,
+            wake,
+        })
     }
 }
 
@@ -778,13 +984,21 @@ pub enum BuildError {
 impl PolicySpec {
     /// Builds the policy. `seed` drives the baselines' randomness; `server`
     /// is the server's base URL (LCCA plans come from it).
-    pub fn build(&self, options: &OnnxOptions, seed: u64, server: Option<&str>) -> Result<Box<dyn Policy>, BuildError> {
+    pub fn build(
+        &self,
+        options: &OnnxOptions,
+        seed: u64,
+        server: Option<&str>,
+    ) -> Result<Box<dyn Policy>, BuildError> {
         Ok(match self {
             PolicySpec::Onnx(path) => Box::new(OnnxPolicy::load(path, options)?),
             PolicySpec::Greedy => Box::new(GreedyPolicy::new(seed)),
             PolicySpec::Lcca => {
                 let server = server.ok_or(BuildError::LccaNeedsServer)?;
-                Box::new(crate::lcca::LccaPolicy::new(Box::new(crate::lcca::HttpPlanner::new(server)), seed))
+                Box::new(crate::lcca::LccaPolicy::new(
+                    Box::new(crate::lcca::HttpPlanner::new(server)),
+                    seed,
+                ))
             }
         })
     }
@@ -795,7 +1009,12 @@ mod tests {
     use super::*;
 
     fn sensed<'a>(obs: &'a [f32; OBS_LEN], scan: &'a Scan, undetected: usize) -> Sensed<'a> {
-        Sensed { obs, scan, undetected_in_sight: undetected, elapsed: 1 }
+        Sensed {
+            obs,
+            scan,
+            undetected_in_sight: undetected,
+            elapsed: 1,
+        }
     }
 
     #[test]
@@ -806,12 +1025,23 @@ mod tests {
         obs[CH_UNDETECTED * GRID * GRID + 20 * GRID + 20] = 1.0; // (x -5.5, y -5.5)
         let scan = Scan::default();
         let mut g = GreedyPolicy::new(1);
-        let a = g.decide(&sensed(&obs, &scan, 1), ActionMask::default()).unwrap();
+        let a = g
+            .decide(&sensed(&obs, &scan, 1), ActionMask::default())
+            .unwrap();
         assert!(a.forward < 0.0 && a.right > 0.0, "{a:?}");
         assert!(a.observe);
-        let a = g.decide(&sensed(&obs, &scan, 0), ActionMask::default()).unwrap();
+        let a = g
+            .decide(&sensed(&obs, &scan, 0), ActionMask::default())
+            .unwrap();
         assert!(!a.observe);
-        let a = g.decide(&sensed(&obs, &scan, 3), ActionMask { observe_allowed: false }).unwrap();
+        let a = g
+            .decide(
+                &sensed(&obs, &scan, 3),
+                ActionMask {
+                    observe_allowed: false,
+                },
+            )
+            .unwrap();
         assert!(!a.observe);
     }
 
@@ -824,14 +1054,21 @@ mod tests {
             }
         }
         let scan = Scan::default();
-        let a = GreedyPolicy::new(1).decide(&sensed(&obs, &scan, 0), ActionMask::default()).unwrap();
+        let a = GreedyPolicy::new(1)
+            .decide(&sensed(&obs, &scan, 0), ActionMask::default())
+            .unwrap();
         assert!(a.forward <= 0.0, "{a:?}");
         assert!(a.rotate.abs() > 0.5);
     }
 
     #[test]
     fn action_command_is_clamped() {
-        let a = Action { forward: 3.0, right: -7.0, rotate: f32::NAN, ..Action::default() };
+        let a = Action {
+            forward: 3.0,
+            right: -7.0,
+            rotate: f32::NAN,
+            ..Action::default()
+        };
         assert_eq!(a.command(), [1.0, -1.0, 0.0]);
     }
 
@@ -839,12 +1076,20 @@ mod tests {
     fn spec_parses() {
         assert_eq!("greedy".parse::<PolicySpec>().unwrap(), PolicySpec::Greedy);
         assert_eq!("lcca".parse::<PolicySpec>().unwrap(), PolicySpec::Lcca);
-        assert_eq!("m.onnx".parse::<PolicySpec>().unwrap(), PolicySpec::Onnx("m.onnx".into()));
+        assert_eq!(
+            "m.onnx".parse::<PolicySpec>().unwrap(),
+            PolicySpec::Onnx("m.onnx".into())
+        );
     }
 
     #[test]
     fn shape_display_and_match() {
-        let s = DeclaredShape(vec![Dim::Dynamic("batch".into()), Dim::Fixed(4), Dim::Fixed(20), Dim::Fixed(20)]);
+        let s = DeclaredShape(vec![
+            Dim::Dynamic("batch".into()),
+            Dim::Fixed(4),
+            Dim::Fixed(20),
+            Dim::Fixed(20),
+        ]);
         assert_eq!(s.to_string(), "[batch, 4, 20, 20]");
         assert!(!shape_matches(&s, &[None, Some(4), Some(30), Some(30)]));
         assert!(shape_matches(&s, &[None, Some(4), Some(20), Some(20)]));
@@ -853,7 +1098,10 @@ mod tests {
         let fixed8 = DeclaredShape(vec![Dim::Fixed(8), Dim::Fixed(2)]);
         assert!(!shape_matches(&fixed8, &[None, Some(2)]));
         // symbolic sizes pass the declared check (the probe run checks them)
-        let symbolic = DeclaredShape(vec![Dim::Dynamic("batch".into()), Dim::Dynamic("unk__7".into())]);
+        let symbolic = DeclaredShape(vec![
+            Dim::Dynamic("batch".into()),
+            Dim::Dynamic("unk__7".into()),
+        ]);
         assert!(shape_matches(&symbolic, &[None, Some(3)]));
         assert!(!shape_matches(&symbolic, &[None, Some(3), Some(1)]));
     }
@@ -861,15 +1109,33 @@ mod tests {
     /// Drives a greedy policy over a fixed grid for `ticks` ticks, at every
     /// tick or following its holds; returns the per-tick commands and the
     /// number of decisions.
-    fn greedy_commands(g: &mut GreedyPolicy, obs: &[f32; OBS_LEN], ticks: usize, holds: bool) -> (Vec<[f32; 3]>, usize) {
+    fn greedy_commands(
+        g: &mut GreedyPolicy,
+        obs: &[f32; OBS_LEN],
+        ticks: usize,
+        holds: bool,
+    ) -> (Vec<[f32; 3]>, usize) {
         let scan = Scan::default();
         let (mut cmds, mut decisions, mut elapsed) = (Vec::new(), 0, 0);
         while cmds.len() < ticks {
-            let a = g.decide(&Sensed { obs, scan: &scan, undetected_in_sight: 0, elapsed }, ActionMask::default()).unwrap();
+            let a = g
+                .decide(
+                    &Sensed {
+                        obs,
+                        scan: &scan,
+                        undetected_in_sight: 0,
+                        elapsed,
+                    },
+                    ActionMask::default(),
+                )
+                .unwrap();
             decisions += 1;
             let n = if holds { a.hold.max(1) as usize } else { 1 };
             if n > 1 {
-                assert!(a.wake.obstacle_within_m.is_some(), "a wander hold must wake near obstacles");
+                assert!(
+                    a.wake.obstacle_within_m.is_some(),
+                    "a wander hold must wake near obstacles"
+                );
             }
             cmds.extend(std::iter::repeat_n(a.command(), n));
             elapsed = n as u32;
@@ -900,21 +1166,37 @@ mod tests {
         let mut g = GreedyPolicy::new(2);
         let mut chase = 0;
         for _ in 0..GREEDY_CHASE_LIMIT {
-            let a = g.decide(&sensed(&obs, &scan, 0), ActionMask::default()).unwrap();
+            let a = g
+                .decide(&sensed(&obs, &scan, 0), ActionMask::default())
+                .unwrap();
             assert_eq!(a.hold, 1, "a chase decides every tick");
             chase += usize::from(a.rotate.abs() > 0.0 || a.right != 0.0);
         }
         assert!(chase > 0, "it turned toward the landmark");
         // given up: wander straight ahead, holding, with the landmark ignored
-        let a = g.decide(&sensed(&obs, &scan, 0), ActionMask::default()).unwrap();
+        let a = g
+            .decide(&sensed(&obs, &scan, 0), ActionMask::default())
+            .unwrap();
         assert!(a.hold > 1 && a.hold <= GREEDY_GIVE_UP_TICKS, "{a:?}");
         assert!(!a.wake.landmark_enters_range);
         assert_eq!(g.stats()["chases_given_up"], 1);
         // after the wander it chases again
-        let a = g.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed: GREEDY_GIVE_UP_TICKS }, ActionMask::default()).unwrap();
+        let a = g
+            .decide(
+                &Sensed {
+                    obs: &obs,
+                    scan: &scan,
+                    undetected_in_sight: 0,
+                    elapsed: GREEDY_GIVE_UP_TICKS,
+                },
+                ActionMask::default(),
+            )
+            .unwrap();
         assert_eq!(a.hold, 1, "{a:?}");
         // an undetected landmark in sight is observed at once
-        let a = g.decide(&sensed(&obs, &scan, 1), ActionMask::default()).unwrap();
+        let a = g
+            .decide(&sensed(&obs, &scan, 1), ActionMask::default())
+            .unwrap();
         assert!(a.observe);
     }
 }

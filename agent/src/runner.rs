@@ -8,7 +8,10 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
-use lcx_proto::sim_api::{ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER, StreamError};
+use lcx_proto::sim_api::{
+    ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterRequest, RegisterResponse, STREAM_PATH,
+    STREAM_READ_BUFFER, StreamError,
+};
 use serde::Serialize;
 use tokio::sync::watch;
 
@@ -96,15 +99,27 @@ impl RunConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     #[error("the sim at {url} is unreachable after {attempts} attempts: {last}")]
-    SimUnreachable { url: String, attempts: u32, last: String },
+    SimUnreachable {
+        url: String,
+        attempts: u32,
+        last: String,
+    },
     #[error("the sim at {url} refused to register this agent: {reason}")]
     SimRefused { url: String, reason: String },
     #[error("the sim at {url} failed for {secs:.0} s in a row: {last}")]
-    SimLost { url: String, secs: f64, last: String, summary: Box<RunSummary> },
+    SimLost {
+        url: String,
+        secs: f64,
+        last: String,
+        summary: Box<RunSummary>,
+    },
     #[error("policy failed: {0}")]
     Policy(#[from] PolicyError),
     #[error("cannot write {}: {source}", path.display())]
-    Output { path: PathBuf, source: std::io::Error },
+    Output {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// Why a run stopped.
@@ -188,7 +203,12 @@ struct SimLink {
 }
 
 impl SimLink {
-    fn new(sim: &str, transport: SimTransport, socket: Option<std::path::PathBuf>, client: reqwest::Client) -> Self {
+    fn new(
+        sim: &str,
+        transport: SimTransport,
+        socket: Option<std::path::PathBuf>,
+        client: reqwest::Client,
+    ) -> Self {
         let base = sim.trim_end_matches('/');
         // plain ws:// only, like the rest of the loopback/LAN links (no TLS)
         let ws_base = base.strip_prefix("http://").map(|r| format!("ws://{r}"));
@@ -196,7 +216,10 @@ impl SimLink {
             transport,
             client,
             act_url: format!("{base}/v1/act"),
-            stream_url: format!("{}{STREAM_PATH}", ws_base.unwrap_or_else(|| base.to_string())),
+            stream_url: format!(
+                "{}{STREAM_PATH}",
+                ws_base.unwrap_or_else(|| base.to_string())
+            ),
             socket,
             ws: None,
         }
@@ -210,7 +233,11 @@ impl SimLink {
         }
     }
 
-    async fn act(&mut self, req: &ActRequest, timeout: Duration) -> Result<ActResponse, SimCallError> {
+    async fn act(
+        &mut self,
+        req: &ActRequest,
+        timeout: Duration,
+    ) -> Result<ActResponse, SimCallError> {
         match self.transport {
             SimTransport::Http => post_json(&self.client, &self.act_url, req, timeout).await,
             SimTransport::Ws => match tokio::time::timeout(timeout, self.stream_act(req)).await {
@@ -241,10 +268,14 @@ impl SimLink {
         use tokio_tungstenite::tungstenite::Message;
         let ws = match &mut self.ws {
             Some(ws) => ws,
-            None => self.ws.insert(connect_stream(&self.stream_url, self.socket.as_deref()).await?),
+            None => self
+                .ws
+                .insert(connect_stream(&self.stream_url, self.socket.as_deref()).await?),
         };
         let body = serde_json::to_string(req).map_err(|e| SimCallError::Stream(e.to_string()))?;
-        ws.send(Message::text(body)).await.map_err(|e| SimCallError::Stream(chain(&e)))?;
+        ws.send(Message::text(body))
+            .await
+            .map_err(|e| SimCallError::Stream(chain(&e)))?;
         loop {
             let msg = match ws.next().await {
                 Some(Ok(m)) => m,
@@ -253,67 +284,115 @@ impl SimLink {
             };
             let text = match &msg {
                 Message::Text(t) => t.as_str(),
-                Message::Binary(b) => std::str::from_utf8(b).map_err(|e| SimCallError::Stream(e.to_string()))?,
-                Message::Close(_) => return Err(SimCallError::Stream("the sim closed the stream".into())),
+                Message::Binary(b) => {
+                    std::str::from_utf8(b).map_err(|e| SimCallError::Stream(e.to_string()))?
+                }
+                Message::Close(_) => {
+                    return Err(SimCallError::Stream("the sim closed the stream".into()));
+                }
                 _ => continue,
             };
             return match serde_json::from_str::<ActResponse>(text) {
                 Ok(r) => Ok(r),
                 Err(e) => match serde_json::from_str::<StreamError>(text) {
-                    Ok(err) => Err(SimCallError::Status { status: err.status, body: err.error.chars().take(300).collect() }),
-                    Err(_) => Err(SimCallError::Stream(format!("unreadable answer ({e}): {}", text.chars().take(200).collect::<String>()))),
+                    Ok(err) => Err(SimCallError::Status {
+                        status: err.status,
+                        body: err.error.chars().take(300).collect(),
+                    }),
+                    Err(_) => Err(SimCallError::Stream(format!(
+                        "unreadable answer ({e}): {}",
+                        text.chars().take(200).collect::<String>()
+                    ))),
                 },
             };
         }
     }
 }
 
-async fn connect_stream(url: &str, socket: Option<&std::path::Path>) -> Result<WsStream, SimCallError> {
+async fn connect_stream(
+    url: &str,
+    socket: Option<&std::path::Path>,
+) -> Result<WsStream, SimCallError> {
     let io: Box<dyn StreamIo> = match socket {
-        Some(path) => Box::new(
-            tokio::net::UnixStream::connect(path).await.map_err(|e| SimCallError::Stream(format!("connecting to the sim's Unix socket {}: {e}", path.display())))?,
-        ),
+        Some(path) => Box::new(tokio::net::UnixStream::connect(path).await.map_err(|e| {
+            SimCallError::Stream(format!(
+                "connecting to the sim's Unix socket {}: {e}",
+                path.display()
+            ))
+        })?),
         None => {
-            let addr = url.strip_prefix("ws://").and_then(|r| r.split('/').next()).ok_or_else(|| SimCallError::Stream(format!("not a ws:// URL: {url}")))?;
-            let tcp = tokio::net::TcpStream::connect(addr).await.map_err(|e| SimCallError::Stream(format!("connecting to {addr}: {e}")))?;
+            let addr = url
+                .strip_prefix("ws://")
+                .and_then(|r| r.split('/').next())
+                .ok_or_else(|| SimCallError::Stream(format!("not a ws:// URL: {url}")))?;
+            let tcp = tokio::net::TcpStream::connect(addr)
+                .await
+                .map_err(|e| SimCallError::Stream(format!("connecting to {addr}: {e}")))?;
             // one small message each way per tick: no Nagle delay
             let _ = tcp.set_nodelay(true);
             Box::new(tcp)
         }
     };
-    let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default().read_buffer_size(STREAM_READ_BUFFER);
-    let (ws, _) = tokio_tungstenite::client_async_with_config(url, io, Some(config)).await.map_err(|e| match e {
-        tokio_tungstenite::tungstenite::Error::Http(resp) => SimCallError::NoStream(resp.status().as_u16()),
-        e => SimCallError::Stream(chain(&e)),
-    })?;
+    let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default()
+        .read_buffer_size(STREAM_READ_BUFFER);
+    let (ws, _) = tokio_tungstenite::client_async_with_config(url, io, Some(config))
+        .await
+        .map_err(|e| match e {
+            tokio_tungstenite::tungstenite::Error::Http(resp) => {
+                SimCallError::NoStream(resp.status().as_u16())
+            }
+            e => SimCallError::Stream(chain(&e)),
+        })?;
     Ok(ws)
 }
 
-async fn post_json<B: Serialize, R: serde::de::DeserializeOwned>(client: &reqwest::Client, url: &str, body: &B, timeout: Duration) -> Result<R, SimCallError> {
+async fn post_json<B: Serialize, R: serde::de::DeserializeOwned>(
+    client: &reqwest::Client,
+    url: &str,
+    body: &B,
+    timeout: Duration,
+) -> Result<R, SimCallError> {
     let resp = client.post(url).timeout(timeout).json(body).send().await?;
     let status = resp.status();
     if !status.is_success() {
         let body = resp.text().await.unwrap_or_default();
-        return Err(SimCallError::Status { status: status.as_u16(), body: body.chars().take(300).collect() });
+        return Err(SimCallError::Status {
+            status: status.as_u16(),
+            body: body.chars().take(300).collect(),
+        });
     }
     Ok(resp.json::<R>().await?)
 }
 
 /// Registers with the sim, retrying with backoff.
-async fn register(client: &reqwest::Client, config: &RunConfig, metrics: &AgentMetrics) -> Result<RegisterResponse, RunError> {
+async fn register(
+    client: &reqwest::Client,
+    config: &RunConfig,
+    metrics: &AgentMetrics,
+) -> Result<RegisterResponse, RunError> {
     let url = format!("{}/v1/register", config.sim);
     let mut backoff = Backoff::new(Duration::from_millis(100), Duration::from_secs(2));
     let attempts = config.register_attempts.max(1);
     let mut last = String::new();
     for attempt in 1..=attempts {
         AgentMetrics::add(&metrics.sim_requests, 1);
-        match post_json::<_, RegisterResponse>(client, &url, &RegisterRequest { name: config.name.clone() }, config.sim_timeout).await {
+        match post_json::<_, RegisterResponse>(
+            client,
+            &url,
+            &RegisterRequest {
+                name: config.name.clone(),
+            },
+            config.sim_timeout,
+        )
+        .await
+        {
             Ok(r) => return Ok(r),
             Err(e) => {
                 last = e.to_string();
                 tracing::warn!(attempt, attempts, error = %last, "registering with the sim failed");
                 // a 4xx will not get better
-                if matches!(e, SimCallError::Status { status, .. } if (400..500).contains(&status)) {
+                if matches!(e, SimCallError::Status { status, .. } if (400..500).contains(&status))
+                {
                     return Err(RunError::SimRefused { url, reason: last });
                 }
                 if attempt < attempts {
@@ -322,11 +401,20 @@ async fn register(client: &reqwest::Client, config: &RunConfig, metrics: &AgentM
             }
         }
     }
-    Err(RunError::SimUnreachable { url, attempts, last })
+    Err(RunError::SimUnreachable {
+        url,
+        attempts,
+        last,
+    })
 }
 
 /// Runs one robot until `max_decisions`, the sim's `done`, or `stop` turns true.
-pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<AgentMetrics>, mut stop: watch::Receiver<bool>) -> Result<RunSummary, RunError> {
+pub async fn run(
+    config: RunConfig,
+    mut policy: Box<dyn Policy>,
+    metrics: Arc<AgentMetrics>,
+    mut stop: watch::Receiver<bool>,
+) -> Result<RunSummary, RunError> {
     let client = reqwest::Client::new();
     let reg = tokio::select! {
         r = register(&client, &config, &metrics) => r?,
@@ -343,13 +431,25 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
     uplink_cfg.request_timeout = config.server_timeout;
     let mut obs_log = match &config.observations_log {
         Some(path) => Some(std::io::BufWriter::new(
-            std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|source| RunError::Output { path: path.clone(), source })?,
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .map_err(|source| RunError::Output {
+                    path: path.clone(),
+                    source,
+                })?,
         )),
         None => None,
     };
     let mut uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
 
-    let mut link = SimLink::new(&config.sim, config.sim_transport, config.sim_socket.clone(), client.clone());
+    let mut link = SimLink::new(
+        &config.sim,
+        config.sim_transport,
+        config.sim_socket.clone(),
+        client.clone(),
+    );
     let mut scan: Scan = reg.scan;
     let period_s = reg.decision_steps as f32 * reg.dt;
     // ticks since the previous decision (0 before the first)
@@ -372,11 +472,22 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
         let t0 = Instant::now();
         let (undetected_in_sight, full) = uplink.with_outbox(|ob| {
             encode_into(&scan, |id| ob.is_detected(id), &mut obs[..]);
-            let n = scan.landmarks.iter().filter(|l| l.in_sight && !ob.is_detected(l.id)).count();
+            let n = scan
+                .landmarks
+                .iter()
+                .filter(|l| l.in_sight && !ob.is_detected(l.id))
+                .count();
             (n, ob.is_full())
         });
-        let mask = ActionMask { observe_allowed: !full };
-        let sensed = Sensed { obs: &obs, scan: &scan, undetected_in_sight, elapsed };
+        let mask = ActionMask {
+            observe_allowed: !full,
+        };
+        let sensed = Sensed {
+            obs: &obs,
+            scan: &scan,
+            undetected_in_sight,
+            elapsed,
+        };
         let ti = Instant::now();
         let action = match policy.decide(&sensed, mask) {
             Ok(a) => a,
@@ -432,15 +543,32 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
                         let replica_counts = uplink.with_outbox(|ob| ob.replica().counts());
                         let unacked = uplink.shutdown(config.final_flush).await;
                         tracing::error!(unacked, "giving up on the sim");
-                        let summary = Box::new(summary(StopReason::SimLost, unacked, started, &metrics, policy.as_ref(), replica_counts));
-                        return Err(RunError::SimLost { url: link.url().to_string(), secs: failing_since.elapsed().as_secs_f64(), last: e.to_string(), summary });
+                        let summary = Box::new(summary(
+                            StopReason::SimLost,
+                            unacked,
+                            started,
+                            &metrics,
+                            policy.as_ref(),
+                            replica_counts,
+                        ));
+                        return Err(RunError::SimLost {
+                            url: link.url().to_string(),
+                            secs: failing_since.elapsed().as_secs_f64(),
+                            last: e.to_string(),
+                            summary,
+                        });
                     }
                     tracing::warn!(error = %e, "act failed; retrying");
                     tokio::time::sleep(backoff.fail()).await;
                 }
             }
         }
-        .unwrap_or_else(|| ActResponse { tick: 0, scan: Scan::default(), collisions: vec![], done: false });
+        .unwrap_or_else(|| ActResponse {
+            tick: 0,
+            scan: Scan::default(),
+            collisions: vec![],
+            done: false,
+        });
         if *stop.borrow() {
             stop_reason = StopReason::Shutdown;
             break;
@@ -484,15 +612,35 @@ pub async fn run(config: RunConfig, mut policy: Box<dyn Policy>, metrics: Arc<Ag
             let r = ob.replica();
             serde_json::json!({"agent": agent, "version": r.version(), "simplices": r.simplices().iter().map(|s| s.ids()).collect::<Vec<_>>()})
         });
-        std::fs::write(path, body.to_string()).map_err(|source| RunError::Output { path: path.clone(), source })?;
+        std::fs::write(path, body.to_string()).map_err(|source| RunError::Output {
+            path: path.clone(),
+            source,
+        })?;
     }
     if unacked > 0 {
-        tracing::warn!(unacked, "observations left unacknowledged at exit (server unreachable)");
+        tracing::warn!(
+            unacked,
+            "observations left unacknowledged at exit (server unreachable)"
+        );
     }
-    Ok(summary(stop_reason, unacked, started, &metrics, policy.as_ref(), replica_counts))
+    Ok(summary(
+        stop_reason,
+        unacked,
+        started,
+        &metrics,
+        policy.as_ref(),
+        replica_counts,
+    ))
 }
 
-fn summary(stop: StopReason, unacked: usize, started: Instant, metrics: &AgentMetrics, policy: &dyn Policy, replica_counts: [u64; 3]) -> RunSummary {
+fn summary(
+    stop: StopReason,
+    unacked: usize,
+    started: Instant,
+    metrics: &AgentMetrics,
+    policy: &dyn Policy,
+    replica_counts: [u64; 3],
+) -> RunSummary {
     let wall = started.elapsed().as_secs_f64();
     let m = metrics.snapshot(policy.name());
     RunSummary {
@@ -500,7 +648,11 @@ fn summary(stop: StopReason, unacked: usize, started: Instant, metrics: &AgentMe
         stop,
         unacked_at_exit: unacked,
         wall_s: wall,
-        decisions_per_s: if wall > 0.0 { m.decisions as f64 / wall } else { 0.0 },
+        decisions_per_s: if wall > 0.0 {
+            m.decisions as f64 / wall
+        } else {
+            0.0
+        },
         metrics: m,
         replica_counts,
         policy_stats: policy.stats(),
@@ -508,14 +660,27 @@ fn summary(stop: StopReason, unacked: usize, started: Instant, metrics: &AgentMe
 }
 
 /// Serves `GET /metrics` (Prometheus text) until `stop` turns true.
-pub async fn serve_metrics(listener: tokio::net::TcpListener, metrics: Arc<AgentMetrics>, policy: String, mut stop: watch::Receiver<bool>) -> std::io::Result<()> {
+pub async fn serve_metrics(
+    listener: tokio::net::TcpListener,
+    metrics: Arc<AgentMetrics>,
+    policy: String,
+    mut stop: watch::Receiver<bool>,
+) -> std::io::Result<()> {
     use axum::routing::get;
     let app = axum::Router::new().route(
         "/metrics",
         get(move || {
             let m = metrics.clone();
             let p = policy.clone();
-            async move { ([(axum::http::header::CONTENT_TYPE, "text/plain; version=0.0.4")], m.prometheus(&p)) }
+            async move {
+                (
+                    [(
+                        axum::http::header::CONTENT_TYPE,
+                        "text/plain; version=0.0.4",
+                    )],
+                    m.prometheus(&p),
+                )
+            }
         }),
     );
     axum::serve(listener, app)

@@ -74,7 +74,10 @@ pub fn resolve_library() -> Result<(PathBuf, LibrarySource), RuntimeError> {
 }
 
 /// [`resolve_library`] with explicit inputs (for tests).
-pub fn resolve_library_from(env_var: Option<OsString>, starts: &[PathBuf]) -> Result<(PathBuf, LibrarySource), RuntimeError> {
+pub fn resolve_library_from(
+    env_var: Option<OsString>,
+    starts: &[PathBuf],
+) -> Result<(PathBuf, LibrarySource), RuntimeError> {
     if let Some(v) = env_var.filter(|v| !v.is_empty()) {
         let path = PathBuf::from(v);
         return if path.is_file() {
@@ -98,24 +101,40 @@ pub fn resolve_library_from(env_var: Option<OsString>, starts: &[PathBuf]) -> Re
         }
     }
     let searched = shown.join(" or ");
-    Err(RuntimeError::NotFound { searched: if searched.is_empty() { "(nowhere: no current or executable directory)".into() } else { searched } })
+    Err(RuntimeError::NotFound {
+        searched: if searched.is_empty() {
+            "(nowhere: no current or executable directory)".into()
+        } else {
+            searched
+        },
+    })
 }
 
 /// `<dir>/.venv/lib/python3.*/site-packages/onnxruntime/capi/libonnxruntime.so.1.31.1`, if present.
 fn venv_library(dir: &Path) -> Option<PathBuf> {
     let lib = dir.join(".venv").join("lib");
     // The common case first, then any other python3.* folder.
-    let direct = lib.join("python3.11").join("site-packages/onnxruntime/capi").join(ORT_LIB_FILE);
+    let direct = lib
+        .join("python3.11")
+        .join("site-packages/onnxruntime/capi")
+        .join(ORT_LIB_FILE);
     if direct.is_file() {
         return Some(direct);
     }
     let mut entries: Vec<PathBuf> = std::fs::read_dir(&lib)
         .ok()?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("python3")))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("python3"))
+        })
         .collect();
     entries.sort();
-    entries.into_iter().map(|p| p.join("site-packages/onnxruntime/capi").join(ORT_LIB_FILE)).find(|p| p.is_file())
+    entries
+        .into_iter()
+        .map(|p| p.join("site-packages/onnxruntime/capi").join(ORT_LIB_FILE))
+        .find(|p| p.is_file())
 }
 
 static ENV: OnceLock<ort::environment::Environment> = OnceLock::new();
@@ -132,8 +151,14 @@ pub fn environment() -> Result<ort::environment::Environment, RuntimeError> {
         return Ok(env.clone());
     }
     let (path, source) = resolve_library()?;
-    let builder = ort::init_from(&path).map_err(|e| RuntimeError::Load { path: path.clone(), reason: e.to_string() })?;
-    let env = builder.with_name("lcx-agent").build().map_err(|e| RuntimeError::Environment(e.to_string()))?;
+    let builder = ort::init_from(&path).map_err(|e| RuntimeError::Load {
+        path: path.clone(),
+        reason: e.to_string(),
+    })?;
+    let env = builder
+        .with_name("lcx-agent")
+        .build()
+        .map_err(|e| RuntimeError::Environment(e.to_string()))?;
     tracing::info!(path = %path.display(), ?source, "loaded ONNX Runtime");
     let _ = ENV.set(env.clone());
     Ok(env)
@@ -156,7 +181,8 @@ mod tests {
 
     #[test]
     fn env_var_must_name_a_file() {
-        let err = resolve_library_from(Some("/nonexistent/libonnxruntime.so".into()), &[]).unwrap_err();
+        let err =
+            resolve_library_from(Some("/nonexistent/libonnxruntime.so".into()), &[]).unwrap_err();
         assert!(matches!(err, RuntimeError::EnvVarMissingFile { .. }));
         assert!(err.to_string().contains("/nonexistent/libonnxruntime.so"));
     }
@@ -164,7 +190,9 @@ mod tests {
     #[test]
     fn finds_a_venv_above_the_start() {
         let dir = tempfile::tempdir().unwrap();
-        let capi = dir.path().join(".venv/lib/python3.12/site-packages/onnxruntime/capi");
+        let capi = dir
+            .path()
+            .join(".venv/lib/python3.12/site-packages/onnxruntime/capi");
         std::fs::create_dir_all(&capi).unwrap();
         std::fs::write(capi.join(ORT_LIB_FILE), b"").unwrap();
         let deep = dir.path().join("a/b/c");

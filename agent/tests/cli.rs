@@ -22,20 +22,44 @@ fn closed_port_url() -> String {
 
 #[test]
 fn missing_model_file_exits_non_zero_with_a_message() {
-    let out = Command::new(BIN).args(["--policy", "/nonexistent/model.onnx", "--sim", &closed_port_url()]).output().unwrap();
+    let out = Command::new(BIN)
+        .args([
+            "--policy",
+            "/nonexistent/model.onnx",
+            "--sim",
+            &closed_port_url(),
+        ])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("/nonexistent/model.onnx") && err.contains("does not exist"), "{err}");
+    assert!(
+        err.contains("/nonexistent/model.onnx") && err.contains("does not exist"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
 fn wrong_shaped_model_exits_non_zero_naming_the_tensor_and_shapes() {
     let model = models_dir().join("test-wrong-shape.onnx");
-    let out = Command::new(BIN).args(["--policy", model.to_str().unwrap(), "--sim", &closed_port_url()]).output().unwrap();
+    let out = Command::new(BIN)
+        .args([
+            "--policy",
+            model.to_str().unwrap(),
+            "--sim",
+            &closed_port_url(),
+        ])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("obs_0") && err.contains("[batch, 4, 20, 20]") && err.contains("[batch, 4, 30, 30]"), "{err}");
+    assert!(
+        err.contains("obs_0")
+            && err.contains("[batch, 4, 20, 20]")
+            && err.contains("[batch, 4, 30, 30]"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
 }
 
@@ -52,40 +76,76 @@ fn missing_onnx_runtime_says_how_to_get_it() {
     let out = Command::new(&exe)
         .current_dir(dir.path())
         .env_remove("ORT_DYLIB_PATH")
-        .args(["--policy", model.to_str().unwrap(), "--sim", &closed_port_url()])
+        .args([
+            "--policy",
+            model.to_str().unwrap(),
+            "--sim",
+            &closed_port_url(),
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("scripts/setup-python.sh") && err.contains("pip install onnxruntime==1.31.1") && err.contains("ORT_DYLIB_PATH"), "{err}");
+    assert!(
+        err.contains("scripts/setup-python.sh")
+            && err.contains("pip install onnxruntime==1.31.1")
+            && err.contains("ORT_DYLIB_PATH"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
     // a bad ORT_DYLIB_PATH is reported as such
     let out = Command::new(&exe)
         .current_dir(dir.path())
         .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so.1.31.1")
-        .args(["--policy", model.to_str().unwrap(), "--sim", &closed_port_url()])
+        .args([
+            "--policy",
+            model.to_str().unwrap(),
+            "--sim",
+            &closed_port_url(),
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("ORT_DYLIB_PATH=/nonexistent/libonnxruntime.so.1.31.1"), "{err}");
+    assert!(
+        err.contains("ORT_DYLIB_PATH=/nonexistent/libonnxruntime.so.1.31.1"),
+        "{err}"
+    );
     // a file that is not a library
     let fake = dir.path().join("libonnxruntime.so.1.31.1");
     std::fs::write(&fake, b"nope").unwrap();
     let out = Command::new(&exe)
         .current_dir(dir.path())
         .env("ORT_DYLIB_PATH", &fake)
-        .args(["--policy", model.to_str().unwrap(), "--sim", &closed_port_url()])
+        .args([
+            "--policy",
+            model.to_str().unwrap(),
+            "--sim",
+            &closed_port_url(),
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("loading ONNX Runtime from") && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("loading ONNX Runtime from") && !err.contains("panicked"),
+        "{err}"
+    );
 }
 
 #[test]
 fn unreachable_sim_exits_non_zero_after_retries() {
-    let out = Command::new(BIN).args(["--policy", "greedy", "--sim", &closed_port_url(), "--register-attempts", "3"]).output().unwrap();
+    let out = Command::new(BIN)
+        .args([
+            "--policy",
+            "greedy",
+            "--sim",
+            &closed_port_url(),
+            "--register-attempts",
+            "3",
+        ])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("unreachable after 3 attempts"), "{err}");
@@ -96,9 +156,13 @@ async fn lcca_run_observes_once_per_segment() {
     let (sim, _sim_state) = fake_sim(10_000, 50).await;
     let (server, server_state) = fake_server(Faults::default(), 1).await;
     let metrics = Arc::new(AgentMetrics::new());
-    let policy = lcx_agent::PolicySpec::Lcca.build(&OnnxOptions::default(), 3, Some(&server)).unwrap();
+    let policy = lcx_agent::PolicySpec::Lcca
+        .build(&OnnxOptions::default(), 3, Some(&server))
+        .unwrap();
     let (_tx, rx) = watch::channel(false);
-    let s = run(quick(&sim, &server, 6000), policy, metrics, rx).await.unwrap();
+    let s = run(quick(&sim, &server, 6000), policy, metrics, rx)
+        .await
+        .unwrap();
     assert_eq!(s.metrics.policy, "lcca");
     let st = server_state.lock().unwrap();
     assert_eq!(st.observations.len() as u64, s.metrics.observations);
@@ -118,11 +182,23 @@ fn quick(sim: &str, server: &str, n: u64) -> RunConfig {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn greedy_run_delivers_every_observation_through_a_lossy_server() {
     let (sim, sim_state) = fake_sim(10_000, 50).await;
-    let faults = Faults { drop_before: 0.3, lose_ack: 0.2, hang: 0.0, hang_for: Duration::ZERO };
+    let faults = Faults {
+        drop_before: 0.3,
+        lose_ack: 0.2,
+        hang: 0.0,
+        hang_for: Duration::ZERO,
+    };
     let (server, server_state) = fake_server(faults, 7).await;
     let metrics = Arc::new(AgentMetrics::new());
     let (_tx, rx) = watch::channel(false);
-    let s = run(quick(&sim, &server, 200), Box::new(GreedyPolicy::new(1)), metrics.clone(), rx).await.unwrap();
+    let s = run(
+        quick(&sim, &server, 200),
+        Box::new(GreedyPolicy::new(1)),
+        metrics.clone(),
+        rx,
+    )
+    .await
+    .unwrap();
     assert_eq!(s.stop, StopReason::MaxDecisions);
     assert_eq!(s.metrics.decisions, 200);
     assert_eq!(sim_state.lock().unwrap().acts, 200);
@@ -145,13 +221,22 @@ async fn onnx_run_ends_when_the_sim_is_done() {
     let (sim, _sim_state) = fake_sim(60, 30).await;
     let (server, server_state) = fake_server(Faults::default(), 1).await;
     let metrics = Arc::new(AgentMetrics::new());
-    let policy = OnnxPolicy::load(models_dir().join("test-policy.onnx"), &OnnxOptions::default()).unwrap();
+    let policy = OnnxPolicy::load(
+        models_dir().join("test-policy.onnx"),
+        &OnnxOptions::default(),
+    )
+    .unwrap();
     let (_tx, rx) = watch::channel(false);
-    let s = run(quick(&sim, &server, 1000), Box::new(policy), metrics, rx).await.unwrap();
+    let s = run(quick(&sim, &server, 1000), Box::new(policy), metrics, rx)
+        .await
+        .unwrap();
     assert_eq!(s.stop, StopReason::SimDone);
     assert_eq!(s.metrics.decisions, 60);
     assert!(s.metrics.inference.count == 60 && s.metrics.inference.p50_us > 0.0);
-    assert_eq!(server_state.lock().unwrap().observations.len() as u64, s.metrics.observations);
+    assert_eq!(
+        server_state.lock().unwrap().observations.len() as u64,
+        s.metrics.observations
+    );
     assert!(s.metrics.observations > 0, "the test model never observed");
 }
 
@@ -166,7 +251,17 @@ fn binary_runs_stops_on_sigterm_and_prints_one_json_summary() {
     let model = models_dir().join("test-policy.onnx");
     let metrics_addr = closed_port_url().trim_start_matches("http://").to_string();
     let child = Command::new(BIN)
-        .args(["--policy", model.to_str().unwrap(), "--sim", &sim, "--server", &server, "--stochastic", "--metrics-listen", &metrics_addr])
+        .args([
+            "--policy",
+            model.to_str().unwrap(),
+            "--sim",
+            &sim,
+            "--server",
+            &server,
+            "--stochastic",
+            "--metrics-listen",
+            &metrics_addr,
+        ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -174,19 +269,41 @@ fn binary_runs_stops_on_sigterm_and_prints_one_json_summary() {
     // wait (bounded) until it has made some decisions, read from its /metrics
     let t = std::time::Instant::now();
     let decisions = |body: &str| -> u64 {
-        body.lines().find(|l| l.starts_with("lcx_agent_decisions_total")).and_then(|l| l.rsplit(' ').next()).and_then(|v| v.parse().ok()).unwrap_or(0)
+        body.lines()
+            .find(|l| l.starts_with("lcx_agent_decisions_total"))
+            .and_then(|l| l.rsplit(' ').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0)
     };
     loop {
-        let body = rt.block_on(async { reqwest::get(format!("http://{metrics_addr}/metrics")).await.ok()?.text().await.ok() }).unwrap_or_default();
+        let body = rt
+            .block_on(async {
+                reqwest::get(format!("http://{metrics_addr}/metrics"))
+                    .await
+                    .ok()?
+                    .text()
+                    .await
+                    .ok()
+            })
+            .unwrap_or_default();
         if decisions(&body) > 20 {
             break;
         }
-        assert!(t.elapsed() < Duration::from_secs(60), "no decisions after 60 s: {body}");
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "no decisions after 60 s: {body}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
     // SIGTERM
     let pid = child.id().to_string();
-    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -210,9 +327,22 @@ async fn metrics_endpoint_serves_prometheus_text() {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let (tx, rx) = watch::channel(false);
-    let h = tokio::spawn(lcx_agent::runner::serve_metrics(listener, metrics, "greedy".into(), rx));
-    let body = reqwest::get(format!("http://{addr}/metrics")).await.unwrap().text().await.unwrap();
-    assert!(body.contains("lcx_agent_decisions_total{agent=\"0\",policy=\"greedy\"} 5"), "{body}");
+    let h = tokio::spawn(lcx_agent::runner::serve_metrics(
+        listener,
+        metrics,
+        "greedy".into(),
+        rx,
+    ));
+    let body = reqwest::get(format!("http://{addr}/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        body.contains("lcx_agent_decisions_total{agent=\"0\",policy=\"greedy\"} 5"),
+        "{body}"
+    );
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
 }
@@ -227,16 +357,32 @@ fn a_sim_lost_mid_run_exits_non_zero_after_flushing_and_printing_the_summary() {
         (sim, server, server_state)
     });
     let out = Command::new(BIN)
-        .args(["--policy", "greedy", "--sim", &sim, "--server", &server, "--sim-give-up", "0.5"])
+        .args([
+            "--policy",
+            "greedy",
+            "--sim",
+            &sim,
+            "--server",
+            &server,
+            "--sim-give-up",
+            "0.5",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("failed for") && stderr.contains("503"), "{stderr}");
-    let v: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert!(
+        stderr.contains("failed for") && stderr.contains("503"),
+        "{stderr}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     assert_eq!(v["stop"], "sim_lost");
     assert_eq!(v["decisions"], 101);
     assert_eq!(v["unacked_at_exit"], 0);
-    assert_eq!(server_state.lock().unwrap().observations.len() as u64, v["observations"].as_u64().unwrap());
+    assert_eq!(
+        server_state.lock().unwrap().observations.len() as u64,
+        v["observations"].as_u64().unwrap()
+    );
     drop(rt);
 }

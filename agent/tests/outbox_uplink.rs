@@ -39,7 +39,12 @@ fn observation(i: u32) -> Vec<u32> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn nothing_is_lost_when_the_server_drops_requests_and_answers() {
-    let faults = Faults { drop_before: 0.3, lose_ack: 0.2, hang: 0.05, hang_for: Duration::from_millis(600) };
+    let faults = Faults {
+        drop_before: 0.3,
+        lose_ack: 0.2,
+        hang: 0.05,
+        hang_for: Duration::from_millis(600),
+    };
     let (url, server) = fake_server(faults, 42).await;
     let metrics = Arc::new(AgentMetrics::new());
     let uplink = Uplink::start(Outbox::new(9), config(&url), metrics.clone());
@@ -55,7 +60,12 @@ async fn nothing_is_lost_when_the_server_drops_requests_and_answers() {
         // a decision period of a few ms: many requests, each carrying what is pending
         tokio::time::sleep(Duration::from_millis(2)).await;
     }
-    assert!(wait_until(Duration::from_secs(30), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await, "outbox did not drain");
+    assert!(
+        wait_until(Duration::from_secs(30), || uplink
+            .with_outbox(|ob| ob.pending_len() == 0))
+        .await,
+        "outbox did not drain"
+    );
     {
         let s = server.lock().unwrap();
         // every queued observation reached the server exactly once
@@ -66,11 +76,19 @@ async fn nothing_is_lost_when_the_server_drops_requests_and_answers() {
             want.sort_unstable();
             assert_eq!(ids, &want);
         }
-        assert!(s.failed > 0, "the fault injection never fired ({} requests)", s.requests);
+        assert!(
+            s.failed > 0,
+            "the fault injection never fired ({} requests)",
+            s.requests
+        );
     }
     // the replica converges to the server's complex (after one more exchange it is exact)
     uplink.push(&[1000]);
-    assert!(wait_until(Duration::from_secs(30), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await);
+    assert!(
+        wait_until(Duration::from_secs(30), || uplink
+            .with_outbox(|ob| ob.pending_len() == 0))
+        .await
+    );
     let server_complex = server.lock().unwrap().complex.clone();
     let replica = uplink.with_outbox(|ob| ob.replica().clone());
     assert_eq!(replica, server_complex);
@@ -97,15 +115,32 @@ async fn keeps_observations_while_the_server_is_down_and_delivers_them_later() {
     // pushing never blocks, even with the server down
     let t = Instant::now();
     for i in 0..50 {
-        assert!(matches!(uplink.push(&observation(i)), PushOutcome::Queued(_)));
+        assert!(matches!(
+            uplink.push(&observation(i)),
+            PushOutcome::Queued(_)
+        ));
     }
-    assert!(t.elapsed() < Duration::from_secs(2), "push blocked: {:?}", t.elapsed());
-    assert!(wait_until(Duration::from_secs(10), || metrics.snapshot("t").retries > 0).await);
+    assert!(
+        t.elapsed() < Duration::from_secs(2),
+        "push blocked: {:?}",
+        t.elapsed()
+    );
+    assert!(
+        wait_until(Duration::from_secs(10), || metrics.snapshot("t").retries
+            > 0)
+        .await
+    );
     assert_eq!(uplink.with_outbox(|ob| ob.pending_len()), 50);
     // the server comes up on that port
-    let listener = tokio::net::TcpListener::bind(("127.0.0.1", port)).await.unwrap();
+    let listener = tokio::net::TcpListener::bind(("127.0.0.1", port))
+        .await
+        .unwrap();
     let (_url, server) = fake_server_on(listener, Faults::default(), 1).await;
-    assert!(wait_until(Duration::from_secs(30), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await);
+    assert!(
+        wait_until(Duration::from_secs(30), || uplink
+            .with_outbox(|ob| ob.pending_len() == 0))
+        .await
+    );
     assert_eq!(server.lock().unwrap().observations.len(), 50);
     uplink.shutdown(Duration::from_secs(1)).await;
 }
@@ -118,7 +153,11 @@ async fn a_server_that_forgot_everything_triggers_a_resync() {
     for i in 0..20 {
         uplink.push(&observation(i));
     }
-    assert!(wait_until(Duration::from_secs(10), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await);
+    assert!(
+        wait_until(Duration::from_secs(10), || uplink
+            .with_outbox(|ob| ob.pending_len() == 0))
+        .await
+    );
     assert!(uplink.with_outbox(|ob| ob.replica().version()) > 0);
     // the server loses its state, and someone else adds a little
     {
@@ -129,12 +168,23 @@ async fn a_server_that_forgot_everything_triggers_a_resync() {
         s.complex.insert_observation(&[500, 501]).unwrap();
     }
     uplink.push(&[7, 8]);
-    assert!(wait_until(Duration::from_secs(10), || uplink.with_outbox(|ob| ob.pending_len() == 0 && !ob.needs_resync())).await);
+    assert!(
+        wait_until(Duration::from_secs(10), || uplink
+            .with_outbox(|ob| ob.pending_len() == 0 && !ob.needs_resync()))
+        .await
+    );
     // one more round so the replica has the latest update
     uplink.push(&[9]);
-    assert!(wait_until(Duration::from_secs(10), || uplink.with_outbox(|ob| ob.pending_len() == 0 && !ob.needs_resync())).await);
+    assert!(
+        wait_until(Duration::from_secs(10), || uplink
+            .with_outbox(|ob| ob.pending_len() == 0 && !ob.needs_resync()))
+        .await
+    );
     let server_complex = server.lock().unwrap().complex.clone();
-    assert_eq!(uplink.with_outbox(|ob| ob.replica().clone()), server_complex);
+    assert_eq!(
+        uplink.with_outbox(|ob| ob.replica().clone()),
+        server_complex
+    );
     assert!(metrics.snapshot("t").resyncs >= 1);
     assert!(uplink.with_outbox(|ob| ob.is_detected(500)));
     uplink.shutdown(Duration::from_secs(1)).await;
@@ -152,7 +202,11 @@ async fn memory_is_bounded_while_the_server_is_down() {
     let (mut queued, mut redundant, mut full) = (0, 0, 0);
     for i in 0..1000u32 {
         // half of them repeat a set already pending
-        let obs = if i % 2 == 0 { vec![i, i + 1] } else { vec![0, 1] };
+        let obs = if i % 2 == 0 {
+            vec![i, i + 1]
+        } else {
+            vec![0, 1]
+        };
         match uplink.push(&obs) {
             PushOutcome::Queued(_) => queued += 1,
             PushOutcome::Redundant => redundant += 1,
@@ -170,9 +224,15 @@ async fn memory_is_bounded_while_the_server_is_down() {
     assert_eq!(snap.observations_dropped_redundant, redundant);
     assert_eq!(snap.observations_refused_full, full);
     // the server comes back: the queued 64 arrive, room is free again
-    let listener = tokio::net::TcpListener::bind(("127.0.0.1", port)).await.unwrap();
+    let listener = tokio::net::TcpListener::bind(("127.0.0.1", port))
+        .await
+        .unwrap();
     let (_url, server) = fake_server_on(listener, Faults::default(), 1).await;
-    assert!(wait_until(Duration::from_secs(30), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await);
+    assert!(
+        wait_until(Duration::from_secs(30), || uplink
+            .with_outbox(|ob| ob.pending_len() == 0))
+        .await
+    );
     assert_eq!(server.lock().unwrap().observations.len(), 64);
     assert!(matches!(uplink.push(&[77, 78]), PushOutcome::Queued(_)));
     uplink.shutdown(Duration::from_secs(2)).await;
@@ -205,7 +265,11 @@ async fn an_agent_id_reused_on_the_same_database_is_reported() {
     uplink.push(&[1]);
     uplink.push(&[2]);
     uplink.push(&[3]);
-    assert!(wait_until(Duration::from_secs(10), || uplink.with_outbox(|ob| ob.pending_len() == 0)).await);
+    assert!(
+        wait_until(Duration::from_secs(10), || uplink
+            .with_outbox(|ob| ob.pending_len() == 0))
+        .await
+    );
     assert_eq!(metrics.snapshot("t").seq_collisions, 2);
     uplink.shutdown(Duration::from_secs(1)).await;
 }

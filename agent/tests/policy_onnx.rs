@@ -4,12 +4,20 @@
 
 mod common;
 
-use lcx_agent::policy::{ActionMask, ModelError, OnnxOptions, OnnxPolicy, Policy, Sampling, Sensed};
+use lcx_agent::policy::{
+    ActionMask, ModelError, OnnxOptions, OnnxPolicy, Policy, Sampling, Sensed,
+};
 use lcx_proto::sensor::Scan;
 use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN};
 
 fn load(name: &str, sampling: Sampling) -> Result<OnnxPolicy, ModelError> {
-    OnnxPolicy::load(common::models_dir().join(name), &OnnxOptions { sampling, ..OnnxOptions::default() })
+    OnnxPolicy::load(
+        common::models_dir().join(name),
+        &OnnxOptions {
+            sampling,
+            ..OnnxOptions::default()
+        },
+    )
 }
 
 fn must_load(name: &str, sampling: Sampling) -> OnnxPolicy {
@@ -71,8 +79,15 @@ fn stochastic_outputs_vary() {
         seen.push(a);
     }
     // samples are clipped to [-1, 1], so single components repeat at the bounds; whole triples must not
-    let distinct: std::collections::HashSet<[u32; 3]> = seen.iter().map(|a| [a.forward.to_bits(), a.right.to_bits(), a.rotate.to_bits()]).collect();
-    assert!(distinct.len() > 40, "sampled actions barely vary: {} distinct of 50", distinct.len());
+    let distinct: std::collections::HashSet<[u32; 3]> = seen
+        .iter()
+        .map(|a| [a.forward.to_bits(), a.right.to_bits(), a.rotate.to_bits()])
+        .collect();
+    assert!(
+        distinct.len() > 40,
+        "sampled actions barely vary: {} distinct of 50",
+        distinct.len()
+    );
 }
 
 #[test]
@@ -82,24 +97,43 @@ fn masked_observe_is_never_chosen() {
         let obs = grid(1);
         assert!(p.infer(&obs, ActionMask::default()).is_ok());
         for _ in 0..30 {
-            assert!(!p.infer(&obs, ActionMask { observe_allowed: false }).unwrap().observe);
+            assert!(
+                !p.infer(
+                    &obs,
+                    ActionMask {
+                        observe_allowed: false
+                    }
+                )
+                .unwrap()
+                .observe
+            );
         }
     }
 }
 
 #[test]
 fn wrong_shape_is_refused_with_a_clear_message() {
-    let err = load("test-wrong-shape.onnx", Sampling::Deterministic).err().expect("the wrong-shaped model must be refused");
+    let err = load("test-wrong-shape.onnx", Sampling::Deterministic)
+        .err()
+        .expect("the wrong-shaped model must be refused");
     let msg = err.to_string();
     assert!(matches!(err, ModelError::Shape { .. }), "{err:?}");
     assert!(msg.contains("obs_0"), "{msg}");
-    assert!(msg.contains("[batch, 4, 20, 20]"), "found shape missing: {msg}");
-    assert!(msg.contains("[batch, 4, 30, 30]"), "expected shape missing: {msg}");
+    assert!(
+        msg.contains("[batch, 4, 20, 20]"),
+        "found shape missing: {msg}"
+    );
+    assert!(
+        msg.contains("[batch, 4, 30, 30]"),
+        "expected shape missing: {msg}"
+    );
 }
 
 #[test]
 fn missing_file_is_a_typed_error() {
-    let err = load("no-such-model.onnx", Sampling::Deterministic).err().unwrap();
+    let err = load("no-such-model.onnx", Sampling::Deterministic)
+        .err()
+        .unwrap();
     assert!(matches!(err, ModelError::MissingFile { .. }));
     assert!(err.to_string().contains("no-such-model.onnx"));
 }
@@ -121,7 +155,16 @@ fn a_model_without_mask_and_with_float_discrete_outputs_loads_and_runs() {
     let a = p.infer(&obs, ActionMask::default()).unwrap();
     assert_eq!(p.infer(&obs, ActionMask::default()).unwrap(), a);
     // the agent overrules an observe the model cannot be told is masked
-    assert!(!p.infer(&obs, ActionMask { observe_allowed: false }).unwrap().observe);
+    assert!(
+        !p.infer(
+            &obs,
+            ActionMask {
+                observe_allowed: false
+            }
+        )
+        .unwrap()
+        .observe
+    );
     let mut s = must_load("test-nomask-float.onnx", Sampling::Stochastic);
     assert!(s.infer(&obs, ActionMask::default()).is_ok());
 }
@@ -131,33 +174,74 @@ fn a_model_declaring_a_symbolic_size_that_is_really_wrong_is_refused() {
     // The file declares continuous outputs [batch, n_cont] and produces 2
     // actions. ONNX Runtime's shape inference may already resolve n_cont to 2
     // (then the declared check refuses it), else the probe run at load does.
-    let err = load("test-symbolic-wrong.onnx", Sampling::Deterministic).err().expect("a model producing 2 continuous actions must be refused");
+    let err = load("test-symbolic-wrong.onnx", Sampling::Deterministic)
+        .err()
+        .expect("a model producing 2 continuous actions must be refused");
     let msg = err.to_string();
     assert!(matches!(err, ModelError::Shape { .. }), "{err:?}");
-    assert!(msg.contains("deterministic_continuous_actions") && msg.contains(", 2]") && msg.contains("[batch, 3]"), "{msg}");
+    assert!(
+        msg.contains("deterministic_continuous_actions")
+            && msg.contains(", 2]")
+            && msg.contains("[batch, 3]"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn the_pruned_model_acts_like_the_whole_one() {
     // the shipped policy and the committed test models, both samplings
     let shipped = common::models_dir().join("policy.onnx");
-    let files = [shipped, common::models_dir().join("test-policy.onnx"), common::models_dir().join("test-nomask-float.onnx")];
+    let files = [
+        shipped,
+        common::models_dir().join("test-policy.onnx"),
+        common::models_dir().join("test-nomask-float.onnx"),
+    ];
     for file in &files {
-        let opts = |prune_graph| OnnxOptions { prune_graph, ..OnnxOptions::default() };
+        let opts = |prune_graph| OnnxOptions {
+            prune_graph,
+            ..OnnxOptions::default()
+        };
         let mut whole = OnnxPolicy::load(file, &opts(false)).unwrap();
         let mut pruned = OnnxPolicy::load(file, &opts(true)).unwrap();
         assert!(!whole.is_pruned());
-        assert!(pruned.is_pruned(), "{} was not pruned (see the agent's warning)", file.display());
+        assert!(
+            pruned.is_pruned(),
+            "{} was not pruned (see the agent's warning)",
+            file.display()
+        );
         for seed in 0..50 {
-            for mask in [ActionMask::default(), ActionMask { observe_allowed: false }] {
-                let (a, b) = (whole.infer(&grid(seed), mask).unwrap(), pruned.infer(&grid(seed), mask).unwrap());
+            for mask in [
+                ActionMask::default(),
+                ActionMask {
+                    observe_allowed: false,
+                },
+            ] {
+                let (a, b) = (
+                    whole.infer(&grid(seed), mask).unwrap(),
+                    pruned.infer(&grid(seed), mask).unwrap(),
+                );
                 assert_eq!(a.observe, b.observe, "{} seed {seed}", file.display());
-                for (x, y) in [(a.forward, b.forward), (a.right, b.right), (a.rotate, b.rotate)] {
-                    assert!((x - y).abs() <= 1e-5, "{} seed {seed}: {a:?} vs {b:?}", file.display());
+                for (x, y) in [
+                    (a.forward, b.forward),
+                    (a.right, b.right),
+                    (a.rotate, b.rotate),
+                ] {
+                    assert!(
+                        (x - y).abs() <= 1e-5,
+                        "{} seed {seed}: {a:?} vs {b:?}",
+                        file.display()
+                    );
                 }
             }
         }
-        let mut sampled = OnnxPolicy::load(file, &OnnxOptions { sampling: Sampling::Stochastic, ..opts(true) }).unwrap();
+        let mut sampled = OnnxPolicy::load(
+            file,
+            &OnnxOptions {
+                sampling: Sampling::Stochastic,
+                ..opts(true)
+            },
+        )
+        .unwrap();
         assert!(sampled.is_pruned());
         let a = sampled.infer(&grid(3), ActionMask::default()).unwrap();
         assert!([a.forward, a.right, a.rotate].iter().all(|v| v.is_finite()));
@@ -167,22 +251,45 @@ fn the_pruned_model_acts_like_the_whole_one() {
 #[test]
 fn a_repeated_grid_gets_the_same_decision_without_a_model_run() {
     let mut p = must_load("policy.onnx", Sampling::Deterministic);
-    let scan = Scan { landmarks: vec![], agents: vec![], obstacles: vec![] };
+    let scan = Scan {
+        landmarks: vec![],
+        agents: vec![],
+        obstacles: vec![],
+    };
     let repeats = |p: &OnnxPolicy| p.stats()["repeated_grids"].as_u64().unwrap();
     let decide = |p: &mut OnnxPolicy, seed: u32, mask: ActionMask| {
         let obs = grid(seed);
-        p.decide(&Sensed { obs: &obs, scan: &scan, undetected_in_sight: 0, elapsed: 1 }, mask).unwrap()
+        p.decide(
+            &Sensed {
+                obs: &obs,
+                scan: &scan,
+                undetected_in_sight: 0,
+                elapsed: 1,
+            },
+            mask,
+        )
+        .unwrap()
     };
     let first = decide(&mut p, 1, ActionMask::default());
     assert_eq!(decide(&mut p, 1, ActionMask::default()), first);
     assert_eq!(repeats(&p), 1);
     // another mask, another grid, then the first grid again: three model runs
-    let masked = decide(&mut p, 1, ActionMask { observe_allowed: false });
+    let masked = decide(
+        &mut p,
+        1,
+        ActionMask {
+            observe_allowed: false,
+        },
+    );
     assert!(!masked.observe);
     decide(&mut p, 2, ActionMask::default());
     assert_eq!(decide(&mut p, 1, ActionMask::default()), first);
     assert_eq!(repeats(&p), 1);
-    assert_eq!(p.infer(&grid(1), ActionMask::default()).unwrap(), first, "the reused answer is the model's");
+    assert_eq!(
+        p.infer(&grid(1), ActionMask::default()).unwrap(),
+        first,
+        "the reused answer is the model's"
+    );
 
     // sampled outputs are never reused
     let mut s = must_load("policy.onnx", Sampling::Stochastic);

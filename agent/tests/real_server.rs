@@ -17,8 +17,13 @@ use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::ComplexSnapshot;
 use tokio::net::TcpListener;
 
-
-async fn start_server(db: std::path::PathBuf) -> (String, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>) {
+async fn start_server(
+    db: std::path::PathBuf,
+) -> (
+    String,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<()>,
+) {
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap().to_string();
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -44,7 +49,12 @@ async fn wait_drained(uplink: &Uplink, limit: Duration) -> bool {
 }
 
 async fn snapshot(addr: &str) -> ComplexSnapshot {
-    reqwest::get(format!("http://{addr}/complex?since=0")).await.unwrap().json().await.unwrap()
+    reqwest::get(format!("http://{addr}/complex?since=0"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -66,8 +76,15 @@ async fn real_server_behind_a_lossy_proxy_gets_every_observation_once() {
         expected.insert_observation(&obs).unwrap();
         tokio::time::sleep(Duration::from_millis(2)).await;
     }
-    assert!(wait_drained(&uplink, Duration::from_secs(60)).await, "outbox did not drain: {:?}", metrics.snapshot("t"));
-    assert!(px.killed.load(Relaxed) > 0, "the proxy never killed a connection");
+    assert!(
+        wait_drained(&uplink, Duration::from_secs(60)).await,
+        "outbox did not drain: {:?}",
+        metrics.snapshot("t")
+    );
+    assert!(
+        px.killed.load(Relaxed) > 0,
+        "the proxy never killed a connection"
+    );
     let snap = snapshot(&addr).await;
     // counted once each, however often resent
     assert_eq!(snap.observations, 200);
@@ -91,7 +108,11 @@ async fn real_server_behind_a_lossy_proxy_gets_every_observation_once() {
     let (addr2, stop2, handle2) = start_server(dir.path().join("b.db")).await;
     *px.upstream.lock().unwrap() = addr2.clone();
     uplink.push(&[100, 101, 102]);
-    assert!(wait_drained(&uplink, Duration::from_secs(20)).await, "{:?}", metrics.snapshot("t"));
+    assert!(
+        wait_drained(&uplink, Duration::from_secs(20)).await,
+        "{:?}",
+        metrics.snapshot("t")
+    );
     uplink.push(&[103]);
     assert!(wait_drained(&uplink, Duration::from_secs(20)).await);
     assert!(metrics.snapshot("t").resyncs >= 1);

@@ -18,8 +18,21 @@ use tokio::net::TcpListener;
 use tokio::sync::watch;
 
 async fn start_sim() -> (String, SimServer, tokio::sync::oneshot::Sender<()>) {
-    let map = MapFile::generate(&ScenarioConfig { seed: 4, obstacles: ObstacleSpec::Count(4), ..Default::default() }).unwrap();
-    let sim = SimServer::new(map, ServerConfig { clock: Clock::Lockstep, timeout: Duration::from_secs(2), max_agents: 4, ..Default::default() });
+    let map = MapFile::generate(&ScenarioConfig {
+        seed: 4,
+        obstacles: ObstacleSpec::Count(4),
+        ..Default::default()
+    })
+    .unwrap();
+    let sim = SimServer::new(
+        map,
+        ServerConfig {
+            clock: Clock::Lockstep,
+            timeout: Duration::from_secs(2),
+            max_agents: 4,
+            ..Default::default()
+        },
+    );
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap().to_string();
     let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -44,12 +57,25 @@ async fn a_dropped_stream_is_reopened_and_the_run_goes_on() {
     assert_eq!(cfg.sim_transport, SimTransport::Ws);
     let metrics = Arc::new(AgentMetrics::new());
     let (_tx, rx) = watch::channel(false);
-    let summary = tokio::time::timeout(Duration::from_secs(120), run(cfg, Box::new(GreedyPolicy::new(3)), metrics, rx)).await.unwrap().unwrap();
+    let summary = tokio::time::timeout(
+        Duration::from_secs(120),
+        run(cfg, Box::new(GreedyPolicy::new(3)), metrics, rx),
+    )
+    .await
+    .unwrap()
+    .unwrap();
     assert_eq!(summary.stop, StopReason::MaxDecisions, "{summary:?}");
     assert_eq!(summary.metrics.decisions, 400);
     let killed = px.killed.load(Relaxed);
-    assert!(killed >= 2, "the proxy killed {killed} connections; the test needs some");
+    assert!(
+        killed >= 2,
+        "the proxy killed {killed} connections; the test needs some"
+    );
     // every kill after registration cost a resent act, and the world kept going
-    assert!(summary.metrics.sim_requests > 400, "{}", summary.metrics.sim_requests);
+    assert!(
+        summary.metrics.sim_requests > 400,
+        "{}",
+        summary.metrics.sim_requests
+    );
     assert!(sim.tick() >= 400, "tick {}", sim.tick());
 }

@@ -25,13 +25,32 @@ async fn four_agents_real_sim_real_server() {
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let server = format!("http://{}", listener.local_addr().unwrap());
     let (server_stop, server_stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server_task = tokio::spawn(lcx_server::run(listener, lcx_server::Config { db_path: dir.path().join("lcx.db") }, async move {
-        let _ = server_stop_rx.await;
-    }));
+    let server_task = tokio::spawn(lcx_server::run(
+        listener,
+        lcx_server::Config {
+            db_path: dir.path().join("lcx.db"),
+        },
+        async move {
+            let _ = server_stop_rx.await;
+        },
+    ));
 
     // sim
-    let map = MapFile::generate(&ScenarioConfig { seed: 3, obstacles: ObstacleSpec::Count(6), ..Default::default() }).unwrap();
-    let sim_state = SimServer::new(map, ServerConfig { clock: Clock::Lockstep, timeout: Duration::from_secs(2), max_agents: 4, ..Default::default() });
+    let map = MapFile::generate(&ScenarioConfig {
+        seed: 3,
+        obstacles: ObstacleSpec::Count(6),
+        ..Default::default()
+    })
+    .unwrap();
+    let sim_state = SimServer::new(
+        map,
+        ServerConfig {
+            clock: Clock::Lockstep,
+            timeout: Duration::from_secs(2),
+            max_agents: 4,
+            ..Default::default()
+        },
+    );
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let sim = format!("http://{}", listener.local_addr().unwrap());
     let (sim_stop, sim_stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -40,25 +59,51 @@ async fn four_agents_real_sim_real_server() {
     }));
 
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/test-policy.onnx");
-    let specs = [PolicySpec::Greedy, PolicySpec::Greedy, PolicySpec::Onnx(model), PolicySpec::Lcca];
+    let specs = [
+        PolicySpec::Greedy,
+        PolicySpec::Greedy,
+        PolicySpec::Onnx(model),
+        PolicySpec::Lcca,
+    ];
     let (_stop_tx, stop_rx) = watch::channel(false);
     let mut tasks = Vec::new();
     for (i, spec) in specs.iter().enumerate() {
-        let policy = spec.build(&OnnxOptions::default(), i as u64, Some(&server)).unwrap();
+        let policy = spec
+            .build(&OnnxOptions::default(), i as u64, Some(&server))
+            .unwrap();
         let mut cfg = RunConfig::new(&sim, &server);
         cfg.max_decisions = Some(400);
         cfg.name = Some(format!("a{i}"));
         cfg.observations_log = Some(dir.path().join(format!("obs{i}.jsonl")));
         cfg.replica_out = Some(dir.path().join(format!("replica{i}.json")));
-        tasks.push(tokio::spawn(run(cfg, policy, Arc::new(AgentMetrics::new()), stop_rx.clone())));
+        tasks.push(tokio::spawn(run(
+            cfg,
+            policy,
+            Arc::new(AgentMetrics::new()),
+            stop_rx.clone(),
+        )));
     }
     let mut summaries = Vec::new();
     for t in tasks {
         summaries.push(t.await.unwrap().unwrap());
     }
     let client = reqwest::Client::new();
-    let whole: ComplexSnapshot = client.get(format!("{server}/complex")).send().await.unwrap().json().await.unwrap();
-    let curve: Curve = client.get(format!("{server}/complex/curve")).send().await.unwrap().json().await.unwrap();
+    let whole: ComplexSnapshot = client
+        .get(format!("{server}/complex"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let curve: Curve = client
+        .get(format!("{server}/complex/curve"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     sim_stop.send(()).unwrap();
     server_stop.send(()).unwrap();
     sim_task.await.unwrap().unwrap();
@@ -79,7 +124,8 @@ async fn four_agents_real_sim_real_server() {
     let mut union = LandmarkComplex::new();
     let mut distinct = BTreeSet::new();
     for i in 0..4 {
-        let text = std::fs::read_to_string(dir.path().join(format!("obs{i}.jsonl"))).unwrap_or_default();
+        let text =
+            std::fs::read_to_string(dir.path().join(format!("obs{i}.jsonl"))).unwrap_or_default();
         for line in text.lines() {
             let v: serde_json::Value = serde_json::from_str(line).unwrap();
             let landmarks: Vec<u32> = serde_json::from_value(v["landmarks"].clone()).unwrap();
@@ -90,20 +136,36 @@ async fn four_agents_real_sim_real_server() {
     let total_observations: u64 = summaries.iter().map(|s| s.metrics.observations).sum();
     assert_eq!(distinct.len() as u64, total_observations);
     assert_eq!(whole.observations, total_observations);
-    assert!(total_observations > 10, "too few observations to mean anything: {total_observations}");
+    assert!(
+        total_observations > 10,
+        "too few observations to mean anything: {total_observations}"
+    );
     let by_dim = whole.simplices.unwrap();
-    let server_sets: Vec<BTreeSet<Vec<u32>>> = [by_dim.d0, by_dim.d1, by_dim.d2].into_iter().map(|d| d.into_iter().collect()).collect();
+    let server_sets: Vec<BTreeSet<Vec<u32>>> = [by_dim.d0, by_dim.d1, by_dim.d2]
+        .into_iter()
+        .map(|d| d.into_iter().collect())
+        .collect();
     for (dim, server_set) in server_sets.iter().enumerate() {
-        let mine: BTreeSet<Vec<u32>> = union.simplices_of_dim(dim).iter().map(|s| s.ids()).collect();
+        let mine: BTreeSet<Vec<u32>> = union
+            .simplices_of_dim(dim)
+            .iter()
+            .map(|s| s.ids())
+            .collect();
         assert_eq!(&mine, server_set, "dimension {dim}");
     }
 
     // each replica is a subset of the server's complex
     for i in 0..4 {
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join(format!("replica{i}.json"))).unwrap()).unwrap();
+        let v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(format!("replica{i}.json"))).unwrap(),
+        )
+        .unwrap();
         for s in v["simplices"].as_array().unwrap() {
             let ids: Vec<u32> = serde_json::from_value(s.clone()).unwrap();
-            assert!(server_sets[ids.len() - 1].contains(&ids), "agent {i}: {ids:?} not on the server");
+            assert!(
+                server_sets[ids.len() - 1].contains(&ids),
+                "agent {i}: {ids:?} not on the server"
+            );
         }
     }
 

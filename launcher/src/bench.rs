@@ -84,8 +84,16 @@ struct Condition {
 }
 
 fn conditions(sweep: &str, quick: bool) -> anyhow::Result<Vec<Condition>> {
-    let occupancy: &[f64] = if quick { &[0.0, 0.227] } else { &[0.0, 0.05, 0.10, 0.15, 0.227, 0.30] };
-    let destruction: &[f64] = if quick { &[0.2] } else { &[0.0, 0.1, 0.2, 0.3, 0.4, 0.5] };
+    let occupancy: &[f64] = if quick {
+        &[0.0, 0.227]
+    } else {
+        &[0.0, 0.05, 0.10, 0.15, 0.227, 0.30]
+    };
+    let destruction: &[f64] = if quick {
+        &[0.2]
+    } else {
+        &[0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
+    };
     let occ = occupancy.iter().map(|&o| Condition {
         sweep: "occupancy",
         label: format!("occ-{o}"),
@@ -124,18 +132,33 @@ fn policies(names: &[String]) -> anyhow::Result<Vec<PolicyChoice>> {
             "learned" => {
                 let path = Path::new("models/policy.onnx");
                 if path.exists() {
-                    out.push(PolicyChoice { label: "learned".into(), arg: path.display().to_string() });
+                    out.push(PolicyChoice {
+                        label: "learned".into(),
+                        arg: path.display().to_string(),
+                    });
                 } else {
-                    tracing::warn!("models/policy.onnx does not exist yet: the learned policy is left out of this sweep");
+                    tracing::warn!(
+                        "models/policy.onnx does not exist yet: the learned policy is left out of this sweep"
+                    );
                 }
             }
-            "lcca" | "greedy" => out.push(PolicyChoice { label: name.clone(), arg: name.clone() }),
+            "lcca" | "greedy" => out.push(PolicyChoice {
+                label: name.clone(),
+                arg: name.clone(),
+            }),
             path if path.ends_with(".onnx") => {
                 if !Path::new(path).exists() {
                     bail!("policy file {path} does not exist");
                 }
-                let label = Path::new(path).file_stem().and_then(|s| s.to_str()).unwrap_or("onnx").to_owned();
-                out.push(PolicyChoice { label, arg: path.to_owned() });
+                let label = Path::new(path)
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("onnx")
+                    .to_owned();
+                out.push(PolicyChoice {
+                    label,
+                    arg: path.to_owned(),
+                });
             }
             other => bail!("unknown policy {other:?}: use learned, lcca, greedy or an .onnx path"),
         }
@@ -154,18 +177,27 @@ struct RunSpec {
 }
 
 fn finished(dir: &Path) -> bool {
-    let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else { return false };
+    let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else {
+        return false;
+    };
     serde_json::from_str::<serde_json::Value>(&text)
         .ok()
-        .is_some_and(|v| v["failures"].as_array().is_some_and(|f| f.is_empty()) && dir.join("curve.csv").exists())
+        .is_some_and(|v| {
+            v["failures"].as_array().is_some_and(|f| f.is_empty()) && dir.join("curve.csv").exists()
+        })
 }
 
 /// Reads a run's `curve.csv` as rows of `[c0, c1, c2, requests, bytes]`.
 fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 5]>> {
-    let text = std::fs::read_to_string(dir.join("curve.csv")).with_context(|| format!("no curve in {}", dir.display()))?;
+    let text = std::fs::read_to_string(dir.join("curve.csv"))
+        .with_context(|| format!("no curve in {}", dir.display()))?;
     let mut rows = Vec::new();
     for line in text.lines().skip(1) {
-        let v: Vec<f64> = line.split(',').skip(1).map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        let v: Vec<f64> = line
+            .split(',')
+            .skip(1)
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
         if v.len() == 5 {
             rows.push([v[0], v[1], v[2], v[3], v[4]]);
         }
@@ -181,17 +213,34 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
     let cpus = available_cpus();
     let jobs = args.jobs.unwrap_or(cpus.len()).max(1);
     // CPUs of each job slot; a run takes a free slot and gives it back when done
-    let slot_cpus: Vec<Option<CpuList>> =
-        if args.no_pin { vec![None; jobs] } else { job_cpus(&cpus, jobs).into_iter().map(|c| (!c.is_empty()).then_some(CpuList(c))).collect() };
+    let slot_cpus: Vec<Option<CpuList>> = if args.no_pin {
+        vec![None; jobs]
+    } else {
+        job_cpus(&cpus, jobs)
+            .into_iter()
+            .map(|c| (!c.is_empty()).then_some(CpuList(c)))
+            .collect()
+    };
     let mut free_slots: Vec<usize> = (0..jobs).rev().collect();
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
 
     let mut specs = Vec::new();
     for c in &conds {
         for p in &pols {
             for seed in 1..=seeds {
-                let dir = args.out.join("runs").join(&c.label).join(&p.label).join(format!("seed-{seed}"));
-                specs.push(RunSpec { condition: c.clone(), policy: p.clone(), seed, dir });
+                let dir = args
+                    .out
+                    .join("runs")
+                    .join(&c.label)
+                    .join(&p.label)
+                    .join(format!("seed-{seed}"));
+                specs.push(RunSpec {
+                    condition: c.clone(),
+                    policy: p.clone(),
+                    seed,
+                    dir,
+                });
             }
         }
     }
@@ -200,9 +249,11 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
     tracing::info!(runs = total, already_done = total - todo.len(), jobs, pinned = !args.no_pin, out = %args.out.display(), "sweep");
     let bar = ProgressBar::new(todo.len() as u64);
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} runs, ETA {eta}  {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:32}] {pos}/{len} runs, ETA {eta}  {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     let started = Instant::now();
     let mut failures = Vec::new();
@@ -232,14 +283,22 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
                 quiet: true,
                 embedded: true,
             };
-            let name = format!("{}/{}/seed-{}", spec.condition.label, spec.policy.label, spec.seed);
+            let name = format!(
+                "{}/{}/seed-{}",
+                spec.condition.label, spec.policy.label, spec.seed
+            );
             running.spawn(async move { (name, slot, up(up_args).await) });
         }
-        let Some(done) = running.join_next().await else { break };
+        let Some(done) = running.join_next().await else {
+            break;
+        };
         let (name, slot, result) = done.context("a run task panicked")?;
         free_slots.push(slot);
         match result {
-            Ok(r) => bar.set_message(format!("{name}: c0 {} at {}", r.counts_at_target[0], args.observations)),
+            Ok(r) => bar.set_message(format!(
+                "{name}: c0 {} at {}",
+                r.counts_at_target[0], args.observations
+            )),
             Err(e) => {
                 bar.println(format!("run {name} failed: {e:#}"));
                 failures.push(name.clone());
@@ -255,11 +314,19 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
         }
     }
     bar.finish_and_clear();
-    tracing::info!(elapsed_s = started.elapsed().as_secs(), failed = failures.len(), "runs finished");
+    tracing::info!(
+        elapsed_s = started.elapsed().as_secs(),
+        failed = failures.len(),
+        "runs finished"
+    );
 
     aggregate(&args, &conds, &pols, seeds)?;
     if !failures.is_empty() {
-        bail!("{} run(s) failed (rerun the same command to retry them): {}", failures.len(), failures.join(", "));
+        bail!(
+            "{} run(s) failed (rerun the same command to retry them): {}",
+            failures.len(),
+            failures.join(", ")
+        );
     }
     Ok(args.out.clone())
 }
@@ -267,14 +334,24 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
 /// Per condition and policy: the runs' curves.
 type Curves = BTreeMap<(String, String), Vec<Vec<[f64; 5]>>>;
 
-fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds: u64) -> anyhow::Result<()> {
+fn aggregate(
+    args: &BenchArgs,
+    conds: &[Condition],
+    pols: &[PolicyChoice],
+    seeds: u64,
+) -> anyhow::Result<()> {
     let n_obs = args.observations as usize;
     let mut curves: Curves = BTreeMap::new();
     for c in conds {
         for p in pols {
             let mut runs = Vec::new();
             for seed in 1..=seeds {
-                let dir = args.out.join("runs").join(&c.label).join(&p.label).join(format!("seed-{seed}"));
+                let dir = args
+                    .out
+                    .join("runs")
+                    .join(&c.label)
+                    .join(&p.label)
+                    .join(format!("seed-{seed}"));
                 if finished(&dir) {
                     runs.push(read_curve(&dir)?);
                 }
@@ -284,9 +361,17 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
     }
     // Counts at N observations (the last point if a run has fewer).
     let at = |runs: &Vec<Vec<[f64; 5]>>, k: usize| -> Vec<f64> {
-        runs.iter().filter_map(|r| r.get(n_obs.saturating_sub(1)).or(r.last()).map(|row| row[k])).collect()
+        runs.iter()
+            .filter_map(|r| {
+                r.get(n_obs.saturating_sub(1))
+                    .or(r.last())
+                    .map(|row| row[k])
+            })
+            .collect()
     };
-    let mut csv = String::from("sweep,condition,x,policy,runs,c0_mean,c0_ci95,c1_mean,c1_ci95,c2_mean,c2_ci95,requests_mean,requests_per_simplex,short_runs\n");
+    let mut csv = String::from(
+        "sweep,condition,x,policy,runs,c0_mean,c0_ci95,c1_mean,c1_ci95,c2_mean,c2_ci95,requests_mean,requests_per_simplex,short_runs\n",
+    );
     let mut md = format!(
         "# Sweep results\n\nSimplices in the server's complex at {} observations, mean ± 95% CI over seeds \
          (Student's t), 4 agents, lockstep. Produced by `lcx bench{}` (command line in `command.txt`).\n",
@@ -298,7 +383,11 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
         if cs.is_empty() {
             continue;
         }
-        let xname = if sweep == "occupancy" { "obstacle occupancy %" } else { "destruction probability p_l (10 obstacles)" };
+        let xname = if sweep == "occupancy" {
+            "obstacle occupancy %"
+        } else {
+            "destruction probability p_l (10 obstacles)"
+        };
         let _ = writeln!(md, "\n## {sweep} sweep ({xname})\n");
         let mut header = String::from("| condition |");
         let mut rule = String::from("|---|");
@@ -307,8 +396,14 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
             rule.push_str("---|---|---|");
         }
         // ratios to LCCA for every learned policy (models/policy.onnx and ONNX files)
-        let learned: Vec<&str> =
-            if pols.iter().any(|p| p.label == "lcca") { pols.iter().map(|p| p.label.as_str()).filter(|l| *l != "lcca" && *l != "greedy").collect() } else { Vec::new() };
+        let learned: Vec<&str> = if pols.iter().any(|p| p.label == "lcca") {
+            pols.iter()
+                .map(|p| p.label.as_str())
+                .filter(|l| *l != "lcca" && *l != "greedy")
+                .collect()
+        } else {
+            Vec::new()
+        };
         for l in &learned {
             let _ = write!(header, " {l}/LCCA c0 | c1 | c2 |");
             rule.push_str("---|---|---|");
@@ -330,7 +425,11 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
                 let (req, _) = mean_ci(&at(runs, 3));
                 let found: f64 = m3.iter().sum();
                 let short = runs.iter().filter(|r| r.len() < n_obs).count();
-                let _ = writeln!(csv, "{line},{req:.1},{:.4},{short}", if found > 0.0 { req / found } else { f64::NAN });
+                let _ = writeln!(
+                    csv,
+                    "{line},{req:.1},{:.4},{short}",
+                    if found > 0.0 { req / found } else { f64::NAN }
+                );
                 if short > 0 {
                     // Mark the policy's last cell: some runs ended before N observations.
                     row.truncate(row.len() - 2);
@@ -345,12 +444,24 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
             }
             let _ = writeln!(md, "{row}");
         }
-        let png = args.out.join(format!("{sweep}-at-{}.png", args.observations));
+        let png = args
+            .out
+            .join(format!("{sweep}-at-{}.png", args.observations));
         plot_at(&png, &cs, pols, &curves, n_obs, xname)?;
-        let _ = writeln!(md, "\n![{sweep}]({})", png.file_name().and_then(|s| s.to_str()).unwrap_or_default());
+        let _ = writeln!(
+            md,
+            "\n![{sweep}]({})",
+            png.file_name().and_then(|s| s.to_str()).unwrap_or_default()
+        );
     }
     for c in conds {
-        plot_curves(&args.out.join(format!("{}-curves.png", c.label)), c, pols, &curves, n_obs)?;
+        plot_curves(
+            &args.out.join(format!("{}-curves.png", c.label)),
+            c,
+            pols,
+            &curves,
+            n_obs,
+        )?;
     }
     std::fs::write(args.out.join("aggregate.csv"), csv)?;
     std::fs::write(args.out.join("summary.md"), md)?;
@@ -359,8 +470,13 @@ fn aggregate(args: &BenchArgs, conds: &[Condition], pols: &[PolicyChoice], seeds
     Ok(())
 }
 
-const COLOURS: [RGBColor; 5] =
-    [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14)];
+const COLOURS: [RGBColor; 5] = [
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+];
 
 /// Counts at N per condition, one panel per dimension, CI bars per policy.
 fn plot_at(
@@ -375,7 +491,10 @@ fn plot_at(
     root.fill(&WHITE)?;
     let panels = root.split_evenly((1, 3));
     let xs: Vec<f64> = conds.iter().map(|c| c.x).collect();
-    let (x_min, x_max) = (xs.iter().cloned().fold(f64::INFINITY, f64::min), xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max));
+    let (x_min, x_max) = (
+        xs.iter().cloned().fold(f64::INFINITY, f64::min),
+        xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+    );
     let pad = ((x_max - x_min) * 0.08).max(0.5 * (x_max.abs() + 1.0) * 0.05);
     for (k, panel) in panels.iter().enumerate() {
         let mut y_max: f64 = 1.0;
@@ -384,7 +503,14 @@ fn plot_at(
             let mut pts = Vec::new();
             for c in conds {
                 let runs = &curves[&(c.label.clone(), p.label.clone())];
-                let vals: Vec<f64> = runs.iter().filter_map(|r| r.get(n_obs.saturating_sub(1)).or(r.last()).map(|row| row[k])).collect();
+                let vals: Vec<f64> = runs
+                    .iter()
+                    .filter_map(|r| {
+                        r.get(n_obs.saturating_sub(1))
+                            .or(r.last())
+                            .map(|row| row[k])
+                    })
+                    .collect();
                 let (m, h) = mean_ci(&vals);
                 if m.is_finite() {
                     y_max = y_max.max(m + h);
@@ -394,7 +520,10 @@ fn plot_at(
             series.push((pi, p, pts));
         }
         let mut chart = ChartBuilder::on(panel)
-            .caption(format!("{k}-simplices at {n_obs} observations"), ("sans-serif", 20))
+            .caption(
+                format!("{k}-simplices at {n_obs} observations"),
+                ("sans-serif", 20),
+            )
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(56)
@@ -404,21 +533,38 @@ fn plot_at(
             let colour = COLOURS[pi % COLOURS.len()];
             let offset = (pi as f64 - (pols.len() as f64 - 1.0) / 2.0) * pad * 0.15;
             chart
-                .draw_series(LineSeries::new(pts.iter().map(|&(x, m, _)| (x + offset, m)), colour.stroke_width(2)))?
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|&(x, m, _)| (x + offset, m)),
+                    colour.stroke_width(2),
+                ))?
                 .label(p.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
             chart.draw_series(pts.iter().map(|&(x, m, h)| {
                 ErrorBar::new_vertical(x + offset, m - h, m, m + h, colour.filled(), 8)
             }))?;
         }
-        chart.configure_series_labels().position(SeriesLabelPosition::LowerLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
     }
-    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
 /// Counts vs observations for one condition, mean line and shaded 95% band per policy.
-fn plot_curves(path: &Path, c: &Condition, pols: &[PolicyChoice], curves: &Curves, n_obs: usize) -> anyhow::Result<()> {
+fn plot_curves(
+    path: &Path,
+    c: &Condition,
+    pols: &[PolicyChoice],
+    curves: &Curves,
+    n_obs: usize,
+) -> anyhow::Result<()> {
     let root = BitMapBackend::new(path, (1500, 480)).into_drawing_area();
     root.fill(&WHITE)?;
     let panels = root.split_evenly((1, 3));
@@ -448,14 +594,28 @@ fn plot_curves(path: &Path, c: &Condition, pols: &[PolicyChoice], curves: &Curve
             let colour = COLOURS[pi % COLOURS.len()];
             let mut poly: Vec<(f64, f64)> = band.iter().map(|&(x, m, h)| (x, m + h)).collect();
             poly.extend(band.iter().rev().map(|&(x, m, h)| (x, (m - h).max(0.0))));
-            chart.draw_series(std::iter::once(Polygon::new(poly, colour.mix(0.2).filled())))?;
+            chart.draw_series(std::iter::once(Polygon::new(
+                poly,
+                colour.mix(0.2).filled(),
+            )))?;
             chart
-                .draw_series(LineSeries::new(band.iter().map(|&(x, m, _)| (x, m)), colour.stroke_width(2)))?
+                .draw_series(LineSeries::new(
+                    band.iter().map(|&(x, m, _)| (x, m)),
+                    colour.stroke_width(2),
+                ))?
                 .label(p.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
         }
-        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
     }
-    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }

@@ -25,7 +25,12 @@ pub struct Proc {
 
 /// Finds `name` next to the running launcher (target/release/), else on PATH.
 pub fn binary(bin_dir: Option<&Path>, name: &str) -> PathBuf {
-    let dir = bin_dir.map(Path::to_path_buf).or_else(|| std::env::current_exe().ok()?.parent().map(Path::to_path_buf));
+    let dir = bin_dir.map(Path::to_path_buf).or_else(|| {
+        std::env::current_exe()
+            .ok()?
+            .parent()
+            .map(Path::to_path_buf)
+    });
     match dir.map(|d| d.join(name)) {
         Some(p) if p.exists() => p,
         _ => PathBuf::from(name),
@@ -35,18 +40,40 @@ pub fn binary(bin_dir: Option<&Path>, name: &str) -> PathBuf {
 impl Proc {
     /// Spawns `program args`, stderr into `log`; with `cpus`, the child and
     /// every thread it starts may run only on those CPUs.
-    pub fn spawn(name: &str, program: &Path, args: &[String], log: PathBuf, cpus: Option<&[usize]>) -> anyhow::Result<Self> {
-        let log_file = std::fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
+    pub fn spawn(
+        name: &str,
+        program: &Path,
+        args: &[String],
+        log: PathBuf,
+        cpus: Option<&[usize]>,
+    ) -> anyhow::Result<Self> {
+        let log_file = std::fs::File::create(&log)
+            .with_context(|| format!("cannot create {}", log.display()))?;
         let mut command = Command::new(program);
-        command.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::from(log_file)).kill_on_drop(true);
+        command
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::from(log_file))
+            .kill_on_drop(true);
         let spawned = match cpus {
             None => command.spawn(),
             Some(cpus) => spawn_pinned(command, cpus)?,
         };
-        let mut child =
-            spawned.with_context(|| format!("cannot start {} ({}); build it with `cargo build --release`", name, program.display()))?;
+        let mut child = spawned.with_context(|| {
+            format!(
+                "cannot start {} ({}); build it with `cargo build --release`",
+                name,
+                program.display()
+            )
+        })?;
         let stdout = child.stdout.take().map(BufReader::new);
-        Ok(Self { name: name.to_owned(), child, log, stdout })
+        Ok(Self {
+            name: name.to_owned(),
+            child,
+            log,
+            stdout,
+        })
     }
 
     /// Reads stdout lines until one holds `http://ADDR`; returns `http://ADDR`.
@@ -67,9 +94,18 @@ impl Proc {
         .await;
         match found {
             Ok(Ok(Some(url))) => Ok(url),
-            Ok(Ok(None)) => bail!("{} exited before listening; see {}\n{}", self.name, self.log.display(), tail(&self.log)),
+            Ok(Ok(None)) => bail!(
+                "{} exited before listening; see {}\n{}",
+                self.name,
+                self.log.display(),
+                tail(&self.log)
+            ),
             Ok(Err(e)) => Err(e).context(format!("reading {}'s output", self.name)),
-            Err(_) => bail!("{} did not report its address within {within:?}; see {}", self.name, self.log.display()),
+            Err(_) => bail!(
+                "{} did not report its address within {within:?}; see {}",
+                self.name,
+                self.log.display()
+            ),
         }
     }
 
@@ -81,7 +117,10 @@ impl Proc {
     /// Sends SIGTERM.
     pub fn terminate(&self) {
         if let Some(pid) = self.child.id() {
-            let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid as i32), nix::sys::signal::Signal::SIGTERM);
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid as i32),
+                nix::sys::signal::Signal::SIGTERM,
+            );
         }
     }
 
@@ -101,7 +140,8 @@ impl Proc {
         };
         let mut rest = String::new();
         if let Some(mut out) = self.stdout.take() {
-            let _ = tokio::time::timeout(Duration::from_secs(1), out.read_to_string(&mut rest)).await;
+            let _ =
+                tokio::time::timeout(Duration::from_secs(1), out.read_to_string(&mut rest)).await;
         }
         (status, rest)
     }
@@ -121,14 +161,21 @@ fn spawn_pinned(mut command: Command, cpus: &[usize]) -> anyhow::Result<std::io:
         sched_setaffinity(Pid::from_raw(0), &set).map_err(std::io::Error::from)?;
         command.spawn()
     });
-    spawner.join().map_err(|_| anyhow::anyhow!("the thread spawning a pinned child panicked"))
+    spawner
+        .join()
+        .map_err(|_| anyhow::anyhow!("the thread spawning a pinned child panicked"))
 }
 
 fn cpu_set(cpus: &[usize]) -> anyhow::Result<CpuSet> {
     anyhow::ensure!(!cpus.is_empty(), "an empty CPU list");
     let mut set = CpuSet::new();
     for &cpu in cpus {
-        set.set(cpu).map_err(|_| anyhow::anyhow!("CPU {cpu} is past the largest CPU number this system supports ({})", CpuSet::count()))?;
+        set.set(cpu).map_err(|_| {
+            anyhow::anyhow!(
+                "CPU {cpu} is past the largest CPU number this system supports ({})",
+                CpuSet::count()
+            )
+        })?;
     }
     Ok(set)
 }
@@ -137,8 +184,13 @@ fn cpu_set(cpus: &[usize]) -> anyhow::Result<CpuSet> {
 /// `taskset` and container CPU sets), in increasing order.
 pub fn available_cpus() -> Vec<usize> {
     match sched_getaffinity(Pid::from_raw(0)) {
-        Ok(set) => (0..CpuSet::count()).filter(|&c| set.is_set(c).unwrap_or(false)).collect(),
-        Err(_) => (0..std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).collect(),
+        Ok(set) => (0..CpuSet::count())
+            .filter(|&c| set.is_set(c).unwrap_or(false))
+            .collect(),
+        Err(_) => (0..std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1))
+            .collect(),
     }
 }
 
@@ -159,7 +211,11 @@ impl std::str::FromStr for CpuList {
 pub fn parse_cpus(list: &str) -> anyhow::Result<Vec<usize>> {
     let mut cpus = Vec::new();
     for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        let parse = |s: &str| s.trim().parse::<usize>().with_context(|| format!("`{s}` in CPU list `{list}` is not a CPU number"));
+        let parse = |s: &str| {
+            s.trim()
+                .parse::<usize>()
+                .with_context(|| format!("`{s}` in CPU list `{list}` is not a CPU number"))
+        };
         match part.split_once('-') {
             Some((lo, hi)) => {
                 let (lo, hi) = (parse(lo)?, parse(hi)?);
@@ -195,7 +251,11 @@ pub fn job_cpus(cpus: &[usize], jobs: usize) -> Vec<Vec<usize>> {
             if cpus.is_empty() {
                 Vec::new()
             } else if jobs <= cpus.len() {
-                cpus.iter().enumerate().filter(|(k, _)| k % jobs == job).map(|(_, &c)| c).collect()
+                cpus.iter()
+                    .enumerate()
+                    .filter(|(k, _)| k % jobs == job)
+                    .map(|(_, &c)| c)
+                    .collect()
             } else {
                 vec![cpus[job % cpus.len()]]
             }
@@ -218,7 +278,10 @@ mod tests {
     fn cpu_lists_parse_ranges_and_refuse_what_this_process_cannot_use() {
         let first = available_cpus()[0];
         assert_eq!(parse_cpus(&format!("{first}")).unwrap(), vec![first]);
-        assert_eq!(parse_cpus(&format!("{first}-{first}, {first}")).unwrap(), vec![first]);
+        assert_eq!(
+            parse_cpus(&format!("{first}-{first}, {first}")).unwrap(),
+            vec![first]
+        );
         for bad in ["", " , ", "x", "1-0", "3-x", "100000"] {
             assert!(parse_cpus(bad).is_err(), "`{bad}` was accepted");
         }
@@ -242,13 +305,38 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("lcx-pin-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         // the child reports its own affinity as the kernel sees it
-        let args = vec!["-c".to_string(), "grep Cpus_allowed_list /proc/self/status".to_string()];
-        let mut child = Proc::spawn("probe", Path::new("/bin/sh"), &args, dir.join("probe.log"), Some(&[cpu])).unwrap();
-        let exit = tokio::time::timeout(Duration::from_secs(10), child.child.wait()).await.unwrap().unwrap();
+        let args = vec![
+            "-c".to_string(),
+            "grep Cpus_allowed_list /proc/self/status".to_string(),
+        ];
+        let mut child = Proc::spawn(
+            "probe",
+            Path::new("/bin/sh"),
+            &args,
+            dir.join("probe.log"),
+            Some(&[cpu]),
+        )
+        .unwrap();
+        let exit = tokio::time::timeout(Duration::from_secs(10), child.child.wait())
+            .await
+            .unwrap()
+            .unwrap();
         let (_, out) = child.stop(Duration::from_secs(5)).await;
         assert!(exit.success(), "{out}");
-        assert_eq!(out.split(':').nth(1).map(str::trim), Some(cpu.to_string().as_str()), "{out}");
-        let err = Proc::spawn("probe", Path::new("/bin/sh"), &args, dir.join("probe.log"), Some(&[])).err().unwrap();
+        assert_eq!(
+            out.split(':').nth(1).map(str::trim),
+            Some(cpu.to_string().as_str()),
+            "{out}"
+        );
+        let err = Proc::spawn(
+            "probe",
+            Path::new("/bin/sh"),
+            &args,
+            dir.join("probe.log"),
+            Some(&[]),
+        )
+        .err()
+        .unwrap();
         assert!(err.to_string().contains("empty CPU list"), "{err}");
         let _ = std::fs::remove_dir_all(&dir);
     }

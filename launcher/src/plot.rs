@@ -14,7 +14,16 @@ pub fn curve_csv(curve: &lcx_proto::server_api::Curve) -> String {
     for (i, c) in curve.counts.iter().enumerate() {
         let requests = curve.requests.get(i).copied().unwrap_or(0);
         let bytes = curve.bytes.get(i).copied().unwrap_or(0);
-        let _ = writeln!(out, "{},{},{},{},{},{}", i + 1, c[0], c[1], c[2], requests, bytes);
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{}",
+            i + 1,
+            c[0],
+            c[1],
+            c[2],
+            requests,
+            bytes
+        );
     }
     out
 }
@@ -24,22 +33,49 @@ pub fn curve_png(counts: &[[u64; 3]], title: &str, path: &Path) -> anyhow::Resul
     let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let x_max = counts.len().max(1) as u64;
-    let y_max = counts.iter().flat_map(|c| c.iter().copied()).max().unwrap_or(1).max(1);
+    let y_max = counts
+        .iter()
+        .flat_map(|c| c.iter().copied())
+        .max()
+        .unwrap_or(1)
+        .max(1);
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(64)
         .build_cartesian_2d(0u64..x_max, 0u64..(y_max + y_max / 10 + 1))?;
-    chart.configure_mesh().x_desc("observations received by the server").y_desc("simplices").draw()?;
-    const COLOURS: [RGBColor; 3] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44)];
+    chart
+        .configure_mesh()
+        .x_desc("observations received by the server")
+        .y_desc("simplices")
+        .draw()?;
+    const COLOURS: [RGBColor; 3] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+    ];
     for (dim, colour) in COLOURS.iter().enumerate() {
         chart
-            .draw_series(LineSeries::new(counts.iter().enumerate().map(|(i, c)| (i as u64 + 1, c[dim])), colour.stroke_width(2)))?
+            .draw_series(LineSeries::new(
+                counts
+                    .iter()
+                    .enumerate()
+                    .map(|(i, c)| (i as u64 + 1, c[dim])),
+                colour.stroke_width(2),
+            ))?
             .label(format!("{dim}-simplices"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
     }
-    chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
-    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }

@@ -98,17 +98,27 @@ pub struct RunReport {
 
 fn default_policy(repo_hint: &Path) -> String {
     let shipped = repo_hint.join("models/policy.onnx");
-    if shipped.exists() { shipped.display().to_string() } else { "lcca".into() }
+    if shipped.exists() {
+        shipped.display().to_string()
+    } else {
+        "lcca".into()
+    }
 }
 
 /// Runs one exploration; returns the report (also written to `out/summary.json`).
 pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     let out = args.out.clone().unwrap_or_else(|| {
-        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
         PathBuf::from(format!("runs/{now}"))
     });
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let policy = args.policy.clone().unwrap_or_else(|| default_policy(Path::new(".")));
+    let policy = args
+        .policy
+        .clone()
+        .unwrap_or_else(|| default_policy(Path::new(".")));
     if policy.ends_with(".onnx") && !Path::new(&policy).exists() {
         bail!("policy file {policy} does not exist");
     }
@@ -124,7 +134,12 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     let mut server = Proc::spawn(
         "server",
         &bin("lcx-server"),
-        &["--listen".into(), "127.0.0.1:0".into(), "--db".into(), db.display().to_string()],
+        &[
+            "--listen".into(),
+            "127.0.0.1:0".into(),
+            "--db".into(),
+            db.display().to_string(),
+        ],
         out.join("server.log"),
         cpus,
     )?;
@@ -187,14 +202,30 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         }
         a.push("--sim-transport".into());
         match &socket {
-            Some(path) => a.extend(["ws".into(), "--sim-socket".into(), path.display().to_string()]),
+            Some(path) => a.extend([
+                "ws".into(),
+                "--sim-socket".into(),
+                path.display().to_string(),
+            ]),
             None => a.push(args.sim_transport.clone()),
         }
-        agents.push(Proc::spawn(&format!("agent-{i}"), &bin("lcx-agent"), &a, out.join(format!("agent-{i}.log")), cpus)?);
+        agents.push(Proc::spawn(
+            &format!("agent-{i}"),
+            &bin("lcx-agent"),
+            &a,
+            out.join(format!("agent-{i}.log")),
+            cpus,
+        )?);
     }
 
-    let client = reqwest::Client::builder().timeout(Duration::from_secs(5)).build()?;
-    let bar = if args.quiet || args.embedded { ProgressBar::hidden() } else { ProgressBar::new(args.observations) };
+    let client = reqwest::Client::builder()
+        .timeout(Duration::from_secs(5))
+        .build()?;
+    let bar = if args.quiet || args.embedded {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(args.observations)
+    };
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} obs  {msg}")
             .expect("valid template")
@@ -208,30 +239,49 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
             _ = tokio::signal::ctrl_c() => break true,
             _ = tokio::time::sleep(Duration::from_millis(250)) => {}
         }
-        for p in std::iter::once(&mut server).chain(std::iter::once(&mut sim)).chain(agents.iter_mut()) {
+        for p in std::iter::once(&mut server)
+            .chain(std::iter::once(&mut sim))
+            .chain(agents.iter_mut())
+        {
             if let Some(status) = p.exited() {
-                failures.push(format!("{} exited unexpectedly ({status}); last log lines:\n{}", p.name, tail(&p.log)));
+                failures.push(format!(
+                    "{} exited unexpectedly ({status}); last log lines:\n{}",
+                    p.name,
+                    tail(&p.log)
+                ));
             }
         }
         if !failures.is_empty() {
             break false;
         }
-        let health: Value = get_json(&client, &format!("{server_url}/healthz")).await.unwrap_or(Value::Null);
-        let sim_health: Value = get_json(&client, &format!("{sim_url}/healthz")).await.unwrap_or(Value::Null);
+        let health: Value = get_json(&client, &format!("{server_url}/healthz"))
+            .await
+            .unwrap_or(Value::Null);
+        let sim_health: Value = get_json(&client, &format!("{sim_url}/healthz"))
+            .await
+            .unwrap_or(Value::Null);
         ticks = sim_health["tick"].as_u64().unwrap_or(ticks);
         let observations = health["observations"].as_u64().unwrap_or(0);
         let rate = observations as f64 / started.elapsed().as_secs_f64().max(1e-3);
         bar.set_position(observations.min(args.observations));
         bar.set_message(format!("tick {ticks}  {rate:.0} obs/s"));
         if args.quiet && !args.embedded && last_log.elapsed() > Duration::from_secs(5) {
-            tracing::info!(observations, ticks, rate = format!("{rate:.0}/s"), "progress");
+            tracing::info!(
+                observations,
+                ticks,
+                rate = format!("{rate:.0}/s"),
+                "progress"
+            );
             last_log = Instant::now();
         }
         if observations >= args.observations || args.ticks.is_some_and(|t| ticks >= t) {
             break false;
         }
         if started.elapsed() > Duration::from_secs(args.max_seconds) {
-            failures.push(format!("gave up after {} s with {observations} observations", args.max_seconds));
+            failures.push(format!(
+                "gave up after {} s with {observations} observations",
+                args.max_seconds
+            ));
             break false;
         }
     };
@@ -244,11 +294,19 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     let mut summaries = Vec::new();
     for a in agents.iter_mut() {
         let (status, stdout) = a.stop(Duration::from_secs(10)).await;
-        if let Some(line) = stdout.lines().rev().find(|l| l.trim_start().starts_with('{')) {
+        if let Some(line) = stdout
+            .lines()
+            .rev()
+            .find(|l| l.trim_start().starts_with('{'))
+        {
             summaries.push(serde_json::from_str::<Value>(line).unwrap_or(Value::Null));
         }
         if !status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
-            failures.push(format!("{} did not exit cleanly ({status:?}); see {}", a.name, a.log.display()));
+            failures.push(format!(
+                "{} did not exit cleanly ({status:?}); see {}",
+                a.name,
+                a.log.display()
+            ));
         }
     }
     let curve: Option<Curve> = get_json(&client, &format!("{server_url}/complex/curve")).await;
@@ -263,8 +321,18 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     }
 
     let curve = curve.context("could not read the curve from the server")?;
-    let at = curve.counts.get(args.observations.saturating_sub(1) as usize).or(curve.counts.last()).copied().unwrap_or([0; 3]);
-    let sum = |key: &str| summaries.iter().map(|s| s[key].as_u64().unwrap_or(0)).sum::<u64>();
+    let at = curve
+        .counts
+        .get(args.observations.saturating_sub(1) as usize)
+        .or(curve.counts.last())
+        .copied()
+        .unwrap_or([0; 3]);
+    let sum = |key: &str| {
+        summaries
+            .iter()
+            .map(|s| s[key].as_u64().unwrap_or(0))
+            .sum::<u64>()
+    };
     let report = RunReport {
         policy: policy.clone(),
         seed: args.seed,
@@ -282,11 +350,19 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         failures: failures.clone(),
     };
     std::fs::write(out.join("curve.csv"), plot::curve_csv(&curve))?;
-    let title = format!("{} agents, policy {}, seed {}", args.agents, short(&policy), args.seed);
+    let title = format!(
+        "{} agents, policy {}, seed {}",
+        args.agents,
+        short(&policy),
+        args.seed
+    );
     if let Err(e) = plot::curve_png(&curve.counts, &title, &out.join("curve.png")) {
         tracing::warn!(error = %e, "could not draw curve.png");
     }
-    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&report)?)?;
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
     if !args.embedded {
         print_summary(&report, args.observations, &out);
     }
@@ -301,12 +377,18 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
 
 /// GET `url` as JSON; `None` when the request or the parse fails (a child
 /// that is busy or gone is reported elsewhere, by its exit status).
-async fn get_json<T: serde::de::DeserializeOwned>(client: &reqwest::Client, url: &str) -> Option<T> {
+async fn get_json<T: serde::de::DeserializeOwned>(
+    client: &reqwest::Client,
+    url: &str,
+) -> Option<T> {
     client.get(url).send().await.ok()?.json().await.ok()
 }
 
 fn short(policy: &str) -> &str {
-    Path::new(policy).file_name().and_then(|s| s.to_str()).unwrap_or(policy)
+    Path::new(policy)
+        .file_name()
+        .and_then(|s| s.to_str())
+        .unwrap_or(policy)
 }
 
 fn print_summary(r: &RunReport, target: u64, out: &Path) {
@@ -314,17 +396,35 @@ fn print_summary(r: &RunReport, target: u64, out: &Path) {
     println!("| figure                         | value |");
     println!("|--------------------------------|-------|");
     println!("| policy                         | {} |", short(&r.policy));
-    println!("| agents, seed                   | {}, {} |", r.agents, r.seed);
+    println!(
+        "| agents, seed                   | {}, {} |",
+        r.agents, r.seed
+    );
     println!("| observations received          | {} |", r.observations);
-    println!("| 0/1/2-simplices at {target:<5}       | {} / {} / {} |", r.counts_at_target[0], r.counts_at_target[1], r.counts_at_target[2]);
-    println!("| 0/1/2-simplices at the end     | {} / {} / {} |", r.counts_final[0], r.counts_final[1], r.counts_final[2]);
+    println!(
+        "| 0/1/2-simplices at {target:<5}       | {} / {} / {} |",
+        r.counts_at_target[0], r.counts_at_target[1], r.counts_at_target[2]
+    );
+    println!(
+        "| 0/1/2-simplices at the end     | {} / {} / {} |",
+        r.counts_final[0], r.counts_final[1], r.counts_final[2]
+    );
     println!("| sim ticks                      | {} |", r.ticks);
     println!("| wall time                      | {:.1} s |", r.wall_s);
-    println!("| server requests (retries)      | {} ({}) |", r.requests, r.retries);
-    println!("| bytes up / down                | {} / {} |", r.bytes_up, r.bytes_down);
+    println!(
+        "| server requests (retries)      | {} ({}) |",
+        r.requests, r.retries
+    );
+    println!(
+        "| bytes up / down                | {} / {} |",
+        r.bytes_up, r.bytes_down
+    );
     let found: u64 = r.counts_final.iter().sum();
     if found > 0 {
-        println!("| requests per simplex found     | {:.3} |", r.requests as f64 / found as f64);
+        println!(
+            "| requests per simplex found     | {:.3} |",
+            r.requests as f64 / found as f64
+        );
     }
     println!("| results                        | {} |", out.display());
 }

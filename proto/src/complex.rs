@@ -39,9 +39,13 @@ pub enum ComplexError {
     IdOutOfRange(u64),
     #[error("the dimension cap must be 0, 1 or 2, got {0}")]
     BadDimension(usize),
-    #[error("delta starts at version {from} but this replica is at version {have}: changes are missing")]
+    #[error(
+        "delta starts at version {from} but this replica is at version {have}: changes are missing"
+    )]
     Gap { from: u64, have: u64 },
-    #[error("delta is inconsistent: it claims versions {from}..{to} but carries {carried} simplices")]
+    #[error(
+        "delta is inconsistent: it claims versions {from}..{to} but carries {carried} simplices"
+    )]
     BadDelta { from: u64, to: u64, carried: usize },
     #[error("a simplex must hold 1 to 3 distinct landmark ids, got {0:?}")]
     BadSimplex(Vec<u64>),
@@ -101,7 +105,11 @@ impl Simplex {
             Simplex::Vertex(_) => vec![],
             Simplex::Edge(a, b) => vec![Simplex::Vertex(a), Simplex::Vertex(b)],
             Simplex::Triangle(a, b, c) => {
-                vec![Simplex::Edge(a, b), Simplex::Edge(a, c), Simplex::Edge(b, c)]
+                vec![
+                    Simplex::Edge(a, b),
+                    Simplex::Edge(a, c),
+                    Simplex::Edge(b, c),
+                ]
             }
         }
     }
@@ -281,7 +289,12 @@ impl LandmarkComplex {
 
     /// Stored simplices of one dimension, sorted.
     pub fn simplices_of_dim(&self, dim: usize) -> Vec<Simplex> {
-        let mut out: Vec<Simplex> = self.log.iter().copied().filter(|s| s.dim() == dim).collect();
+        let mut out: Vec<Simplex> = self
+            .log
+            .iter()
+            .copied()
+            .filter(|s| s.dim() == dim)
+            .collect();
         out.sort_unstable();
         out
     }
@@ -296,7 +309,10 @@ impl LandmarkComplex {
         ids.sort_unstable();
         ids.dedup();
         if ids.len() > MAX_OBSERVATION_LANDMARKS {
-            return Err(ComplexError::TooManyLandmarks { got: ids.len(), max: MAX_OBSERVATION_LANDMARKS });
+            return Err(ComplexError::TooManyLandmarks {
+                got: ids.len(),
+                max: MAX_OBSERVATION_LANDMARKS,
+            });
         }
         Ok(ids)
     }
@@ -343,7 +359,11 @@ impl LandmarkComplex {
     pub fn delta_since(&self, since: u64) -> Delta {
         let to = self.version();
         let from = since.min(to);
-        Delta { from, to, simplices: self.log[from as usize..].to_vec() }
+        Delta {
+            from,
+            to,
+            simplices: self.log[from as usize..].to_vec(),
+        }
     }
 
     /// Applies a delta from the source to this replica. Overlap with what the
@@ -362,7 +382,10 @@ impl LandmarkComplex {
             });
         }
         if delta.from > have {
-            return Err(ComplexError::Gap { from: delta.from, have });
+            return Err(ComplexError::Gap {
+                from: delta.from,
+                have,
+            });
         }
         let skip = (have - delta.from) as usize;
         let mut added = Added::default();
@@ -376,7 +399,9 @@ impl LandmarkComplex {
 
     /// True when every stored simplex has all of its faces stored.
     pub fn is_closed_under_faces(&self) -> bool {
-        self.log.iter().all(|s| s.facets().iter().all(|f| self.members.contains(f)))
+        self.log
+            .iter()
+            .all(|s| s.facets().iter().all(|f| self.members.contains(f)))
     }
 }
 
@@ -409,7 +434,10 @@ mod tests {
     fn dimension_cap_is_a_parameter() {
         let mut c = LandmarkComplex::with_max_dim(1).unwrap();
         assert_eq!(c.insert_observation(&[1, 2, 3]).unwrap().new, [3, 3, 0]);
-        assert_eq!(LandmarkComplex::with_max_dim(3).unwrap_err(), ComplexError::BadDimension(3));
+        assert_eq!(
+            LandmarkComplex::with_max_dim(3).unwrap_err(),
+            ComplexError::BadDimension(3)
+        );
     }
 
     #[test]
@@ -429,7 +457,10 @@ mod tests {
             c.insert_observation(&too_many).unwrap_err(),
             ComplexError::TooManyLandmarks { got: 65, max: 64 }
         );
-        assert_eq!(c.insert_observation(&[1, u32::MAX]).unwrap_err(), ComplexError::IdOutOfRange(u64::from(u32::MAX)));
+        assert_eq!(
+            c.insert_observation(&[1, u32::MAX]).unwrap_err(),
+            ComplexError::IdOutOfRange(u64::from(u32::MAX))
+        );
         assert_eq!(c.version(), 0);
         assert_eq!(c.observations(), 0);
     }
@@ -452,10 +483,16 @@ mod tests {
         source.insert_observation(&[3, 4]).unwrap();
         let mut replica = LandmarkComplex::new();
         let late = source.delta_since(3);
-        assert_eq!(replica.apply_delta(&late).unwrap_err(), ComplexError::Gap { from: 3, have: 0 });
+        assert_eq!(
+            replica.apply_delta(&late).unwrap_err(),
+            ComplexError::Gap { from: 3, have: 0 }
+        );
         let mut forged = source.delta_since(0);
         forged.simplices.pop();
-        assert!(matches!(replica.apply_delta(&forged), Err(ComplexError::BadDelta { .. })));
+        assert!(matches!(
+            replica.apply_delta(&forged),
+            Err(ComplexError::BadDelta { .. })
+        ));
         replica.apply_delta(&source.delta_since(0)).unwrap();
         assert_eq!(replica, source);
         // Overlapping deltas are harmless.

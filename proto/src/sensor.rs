@@ -125,7 +125,11 @@ impl ScanBox {
                 inside = false;
             }
             let ee = e[0] * e[0] + e[1] * e[1];
-            let t = if ee > 0.0 { ((p[0] * e[0] + p[1] * e[1]) / ee).clamp(0.0, 1.0) } else { 0.0 };
+            let t = if ee > 0.0 {
+                ((p[0] * e[0] + p[1] * e[1]) / ee).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let dx = p[0] - t * e[0];
             let dy = p[1] - t * e[1];
             best = best.min(dx * dx + dy * dy);
@@ -149,7 +153,11 @@ pub struct Scan {
 impl Scan {
     /// Ids of the landmarks in line of sight: one observation.
     pub fn visible_ids(&self) -> Vec<u32> {
-        self.landmarks.iter().filter(|l| l.in_sight).map(|l| l.id).collect()
+        self.landmarks
+            .iter()
+            .filter(|l| l.in_sight)
+            .map(|l| l.id)
+            .collect()
     }
 }
 
@@ -224,7 +232,10 @@ struct Canvas {
 
 impl Canvas {
     fn new() -> Self {
-        Canvas { dist: [f32::INFINITY; CELLS], tag: [u8::MAX; CELLS] }
+        Canvas {
+            dist: [f32::INFINITY; CELLS],
+            tag: [u8::MAX; CELLS],
+        }
     }
     #[inline]
     fn mark(&mut self, i: usize, d: f32, ch: u8) {
@@ -248,7 +259,11 @@ impl Canvas {
 /// If `out.len() != OBS_LEN`.
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN-safe comparisons
 pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32]) {
-    assert_eq!(out.len(), OBS_LEN, "encoder output must have {OBS_LEN} floats");
+    assert_eq!(
+        out.len(),
+        OBS_LEN,
+        "encoder output must have {OBS_LEN} floats"
+    );
     let mut cv = Canvas::new();
 
     for l in &scan.landmarks {
@@ -258,7 +273,11 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
         if !(fr >= 0.0 && fr < GRID as f32 && fc >= 0.0 && fc < GRID as f32) {
             continue;
         }
-        let ch = if detected(l.id) { CH_DETECTED } else { CH_UNDETECTED } as u8;
+        let ch = if detected(l.id) {
+            CH_DETECTED
+        } else {
+            CH_UNDETECTED
+        } as u8;
         let d = (x * x + y * y).sqrt();
         cv.mark(cell_index(fr as usize, fc as usize), d, ch);
     }
@@ -274,11 +293,23 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
         for row in r0..r1 {
             let top = HALF - row as f32; // x max of the cell
             let bot = top - 1.0;
-            let dx = if x > top { x - top } else if x < bot { bot - x } else { 0.0 };
+            let dx = if x > top {
+                x - top
+            } else if x < bot {
+                bot - x
+            } else {
+                0.0
+            };
             for col in c0..c1 {
                 let left = HALF - col as f32; // y max of the cell
                 let right = left - 1.0;
-                let dy = if y > left { y - left } else if y < right { right - y } else { 0.0 };
+                let dy = if y > left {
+                    y - left
+                } else if y < right {
+                    right - y
+                } else {
+                    0.0
+                };
                 if dx * dx + dy * dy < r * r {
                     cv.mark(cell_index(row, col), d, CH_AGENT as u8);
                 }
@@ -291,7 +322,12 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
         if !c.iter().all(|p| p[0].is_finite() && p[1].is_finite()) {
             continue;
         }
-        let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+        let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        );
         for p in c {
             x_lo = x_lo.min(p[0]);
             x_hi = x_hi.max(p[0]);
@@ -380,7 +416,12 @@ mod tests {
     }
 
     fn lm(id: u32, x: f32, y: f32) -> ScanLandmark {
-        ScanLandmark { id, x, y, in_sight: true }
+        ScanLandmark {
+            id,
+            x,
+            y,
+            in_sight: true,
+        }
     }
 
     fn aabb(x0: f32, y0: f32, x1: f32, y1: f32) -> ScanBox {
@@ -388,7 +429,10 @@ mod tests {
     }
 
     fn count(out: &[f32], ch: usize) -> usize {
-        out[ch * CELLS..(ch + 1) * CELLS].iter().filter(|v| **v != 0.0).count()
+        out[ch * CELLS..(ch + 1) * CELLS]
+            .iter()
+            .filter(|v| **v != 0.0)
+            .count()
     }
 
     #[test]
@@ -400,20 +444,29 @@ mod tests {
 
     #[test]
     fn landmark_straight_ahead_is_centre_column_near_row_0() {
-        let scan = Scan { landmarks: vec![lm(7, 13.7, 0.3)], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(7, 13.7, 0.3)],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         // x = 13.7 -> row floor(15 - 13.7) = 1; y = 0.3 -> col floor(14.7) = 14
         assert_eq!(at(&out, CH_UNDETECTED, 1, 14), 1.0);
         assert_eq!(out.iter().filter(|v| **v != 0.0).count(), 1);
         // just right of the axis -> col 15
-        let scan = Scan { landmarks: vec![lm(7, 13.7, -0.3)], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(7, 13.7, -0.3)],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         assert_eq!(at(&out, CH_UNDETECTED, 1, 15), 1.0);
     }
 
     #[test]
     fn landmark_to_the_left_is_a_low_column() {
-        let scan = Scan { landmarks: vec![lm(3, 0.5, 12.2)], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(3, 0.5, 12.2)],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         // row floor(14.5) = 14, col floor(2.8) = 2
         assert_eq!(at(&out, CH_UNDETECTED, 14, 2), 1.0);
@@ -422,7 +475,10 @@ mod tests {
 
     #[test]
     fn detected_landmarks_go_to_channel_3() {
-        let scan = Scan { landmarks: vec![lm(1, 5.5, 0.5), lm(2, -5.5, -0.5)], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(1, 5.5, 0.5), lm(2, -5.5, -0.5)],
+            ..Default::default()
+        };
         let det: HashSet<u32> = [2].into_iter().collect();
         let out = encode(&scan, |id| det.contains(&id));
         assert_eq!(at(&out, CH_UNDETECTED, 9, 14), 1.0);
@@ -436,21 +492,34 @@ mod tests {
         // Landmark at 14.9 m along the diagonal: inside range, but its cell
         // centre (row 4, col 4: 10.5, 10.5 -> 14.85 m) ... check exact corner.
         // (14.9, 0.5): cell row 0, col 14, centre (14.5, 0.5) at 14.509 m: in range.
-        let scan = Scan { landmarks: vec![lm(1, 14.9, 0.5)], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(1, 14.9, 0.5)],
+            ..Default::default()
+        };
         assert_eq!(at(&encode(&scan, |_| false), CH_UNDETECTED, 0, 14), 1.0);
         // (10.8, 10.8) is 15.27 m: cell row 4, col 4, centre (10.5,10.5) = 14.85 m: shown.
         // (11.2, 10.2): row 3, col 4, centre (11.5, 10.5) = 15.57 m: zero.
-        let scan = Scan { landmarks: vec![lm(1, 11.2, 10.2)], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(1, 11.2, 10.2)],
+            ..Default::default()
+        };
         assert!(encode(&scan, |_| false).iter().all(|v| *v == 0.0));
         // A box covering the whole grid: only in-range cells are set.
-        let scan = Scan { obstacles: vec![aabb(-20.0, -20.0, 20.0, 20.0)], ..Default::default() };
+        let scan = Scan {
+            obstacles: vec![aabb(-20.0, -20.0, 20.0, 20.0)],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         let mut expect = 0;
         for r in 0..GRID {
             for c in 0..GRID {
                 let inr = cell_in_range(r, c);
                 expect += inr as usize;
-                assert_eq!(at(&out, CH_OBSTACLE, r, c), if inr { 1.0 } else { 0.0 }, "cell {r},{c}");
+                assert_eq!(
+                    at(&out, CH_OBSTACLE, r, c),
+                    if inr { 1.0 } else { 0.0 },
+                    "cell {r},{c}"
+                );
             }
         }
         assert_eq!(count(&out, CH_OBSTACLE), expect);
@@ -461,7 +530,10 @@ mod tests {
     #[test]
     fn obstacle_edge_on_the_right_fills_right_cells() {
         // Wall to the right: y in [-20, -10], x in [-3, 3].
-        let scan = Scan { obstacles: vec![aabb(-3.0, -20.0, 3.0, -10.0)], ..Default::default() };
+        let scan = Scan {
+            obstacles: vec![aabb(-3.0, -20.0, 3.0, -10.0)],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         for r in 0..GRID {
             for c in 0..GRID {
@@ -487,9 +559,27 @@ mod tests {
         let u = [s, s];
         let v = [-s, s];
         let c = [5.0f32, 5.0f32];
-        let corner = |a: f32, b: f32| [c[0] + a * h[0] * u[0] + b * h[1] * v[0], c[1] + a * h[0] * u[1] + b * h[1] * v[1]];
-        let bx = ScanBox { corners: [corner(-1.0, -1.0), corner(1.0, -1.0), corner(1.0, 1.0), corner(-1.0, 1.0)] };
-        let out = encode(&Scan { obstacles: vec![bx], ..Default::default() }, |_| false);
+        let corner = |a: f32, b: f32| {
+            [
+                c[0] + a * h[0] * u[0] + b * h[1] * v[0],
+                c[1] + a * h[0] * u[1] + b * h[1] * v[1],
+            ]
+        };
+        let bx = ScanBox {
+            corners: [
+                corner(-1.0, -1.0),
+                corner(1.0, -1.0),
+                corner(1.0, 1.0),
+                corner(-1.0, 1.0),
+            ],
+        };
+        let out = encode(
+            &Scan {
+                obstacles: vec![bx],
+                ..Default::default()
+            },
+            |_| false,
+        );
         // The strip passes through cell containing (5.2, 5.2) (row 9, col 9) and
         // (3.2, 3.2) (row 11, col 11); the far-off-diagonal cells (row 9, col 11:
         // x in [5,6], y in [3,4]) are at distance >= 1.4 from the axis line: empty.
@@ -508,7 +598,10 @@ mod tests {
         // plus the neighbours whose square comes within 1 m: a disk of radius 1
         // centred on a grid vertex overlaps exactly the 4 cells sharing it
         // (other cells are >= 1 m away, touching only).
-        let scan = Scan { agents: vec![[5.0, 0.0]], ..Default::default() };
+        let scan = Scan {
+            agents: vec![[5.0, 0.0]],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         assert_eq!(count(&out, CH_AGENT), 4);
         for (r, c) in [(9, 14), (9, 15), (10, 14), (10, 15)] {
@@ -516,7 +609,10 @@ mod tests {
         }
         // Centred in a cell: the cell and its 4 edge neighbours, plus the 4
         // diagonal neighbours (corner distance 0.707 < 1): 9 cells.
-        let scan = Scan { agents: vec![[5.5, 0.5]], ..Default::default() };
+        let scan = Scan {
+            agents: vec![[5.5, 0.5]],
+            ..Default::default()
+        };
         assert_eq!(count(&encode(&scan, |_| false), CH_AGENT), 9);
     }
 
@@ -524,19 +620,31 @@ mod tests {
     fn closest_object_wins_a_cell() {
         // A landmark at (5.5, 0.5) and an agent disk whose centre is at (6.2, 0.5)
         // share cell (9, 14). Agent distance 6.2 - 1 = 5.2 < 5.52: agent wins.
-        let scan = Scan { landmarks: vec![lm(1, 5.5, 0.5)], agents: vec![[6.2, 0.5]], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(1, 5.5, 0.5)],
+            agents: vec![[6.2, 0.5]],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         assert_eq!(at(&out, CH_AGENT, 9, 14), 1.0);
         assert_eq!(at(&out, CH_UNDETECTED, 9, 14), 0.0);
         // Landmark nearer than the box that shares its cell: landmark wins.
         // Box x in [5.6, 20] (nearest point 5.6 m) overlaps row 9 (x in [5, 6]).
-        let scan = Scan { landmarks: vec![lm(1, 5.5, 0.5)], obstacles: vec![aabb(5.6, -1.0, 20.0, 1.0)], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(1, 5.5, 0.5)],
+            obstacles: vec![aabb(5.6, -1.0, 20.0, 1.0)],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         assert_eq!(at(&out, CH_UNDETECTED, 9, 14), 1.0);
         assert_eq!(at(&out, CH_OBSTACLE, 9, 14), 0.0);
         assert_eq!(at(&out, CH_OBSTACLE, 9, 15), 1.0);
         // Box nearer: box x in [5.2, 20] (5.2 m) vs landmark at 5.52 m.
-        let scan = Scan { landmarks: vec![lm(1, 5.5, 0.5)], obstacles: vec![aabb(5.2, -1.0, 20.0, 1.0)], ..Default::default() };
+        let scan = Scan {
+            landmarks: vec![lm(1, 5.5, 0.5)],
+            obstacles: vec![aabb(5.2, -1.0, 20.0, 1.0)],
+            ..Default::default()
+        };
         let out = encode(&scan, |_| false);
         assert_eq!(at(&out, CH_UNDETECTED, 9, 14), 0.0);
         assert_eq!(at(&out, CH_OBSTACLE, 9, 14), 1.0);
@@ -553,7 +661,13 @@ mod tests {
         // heading +90 degrees (facing +y): the box is now to the agent's right.
         let b = ScanBox::from_world_aabb([5.0, -1.0], [7.0, 1.0], 0.0, 1.0);
         // body: x' = y, y' = -x  -> x' in [-1, 1], y' in [-7, -5]
-        let out = encode(&Scan { obstacles: vec![b], ..Default::default() }, |_| false);
+        let out = encode(
+            &Scan {
+                obstacles: vec![b],
+                ..Default::default()
+            },
+            |_| false,
+        );
         // rows 14, 15 (x in (-1, 1)); cols with y in (-7,-5): cols 20, 21
         assert_eq!(count(&out, CH_OBSTACLE), 4);
         for (r, c) in [(14, 20), (14, 21), (15, 20), (15, 21)] {
@@ -575,10 +689,19 @@ mod tests {
             for col in 0..GRID {
                 let top = HALF - row as f32;
                 let left = HALF - col as f32;
-                let sq = [[top, left], [top - 1.0, left], [top - 1.0, left - 1.0], [top, left - 1.0]];
+                let sq = [
+                    [top, left],
+                    [top - 1.0, left],
+                    [top - 1.0, left - 1.0],
+                    [top, left - 1.0],
+                ];
                 let overlap = axes.iter().all(|n| {
                     let pr = |pts: &[[f32; 2]]| {
-                        pts.iter().map(|p| n[0] * p[0] + n[1] * p[1]).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+                        pts.iter()
+                            .map(|p| n[0] * p[0] + n[1] * p[1])
+                            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), v| {
+                                (lo.min(v), hi.max(v))
+                            })
                     };
                     let (a0, a1) = pr(&sq);
                     let (b0, b1) = pr(c);
@@ -607,17 +730,29 @@ mod tests {
             let w = 0.2 + rnd() * 30.0;
             let h = 0.2 + rnd() * 30.0;
             let b = ScanBox::from_world_aabb([x0, y0], [x0 + w, y0 + h], c, s);
-            let out = encode(&Scan { obstacles: vec![b], ..Default::default() }, |_| false);
+            let out = encode(
+                &Scan {
+                    obstacles: vec![b],
+                    ..Default::default()
+                },
+                |_| false,
+            );
             let want = sat_cells(&b);
             for i in 0..CELLS {
-                assert_eq!(out[CH_OBSTACLE * CELLS + i] == 1.0, want[i], "box {b:?} cell {i}");
+                assert_eq!(
+                    out[CH_OBSTACLE * CELLS + i] == 1.0,
+                    want[i],
+                    "box {b:?} cell {i}"
+                );
             }
         }
     }
 
     #[test]
     fn fast_floor() {
-        for v in [-3.5f32, -3.0, -0.2, -0.0, 0.0, 0.2, 1.0, 2.999, 14.5, 1e8, -1e8] {
+        for v in [
+            -3.5f32, -3.0, -0.2, -0.0, 0.0, 0.2, 1.0, 2.999, 14.5, 1e8, -1e8,
+        ] {
             assert_eq!(ffloor(v), v.floor(), "{v}");
             assert_eq!(fceil(v), v.ceil(), "{v}");
         }
@@ -626,7 +761,11 @@ mod tests {
         // a NaN landmark is ignored, not put in row 0
         let mut bad = aabb(1.0, 1.0, 3.0, 3.0);
         bad.corners[2][0] = f32::NAN;
-        let scan = Scan { landmarks: vec![lm(1, f32::NAN, 0.0)], agents: vec![[f32::NAN, 1.0]], obstacles: vec![bad] };
+        let scan = Scan {
+            landmarks: vec![lm(1, f32::NAN, 0.0)],
+            agents: vec![[f32::NAN, 1.0]],
+            obstacles: vec![bad],
+        };
         assert!(encode(&scan, |_| false).iter().all(|v| *v == 0.0));
     }
 
@@ -640,13 +779,21 @@ mod tests {
     #[test]
     fn scan_roundtrips_through_json() {
         let scan = Scan {
-            landmarks: vec![ScanLandmark { id: 4, x: 1.2345678, y: -9.87654, in_sight: false }],
+            landmarks: vec![ScanLandmark {
+                id: 4,
+                x: 1.2345678,
+                y: -9.87654,
+                in_sight: false,
+            }],
             agents: vec![[0.1, 0.2]],
             obstacles: vec![aabb(1.0, 2.0, 3.0, 4.0)],
         };
         let s = serde_json::to_string(&scan).unwrap();
         let back: Scan = serde_json::from_str(&s).unwrap();
         assert_eq!(scan, back);
-        assert!(serde_json::from_str::<Scan>(r#"{"landmarks":[],"agents":[],"obstacles":[],"x":1}"#).is_err());
+        assert!(
+            serde_json::from_str::<Scan>(r#"{"landmarks":[],"agents":[],"obstacles":[],"x":1}"#)
+                .is_err()
+        );
     }
 }

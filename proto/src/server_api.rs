@@ -63,7 +63,11 @@ pub struct DimCounts {
 
 impl From<[u64; 3]> for DimCounts {
     fn from(c: [u64; 3]) -> Self {
-        Self { d0: c[0], d1: c[1], d2: c[2] }
+        Self {
+            d0: c[0],
+            d1: c[1],
+            d2: c[2],
+        }
     }
 }
 

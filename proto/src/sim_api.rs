@@ -136,7 +136,8 @@ pub fn bitset_insert(bits: &mut Vec<u32>, id: u32) {
 
 /// Whether bit `id` of a bitset is set (false past its end).
 pub fn bitset_contains(bits: &[u32], id: u32) -> bool {
-    bits.get((id / 32) as usize).is_some_and(|w| w & (1 << (id % 32)) != 0)
+    bits.get((id / 32) as usize)
+        .is_some_and(|w| w & (1 << (id % 32)) != 0)
 }
 
 fn one_tick() -> u32 {
@@ -150,7 +151,13 @@ fn is_one(v: &u32) -> bool {
 impl ActRequest {
     /// Act for one tick (the plain lockstep step).
     pub fn new(agent: u32, action: [f32; 3]) -> Self {
-        ActRequest { agent, action, hold: 1, wake: WakeOn::default(), known_landmarks: Vec::new() }
+        ActRequest {
+            agent,
+            action,
+            hold: 1,
+            wake: WakeOn::default(),
+            known_landmarks: Vec::new(),
+        }
     }
 }
 
@@ -280,16 +287,31 @@ mod tests {
         assert!(serde_json::from_str::<RegisterRequest>(r#"{"nam":"a"}"#).is_err());
         assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0]}"#).is_ok());
         assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0]}"#).is_err());
-        assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0],"x":1}"#).is_err());
-        assert!(serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0],"wake":{"x":1}}"#).is_err());
+        assert!(
+            serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0],"x":1}"#).is_err()
+        );
+        assert!(
+            serde_json::from_str::<ActRequest>(r#"{"agent":1,"action":[0,0,0],"wake":{"x":1}}"#)
+                .is_err()
+        );
     }
 
     #[test]
     fn act_hold_defaults_and_round_trip() {
         let plain: ActRequest = serde_json::from_str(r#"{"agent":1,"action":[0,0,0]}"#).unwrap();
         assert_eq!(plain, ActRequest::new(1, [0.0; 3]));
-        assert_eq!(serde_json::to_string(&plain).unwrap(), r#"{"agent":1,"action":[0.0,0.0,0.0]}"#);
-        let held = ActRequest { hold: 40, wake: WakeOn { landmark_enters_range: true, obstacle_within_m: Some(4.5) }, ..ActRequest::new(2, [1.0, 0.0, 0.5]) };
+        assert_eq!(
+            serde_json::to_string(&plain).unwrap(),
+            r#"{"agent":1,"action":[0.0,0.0,0.0]}"#
+        );
+        let held = ActRequest {
+            hold: 40,
+            wake: WakeOn {
+                landmark_enters_range: true,
+                obstacle_within_m: Some(4.5),
+            },
+            ..ActRequest::new(2, [1.0, 0.0, 0.5])
+        };
         let s = serde_json::to_string(&held).unwrap();
         assert_eq!(serde_json::from_str::<ActRequest>(&s).unwrap(), held);
         assert!(s.contains(r#""hold":40"#), "{s}");
@@ -299,14 +321,27 @@ mod tests {
         }
         assert_eq!(bits.len(), 22);
         assert!([0, 31, 32, 700].iter().all(|&i| bitset_contains(&bits, i)));
-        assert!(![1, 33, 699, 701, 100_000].iter().any(|&i| bitset_contains(&bits, i)));
+        assert!(
+            ![1, 33, 699, 701, 100_000]
+                .iter()
+                .any(|&i| bitset_contains(&bits, i))
+        );
     }
 
     #[test]
     fn collision_json_shape() {
-        let e = CollisionEvent { step: 3, with: ContactWith::Agent(2) };
-        assert_eq!(serde_json::to_string(&e).unwrap(), r#"{"step":3,"with":"agent","id":2}"#);
-        let e = CollisionEvent { step: 3, with: ContactWith::Wall };
+        let e = CollisionEvent {
+            step: 3,
+            with: ContactWith::Agent(2),
+        };
+        assert_eq!(
+            serde_json::to_string(&e).unwrap(),
+            r#"{"step":3,"with":"agent","id":2}"#
+        );
+        let e = CollisionEvent {
+            step: 3,
+            with: ContactWith::Wall,
+        };
         let s = serde_json::to_string(&e).unwrap();
         assert_eq!(s, r#"{"step":3,"with":"wall"}"#);
         assert_eq!(serde_json::from_str::<CollisionEvent>(&s).unwrap(), e);

@@ -57,12 +57,16 @@ async fn phase(
     next_seq: &Arc<Vec<AtomicU64>>,
     replica_version: &Arc<Vec<AtomicU64>>,
 ) -> Phase {
-    let client = reqwest::Client::builder().pool_max_idle_per_host(128).build().unwrap();
+    let client = reqwest::Client::builder()
+        .pool_max_idle_per_host(128)
+        .build()
+        .unwrap();
     let remaining = Arc::new(AtomicU64::new(total_requests));
     let started = Instant::now();
     let mut tasks = Vec::new();
     for agent in 0..CLIENTS {
-        let (client, remaining, next_seq) = (client.clone(), Arc::clone(&remaining), Arc::clone(next_seq));
+        let (client, remaining, next_seq) =
+            (client.clone(), Arc::clone(&remaining), Arc::clone(next_seq));
         let replica_version = Arc::clone(replica_version);
         let url = format!("http://{addr}/v1/observations");
         tasks.push(tokio::spawn(async move {
@@ -72,19 +76,33 @@ async fn phase(
             // each answer carries only what it has not seen yet.
             let mut since = replica_version[agent as usize].load(Ordering::Relaxed);
             let mut batch_no = 0u64;
-            while remaining.fetch_update(Ordering::AcqRel, Ordering::Acquire, |r| r.checked_sub(1)).is_ok() {
+            while remaining
+                .fetch_update(Ordering::AcqRel, Ordering::Acquire, |r| r.checked_sub(1))
+                .is_ok()
+            {
                 let seq0 = next_seq[agent as usize].fetch_add(per_batch, Ordering::Relaxed);
                 let batch = ObservationBatch {
                     agent,
                     batch: batch_no,
                     since,
                     observations: (seq0..seq0 + per_batch)
-                        .map(|seq| Observation { seq, landmarks: observation(&mut rng) })
+                        .map(|seq| Observation {
+                            seq,
+                            landmarks: observation(&mut rng),
+                        })
                         .collect(),
                 };
                 batch_no += 1;
                 let t = Instant::now();
-                let ack: ObservationAck = client.post(&url).json(&batch).send().await.unwrap().json().await.unwrap();
+                let ack: ObservationAck = client
+                    .post(&url)
+                    .json(&batch)
+                    .send()
+                    .await
+                    .unwrap()
+                    .json()
+                    .await
+                    .unwrap();
                 hist.record(t.elapsed().as_micros() as u64).unwrap();
                 assert_eq!(ack.accepted, per_batch);
                 since = ack.version;
@@ -97,7 +115,13 @@ async fn phase(
     for t in tasks {
         latency.add(t.await.unwrap()).unwrap();
     }
-    Phase { name, requests: total_requests, observations: total_requests * per_batch, elapsed: started.elapsed(), latency }
+    Phase {
+        name,
+        requests: total_requests,
+        observations: total_requests * per_batch,
+        elapsed: started.elapsed(),
+        latency,
+    }
 }
 
 fn report(p: &Phase) -> f64 {
@@ -117,32 +141,74 @@ fn report(p: &Phase) -> f64 {
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let dir = tempfile::tempdir().unwrap();
-    let config = lcx_server::Config { db_path: dir.path().join("load.db") };
+    let config = lcx_server::Config {
+        db_path: dir.path().join("load.db"),
+    };
 
-    let server_rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
-    let listener = server_rt.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
+    let server_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let listener = server_rt
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .unwrap();
     let addr = listener.local_addr().unwrap().to_string();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let server = server_rt.spawn(lcx_server::run(listener, config, async {
         let _ = stop_rx.await;
     }));
 
-    let client_rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let client_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
     let next_seq: Arc<Vec<AtomicU64>> = Arc::new((0..CLIENTS).map(|_| AtomicU64::new(0)).collect());
     let versions: Arc<Vec<AtomicU64>> = Arc::new((0..CLIENTS).map(|_| AtomicU64::new(0)).collect());
-    println!("lcx-server load: {CLIENTS} clients on loopback, durable commits (WAL, synchronous=FULL)");
+    println!(
+        "lcx-server load: {CLIENTS} clients on loopback, durable commits (WAL, synchronous=FULL)"
+    );
     let fill_to: u64 = if quick { 20_000 } else { 100_000 };
     let measure: u64 = if quick { 5_000 } else { 20_000 };
     client_rt.block_on(async {
-        let first = phase("first 1,000 observations (1 obs/request)", &addr, 1_000, 1, &next_seq, &versions).await;
+        let first = phase(
+            "first 1,000 observations (1 obs/request)",
+            &addr,
+            1_000,
+            1,
+            &next_seq,
+            &versions,
+        )
+        .await;
         let r_first = report(&first);
-        let early = phase("empty complex, 1 obs/request", &addr, measure, 1, &next_seq, &versions).await;
+        let early = phase(
+            "empty complex, 1 obs/request",
+            &addr,
+            measure,
+            1,
+            &next_seq,
+            &versions,
+        )
+        .await;
         let r_early = report(&early);
         let so_far = 1_000 + measure;
-        let fill = phase("(fill, 100 obs/request)", &addr, (fill_to - so_far) / 100, 100, &next_seq, &versions).await;
+        let fill = phase(
+            "(fill, 100 obs/request)",
+            &addr,
+            (fill_to - so_far) / 100,
+            100,
+            &next_seq,
+            &versions,
+        )
+        .await;
         report(&fill);
         let late = phase(
-            if quick { "after 20,000 observations, 1 obs/request" } else { "after 100,000 observations, 1 obs/request" },
+            if quick {
+                "after 20,000 observations, 1 obs/request"
+            } else {
+                "after 100,000 observations, 1 obs/request"
+            },
             &addr,
             measure,
             1,
@@ -151,12 +217,32 @@ fn main() {
         )
         .await;
         let r_late = report(&late);
-        let batched = phase("after that, 4 obs/request", &addr, measure, 4, &next_seq, &versions).await;
+        let batched = phase(
+            "after that, 4 obs/request",
+            &addr,
+            measure,
+            4,
+            &next_seq,
+            &versions,
+        )
+        .await;
         report(&batched);
         println!();
         println!("figure                                   target      measured");
-        println!("acknowledged requests/s (64 clients)     >= {TARGET_RPS:.0}    {:.0} {}", r_late.min(r_early), if r_late.min(r_early) >= TARGET_RPS { "ok" } else { "BELOW TARGET" });
-        println!("rate after/before growth                 ~1.0        {:.2} (first 1,000: {:.0} req/s)", r_late / r_early, r_first);
+        println!(
+            "acknowledged requests/s (64 clients)     >= {TARGET_RPS:.0}    {:.0} {}",
+            r_late.min(r_early),
+            if r_late.min(r_early) >= TARGET_RPS {
+                "ok"
+            } else {
+                "BELOW TARGET"
+            }
+        );
+        println!(
+            "rate after/before growth                 ~1.0        {:.2} (first 1,000: {:.0} req/s)",
+            r_late / r_early,
+            r_first
+        );
     });
     stop_tx.send(()).unwrap();
     server_rt.block_on(server).unwrap().unwrap();

@@ -51,18 +51,30 @@ impl IntoResponse for AppError {
         } else {
             tracing::debug!(error = %self, %status, "request refused");
         }
-        (status, Json(ErrorBody { error: self.to_string() })).into_response()
+        (
+            status,
+            Json(ErrorBody {
+                error: self.to_string(),
+            }),
+        )
+            .into_response()
     }
 }
 
 impl From<JsonRejection> for AppError {
     fn from(rejection: JsonRejection) -> Self {
-        AppError::Rejected { status: rejection.status(), message: rejection.body_text() }
+        AppError::Rejected {
+            status: rejection.status(),
+            message: rejection.body_text(),
+        }
     }
 }
 
 impl From<QueryRejection> for AppError {
     fn from(rejection: QueryRejection) -> Self {
-        AppError::Rejected { status: rejection.status(), message: rejection.body_text() }
+        AppError::Rejected {
+            status: rejection.status(),
+            message: rejection.body_text(),
+        }
     }
 }

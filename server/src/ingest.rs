@@ -95,7 +95,9 @@ pub fn writer_loop(
     let mut group: Vec<WriteJob> = Vec::new();
     let mut rows: Vec<StoredObservation> = Vec::new();
     let (mut requests, mut bytes) = {
-        let g = global.read().expect("no writer panics while holding the lock");
+        let g = global
+            .read()
+            .expect("no writer panics while holding the lock");
         (g.requests_total, g.bytes_total)
     };
     while let Some(first) = jobs.blocking_recv() {
@@ -112,7 +114,11 @@ pub fn writer_loop(
         for job in &group {
             requests += 1;
             bytes += job.bytes;
-            rows.extend(job.observations.iter().map(|o| StoredObservation { requests, bytes, ..o.clone() }));
+            rows.extend(job.observations.iter().map(|o| StoredObservation {
+                requests,
+                bytes,
+                ..o.clone()
+            }));
         }
         let started = std::time::Instant::now();
         let fresh = match store.insert_group(&rows) {
@@ -131,10 +137,17 @@ pub fn writer_loop(
 
         let mut outcomes = Vec::with_capacity(group.len());
         {
-            let mut global = global.write().expect("no writer panics while holding the lock");
+            let mut global = global
+                .write()
+                .expect("no writer panics while holding the lock");
             let mut fresh_iter = fresh.iter().zip(&rows);
             for job in &group {
-                let mut outcome = WriteOutcome { accepted: 0, duplicates: 0, added: Added::default(), version: 0 };
+                let mut outcome = WriteOutcome {
+                    accepted: 0,
+                    duplicates: 0,
+                    added: Added::default(),
+                    version: 0,
+                };
                 for _ in &job.observations {
                     let (is_fresh, obs) = fresh_iter.next().expect("one flag per row");
                     if *is_fresh {

@@ -75,11 +75,20 @@ pub fn plan(
             }
         }
     }
-    let cell: Vec<(LandmarkId, u32)> =
-        owner.iter().filter(|(_, (a, _, _))| *a == agent).map(|(v, (_, d, _))| (*v, *d)).collect();
+    let cell: Vec<(LandmarkId, u32)> = owner
+        .iter()
+        .filter(|(_, (a, _, _))| *a == agent)
+        .map(|(v, (_, d, _))| (*v, *d))
+        .collect();
     let goal = cell
         .iter()
-        .min_by_key(|(v, d)| (observations.get(v).copied().unwrap_or(0), std::cmp::Reverse(*d), *v))
+        .min_by_key(|(v, d)| {
+            (
+                observations.get(v).copied().unwrap_or(0),
+                std::cmp::Reverse(*d),
+                *v,
+            )
+        })
         .map(|(v, _)| *v);
     let mut route = Vec::new();
     if let Some(g) = goal {
@@ -90,7 +99,11 @@ pub fn plan(
         }
         route.reverse();
     }
-    Plan { goal, route, cell_size: cell.len() }
+    Plan {
+        goal,
+        route,
+        cell_size: cell.len(),
+    }
 }
 
 #[cfg(test)]
@@ -112,7 +125,8 @@ mod tests {
     #[test]
     fn the_skeleton_is_split_between_robots_and_the_goal_is_least_observed() {
         let skeleton = path();
-        let observations: HashMap<u32, u64> = [(1, 5), (2, 4), (3, 1), (4, 1), (5, 3), (6, 9)].into();
+        let observations: HashMap<u32, u64> =
+            [(1, 5), (2, 4), (3, 1), (4, 1), (5, 3), (6, 9)].into();
         let seeds: HashMap<u64, Vec<u32>> = [(0, vec![1]), (1, vec![6])].into();
         let p0 = plan(&skeleton, &observations, &seeds, 0);
         assert_eq!(p0.cell_size, 3);
@@ -136,6 +150,13 @@ mod tests {
     fn a_robot_that_sees_nothing_known_gets_no_goal() {
         let seeds: HashMap<u64, Vec<u32>> = [(0, vec![99])].into();
         let p = plan(&path(), &HashMap::new(), &seeds, 0);
-        assert_eq!(p, Plan { goal: None, route: vec![], cell_size: 0 });
+        assert_eq!(
+            p,
+            Plan {
+                goal: None,
+                route: vec![],
+                cell_size: 0
+            }
+        );
     }
 }

@@ -38,7 +38,9 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Self { db_path: PathBuf::from("data/lcx-server.db") }
+        Self {
+            db_path: PathBuf::from("data/lcx-server.db"),
+        }
     }
 }
 
@@ -69,12 +71,18 @@ struct Inner {
 impl AppState {
     /// Read access to the committed state.
     pub fn global(&self) -> std::sync::RwLockReadGuard<'_, Global> {
-        self.inner.global.read().expect("the writer never panics holding the lock")
+        self.inner
+            .global
+            .read()
+            .expect("the writer never panics holding the lock")
     }
 
     /// Write access, for the LCCA seeds only (observations go through the writer).
     pub(crate) fn global_mut(&self) -> std::sync::RwLockWriteGuard<'_, Global> {
-        self.inner.global.write().expect("the writer never panics holding the lock")
+        self.inner
+            .global
+            .write()
+            .expect("the writer never panics holding the lock")
     }
 
     pub(crate) fn writer(&self) -> &mpsc::Sender<WriteJob> {
@@ -114,7 +122,12 @@ impl Server {
         let writer = std::thread::Builder::new()
             .name("lcx-writer".into())
             .spawn(move || ingest::writer_loop(store, rx, writer_global))?;
-        Ok(Self { state: AppState { inner: Arc::new(Inner { global, writer: tx }) }, writer })
+        Ok(Self {
+            state: AppState {
+                inner: Arc::new(Inner { global, writer: tx }),
+            },
+            writer,
+        })
     }
 
     /// A handle on the shared state (for `app` in tests).
@@ -124,10 +137,16 @@ impl Server {
 
     /// Serves until `shutdown` resolves: in-flight requests finish, then the
     /// writer drains its queue and the database is closed cleanly.
-    pub async fn serve(self, listener: TcpListener, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), ServerError> {
+    pub async fn serve(
+        self,
+        listener: TcpListener,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> Result<(), ServerError> {
         let Server { state, writer } = self;
         let router = app(state);
-        axum::serve(listener, router).with_graceful_shutdown(shutdown).await?;
+        axum::serve(listener, router)
+            .with_graceful_shutdown(shutdown)
+            .await?;
         Self::join_writer(writer).await
     }
 
@@ -138,8 +157,12 @@ impl Server {
         Self::join_writer(writer).await
     }
 
-    async fn join_writer(writer: std::thread::JoinHandle<Result<(), StoreError>>) -> Result<(), ServerError> {
-        let joined = tokio::task::spawn_blocking(move || writer.join()).await.map_err(|_| ServerError::WriterPanicked)?;
+    async fn join_writer(
+        writer: std::thread::JoinHandle<Result<(), StoreError>>,
+    ) -> Result<(), ServerError> {
+        let joined = tokio::task::spawn_blocking(move || writer.join())
+            .await
+            .map_err(|_| ServerError::WriterPanicked)?;
         joined.map_err(|_| ServerError::WriterPanicked)??;
         tracing::info!("database closed");
         Ok(())

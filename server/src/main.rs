@@ -21,7 +21,9 @@ struct Args {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let args = Args::parse();
@@ -32,7 +34,9 @@ async fn main() -> anyhow::Result<()> {
     // pass port 0 can find the server.
     println!("lcx-server listening on http://{}", listener.local_addr()?);
     let config = lcx_server::Config { db_path: args.db };
-    lcx_server::run(listener, config, shutdown_signal()).await.context("lcx-server failed")?;
+    lcx_server::run(listener, config, shutdown_signal())
+        .await
+        .context("lcx-server failed")?;
     Ok(())
 }
 

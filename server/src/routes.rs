@@ -10,8 +10,8 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{
-    ComplexSnapshot, Curve, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ, ObservationAck,
-    ObservationBatch, SimplicesByDim,
+    ComplexSnapshot, Curve, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ,
+    ObservationAck, ObservationBatch, SimplicesByDim,
 };
 use serde::Deserialize;
 use tokio::sync::oneshot;
@@ -45,14 +45,18 @@ async fn not_found(uri: Uri) -> AppError {
 /// Parses a JSON body the way axum's `Json` does (415 without a JSON content
 /// type, 400 for bad syntax, 422 for wrong types or unknown fields) while
 /// keeping the body's size for the communication curve.
-fn parse_json<T: serde::de::DeserializeOwned>(headers: &HeaderMap, body: &[u8]) -> Result<T, AppError> {
+fn parse_json<T: serde::de::DeserializeOwned>(
+    headers: &HeaderMap,
+    body: &[u8],
+) -> Result<T, AppError> {
     let is_json = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.split(';').next())
         .is_some_and(|mime| {
             let mime = mime.trim();
-            mime == "application/json" || (mime.starts_with("application/") && mime.ends_with("+json"))
+            mime == "application/json"
+                || (mime.starts_with("application/") && mime.ends_with("+json"))
         });
     if !is_json {
         return Err(AppError::Rejected {
@@ -66,7 +70,10 @@ fn parse_json<T: serde::de::DeserializeOwned>(headers: &HeaderMap, body: &[u8]) 
             serde_json::error::Category::Data => StatusCode::UNPROCESSABLE_ENTITY,
             _ => StatusCode::BAD_REQUEST,
         };
-        AppError::Rejected { status, message: format!("invalid JSON body: {e}") }
+        AppError::Rejected {
+            status,
+            message: format!("invalid JSON body: {e}"),
+        }
     })?;
     de.end().map_err(|e| AppError::Rejected {
         status: StatusCode::BAD_REQUEST,
@@ -78,7 +85,9 @@ fn parse_json<T: serde::de::DeserializeOwned>(headers: &HeaderMap, body: &[u8]) 
 /// Checks a batch and turns it into rows; the error names the first problem.
 fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), AppError> {
     if batch.observations.is_empty() {
-        return Err(AppError::BadRequest("a batch must hold at least one observation".into()));
+        return Err(AppError::BadRequest(
+            "a batch must hold at least one observation".into(),
+        ));
     }
     if batch.observations.len() > MAX_BATCH_OBSERVATIONS {
         return Err(AppError::BadRequest(format!(
@@ -87,16 +96,28 @@ fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), Ap
         )));
     }
     if batch.agent > MAX_AGENT_ID {
-        return Err(AppError::BadRequest(format!("agent id {} is out of range (0..={MAX_AGENT_ID})", batch.agent)));
+        return Err(AppError::BadRequest(format!(
+            "agent id {} is out of range (0..={MAX_AGENT_ID})",
+            batch.agent
+        )));
     }
     let mut rows = Vec::with_capacity(batch.observations.len());
     for (i, obs) in batch.observations.into_iter().enumerate() {
         if obs.seq > MAX_SEQ {
-            return Err(AppError::BadRequest(format!("observation {i}: seq {} is out of range (0..={MAX_SEQ})", obs.seq)));
+            return Err(AppError::BadRequest(format!(
+                "observation {i}: seq {} is out of range (0..={MAX_SEQ})",
+                obs.seq
+            )));
         }
         let landmarks = LandmarkComplex::validate_observation(&obs.landmarks)
             .map_err(|e| AppError::BadRequest(format!("observation {i} (seq {}): {e}", obs.seq)))?;
-        rows.push(StoredObservation { agent: batch.agent, seq: obs.seq, landmarks, requests: 0, bytes: 0 });
+        rows.push(StoredObservation {
+            agent: batch.agent,
+            seq: obs.seq,
+            landmarks,
+            requests: 0,
+            bytes: 0,
+        });
     }
     Ok((batch.since, rows))
 }
@@ -106,7 +127,10 @@ async fn post_observations(
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<ObservationAck>, AppError> {
-    let body = body.map_err(|r| AppError::Rejected { status: r.status(), message: r.body_text() })?;
+    let body = body.map_err(|r| AppError::Rejected {
+        status: r.status(),
+        message: r.body_text(),
+    })?;
     let batch = parse_json::<ObservationBatch>(&headers, &body)?;
     let bytes = body.len() as u64;
     let (since, observations) = validate(batch)?;
@@ -115,8 +139,19 @@ async fn post_observations(
         return Err(AppError::AheadOfServer { since, version });
     }
     let (reply, answer) = oneshot::channel();
-    state.writer().send(WriteJob { observations, bytes, reply }).await.map_err(|_| AppError::ShuttingDown)?;
-    let outcome = answer.await.map_err(|_| AppError::ShuttingDown)?.map_err(AppError::Storage)?;
+    state
+        .writer()
+        .send(WriteJob {
+            observations,
+            bytes,
+            reply,
+        })
+        .await
+        .map_err(|_| AppError::ShuttingDown)?;
+    let outcome = answer
+        .await
+        .map_err(|_| AppError::ShuttingDown)?
+        .map_err(AppError::Storage)?;
     let update = state.global().complex.delta_since(since);
     Ok(Json(ObservationAck {
         version: update.to.max(outcome.version),
@@ -154,8 +189,18 @@ async fn get_complex(
         Some(since) if since > version => return Err(AppError::AheadOfServer { since, version }),
         Some(since) => snapshot.update = Some(complex.delta_since(since)),
         None => {
-            let ids = |dim| complex.simplices_of_dim(dim).iter().map(|s| s.ids()).collect();
-            snapshot.simplices = Some(SimplicesByDim { d0: ids(0), d1: ids(1), d2: ids(2) });
+            let ids = |dim| {
+                complex
+                    .simplices_of_dim(dim)
+                    .iter()
+                    .map(|s| s.ids())
+                    .collect()
+            };
+            snapshot.simplices = Some(SimplicesByDim {
+                d0: ids(0),
+                d1: ids(1),
+                d2: ids(2),
+            });
         }
     }
     Ok(Json(snapshot))
@@ -176,24 +221,32 @@ async fn get_curve(
     let global = state.global();
     let counts = global.complex.curve();
     match query.format.as_deref() {
-        None | Some("json") => {
-            Ok(Json(Curve {
+        None | Some("json") => Ok(Json(Curve {
             observations: counts.len() as u64,
             counts: counts.to_vec(),
             requests: global.communication.iter().map(|c| c[0]).collect(),
             bytes: global.communication.iter().map(|c| c[1]).collect(),
         })
-        .into_response())
-        }
+        .into_response()),
         Some("csv") => {
             let mut csv = String::with_capacity(24 * (counts.len() + 1));
             csv.push_str("observation,c0,c1,c2,requests,bytes\n");
             for (i, (c, comm)) in counts.iter().zip(&global.communication).enumerate() {
-                csv.push_str(&format!("{},{},{},{},{},{}\n", i + 1, c[0], c[1], c[2], comm[0], comm[1]));
+                csv.push_str(&format!(
+                    "{},{},{},{},{},{}\n",
+                    i + 1,
+                    c[0],
+                    c[1],
+                    c[2],
+                    comm[0],
+                    comm[1]
+                ));
             }
             Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response())
         }
-        Some(other) => Err(AppError::BadRequest(format!("unknown format {other:?}: use json or csv"))),
+        Some(other) => Err(AppError::BadRequest(format!(
+            "unknown format {other:?}: use json or csv"
+        ))),
     }
 }
 
@@ -203,11 +256,17 @@ async fn lcca_plan(
     body: Result<Json<lcca::PlanRequest>, JsonRejection>,
 ) -> Result<Json<lcca::Plan>, AppError> {
     let Json(request) = body?;
-    let visible = LandmarkComplex::validate_observation(&request.visible).map_err(|e| AppError::BadRequest(e.to_string()))?;
+    let visible = LandmarkComplex::validate_observation(&request.visible)
+        .map_err(|e| AppError::BadRequest(e.to_string()))?;
     let mut global = state.global_mut();
     global.lcca_seeds.insert(request.agent, visible);
     let global = &*global;
-    Ok(Json(lcca::plan(&global.skeleton, &global.landmark_observations, &global.lcca_seeds, request.agent)))
+    Ok(Json(lcca::plan(
+        &global.skeleton,
+        &global.landmark_observations,
+        &global.lcca_seeds,
+        request.agent,
+    )))
 }
 
 async fn healthz(State(state): State<AppState>) -> impl IntoResponse {

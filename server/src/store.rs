@@ -16,7 +16,10 @@ pub enum StoreError {
     #[error("database error: {0}")]
     Sqlite(#[from] rusqlite::Error),
     #[error("cannot create the database folder {path}: {source}")]
-    Folder { path: String, source: std::io::Error },
+    Folder {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("row {row} holds a corrupt landmark list ({len} bytes)")]
     Corrupt { row: i64, len: usize },
 }
@@ -59,8 +62,10 @@ impl Store {
     /// Opens (creating if needed) the database at `path`.
     pub fn open(path: &Path) -> Result<Self, StoreError> {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent)
-                .map_err(|source| StoreError::Folder { path: parent.display().to_string(), source })?;
+            std::fs::create_dir_all(parent).map_err(|source| StoreError::Folder {
+                path: parent.display().to_string(),
+                source,
+            })?;
         }
         let conn = Connection::open(path)?;
         // WAL: readers never block the writer; FULL: a commit is on disk
@@ -69,17 +74,24 @@ impl Store {
         conn.pragma_update(None, "synchronous", "FULL")?;
         conn.execute_batch(SCHEMA)?;
         let version: Option<String> = conn
-            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| r.get(0))
+            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| {
+                r.get(0)
+            })
             .optional()?;
         if version.is_none() {
-            conn.execute("INSERT INTO meta (key, value) VALUES ('schema', ?1)", [SCHEMA_VERSION])?;
+            conn.execute(
+                "INSERT INTO meta (key, value) VALUES ('schema', ?1)",
+                [SCHEMA_VERSION],
+            )?;
         }
         Ok(Self { conn })
     }
 
     /// Every stored observation in commit order.
     pub fn load_all(&self) -> Result<Vec<StoredObservation>, StoreError> {
-        let mut stmt = self.conn.prepare("SELECT id, agent, seq, landmarks, requests, bytes FROM observations ORDER BY id")?;
+        let mut stmt = self.conn.prepare(
+            "SELECT id, agent, seq, landmarks, requests, bytes FROM observations ORDER BY id",
+        )?;
         let mut rows = stmt.query([])?;
         let mut out = Vec::new();
         while let Some(row) = rows.next()? {
@@ -90,9 +102,15 @@ impl Store {
             let requests: i64 = row.get(4)?;
             let bytes: i64 = row.get(5)?;
             if !blob.len().is_multiple_of(4) {
-                return Err(StoreError::Corrupt { row: id, len: blob.len() });
+                return Err(StoreError::Corrupt {
+                    row: id,
+                    len: blob.len(),
+                });
             }
-            let landmarks = blob.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            let landmarks = blob
+                .chunks_exact(4)
+                .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
             out.push(StoredObservation {
                 agent: agent as u64,
                 seq: seq as u64,
@@ -119,7 +137,13 @@ impl Store {
                 for id in &obs.landmarks {
                     blob.extend_from_slice(&id.to_le_bytes());
                 }
-                let changed = stmt.execute(params![obs.agent as i64, obs.seq as i64, &blob, obs.requests as i64, obs.bytes as i64])?;
+                let changed = stmt.execute(params![
+                    obs.agent as i64,
+                    obs.seq as i64,
+                    &blob,
+                    obs.requests as i64,
+                    obs.bytes as i64
+                ])?;
                 fresh.push(changed == 1);
             }
         }
@@ -129,7 +153,8 @@ impl Store {
 
     /// Checkpoints the WAL into the main file and closes the connection.
     pub fn close(self) -> Result<(), StoreError> {
-        self.conn.pragma_update(None, "wal_checkpoint", "TRUNCATE")?;
+        self.conn
+            .pragma_update(None, "wal_checkpoint", "TRUNCATE")?;
         self.conn.close().map_err(|(_, e)| StoreError::Sqlite(e))
     }
 }
@@ -142,12 +167,30 @@ mod tests {
     fn observations_survive_reopening_in_commit_order_and_resends_are_ignored() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("nested/lcx.db");
-        let a = StoredObservation { agent: 1, seq: 0, landmarks: vec![3, 9], requests: 1, bytes: 80 };
-        let b = StoredObservation { agent: 2, seq: 0, landmarks: vec![], requests: 2, bytes: 150 };
+        let a = StoredObservation {
+            agent: 1,
+            seq: 0,
+            landmarks: vec![3, 9],
+            requests: 1,
+            bytes: 80,
+        };
+        let b = StoredObservation {
+            agent: 2,
+            seq: 0,
+            landmarks: vec![],
+            requests: 2,
+            bytes: 150,
+        };
         {
             let mut store = Store::open(&path).unwrap();
-            assert_eq!(store.insert_group(&[a.clone(), b.clone()]).unwrap(), vec![true, true]);
-            assert_eq!(store.insert_group(std::slice::from_ref(&a)).unwrap(), vec![false]);
+            assert_eq!(
+                store.insert_group(&[a.clone(), b.clone()]).unwrap(),
+                vec![true, true]
+            );
+            assert_eq!(
+                store.insert_group(std::slice::from_ref(&a)).unwrap(),
+                vec![false]
+            );
             store.close().unwrap();
         }
         let store = Store::open(&path).unwrap();

@@ -16,8 +16,10 @@ use crate::ingest::Global;
 static HANDLE: OnceLock<Option<PrometheusHandle>> = OnceLock::new();
 
 /// Latency buckets in seconds, from 50 us to 2.5 s.
-const LATENCY_BUCKETS: &[f64] =
-    &[0.00005, 0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5];
+const LATENCY_BUCKETS: &[f64] = &[
+    0.00005, 0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0,
+    2.5,
+];
 
 /// Installs the process-wide recorder once. If another recorder is already
 /// installed (an embedding program's), ours stays off and `/metrics` shows
@@ -26,7 +28,12 @@ pub fn init() {
     HANDLE.get_or_init(|| {
         let builder = PrometheusBuilder::new()
             .set_buckets_for_metric(Matcher::Suffix("duration_seconds".into()), LATENCY_BUCKETS)
-            .and_then(|b| b.set_buckets_for_metric(Matcher::Full("lcx_commit_group_jobs".into()), &[1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 512.0]));
+            .and_then(|b| {
+                b.set_buckets_for_metric(
+                    Matcher::Full("lcx_commit_group_jobs".into()),
+                    &[1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 512.0],
+                )
+            });
         let recorder = match builder {
             Ok(b) => b.build_recorder(),
             Err(e) => {
@@ -45,7 +52,11 @@ pub fn init() {
 /// Counts every request by route and status and records its latency.
 pub async fn track(req: Request, next: Next) -> Response {
     let started = Instant::now();
-    let route = req.extensions().get::<MatchedPath>().map(|p| p.as_str().to_owned()).unwrap_or_else(|| "unmatched".into());
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map(|p| p.as_str().to_owned())
+        .unwrap_or_else(|| "unmatched".into());
     let method = req.method().as_str().to_owned();
     let response = next.run(req).await;
     let status = response.status().as_u16().to_string();
@@ -58,20 +69,40 @@ pub async fn track(req: Request, next: Next) -> Response {
 
 /// The Prometheus text page: recorder output plus the complex's gauges.
 pub fn render(global: &Global) -> String {
-    let mut out = HANDLE.get().and_then(|h| h.as_ref()).map(|h| h.render()).unwrap_or_default();
+    let mut out = HANDLE
+        .get()
+        .and_then(|h| h.as_ref())
+        .map(|h| h.render())
+        .unwrap_or_default();
     let c = global.complex.counts();
-    let _ = writeln!(out, "# HELP lcx_complex_simplices Simplices in the global complex, by dimension.");
+    let _ = writeln!(
+        out,
+        "# HELP lcx_complex_simplices Simplices in the global complex, by dimension."
+    );
     let _ = writeln!(out, "# TYPE lcx_complex_simplices gauge");
     for (dim, n) in c.iter().enumerate() {
         let _ = writeln!(out, "lcx_complex_simplices{{dim=\"{dim}\"}} {n}");
     }
-    let _ = writeln!(out, "# HELP lcx_complex_observations Distinct observations merged into the complex.");
+    let _ = writeln!(
+        out,
+        "# HELP lcx_complex_observations Distinct observations merged into the complex."
+    );
     let _ = writeln!(out, "# TYPE lcx_complex_observations gauge");
-    let _ = writeln!(out, "lcx_complex_observations {}", global.complex.observations());
-    let _ = writeln!(out, "# HELP lcx_complex_version Version (change-log length) of the complex.");
+    let _ = writeln!(
+        out,
+        "lcx_complex_observations {}",
+        global.complex.observations()
+    );
+    let _ = writeln!(
+        out,
+        "# HELP lcx_complex_version Version (change-log length) of the complex."
+    );
     let _ = writeln!(out, "# TYPE lcx_complex_version gauge");
     let _ = writeln!(out, "lcx_complex_version {}", global.complex.version());
-    let _ = writeln!(out, "# HELP lcx_agents Agents that have sent at least one observation.");
+    let _ = writeln!(
+        out,
+        "# HELP lcx_agents Agents that have sent at least one observation."
+    );
     let _ = writeln!(out, "# TYPE lcx_agents gauge");
     let _ = writeln!(out, "lcx_agents {}", global.agent_observations.len());
     out

@@ -21,9 +21,19 @@ fn start(db: &Path) -> (Child, String) {
         .spawn()
         .expect("lcx-server starts");
     let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let addr = line.trim().rsplit("http://").next().expect("address line").to_owned();
-    assert!(addr.starts_with("127.0.0.1:"), "unexpected first line {line:?}");
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .rsplit("http://")
+        .next()
+        .expect("address line")
+        .to_owned();
+    assert!(
+        addr.starts_with("127.0.0.1:"),
+        "unexpected first line {line:?}"
+    );
     (child, addr)
 }
 
@@ -40,7 +50,10 @@ async fn sigkill_mid_load_loses_no_acknowledged_observation_and_counts_none_twic
     let db = dir.path().join("lcx.db");
     let (mut child, addr) = start(&db);
     let acked: Arc<Mutex<HashSet<(u64, u64)>>> = Arc::default();
-    let client = reqwest::Client::builder().timeout(Duration::from_secs(2)).build().unwrap();
+    let client = reqwest::Client::builder()
+        .timeout(Duration::from_secs(2))
+        .build()
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(20);
     let mut clients = Vec::new();
     for agent in 0..8u64 {
@@ -49,7 +62,9 @@ async fn sigkill_mid_load_loses_no_acknowledged_observation_and_counts_none_twic
             let mut seq = 0u64;
             // Bounded in count and time; ends at the first failed request (the kill).
             while seq < 20_000 && Instant::now() < deadline {
-                let batch: Vec<_> = (seq..seq + 3).map(|s| json!({"seq": s, "landmarks": [landmark(agent, s)]})).collect();
+                let batch: Vec<_> = (seq..seq + 3)
+                    .map(|s| json!({"seq": s, "landmarks": [landmark(agent, s)]}))
+                    .collect();
                 let sent = client
                     .post(format!("http://{addr}/v1/observations"))
                     .json(&json!({"agent": agent, "observations": batch}))
@@ -59,7 +74,9 @@ async fn sigkill_mid_load_loses_no_acknowledged_observation_and_counts_none_twic
                 if !resp.status().is_success() {
                     break;
                 }
-                let Ok(ack) = resp.json::<ObservationAck>().await else { break };
+                let Ok(ack) = resp.json::<ObservationAck>().await else {
+                    break;
+                };
                 assert_eq!(ack.accepted + ack.duplicates, 3);
                 let mut acked = acked.lock().unwrap();
                 for s in seq..seq + 3 {
@@ -81,15 +98,39 @@ async fn sigkill_mid_load_loses_no_acknowledged_observation_and_counts_none_twic
         sent_up_to.push(c.await.unwrap());
     }
     let acked = acked.lock().unwrap().clone();
-    assert!(acked.len() >= 2_000, "the load never got going: {} acks", acked.len());
+    assert!(
+        acked.len() >= 2_000,
+        "the load never got going: {} acks",
+        acked.len()
+    );
 
     let (mut child, addr) = start(&db);
-    let snap: ComplexSnapshot = client.get(format!("http://{addr}/complex")).send().await.unwrap().json().await.unwrap();
-    let vertices: HashSet<u64> = snap.simplices.unwrap().d0.iter().map(|s| u64::from(s[0])).collect();
+    let snap: ComplexSnapshot = client
+        .get(format!("http://{addr}/complex"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let vertices: HashSet<u64> = snap
+        .simplices
+        .unwrap()
+        .d0
+        .iter()
+        .map(|s| u64::from(s[0]))
+        .collect();
     for (agent, seq) in &acked {
-        assert!(vertices.contains(&landmark(*agent, *seq)), "acknowledged observation ({agent}, {seq}) was lost");
+        assert!(
+            vertices.contains(&landmark(*agent, *seq)),
+            "acknowledged observation ({agent}, {seq}) was lost"
+        );
     }
-    assert_eq!(snap.observations as usize, vertices.len(), "an observation was counted twice");
+    assert_eq!(
+        snap.observations as usize,
+        vertices.len(),
+        "an observation was counted twice"
+    );
     assert!(snap.observations as usize >= acked.len());
 
     // Resending everything that was acknowledged adds nothing.
@@ -109,10 +150,20 @@ async fn sigkill_mid_load_loses_no_acknowledged_observation_and_counts_none_twic
                 .json()
                 .await
                 .unwrap();
-            assert_eq!(ack.accepted, 0, "a resent acknowledged observation was counted again");
+            assert_eq!(
+                ack.accepted, 0,
+                "a resent acknowledged observation was counted again"
+            );
         }
     }
-    let after: ComplexSnapshot = client.get(format!("http://{addr}/complex?since=0")).send().await.unwrap().json().await.unwrap();
+    let after: ComplexSnapshot = client
+        .get(format!("http://{addr}/complex?since=0"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(after.observations, snap.observations);
     child.kill().unwrap();
     child.wait().unwrap();
@@ -133,14 +184,31 @@ async fn sigterm_finishes_cleanly_and_keeps_everything() {
             .unwrap();
         assert_eq!(resp.status(), 200);
     }
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM).unwrap();
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .unwrap();
     let status = child.wait_with_output().unwrap().status;
-    assert!(status.success(), "lcx-server exited with {status} on SIGTERM");
+    assert!(
+        status.success(),
+        "lcx-server exited with {status} on SIGTERM"
+    );
     // A clean close checkpoints the WAL into the main file.
     let wal = dir.path().join("lcx.db-wal");
-    assert!(!wal.exists() || std::fs::metadata(&wal).unwrap().len() == 0, "WAL not checkpointed on shutdown");
+    assert!(
+        !wal.exists() || std::fs::metadata(&wal).unwrap().len() == 0,
+        "WAL not checkpointed on shutdown"
+    );
     let (mut child, addr) = start(&db);
-    let snap: ComplexSnapshot = client.get(format!("http://{addr}/complex")).send().await.unwrap().json().await.unwrap();
+    let snap: ComplexSnapshot = client
+        .get(format!("http://{addr}/complex"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(snap.observations, 10);
     child.kill().unwrap();
     child.wait().unwrap();

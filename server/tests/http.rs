@@ -11,19 +11,26 @@ use serde_json::{Value, json};
 use tower::ServiceExt;
 
 fn open(dir: &tempfile::TempDir) -> Server {
-    Server::open(&Config { db_path: dir.path().join("lcx.db") }).unwrap()
+    Server::open(&Config {
+        db_path: dir.path().join("lcx.db"),
+    })
+    .unwrap()
 }
 
 async fn send(server: &Server, req: Request<Body>) -> (StatusCode, Value) {
     let resp = app(server.state()).oneshot(req).await.unwrap();
     let status = resp.status();
     let bytes = resp.into_body().collect().await.unwrap().to_bytes();
-    let value = serde_json::from_slice(&bytes).unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into()));
+    let value = serde_json::from_slice(&bytes)
+        .unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into()));
     (status, value)
 }
 
 fn post_raw(body: impl Into<Body>) -> Request<Body> {
-    Request::post("/v1/observations").header(header::CONTENT_TYPE, "application/json").body(body.into()).unwrap()
+    Request::post("/v1/observations")
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(body.into())
+        .unwrap()
 }
 
 fn post(body: Value) -> Request<Body> {
@@ -37,19 +44,31 @@ fn get(uri: &str) -> Request<Body> {
 async fn expect_refused(server: &Server, req: Request<Body>, status: StatusCode, needle: &str) {
     let (got, body) = send(server, req).await;
     assert_eq!(got, status, "body: {body}");
-    let error = body["error"].as_str().unwrap_or_else(|| panic!("no JSON error body: {body}"));
-    assert!(error.contains(needle), "error {error:?} should mention {needle:?}");
+    let error = body["error"]
+        .as_str()
+        .unwrap_or_else(|| panic!("no JSON error body: {body}"));
+    assert!(
+        error.contains(needle),
+        "error {error:?} should mention {needle:?}"
+    );
     // Nothing was stored.
     let (_, complex) = send(server, get("/complex")).await;
-    assert_eq!(complex["observations"], 0, "a refused request changed the complex");
+    assert_eq!(
+        complex["observations"], 0,
+        "a refused request changed the complex"
+    );
 }
 
 #[tokio::test]
 async fn an_observation_is_merged_and_answered_with_counts_and_delta() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    let (status, body) = send(&server, post(json!({"agent": 1, "batch": 0, "since": 0,
-        "observations": [{"seq": 0, "landmarks": [7, 3, 5]}]}))).await;
+    let (status, body) = send(
+        &server,
+        post(json!({"agent": 1, "batch": 0, "since": 0,
+        "observations": [{"seq": 0, "landmarks": [7, 3, 5]}]})),
+    )
+    .await;
     assert_eq!(status, StatusCode::OK, "{body}");
     let ack: ObservationAck = serde_json::from_value(body.clone()).unwrap();
     assert_eq!(ack.accepted, 1);
@@ -61,8 +80,12 @@ async fn an_observation_is_merged_and_answered_with_counts_and_delta() {
     assert_eq!(replica.counts(), [3, 3, 1]);
 
     // A second agent gets what the first found plus its own.
-    let (_, body) = send(&server, post(json!({"agent": 2, "since": 0,
-        "observations": [{"seq": 0, "landmarks": [5, 8]}]}))).await;
+    let (_, body) = send(
+        &server,
+        post(json!({"agent": 2, "since": 0,
+        "observations": [{"seq": 0, "landmarks": [5, 8]}]})),
+    )
+    .await;
     let ack: ObservationAck = serde_json::from_value(body).unwrap();
     assert_eq!(<[u64; 3]>::from(ack.added), [1, 1, 0]);
     assert_eq!(ack.update.from, 0);
@@ -73,7 +96,10 @@ async fn an_observation_is_merged_and_answered_with_counts_and_delta() {
     assert_eq!(snap.observations, 2);
     assert_eq!(<[u64; 3]>::from(snap.counts), [4, 4, 1]);
     let simplices = snap.simplices.unwrap();
-    assert_eq!(simplices.d1, vec![vec![3, 5], vec![3, 7], vec![5, 7], vec![5, 8]]);
+    assert_eq!(
+        simplices.d1,
+        vec![vec![3, 5], vec![3, 7], vec![5, 7], vec![5, 8]]
+    );
     assert_eq!(simplices.d2, vec![vec![3, 5, 7]]);
 }
 
@@ -90,7 +116,11 @@ async fn resending_an_observation_counts_it_once() {
     assert_eq!(again["duplicates"], 2);
     assert_eq!(again["added"], json!({"0": 0, "1": 0, "2": 0}));
     // Same seq from another agent is a different observation.
-    let (_, other) = send(&server, post(json!({"agent": 5, "observations": [{"seq": 10, "landmarks": [1, 2]}]}))).await;
+    let (_, other) = send(
+        &server,
+        post(json!({"agent": 5, "observations": [{"seq": 10, "landmarks": [1, 2]}]})),
+    )
+    .await;
     assert_eq!(other["accepted"], 1);
     let (_, curve) = send(&server, get("/complex/curve")).await;
     let curve: Curve = serde_json::from_value(curve).unwrap();
@@ -105,11 +135,22 @@ async fn resending_an_observation_counts_it_once() {
 async fn delta_since_a_version_holds_only_later_changes() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    send(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2]}]}))).await;
-    send(&server, post(json!({"agent": 1, "observations": [{"seq": 1, "landmarks": [9]}]}))).await;
+    send(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2]}]})),
+    )
+    .await;
+    send(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 1, "landmarks": [9]}]})),
+    )
+    .await;
     let (status, body) = send(&server, get("/complex?since=3")).await;
     assert_eq!(status, StatusCode::OK);
-    assert_eq!(body["update"], json!({"from": 3, "to": 4, "simplices": [[9]]}));
+    assert_eq!(
+        body["update"],
+        json!({"from": 3, "to": 4, "simplices": [[9]]})
+    );
     assert!(body.get("simplices").is_none());
     let (status, body) = send(&server, get("/complex?since=99")).await;
     assert_eq!(status, StatusCode::CONFLICT);
@@ -120,12 +161,29 @@ async fn delta_since_a_version_holds_only_later_changes() {
 async fn curve_is_served_as_csv_too() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    send(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]}))).await;
-    let resp = app(server.state()).oneshot(get("/complex/curve?format=csv")).await.unwrap();
-    assert_eq!(resp.headers()[header::CONTENT_TYPE], "text/csv; charset=utf-8");
+    send(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]})),
+    )
+    .await;
+    let resp = app(server.state())
+        .oneshot(get("/complex/curve?format=csv"))
+        .await
+        .unwrap();
+    assert_eq!(
+        resp.headers()[header::CONTENT_TYPE],
+        "text/csv; charset=utf-8"
+    );
     let text = resp.into_body().collect().await.unwrap().to_bytes();
-    let body = json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]}).to_string();
-    assert_eq!(std::str::from_utf8(&text).unwrap(), format!("observation,c0,c1,c2,requests,bytes\n1,3,3,1,1,{}\n", body.len()));
+    let body =
+        json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]}).to_string();
+    assert_eq!(
+        std::str::from_utf8(&text).unwrap(),
+        format!(
+            "observation,c0,c1,c2,requests,bytes\n1,3,3,1,1,{}\n",
+            body.len()
+        )
+    );
     let (status, _) = send(&server, get("/complex/curve?format=xml")).await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
 }
@@ -134,30 +192,63 @@ async fn curve_is_served_as_csv_too() {
 async fn malformed_json_is_a_400() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    expect_refused(&server, post_raw("{\"agent\": 1, \"observations\": ["), StatusCode::BAD_REQUEST, "JSON").await;
-    expect_refused(&server, post_raw("not json at all"), StatusCode::BAD_REQUEST, "JSON").await;
+    expect_refused(
+        &server,
+        post_raw("{\"agent\": 1, \"observations\": ["),
+        StatusCode::BAD_REQUEST,
+        "JSON",
+    )
+    .await;
+    expect_refused(
+        &server,
+        post_raw("not json at all"),
+        StatusCode::BAD_REQUEST,
+        "JSON",
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn wrong_types_are_a_422() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    expect_refused(&server, post(json!({"agent": "one", "observations": [{"seq": 0, "landmarks": [1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "agent").await;
+    expect_refused(
+        &server,
+        post(json!({"agent": "one", "observations": [{"seq": 0, "landmarks": [1]}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "agent",
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn unknown_fields_are_a_422() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    expect_refused(&server, post(json!({"agent": 1, "pose": [0, 0], "observations": [{"seq": 0, "landmarks": [1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "unknown field").await;
-    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1], "x": 1}]})), StatusCode::UNPROCESSABLE_ENTITY, "unknown field").await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "pose": [0, 0], "observations": [{"seq": 0, "landmarks": [1]}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "unknown field",
+    )
+    .await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1], "x": 1}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "unknown field",
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn a_body_over_the_size_limit_is_a_413() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    let huge = format!("{{\"agent\": 1, \"observations\": [{{\"seq\": 0, \"landmarks\": [{}1]}}]}}", "1,".repeat(600_000));
+    let huge = format!(
+        "{{\"agent\": 1, \"observations\": [{{\"seq\": 0, \"landmarks\": [{}1]}}]}}",
+        "1,".repeat(600_000)
+    );
     expect_refused(&server, post_raw(huge), StatusCode::PAYLOAD_TOO_LARGE, "").await;
 }
 
@@ -166,50 +257,123 @@ async fn too_many_landmarks_in_one_observation_is_a_422() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
     let ids: Vec<u32> = (0..65).collect();
-    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": ids}]})), StatusCode::UNPROCESSABLE_ENTITY, "at most 64").await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": ids}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "at most 64",
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn too_many_observations_in_one_batch_is_a_422() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    let obs: Vec<Value> = (0..1025).map(|s| json!({"seq": s, "landmarks": [1]})).collect();
-    expect_refused(&server, post(json!({"agent": 1, "observations": obs})), StatusCode::UNPROCESSABLE_ENTITY, "at most 1024").await;
+    let obs: Vec<Value> = (0..1025)
+        .map(|s| json!({"seq": s, "landmarks": [1]}))
+        .collect();
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "observations": obs})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "at most 1024",
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn ids_out_of_range_are_a_422() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [-1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "invalid value").await;
-    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [3_000_000_000u64]}]})), StatusCode::UNPROCESSABLE_ENTITY, "out of range").await;
-    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1e30]}]})), StatusCode::UNPROCESSABLE_ENTITY, "").await;
-    expect_refused(&server, post(json!({"agent": u64::MAX, "observations": [{"seq": 0, "landmarks": [1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "agent id").await;
-    expect_refused(&server, post(json!({"agent": 1, "observations": [{"seq": u64::MAX, "landmarks": [1]}]})), StatusCode::UNPROCESSABLE_ENTITY, "seq").await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [-1]}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "invalid value",
+    )
+    .await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [3_000_000_000u64]}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "out of range",
+    )
+    .await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1e30]}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "",
+    )
+    .await;
+    expect_refused(
+        &server,
+        post(json!({"agent": u64::MAX, "observations": [{"seq": 0, "landmarks": [1]}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "agent id",
+    )
+    .await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": u64::MAX, "landmarks": [1]}]})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "seq",
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn an_empty_batch_is_a_422() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    expect_refused(&server, post(json!({"agent": 1, "observations": []})), StatusCode::UNPROCESSABLE_ENTITY, "at least one").await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "observations": []})),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "at least one",
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn a_missing_content_type_is_a_415() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    let req = Request::post("/v1/observations").body(Body::from("{}")).unwrap();
-    expect_refused(&server, req, StatusCode::UNSUPPORTED_MEDIA_TYPE, "Content-Type").await;
-    let req = Request::post("/v1/observations").header(header::CONTENT_TYPE, "text/plain").body(Body::from("{}")).unwrap();
-    expect_refused(&server, req, StatusCode::UNSUPPORTED_MEDIA_TYPE, "Content-Type").await;
+    let req = Request::post("/v1/observations")
+        .body(Body::from("{}"))
+        .unwrap();
+    expect_refused(
+        &server,
+        req,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        "Content-Type",
+    )
+    .await;
+    let req = Request::post("/v1/observations")
+        .header(header::CONTENT_TYPE, "text/plain")
+        .body(Body::from("{}"))
+        .unwrap();
+    expect_refused(
+        &server,
+        req,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        "Content-Type",
+    )
+    .await;
 }
 
 #[tokio::test]
 async fn since_ahead_of_the_server_is_a_409() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    expect_refused(&server, post(json!({"agent": 1, "since": 5, "observations": [{"seq": 0, "landmarks": [1]}]})), StatusCode::CONFLICT, "resync").await;
+    expect_refused(
+        &server,
+        post(json!({"agent": 1, "since": 5, "observations": [{"seq": 0, "landmarks": [1]}]})),
+        StatusCode::CONFLICT,
+        "resync",
+    )
+    .await;
 }
 
 #[tokio::test]
@@ -234,7 +398,11 @@ async fn the_complex_is_rebuilt_identically_after_a_restart() {
         let server = open(&dir);
         for seq in 0..20u64 {
             let ids: Vec<u64> = (seq..seq + 4).collect();
-            send(&server, post(json!({"agent": seq % 3, "observations": [{"seq": seq, "landmarks": ids}]}))).await;
+            send(
+                &server,
+                post(json!({"agent": seq % 3, "observations": [{"seq": seq, "landmarks": ids}]})),
+            )
+            .await;
         }
         let (_, snapshot) = send(&server, get("/complex")).await;
         let (_, delta) = send(&server, get("/complex?since=0")).await;
@@ -246,14 +414,22 @@ async fn the_complex_is_rebuilt_identically_after_a_restart() {
     let (_, snapshot) = send(&server, get("/complex")).await;
     let (_, delta) = send(&server, get("/complex?since=0")).await;
     let (_, curve) = send(&server, get("/complex/curve")).await;
-    assert_eq!(before, (snapshot, delta, curve), "the restarted server must have the same complex, log and curve");
+    assert_eq!(
+        before,
+        (snapshot, delta, curve),
+        "the restarted server must have the same complex, log and curve"
+    );
 }
 
 #[tokio::test]
 async fn healthz_and_metrics_report_the_complex() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    send(&server, post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]}))).await;
+    send(
+        &server,
+        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]})),
+    )
+    .await;
     let (status, health) = send(&server, get("/healthz")).await;
     assert_eq!(status, StatusCode::OK);
     assert_eq!(health["status"], "ok");
@@ -261,10 +437,16 @@ async fn healthz_and_metrics_report_the_complex() {
     let (status, page) = send(&server, get("/metrics")).await;
     assert_eq!(status, StatusCode::OK);
     let page = page.as_str().unwrap().to_owned();
-    assert!(page.contains("lcx_complex_simplices{dim=\"2\"} 1"), "{page}");
+    assert!(
+        page.contains("lcx_complex_simplices{dim=\"2\"} 1"),
+        "{page}"
+    );
     assert!(page.contains("lcx_complex_observations 1"), "{page}");
     assert!(page.contains("lcx_http_requests_total"), "{page}");
-    assert!(page.contains("lcx_http_request_duration_seconds_bucket"), "{page}");
+    assert!(
+        page.contains("lcx_http_request_duration_seconds_bucket"),
+        "{page}"
+    );
 }
 
 #[tokio::test]
@@ -273,7 +455,9 @@ async fn a_real_socket_serves_concurrent_clients_and_shuts_down_gracefully() {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let config = Config { db_path: dir.path().join("lcx.db") };
+    let config = Config {
+        db_path: dir.path().join("lcx.db"),
+    };
     let server = tokio::spawn(lcx_server::run(listener, config.clone(), async {
         let _ = stop_rx.await;
     }));
@@ -294,7 +478,14 @@ async fn a_real_socket_serves_concurrent_clients_and_shuts_down_gracefully() {
     for t in tasks {
         t.await.unwrap();
     }
-    let snap: ComplexSnapshot = client.get(format!("http://{addr}/complex")).send().await.unwrap().json().await.unwrap();
+    let snap: ComplexSnapshot = client
+        .get(format!("http://{addr}/complex"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(snap.observations, 200);
     stop_tx.send(()).unwrap();
     server.await.unwrap().unwrap();
@@ -310,15 +501,27 @@ async fn lcca_plans_route_each_robot_to_the_least_observed_landmark_of_its_cell(
     // A chain 1-2-3-4-5-6; landmark 1 and 6 observed most.
     let chain = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [1, 2], [5, 6]];
     for (seq, pair) in chain.iter().enumerate() {
-        send(&server, post(json!({"agent": 9, "observations": [{"seq": seq, "landmarks": pair}]}))).await;
+        send(
+            &server,
+            post(json!({"agent": 9, "observations": [{"seq": seq, "landmarks": pair}]})),
+        )
+        .await;
     }
-    let plan = |agent: u64, visible: Vec<u32>| Request::post("/v1/lcca/plan")
-        .header(header::CONTENT_TYPE, "application/json")
-        .body(Body::from(json!({"agent": agent, "visible": visible}).to_string()))
-        .unwrap();
+    let plan = |agent: u64, visible: Vec<u32>| {
+        Request::post("/v1/lcca/plan")
+            .header(header::CONTENT_TYPE, "application/json")
+            .body(Body::from(
+                json!({"agent": agent, "visible": visible}).to_string(),
+            ))
+            .unwrap()
+    };
     let (status, p0) = send(&server, plan(0, vec![1])).await;
     assert_eq!(status, StatusCode::OK, "{p0}");
-    assert_eq!(p0["route"], json!([1, 2, 3, 4, 5, 6]), "alone, robot 0 owns the whole chain");
+    assert_eq!(
+        p0["route"],
+        json!([1, 2, 3, 4, 5, 6]),
+        "alone, robot 0 owns the whole chain"
+    );
     let (_, p1) = send(&server, plan(1, vec![6])).await;
     // Now the chain is split 1-2-3 | 4-5-6; robot 1's least observed is 4.
     assert_eq!(p1["goal"], 4);

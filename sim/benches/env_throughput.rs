@@ -10,14 +10,20 @@ use lcx_sim::{AgentAction, BatchedEnv, EnvConfig, ObstacleSpec, ScenarioConfig, 
 
 fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
     let args: Vec<String> = std::env::args().collect();
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
 }
 
 /// CPU seconds used by this process so far (utime + stime from
 /// /proc/self/stat, clock ticks of 1/100 s), so figures can be given per
 /// CPU-second as well as per wall second on a shared machine.
 fn cpu_secs() -> f64 {
-    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return f64::NAN };
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
     let rest = stat.rsplit(')').next().unwrap_or("");
     let f: Vec<&str> = rest.split_whitespace().collect();
     // fields after the command: state is f[0]; utime is field 14 overall -> f[11], stime f[12]
@@ -26,12 +32,27 @@ fn cpu_secs() -> f64 {
     (ut + st) / 100.0
 }
 
-fn run(worlds: usize, threads: usize, iters: usize, shortcut: bool, secs: f64, profile: bool) -> f64 {
+fn run(
+    worlds: usize,
+    threads: usize,
+    iters: usize,
+    shortcut: bool,
+    secs: f64,
+    profile: bool,
+) -> f64 {
     let cfg = EnvConfig {
         worlds,
         agents: 4,
-        scenario: ScenarioConfig { obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() },
-        world: WorldConfig { solver_iterations: iters, free_space_shortcut: shortcut, ..Default::default() },
+        scenario: ScenarioConfig {
+            obstacles: ObstacleSpec::Count(10),
+            destroy: 0.2,
+            ..Default::default()
+        },
+        world: WorldConfig {
+            solver_iterations: iters,
+            free_space_shortcut: shortcut,
+            ..Default::default()
+        },
         threads,
         ..Default::default()
     };
@@ -69,7 +90,11 @@ fn run(worlds: usize, threads: usize, iters: usize, shortcut: bool, secs: f64, p
     let el = start.elapsed().as_secs_f64();
     let cpu = cpu_secs() - cpu0;
     let rate = (steps * n as u64) as f64 / el;
-    println!("    {} agent-decisions in {el:.2} s wall, {cpu:.2} s CPU: {:.0} per CPU-second", steps * n as u64, (steps * n as u64) as f64 / cpu);
+    println!(
+        "    {} agent-decisions in {el:.2} s wall, {cpu:.2} s CPU: {:.0} per CPU-second",
+        steps * n as u64,
+        (steps * n as u64) as f64 / cpu
+    );
     if profile {
         let info = env.info(0);
         let (mut d, mut f) = (0u64, 0u64);
@@ -94,26 +119,59 @@ fn main() {
     let worlds = arg("--worlds", 64usize);
     let secs = arg("--secs", 5.0f64);
     let iters = arg("--solver-iterations", 4usize);
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    println!("load average before: {}", std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim());
-    println!("batched env: {worlds} worlds x 4 agents, 10 obstacles, p_l 0.2, grid-union B={{20,23,15}}, encoding included, solver iterations {iters}");
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    println!(
+        "load average before: {}",
+        std::fs::read_to_string("/proc/loadavg")
+            .unwrap_or_default()
+            .trim()
+    );
+    println!(
+        "batched env: {worlds} worlds x 4 agents, 10 obstacles, p_l 0.2, grid-union B={{20,23,15}}, encoding included, solver iterations {iters}"
+    );
     for shortcut in [true, false] {
-        let label = if shortcut { "free-space shortcut on (default)" } else { "rapier every physics step" };
+        let label = if shortcut {
+            "free-space shortcut on (default)"
+        } else {
+            "rapier every physics step"
+        };
         let single = run(worlds, 1, iters, shortcut, secs, true);
-        println!("[{label}] single thread: {single:.0} agent-decisions/s ({:.0} world-decisions/s)", single / 4.0);
+        println!(
+            "[{label}] single thread: {single:.0} agent-decisions/s ({:.0} world-decisions/s)",
+            single / 4.0
+        );
         let all = run(worlds, 0, iters, shortcut, secs, false);
-        println!("[{label}] all cores ({cores}): {all:.0} agent-decisions/s ({:.0} world-decisions/s)", all / 4.0);
+        println!(
+            "[{label}] all cores ({cores}): {all:.0} agent-decisions/s ({:.0} world-decisions/s)",
+            all / 4.0
+        );
     }
     // split: physics alone vs scan+encode alone, one thread
     let cfg = EnvConfig {
         worlds: 1,
         agents: 4,
-        scenario: ScenarioConfig { obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() },
-        world: WorldConfig { solver_iterations: iters, ..Default::default() },
+        scenario: ScenarioConfig {
+            obstacles: ObstacleSpec::Count(10),
+            destroy: 0.2,
+            ..Default::default()
+        },
+        world: WorldConfig {
+            solver_iterations: iters,
+            ..Default::default()
+        },
         ..Default::default()
     };
     let env = BatchedEnv::new(cfg).unwrap();
-    let mut w = lcx_sim::World::new(env.world(0).map().clone(), WorldConfig { solver_iterations: iters, free_space_shortcut: false, ..Default::default() });
+    let mut w = lcx_sim::World::new(
+        env.world(0).map().clone(),
+        WorldConfig {
+            solver_iterations: iters,
+            free_space_shortcut: false,
+            ..Default::default()
+        },
+    );
     w.add_start_agents(4);
     for k in 0..4 {
         w.set_action(k, [1.0, 0.2, 0.3]);

@@ -29,13 +29,29 @@ fn action(n: u64) -> [f32; 3] {
 
 async fn agent(base: String, transport: Transport, done: Arc<AtomicBool>) -> u64 {
     let c = reqwest::Client::new();
-    let reg: RegisterResponse = c.post(format!("{base}/v1/register")).json(&RegisterRequest::default()).send().await.unwrap().json().await.unwrap();
+    let reg: RegisterResponse = c
+        .post(format!("{base}/v1/register"))
+        .json(&RegisterRequest::default())
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     let i = reg.agent; // registration order is not task order
     let mut n = 0u64;
     match transport {
         Transport::Http => {
             while !done.load(Relaxed) {
-                let r: ActResponse = c.post(format!("{base}/v1/act")).json(&ActRequest::new(i, action(n))).send().await.unwrap().json().await.unwrap();
+                let r: ActResponse = c
+                    .post(format!("{base}/v1/act"))
+                    .json(&ActRequest::new(i, action(n)))
+                    .send()
+                    .await
+                    .unwrap()
+                    .json()
+                    .await
+                    .unwrap();
                 n += 1;
                 std::hint::black_box(r.tick);
             }
@@ -44,8 +60,14 @@ async fn agent(base: String, transport: Transport, done: Arc<AtomicBool>) -> u64
             let url = format!("{}{STREAM_PATH}", base.replace("http://", "ws://"));
             let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
             while !done.load(Relaxed) {
-                ws.send(Message::text(serde_json::to_string(&ActRequest::new(i, action(n))).unwrap())).await.unwrap();
-                let Some(Ok(Message::Text(t))) = ws.next().await else { panic!("the stream ended") };
+                ws.send(Message::text(
+                    serde_json::to_string(&ActRequest::new(i, action(n))).unwrap(),
+                ))
+                .await
+                .unwrap();
+                let Some(Ok(Message::Text(t))) = ws.next().await else {
+                    panic!("the stream ended")
+                };
                 let r: ActResponse = serde_json::from_str(t.as_str()).unwrap();
                 n += 1;
                 std::hint::black_box(r.tick);
@@ -57,8 +79,21 @@ async fn agent(base: String, transport: Transport, done: Arc<AtomicBool>) -> u64
 }
 
 async fn measure(transport: Transport, secs: f64) -> (u64, f64, u64) {
-    let map = MapFile::generate(&ScenarioConfig { seed: 3, obstacles: ObstacleSpec::Count(10), ..Default::default() }).unwrap();
-    let server = SimServer::new(map, ServerConfig { clock: Clock::Lockstep, timeout: Duration::from_secs(2), max_agents: 4, ..Default::default() });
+    let map = MapFile::generate(&ScenarioConfig {
+        seed: 3,
+        obstacles: ObstacleSpec::Count(10),
+        ..Default::default()
+    })
+    .unwrap();
+    let server = SimServer::new(
+        map,
+        ServerConfig {
+            clock: Clock::Lockstep,
+            timeout: Duration::from_secs(2),
+            max_agents: 4,
+            ..Default::default()
+        },
+    );
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let base = format!("http://{}", listener.local_addr().unwrap());
     let (stop, rx) = tokio::sync::oneshot::channel::<()>();
@@ -66,7 +101,9 @@ async fn measure(transport: Transport, secs: f64) -> (u64, f64, u64) {
         let _ = rx.await;
     }));
     let done = Arc::new(AtomicBool::new(false));
-    let tasks: Vec<_> = (0..4).map(|_| tokio::spawn(agent(base.clone(), transport, done.clone()))).collect();
+    let tasks: Vec<_> = (0..4)
+        .map(|_| tokio::spawn(agent(base.clone(), transport, done.clone())))
+        .collect();
     // let the four register and get going, then measure a window
     tokio::time::sleep(Duration::from_millis(300)).await;
     let (t, tick0) = (Instant::now(), server.tick());
@@ -84,8 +121,16 @@ async fn measure(transport: Transport, secs: f64) -> (u64, f64, u64) {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let secs: f64 = args.iter().position(|a| a == "--secs").and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(5.0);
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    let secs: f64 = args
+        .iter()
+        .position(|a| a == "--secs")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5.0);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
     rt.block_on(async move {
         let mut rates = Vec::new();
         for (transport, name) in [(Transport::Http, "HTTP"), (Transport::Stream, "the act stream")] {

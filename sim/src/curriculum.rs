@@ -29,7 +29,15 @@ pub struct CurriculumConfig {
 
 impl Default for CurriculumConfig {
     fn default() -> Self {
-        CurriculumConfig { stage_decisions: 1_000_000, n_o: 25, n_l: 5, max_obstacles: 15, p_start: 0.05, p_step: 0.05, p_max: 0.5 }
+        CurriculumConfig {
+            stage_decisions: 1_000_000,
+            n_o: 25,
+            n_l: 5,
+            max_obstacles: 15,
+            p_start: 0.05,
+            p_step: 0.05,
+            p_max: 0.5,
+        }
     }
 }
 
@@ -56,7 +64,17 @@ pub struct Curriculum {
 
 impl Curriculum {
     pub fn new(cfg: CurriculumConfig) -> Self {
-        Curriculum { cfg, params: StageParams { stage: 1, obstacles: 0, destroy: 0.0 }, since_obstacle: 0, since_destroy: 0, episodes: 0 }
+        Curriculum {
+            cfg,
+            params: StageParams {
+                stage: 1,
+                obstacles: 0,
+                destroy: 0.0,
+            },
+            since_obstacle: 0,
+            since_destroy: 0,
+            episodes: 0,
+        }
     }
 
     pub fn config(&self) -> &CurriculumConfig {
@@ -104,7 +122,8 @@ impl Curriculum {
         }
         if self.params.stage >= 2 {
             self.since_obstacle += 1;
-            if self.since_obstacle >= self.cfg.n_o && self.params.obstacles < self.cfg.max_obstacles {
+            if self.since_obstacle >= self.cfg.n_o && self.params.obstacles < self.cfg.max_obstacles
+            {
                 self.params.obstacles += 1;
                 self.since_obstacle = 0;
                 if self.params.stage == 3 {
@@ -130,7 +149,10 @@ mod tests {
     use super::*;
 
     fn cur() -> Curriculum {
-        Curriculum::new(CurriculumConfig { stage_decisions: 1000, ..Default::default() })
+        Curriculum::new(CurriculumConfig {
+            stage_decisions: 1000,
+            ..Default::default()
+        })
     }
 
     #[test]
@@ -138,7 +160,14 @@ mod tests {
         let mut c = cur();
         for _ in 0..100 {
             let p = c.episode_finished(500);
-            assert_eq!(p, StageParams { stage: 1, obstacles: 0, destroy: 0.0 });
+            assert_eq!(
+                p,
+                StageParams {
+                    stage: 1,
+                    obstacles: 0,
+                    destroy: 0.0
+                }
+            );
         }
     }
 
@@ -191,7 +220,14 @@ mod tests {
 
     #[test]
     fn caps() {
-        let mut c = Curriculum::new(CurriculumConfig { stage_decisions: 10, n_o: 1, n_l: 1, max_obstacles: 3, p_max: 0.2, ..Default::default() });
+        let mut c = Curriculum::new(CurriculumConfig {
+            stage_decisions: 10,
+            n_o: 1,
+            n_l: 1,
+            max_obstacles: 3,
+            p_max: 0.2,
+            ..Default::default()
+        });
         c.advance_to(20);
         for _ in 0..50 {
             c.episode_finished(30);

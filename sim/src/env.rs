@@ -47,7 +47,14 @@ pub struct RewardConfig {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig { simplex: [1.0, 1.5, 2.0], comm: -2.0, collision: -5.0, completion: 5000.0, per_step: -0.2, completion_fraction: 0.95 }
+        RewardConfig {
+            simplex: [1.0, 1.5, 2.0],
+            comm: -2.0,
+            collision: -5.0,
+            completion: 5000.0,
+            per_step: -0.2,
+            completion_fraction: 0.95,
+        }
     }
 }
 
@@ -170,7 +177,12 @@ impl BatchedEnv {
         scenario.validate()?;
         let pool = match cfg.threads {
             0 | 1 => None,
-            k => Some(rayon::ThreadPoolBuilder::new().num_threads(k).build().map_err(|e| SimError::Config(e.to_string()))?),
+            k => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(k)
+                    .build()
+                    .map_err(|e| SimError::Config(e.to_string()))?,
+            ),
         };
         let (m, n) = (cfg.worlds, cfg.agents);
         let mut env = BatchedEnv {
@@ -225,7 +237,9 @@ impl BatchedEnv {
         let mut s = self.cfg.scenario.clone();
         s.seed = seed;
         if let Some(c) = &self.curriculum {
-            let StageParams { obstacles, destroy, .. } = c.current();
+            let StageParams {
+                obstacles, destroy, ..
+            } = c.current();
             s.obstacles = ObstacleSpec::Count(obstacles);
             s.destroy = destroy;
         }
@@ -255,7 +269,15 @@ impl BatchedEnv {
         for (i, s) in scans.iter_mut().enumerate() {
             world.scan_into(i, s);
         }
-        Slot { world, complex: LandmarkComplex::new(), first_seen: vec![u64::MAX; nl], synced: vec![0; n], scans, info, done: false }
+        Slot {
+            world,
+            complex: LandmarkComplex::new(),
+            first_seen: vec![u64::MAX; nl],
+            synced: vec![0; n],
+            scans,
+            info,
+            done: false,
+        }
     }
 
     /// Reset every world with maps derived from `seed`.
@@ -293,7 +315,11 @@ impl BatchedEnv {
     pub fn step(&mut self, actions: &[AgentAction]) -> Result<(), SimError> {
         let (m, n) = (self.cfg.worlds, self.cfg.agents);
         if actions.len() != m * n {
-            return Err(SimError::Config(format!("step needs {} actions (worlds x agents), got {}", m * n, actions.len())));
+            return Err(SimError::Config(format!(
+                "step needs {} actions (worlds x agents), got {}",
+                m * n,
+                actions.len()
+            )));
         }
         // next-step autoreset: generate new maps first (cheap, serial, needs the curriculum)
         let mut fresh: Vec<Option<Slot>> = (0..m).map(|_| None).collect();
@@ -314,7 +340,18 @@ impl BatchedEnv {
             .zip(self.group_rewards.iter_mut())
             .zip(self.terminated.iter_mut().zip(self.truncated.iter_mut()))
             .zip(actions.chunks_exact(n))
-            .map(|((((((slot, fresh), obs), rew), grp), (term, trunc)), acts)| Job { slot, fresh, obs, rew, grp, term, trunc, acts })
+            .map(
+                |((((((slot, fresh), obs), rew), grp), (term, trunc)), acts)| Job {
+                    slot,
+                    fresh,
+                    obs,
+                    rew,
+                    grp,
+                    term,
+                    trunc,
+                    acts,
+                },
+            )
             .collect();
         match (&self.pool, cfg.threads) {
             (_, 1) => jobs.iter_mut().for_each(|j| j.run(cfg)),
@@ -338,10 +375,20 @@ impl BatchedEnv {
     pub fn step_arrays(&mut self, motion: &[f32], observe: &[u8]) -> Result<(), SimError> {
         let k = self.cfg.worlds * self.cfg.agents;
         if motion.len() != 3 * k || observe.len() != k {
-            return Err(SimError::Config(format!("step_arrays needs motion [{k}, 3] and observe [{k}], got {} and {}", motion.len(), observe.len())));
+            return Err(SimError::Config(format!(
+                "step_arrays needs motion [{k}, 3] and observe [{k}], got {} and {}",
+                motion.len(),
+                observe.len()
+            )));
         }
-        let acts: Vec<AgentAction> =
-            motion.chunks_exact(3).zip(observe).map(|(m, &o)| AgentAction { motion: [m[0], m[1], m[2]], observe: o != 0 }).collect();
+        let acts: Vec<AgentAction> = motion
+            .chunks_exact(3)
+            .zip(observe)
+            .map(|(m, &o)| AgentAction {
+                motion: [m[0], m[1], m[2]],
+                observe: o != 0,
+            })
+            .collect();
         self.step(&acts)
     }
 
@@ -420,7 +467,9 @@ impl Job<'_> {
 
 #[inline]
 fn is_detected(s: &Slot, a: usize, id: u32) -> bool {
-    s.first_seen.get(id as usize).is_some_and(|&f| f <= s.synced[a])
+    s.first_seen
+        .get(id as usize)
+        .is_some_and(|&f| f <= s.synced[a])
 }
 
 fn encode_slot(slot: &Slot, obs: &mut [f32]) {
@@ -430,7 +479,13 @@ fn encode_slot(slot: &Slot, obs: &mut [f32]) {
 }
 
 /// Returns (terminated, truncated).
-fn step_slot(slot: &mut Slot, acts: &[AgentAction], rew: &mut [f32], grp: &mut f32, cfg: &EnvConfig) -> (bool, bool) {
+fn step_slot(
+    slot: &mut Slot,
+    acts: &[AgentAction],
+    rew: &mut [f32],
+    grp: &mut f32,
+    cfg: &EnvConfig,
+) -> (bool, bool) {
     let rc = &cfg.reward;
     rew.fill(0.0);
     slot.info.reset = false;
@@ -438,9 +493,19 @@ fn step_slot(slot: &mut Slot, acts: &[AgentAction], rew: &mut [f32], grp: &mut f
     for (a, act) in acts.iter().enumerate() {
         if act.observe {
             ids.clear();
-            ids.extend(slot.scans[a].landmarks.iter().filter(|l| l.in_sight).map(|l| l.id));
+            ids.extend(
+                slot.scans[a]
+                    .landmarks
+                    .iter()
+                    .filter(|l| l.in_sight)
+                    .map(|l| l.id),
+            );
             let before = slot.complex.observations();
-            let new_vertices: Vec<u32> = ids.iter().copied().filter(|&id| !slot.complex.contains_vertex(id)).collect();
+            let new_vertices: Vec<u32> = ids
+                .iter()
+                .copied()
+                .filter(|&id| !slot.complex.contains_vertex(id))
+                .collect();
             let added = match slot.complex.insert_observation(&ids) {
                 Ok(a) => a,
                 Err(e) => {
@@ -456,7 +521,9 @@ fn step_slot(slot: &mut Slot, acts: &[AgentAction], rew: &mut [f32], grp: &mut f
                 }
             }
             slot.synced[a] = obs_no;
-            let rs = rc.simplex[0] * added.new[0] as f32 + rc.simplex[1] * added.new[1] as f32 + rc.simplex[2] * added.new[2] as f32;
+            let rs = rc.simplex[0] * added.new[0] as f32
+                + rc.simplex[1] * added.new[1] as f32
+                + rc.simplex[2] * added.new[2] as f32;
             rew[a] += rs + rc.comm;
         }
         slot.world.set_action(a, act.motion);
@@ -480,7 +547,8 @@ fn step_slot(slot: &mut Slot, acts: &[AgentAction], rew: &mut [f32], grp: &mut f
     slot.done = terminated || truncated;
     slot.info.counts = counts;
     slot.info.observations = slot.complex.observations();
-    slot.info.episode_return += rew.iter().map(|r| *r as f64).sum::<f64>() + (*grp as f64) * acts.len() as f64;
+    slot.info.episode_return +=
+        rew.iter().map(|r| *r as f64).sum::<f64>() + (*grp as f64) * acts.len() as f64;
     for (a, s) in slot.scans.iter_mut().enumerate() {
         slot.world.scan_into(a, s);
     }
@@ -495,7 +563,10 @@ mod tests {
         EnvConfig {
             worlds,
             agents: 4,
-            scenario: ScenarioConfig { obstacles: ObstacleSpec::Count(obstacles), ..Default::default() },
+            scenario: ScenarioConfig {
+                obstacles: ObstacleSpec::Count(obstacles),
+                ..Default::default()
+            },
             ..Default::default()
         }
     }
@@ -503,11 +574,20 @@ mod tests {
     #[test]
     fn shapes_and_determinism() {
         let mut a = BatchedEnv::new(cfg(3, 5)).unwrap();
-        let mut b = BatchedEnv::new(EnvConfig { threads: 2, ..cfg(3, 5) }).unwrap();
+        let mut b = BatchedEnv::new(EnvConfig {
+            threads: 2,
+            ..cfg(3, 5)
+        })
+        .unwrap();
         a.reset(11).unwrap();
         b.reset(11).unwrap();
         assert_eq!(a.observations().len(), 3 * 4 * OBS_LEN);
-        let acts: Vec<AgentAction> = (0..12).map(|i| AgentAction { motion: [1.0, 0.1 * i as f32 - 0.5, 0.2], observe: i % 3 == 0 }).collect();
+        let acts: Vec<AgentAction> = (0..12)
+            .map(|i| AgentAction {
+                motion: [1.0, 0.1 * i as f32 - 0.5, 0.2],
+                observe: i % 3 == 0,
+            })
+            .collect();
         for _ in 0..20 {
             a.step(&acts).unwrap();
             b.step(&acts).unwrap();
@@ -533,7 +613,11 @@ mod tests {
         let c1 = k * (k - 1.0) / 2.0;
         let c2 = k * (k - 1.0) * (k - 2.0) / 6.0;
         let want = k + 1.5 * c1 + 2.0 * c2 - 2.0;
-        assert!((env.rewards()[0] - want).abs() < 1e-3, "{} vs {want}", env.rewards()[0]);
+        assert!(
+            (env.rewards()[0] - want).abs() < 1e-3,
+            "{} vs {want}",
+            env.rewards()[0]
+        );
         assert_eq!(env.rewards()[1], 0.0);
         assert!((env.group_rewards()[0] + 1.0).abs() < 1e-6);
         for &id in &visible {
@@ -553,7 +637,12 @@ mod tests {
     fn collisions_cost() {
         let mut env = BatchedEnv::new(cfg(1, 0)).unwrap();
         // agent 0 starts 5 m from the walls facing the centre: back up into the corner
-        let acts: Vec<AgentAction> = (0..4).map(|i| AgentAction { motion: if i == 0 { [-1.0, 0.0, 0.0] } else { [0.0; 3] }, observe: false }).collect();
+        let acts: Vec<AgentAction> = (0..4)
+            .map(|i| AgentAction {
+                motion: if i == 0 { [-1.0, 0.0, 0.0] } else { [0.0; 3] },
+                observe: false,
+            })
+            .collect();
         let mut total = 0.0;
         for _ in 0..40 {
             env.step(&acts).unwrap();
@@ -567,11 +656,21 @@ mod tests {
     fn completion_terminates_and_autoresets() {
         // tiny arena: one observation sees everything
         let mut c = cfg(1, 0);
-        c.scenario.arena = lcx_proto::sim_api::Rect { x_min: -12.0, y_min: -12.0, x_max: 12.0, y_max: 12.0 };
+        c.scenario.arena = lcx_proto::sim_api::Rect {
+            x_min: -12.0,
+            y_min: -12.0,
+            x_max: 12.0,
+            y_max: 12.0,
+        };
         c.scenario.footprints = vec![6.0];
         let mut env = BatchedEnv::new(c).unwrap();
         env.reset(1).unwrap();
-        let obs_all: Vec<AgentAction> = (0..4).map(|_| AgentAction { motion: [0.0; 3], observe: true }).collect();
+        let obs_all: Vec<AgentAction> = (0..4)
+            .map(|_| AgentAction {
+                motion: [0.0; 3],
+                observe: true,
+            })
+            .collect();
         let mut done = false;
         for _ in 0..3 {
             env.step(&obs_all).unwrap();
@@ -601,7 +700,11 @@ mod tests {
         let mut c = cfg(2, 0);
         c.max_steps = 10; // every episode ends after 2 decisions
         let mut env = BatchedEnv::new(c).unwrap();
-        env.set_curriculum(Some(Curriculum::new(CurriculumConfig { stage_decisions: 20, n_o: 2, ..Default::default() })));
+        env.set_curriculum(Some(Curriculum::new(CurriculumConfig {
+            stage_decisions: 20,
+            n_o: 2,
+            ..Default::default()
+        })));
         let acts = vec![AgentAction::default(); 8];
         let mut seen = std::collections::BTreeSet::new();
         for _ in 0..60 {
@@ -611,7 +714,10 @@ mod tests {
         let cur = env.curriculum().unwrap().current();
         assert_eq!(cur.stage, 3);
         assert!(cur.obstacles >= 3, "{cur:?}");
-        assert!(seen.contains(&0) && seen.contains(&1) && seen.contains(&2), "{seen:?}");
+        assert!(
+            seen.contains(&0) && seen.contains(&1) && seen.contains(&2),
+            "{seen:?}"
+        );
         assert!(env.curriculum().unwrap().episodes() >= 20);
     }
 

@@ -41,7 +41,10 @@ pub fn point_rect_distance(p: [f32; 2], r: &Rect) -> f32 {
 
 /// Whether two rectangles overlap with positive area, after growing `a` by `gap`.
 pub fn rects_overlap(a: &Rect, b: &Rect, gap: f32) -> bool {
-    a.x_min - gap < b.x_max && b.x_min < a.x_max + gap && a.y_min - gap < b.y_max && b.y_min < a.y_max + gap
+    a.x_min - gap < b.x_max
+        && b.x_min < a.x_max + gap
+        && a.y_min - gap < b.y_max
+        && b.y_min < a.y_max + gap
 }
 
 #[cfg(test)]
@@ -49,7 +52,12 @@ mod tests {
     use super::*;
 
     fn r(x0: f32, y0: f32, x1: f32, y1: f32) -> Rect {
-        Rect { x_min: x0, y_min: y0, x_max: x1, y_max: y1 }
+        Rect {
+            x_min: x0,
+            y_min: y0,
+            x_max: x1,
+            y_max: y1,
+        }
     }
 
     #[test]

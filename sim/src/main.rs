@@ -131,25 +131,42 @@ impl GenArgs {
 
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Scenario { scen, out, png, scale } => {
+        Cmd::Scenario {
+            scen,
+            out,
+            png,
+            scale,
+        } => {
             let map = MapFile::generate(&scen.config()?)?;
             println!("{}", map.summary());
             if let Some(p) = out {
-                map.save(&p).with_context(|| format!("writing {}", p.display()))?;
+                map.save(&p)
+                    .with_context(|| format!("writing {}", p.display()))?;
                 tracing::info!(path = %p.display(), "map written");
             }
             if let Some(p) = png {
-                map.render_png(&p, scale).with_context(|| format!("rendering {}", p.display()))?;
+                map.render_png(&p, scale)
+                    .with_context(|| format!("rendering {}", p.display()))?;
                 tracing::info!(path = %p.display(), "png written");
             }
             Ok(())
         }
-        Cmd::Grid { scen, map, x, y, heading, png, cell_px } => {
+        Cmd::Grid {
+            scen,
+            map,
+            x,
+            y,
+            heading,
+            png,
+            cell_px,
+        } => {
             let map = match map {
                 Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
                 None => MapFile::generate(&scen.config()?)?,
@@ -157,7 +174,11 @@ fn main() -> anyhow::Result<()> {
             println!("{}", map.summary());
             let n = map.starts.len();
             let mut w = lcx_sim::World::new(map, WorldConfig::default());
-            w.add_agent(lcx_proto::sim_api::Pose { x, y, theta: heading.to_radians() });
+            w.add_agent(lcx_proto::sim_api::Pose {
+                x,
+                y,
+                theta: heading.to_radians(),
+            });
             for k in 1..n {
                 let p = w.start_pose(k);
                 w.add_agent(p);
@@ -175,7 +196,18 @@ fn main() -> anyhow::Result<()> {
             lcx_sim::render::render_observation_png(&obs, &png, cell_px)?;
             Ok(())
         }
-        Cmd::Serve { map, mut scen, clock, listen, socket, agents, timeout, max_ticks, solver_iterations, wait_for } => {
+        Cmd::Serve {
+            map,
+            mut scen,
+            clock,
+            listen,
+            socket,
+            agents,
+            timeout,
+            max_ticks,
+            solver_iterations,
+            wait_for,
+        } => {
             let map = match map {
                 Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
                 None => {
@@ -184,7 +216,10 @@ fn main() -> anyhow::Result<()> {
                 }
             };
             tracing::info!("{}", map.summary());
-            anyhow::ensure!(timeout > 0.0 && timeout.is_finite(), "--timeout must be positive");
+            anyhow::ensure!(
+                timeout > 0.0 && timeout.is_finite(),
+                "--timeout must be positive"
+            );
             let cfg = ServerConfig {
                 clock,
                 timeout: Duration::from_secs_f64(timeout),
@@ -192,13 +227,20 @@ fn main() -> anyhow::Result<()> {
                 max_ticks,
                 wait_for,
                 start_grace: Duration::from_secs(30),
-                world: WorldConfig { solver_iterations, ..Default::default() },
+                world: WorldConfig {
+                    solver_iterations,
+                    ..Default::default()
+                },
             };
             // One thread: the world is one mutex, and the acts of a tick wake one
             // another; across threads each wake cost a futex round trip.
-            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
             rt.block_on(async move {
-                let listener = tokio::net::TcpListener::bind(&listen).await.with_context(|| format!("binding {listen}"))?;
+                let listener = tokio::net::TcpListener::bind(&listen)
+                    .await
+                    .with_context(|| format!("binding {listen}"))?;
                 // bound before the address line: whoever reads it may connect to both
                 let unix = match &socket {
                     Some(path) => Some(bind_unix(path)?),
@@ -208,7 +250,11 @@ fn main() -> anyhow::Result<()> {
                 {
                     use std::io::Write;
                     let mut out = std::io::stdout().lock();
-                    writeln!(out, "lcx-sim listening on http://{}", listener.local_addr()?)?;
+                    writeln!(
+                        out,
+                        "lcx-sim listening on http://{}",
+                        listener.local_addr()?
+                    )?;
                     out.flush()?;
                 }
                 let server = SimServer::new(map, cfg);
@@ -216,10 +262,18 @@ fn main() -> anyhow::Result<()> {
                 let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
                     let _ = rx.wait_for(|stop| *stop).await;
                 };
-                let unix_task = unix.map(|l| tokio::spawn(lcx_sim::server::run_unix(l, server.clone(), stopped(stop_rx.clone()))));
+                let unix_task = unix.map(|l| {
+                    tokio::spawn(lcx_sim::server::run_unix(
+                        l,
+                        server.clone(),
+                        stopped(stop_rx.clone()),
+                    ))
+                });
                 let signal = async move {
                     let term = async {
-                        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                        match tokio::signal::unix::signal(
+                            tokio::signal::unix::SignalKind::terminate(),
+                        ) {
                             Ok(mut s) => {
                                 s.recv().await;
                             }
@@ -239,7 +293,9 @@ fn main() -> anyhow::Result<()> {
                     }
                     match task.await {
                         Ok(Err(e)) => tracing::warn!(error = %e, "the Unix socket server failed"),
-                        Err(e) if e.is_panic() => tracing::warn!(error = %e, "the Unix socket server panicked"),
+                        Err(e) if e.is_panic() => {
+                            tracing::warn!(error = %e, "the Unix socket server panicked")
+                        }
                         Err(_) => {}
                         Ok(Ok(())) => {}
                     }
@@ -259,8 +315,14 @@ fn main() -> anyhow::Result<()> {
 fn bind_unix(path: &std::path::Path) -> anyhow::Result<tokio::net::UnixListener> {
     use std::os::unix::fs::FileTypeExt;
     if let Ok(meta) = std::fs::symlink_metadata(path) {
-        anyhow::ensure!(meta.file_type().is_socket(), "--socket {}: the file exists and is not a socket", path.display());
-        std::fs::remove_file(path).with_context(|| format!("removing the stale socket {}", path.display()))?;
+        anyhow::ensure!(
+            meta.file_type().is_socket(),
+            "--socket {}: the file exists and is not a socket",
+            path.display()
+        );
+        std::fs::remove_file(path)
+            .with_context(|| format!("removing the stale socket {}", path.display()))?;
     }
-    tokio::net::UnixListener::bind(path).with_context(|| format!("binding the Unix socket {}", path.display()))
+    tokio::net::UnixListener::bind(path)
+        .with_context(|| format!("binding the Unix socket {}", path.display()))
 }

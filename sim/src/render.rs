@@ -3,7 +3,9 @@
 
 use std::path::Path;
 
-use lcx_proto::sensor::{CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN, cell_in_range};
+use lcx_proto::sensor::{
+    CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN, cell_in_range,
+};
 
 use crate::SimError;
 
@@ -14,7 +16,10 @@ use crate::SimError;
 pub fn render_observation_png(obs: &[f32], path: &Path, cell_px: u32) -> Result<(), SimError> {
     use plotters::prelude::*;
     if obs.len() != OBS_LEN {
-        return Err(SimError::Render(format!("an observation has {OBS_LEN} floats, got {}", obs.len())));
+        return Err(SimError::Render(format!(
+            "an observation has {OBS_LEN} floats, got {}",
+            obs.len()
+        )));
     }
     let side = GRID as u32 * cell_px;
     let err = |e: String| SimError::Render(e);
@@ -30,7 +35,11 @@ pub fn render_observation_png(obs: &[f32], path: &Path, cell_px: u32) -> Result<
     for row in 0..GRID {
         for col in 0..GRID {
             let i = row * GRID + col;
-            let mut colour = if cell_in_range(row, col) { WHITE } else { RGBColor(225, 225, 225) };
+            let mut colour = if cell_in_range(row, col) {
+                WHITE
+            } else {
+                RGBColor(225, 225, 225)
+            };
             for (ch, c) in colours {
                 if obs[ch * cells + i] != 0.0 {
                     colour = c;
@@ -38,13 +47,22 @@ pub fn render_observation_png(obs: &[f32], path: &Path, cell_px: u32) -> Result<
             }
             let (x0, y0) = ((col as u32 * cell_px) as i32, (row as u32 * cell_px) as i32);
             let (x1, y1) = (x0 + cell_px as i32 - 1, y0 + cell_px as i32 - 1);
-            root.draw(&Rectangle::new([(x0, y0), (x1, y1)], colour.filled())).map_err(|e| err(e.to_string()))?;
+            root.draw(&Rectangle::new([(x0, y0), (x1, y1)], colour.filled()))
+                .map_err(|e| err(e.to_string()))?;
         }
     }
     let c = (side / 2) as i32;
-    root.draw(&Circle::new((c, c), (cell_px / 3).max(2) as i32, BLACK.filled())).map_err(|e| err(e.to_string()))?;
-    root.draw(&PathElement::new(vec![(c, c), (c, c - 2 * cell_px as i32)], ShapeStyle::from(&BLACK).stroke_width(2)))
-        .map_err(|e| err(e.to_string()))?;
+    root.draw(&Circle::new(
+        (c, c),
+        (cell_px / 3).max(2) as i32,
+        BLACK.filled(),
+    ))
+    .map_err(|e| err(e.to_string()))?;
+    root.draw(&PathElement::new(
+        vec![(c, c), (c, c - 2 * cell_px as i32)],
+        ShapeStyle::from(&BLACK).stroke_width(2),
+    ))
+    .map_err(|e| err(e.to_string()))?;
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
 }

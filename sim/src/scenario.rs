@@ -12,7 +12,12 @@ use crate::SimError;
 use crate::geom::{point_rect_distance, rects_overlap, segment_hits_rect};
 
 /// The default arena: x in [-239, 239] m, y in [-140.5, 140.5] m.
-pub const DEFAULT_ARENA: Rect = Rect { x_min: -239.0, y_min: -140.5, x_max: 239.0, y_max: 140.5 };
+pub const DEFAULT_ARENA: Rect = Rect {
+    x_min: -239.0,
+    y_min: -140.5,
+    x_max: 239.0,
+    y_max: 140.5,
+};
 /// Obstacle length along x, metres.
 pub const OBSTACLE_LENGTH: (f32, f32) = (50.0, 100.0);
 /// Obstacle width along y, metres.
@@ -43,7 +48,9 @@ impl std::str::FromStr for LandmarkMode {
         match s {
             "lpa" => Ok(LandmarkMode::Lpa),
             "grid-union" => Ok(LandmarkMode::GridUnion),
-            other => Err(SimError::Config(format!("unknown landmark mode {other:?} (lpa | grid-union)"))),
+            other => Err(SimError::Config(format!(
+                "unknown landmark mode {other:?} (lpa | grid-union)"
+            ))),
         }
     }
 }
@@ -92,21 +99,38 @@ impl ScenarioConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         let a = &self.arena;
         if !(a.x_max > a.x_min && a.y_max > a.y_min && a.area().is_finite()) {
-            return Err(SimError::Config("arena must have x_max > x_min and y_max > y_min".into()));
+            return Err(SimError::Config(
+                "arena must have x_max > x_min and y_max > y_min".into(),
+            ));
         }
-        if self.footprints.is_empty() || self.footprints.iter().any(|r| !(r.is_finite() && *r >= 1.0)) {
-            return Err(SimError::Config("footprints must be a non-empty list of radii >= 1 m".into()));
+        if self.footprints.is_empty()
+            || self
+                .footprints
+                .iter()
+                .any(|r| !(r.is_finite() && *r >= 1.0))
+        {
+            return Err(SimError::Config(
+                "footprints must be a non-empty list of radii >= 1 m".into(),
+            ));
         }
         if !(0.0..=1.0).contains(&self.destroy) {
-            return Err(SimError::Config(format!("destroy must be in [0, 1], got {}", self.destroy)));
+            return Err(SimError::Config(format!(
+                "destroy must be in [0, 1], got {}",
+                self.destroy
+            )));
         }
         if let ObstacleSpec::Occupancy(f) = self.obstacles
             && !(0.0..0.9).contains(&f)
         {
-            return Err(SimError::Config(format!("occupancy must be in [0, 0.9), got {f}")));
+            return Err(SimError::Config(format!(
+                "occupancy must be in [0, 0.9), got {f}"
+            )));
         }
         if self.agents == 0 || self.agents > 64 {
-            return Err(SimError::Config(format!("agents must be in 1..=64, got {}", self.agents)));
+            return Err(SimError::Config(format!(
+                "agents must be in 1..=64, got {}",
+                self.agents
+            )));
         }
         Ok(())
     }
@@ -139,7 +163,12 @@ impl MapFile {
         let landmarks = placed
             .into_iter()
             .enumerate()
-            .map(|(i, p)| LandmarkInfo { id: i as u32, x: p[0], y: p[1], destroyed: rng.random::<f32>() < cfg.destroy })
+            .map(|(i, p)| LandmarkInfo {
+                id: i as u32,
+                x: p[0],
+                y: p[1],
+                destroyed: rng.random::<f32>() < cfg.destroy,
+            })
             .collect();
         let map = MapFile {
             seed: cfg.seed,
@@ -196,14 +225,21 @@ impl MapFile {
     pub fn validate(&self) -> Result<(), SimError> {
         let a = &self.arena;
         if !(a.x_max > a.x_min && a.y_max > a.y_min) {
-            return Err(SimError::Map("arena must have x_max > x_min and y_max > y_min".into()));
+            return Err(SimError::Map(
+                "arena must have x_max > x_min and y_max > y_min".into(),
+            ));
         }
         for (i, l) in self.landmarks.iter().enumerate() {
             if l.id as usize != i {
-                return Err(SimError::Map(format!("landmark {i} has id {}; ids must be 0..n in order", l.id)));
+                return Err(SimError::Map(format!(
+                    "landmark {i} has id {}; ids must be 0..n in order",
+                    l.id
+                )));
             }
             if !(l.x.is_finite() && l.y.is_finite()) {
-                return Err(SimError::Map(format!("landmark {i} has a non-finite position")));
+                return Err(SimError::Map(format!(
+                    "landmark {i} has a non-finite position"
+                )));
             }
         }
         for o in &self.obstacles {
@@ -218,8 +254,10 @@ impl MapFile {
     }
 
     pub fn load(path: &Path) -> Result<MapFile, SimError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SimError::Io(path.display().to_string(), e))?;
-        let map: MapFile = serde_json::from_str(&text).map_err(|e| SimError::Map(format!("{}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SimError::Io(path.display().to_string(), e))?;
+        let map: MapFile = serde_json::from_str(&text)
+            .map_err(|e| SimError::Map(format!("{}: {e}", path.display())))?;
         map.validate()?;
         Ok(map)
     }
@@ -243,37 +281,57 @@ impl MapFile {
         let w = ((a.width() + 2.0 * margin) * scale).ceil() as u32;
         let h = ((a.height() + 2.0 * margin) * scale).ceil() as u32;
         let to_px = |x: f32, y: f32| -> (i32, i32) {
-            (((x - a.x_min + margin) * scale).round() as i32, ((a.y_max - y + margin) * scale).round() as i32)
+            (
+                ((x - a.x_min + margin) * scale).round() as i32,
+                ((a.y_max - y + margin) * scale).round() as i32,
+            )
         };
         let err = |e: String| SimError::Render(e);
         let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         // walls
-        root.draw(&Rectangle::new([to_px(a.x_min, a.y_max), to_px(a.x_max, a.y_min)], ShapeStyle::from(&BLACK).stroke_width(3)))
-            .map_err(|e| err(e.to_string()))?;
+        root.draw(&Rectangle::new(
+            [to_px(a.x_min, a.y_max), to_px(a.x_max, a.y_min)],
+            ShapeStyle::from(&BLACK).stroke_width(3),
+        ))
+        .map_err(|e| err(e.to_string()))?;
         let grey = RGBColor(140, 140, 140);
         for o in &self.obstacles {
-            root.draw(&Rectangle::new([to_px(o.x_min, o.y_max), to_px(o.x_max, o.y_min)], grey.filled()))
-                .map_err(|e| err(e.to_string()))?;
+            root.draw(&Rectangle::new(
+                [to_px(o.x_min, o.y_max), to_px(o.x_max, o.y_min)],
+                grey.filled(),
+            ))
+            .map_err(|e| err(e.to_string()))?;
         }
         let r = (0.9 * scale).max(2.0) as i32;
         for l in &self.landmarks {
             let p = to_px(l.x, l.y);
             if l.destroyed {
-                root.draw(&Cross::new(p, r, ShapeStyle::from(&RED).stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                root.draw(&Cross::new(p, r, ShapeStyle::from(&RED).stroke_width(2)))
+                    .map_err(|e| err(e.to_string()))?;
             } else {
-                root.draw(&Circle::new(p, r, BLUE.filled())).map_err(|e| err(e.to_string()))?;
+                root.draw(&Circle::new(p, r, BLUE.filled()))
+                    .map_err(|e| err(e.to_string()))?;
             }
         }
         let green = RGBColor(0, 160, 0);
         for s in &self.starts {
             let p = to_px(s.x, s.y);
-            root.draw(&Circle::new(p, (2.0 * scale) as i32, green.filled())).map_err(|e| err(e.to_string()))?;
-            let q = to_px(s.x + 8.0 * s.theta.cos(), s.y + 8.0 * s.theta.sin());
-            root.draw(&PathElement::new(vec![p, q], ShapeStyle::from(&green).stroke_width(3))).map_err(|e| err(e.to_string()))?;
-            // sensor footprint
-            root.draw(&Circle::new(p, (lcx_proto::sensor::SENSOR_RANGE * scale) as i32, ShapeStyle::from(&green).stroke_width(1)))
+            root.draw(&Circle::new(p, (2.0 * scale) as i32, green.filled()))
                 .map_err(|e| err(e.to_string()))?;
+            let q = to_px(s.x + 8.0 * s.theta.cos(), s.y + 8.0 * s.theta.sin());
+            root.draw(&PathElement::new(
+                vec![p, q],
+                ShapeStyle::from(&green).stroke_width(3),
+            ))
+            .map_err(|e| err(e.to_string()))?;
+            // sensor footprint
+            root.draw(&Circle::new(
+                p,
+                (lcx_proto::sensor::SENSOR_RANGE * scale) as i32,
+                ShapeStyle::from(&green).stroke_width(1),
+            ))
+            .map_err(|e| err(e.to_string()))?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
         Ok(())
@@ -298,7 +356,11 @@ pub fn start_poses(arena: &Rect, n: usize) -> Vec<Pose> {
             let ring = (k / 4) as f32 * 3.0;
             let x = x0 + sx * (START_INSET + ring);
             let y = y0 + sy * (START_INSET + ring);
-            Pose { x, y, theta: (cy - y).atan2(cx - x) }
+            Pose {
+                x,
+                y,
+                theta: (cy - y).atan2(cx - x),
+            }
         })
         .collect()
 }
@@ -325,8 +387,15 @@ fn place_obstacles(cfg: &ScenarioConfig, starts: &[Pose]) -> Vec<Rect> {
         }
         let x0 = rng.random_range(a.x_min..=(a.x_max - len));
         let y0 = rng.random_range(a.y_min..=(a.y_max - wid));
-        let r = Rect { x_min: x0, y_min: y0, x_max: x0 + len, y_max: y0 + wid };
-        let clear_of_starts = starts.iter().all(|s| point_rect_distance([s.x, s.y], &r) > START_CLEARANCE);
+        let r = Rect {
+            x_min: x0,
+            y_min: y0,
+            x_max: x0 + len,
+            y_max: y0 + wid,
+        };
+        let clear_of_starts = starts
+            .iter()
+            .all(|s| point_rect_distance([s.x, s.y], &r) > START_CLEARANCE);
         let clear_of_others = out.iter().all(|o| !rects_overlap(o, &r, 0.0));
         if clear_of_starts && clear_of_others {
             let total = a.area();
@@ -353,13 +422,23 @@ fn place_obstacles(cfg: &ScenarioConfig, starts: &[Pose]) -> Vec<Rect> {
 }
 
 /// Landmark positions for the given mode (before destruction).
-pub fn place_landmarks(arena: &Rect, obstacles: &[Rect], mode: LandmarkMode, footprints: &[f32]) -> Vec<[f32; 2]> {
-    let free = |p: [f32; 2]| arena.contains(p[0], p[1]) && !obstacles.iter().any(|o| o.contains(p[0], p[1]));
+pub fn place_landmarks(
+    arena: &Rect,
+    obstacles: &[Rect],
+    mode: LandmarkMode,
+    footprints: &[f32],
+) -> Vec<[f32; 2]> {
+    let free = |p: [f32; 2]| {
+        arena.contains(p[0], p[1]) && !obstacles.iter().any(|o| o.contains(p[0], p[1]))
+    };
     let visible = |a: [f32; 2], b: [f32; 2]| !obstacles.iter().any(|o| segment_hits_rect(a, b, o));
     let mut pts: Vec<[f32; 2]> = Vec::new();
     let mut index = PointIndex::new(*arena, 25.0);
     // first landmark: arena centre, or the nearest free point (spiral out)
-    let c = [0.5 * (arena.x_min + arena.x_max), 0.5 * (arena.y_min + arena.y_max)];
+    let c = [
+        0.5 * (arena.x_min + arena.x_max),
+        0.5 * (arena.y_min + arena.y_max),
+    ];
     let mut first = None;
     'search: for ring in 0..2000 {
         let r = ring as f32 * 0.5;
@@ -413,18 +492,32 @@ impl PointIndex {
     fn new(arena: Rect, cell: f32) -> Self {
         let nx = (arena.width() / cell).ceil() as usize + 1;
         let ny = (arena.height() / cell).ceil() as usize + 1;
-        PointIndex { arena, cell, nx, ny, buckets: vec![Vec::new(); nx * ny] }
+        PointIndex {
+            arena,
+            cell,
+            nx,
+            ny,
+            buckets: vec![Vec::new(); nx * ny],
+        }
     }
     fn key(&self, p: [f32; 2]) -> (usize, usize) {
-        let ix = (((p[0] - self.arena.x_min) / self.cell).floor().max(0.0) as usize).min(self.nx - 1);
-        let iy = (((p[1] - self.arena.y_min) / self.cell).floor().max(0.0) as usize).min(self.ny - 1);
+        let ix =
+            (((p[0] - self.arena.x_min) / self.cell).floor().max(0.0) as usize).min(self.nx - 1);
+        let iy =
+            (((p[1] - self.arena.y_min) / self.cell).floor().max(0.0) as usize).min(self.ny - 1);
         (ix, iy)
     }
     fn insert(&mut self, p: [f32; 2], i: usize) {
         let (ix, iy) = self.key(p);
         self.buckets[iy * self.nx + ix].push(i);
     }
-    fn any_within(&self, p: [f32; 2], r: f32, pts: &[[f32; 2]], mut pred: impl FnMut([f32; 2]) -> bool) -> bool {
+    fn any_within(
+        &self,
+        p: [f32; 2],
+        r: f32,
+        pts: &[[f32; 2]],
+        mut pred: impl FnMut([f32; 2]) -> bool,
+    ) -> bool {
         let (lx, ly) = self.key([p[0] - r, p[1] - r]);
         let (hx, hy) = self.key([p[0] + r, p[1] + r]);
         for iy in ly..=hy {
@@ -457,15 +550,27 @@ mod tests {
 
     #[test]
     fn generation_is_deterministic_and_valid() {
-        let cfg = ScenarioConfig { seed: 7, obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() };
+        let cfg = ScenarioConfig {
+            seed: 7,
+            obstacles: ObstacleSpec::Count(10),
+            destroy: 0.2,
+            ..Default::default()
+        };
         let m1 = MapFile::generate(&cfg).unwrap();
         let m2 = MapFile::generate(&cfg).unwrap();
         assert_eq!(m1, m2);
         assert_eq!(m1.obstacles.len(), 10);
         m1.validate().unwrap();
         for (i, o) in m1.obstacles.iter().enumerate() {
-            assert!(o.width() >= 50.0 && o.width() <= 100.0 && o.height() >= 20.0 && o.height() <= 50.0);
-            assert!(o.x_min >= m1.arena.x_min && o.x_max <= m1.arena.x_max && o.y_min >= m1.arena.y_min && o.y_max <= m1.arena.y_max);
+            assert!(
+                o.width() >= 50.0 && o.width() <= 100.0 && o.height() >= 20.0 && o.height() <= 50.0
+            );
+            assert!(
+                o.x_min >= m1.arena.x_min
+                    && o.x_max <= m1.arena.x_max
+                    && o.y_min >= m1.arena.y_min
+                    && o.y_max <= m1.arena.y_max
+            );
             for p in &m1.obstacles[i + 1..] {
                 assert!(!rects_overlap(o, p, 0.0));
             }
@@ -479,13 +584,21 @@ mod tests {
         let destroyed = m1.landmarks.len() - m1.alive_landmarks();
         let frac = destroyed as f32 / m1.landmarks.len() as f32;
         assert!((0.15..0.25).contains(&frac), "{frac}");
-        let other = MapFile::generate(&ScenarioConfig { seed: 8, ..cfg.clone() }).unwrap();
+        let other = MapFile::generate(&ScenarioConfig {
+            seed: 8,
+            ..cfg.clone()
+        })
+        .unwrap();
         assert_ne!(other.obstacles, m1.obstacles);
     }
 
     #[test]
     fn occupancy_target() {
-        let cfg = ScenarioConfig { seed: 3, obstacles: ObstacleSpec::Occupancy(0.227), ..Default::default() };
+        let cfg = ScenarioConfig {
+            seed: 3,
+            obstacles: ObstacleSpec::Occupancy(0.227),
+            ..Default::default()
+        };
         let m = MapFile::generate(&cfg).unwrap();
         assert!((m.occupancy() - 0.227).abs() < 0.015, "{}", m.occupancy());
     }
@@ -494,17 +607,35 @@ mod tests {
     fn lpa_respects_visibility() {
         // A wall across a strip-shaped arena: LPA places landmarks that are
         // closer than r to an earlier one when the wall hides it.
-        let a = Rect { x_min: 0.0, y_min: -10.0, x_max: 100.0, y_max: 10.0 };
-        let o = [Rect { x_min: 49.0, y_min: -20.0, x_max: 51.0, y_max: 20.0 }];
+        let a = Rect {
+            x_min: 0.0,
+            y_min: -10.0,
+            x_max: 100.0,
+            y_max: 10.0,
+        };
+        let o = [Rect {
+            x_min: 49.0,
+            y_min: -20.0,
+            x_max: 51.0,
+            y_max: 20.0,
+        }];
         let with = place_landmarks(&a, &o, LandmarkMode::Lpa, &[20.0]);
         let without = place_landmarks(&a, &[], LandmarkMode::Lpa, &[20.0]);
-        assert!(with.len() > without.len(), "{} vs {}", with.len(), without.len());
+        assert!(
+            with.len() > without.len(),
+            "{} vs {}",
+            with.len(),
+            without.len()
+        );
         // LPA invariant: no two landmarks within r see each other
         for (i, p) in with.iter().enumerate() {
             for q in &with[i + 1..] {
                 let d = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
                 if d <= 20.0 {
-                    assert!(o.iter().any(|r| segment_hits_rect(*p, *q, r)), "{p:?} {q:?}");
+                    assert!(
+                        o.iter().any(|r| segment_hits_rect(*p, *q, r)),
+                        "{p:?} {q:?}"
+                    );
                 }
             }
         }
@@ -512,15 +643,26 @@ mod tests {
 
     #[test]
     fn map_file_roundtrip() {
-        let cfg = ScenarioConfig { seed: 1, obstacles: ObstacleSpec::Count(3), destroy: 0.1, ..Default::default() };
+        let cfg = ScenarioConfig {
+            seed: 1,
+            obstacles: ObstacleSpec::Count(3),
+            destroy: 0.1,
+            ..Default::default()
+        };
         let m = MapFile::generate(&cfg).unwrap();
         let dir = std::env::temp_dir().join(format!("lcx-sim-map-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("m.json");
         m.save(&p).unwrap();
         assert_eq!(MapFile::load(&p).unwrap(), m);
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
-        assert!(v["landmarks"].is_array() && v["obstacles"].is_array() && v["arena"].is_object() && v["seed"].is_u64());
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        assert!(
+            v["landmarks"].is_array()
+                && v["obstacles"].is_array()
+                && v["arena"].is_object()
+                && v["seed"].is_u64()
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 }

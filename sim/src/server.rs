@@ -26,8 +26,8 @@ use std::future::Future;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
+use axum::extract::rejection::JsonRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
@@ -35,7 +35,8 @@ use axum::routing::{get, post};
 use axum::serve::ListenerExt;
 use axum::{Json, Router};
 use lcx_proto::sim_api::{
-    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS, RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER, StreamError, WakeOn,
+    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS,
+    RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER, StreamError, WakeOn,
     WorldState,
 };
 use tokio::sync::watch;
@@ -114,8 +115,11 @@ struct Wake {
 
 impl Wake {
     fn fired(&self, world: &World, agent: usize) -> bool {
-        self.on.obstacle_within_m.is_some_and(|r| world.obstacle_distance(agent) <= r)
-            || (self.on.landmark_enters_range && world.landmark_in_range_outside(agent, &self.known))
+        self.on
+            .obstacle_within_m
+            .is_some_and(|r| world.obstacle_distance(agent) <= r)
+            || (self.on.landmark_enters_range
+                && world.landmark_in_range_outside(agent, &self.known))
     }
 }
 
@@ -157,7 +161,13 @@ impl SimServer {
         let world = World::new(map, cfg.world.clone());
         let (tx, _rx) = watch::channel(0u64);
         SimServer {
-            inner: Arc::new(Mutex::new(Inner { world, agents: Vec::new(), tick: 0, done: false, started: Instant::now() })),
+            inner: Arc::new(Mutex::new(Inner {
+                world,
+                agents: Vec::new(),
+                tick: 0,
+                done: false,
+                started: Instant::now(),
+            })),
             tick_tx: Arc::new(tx),
             cfg: Arc::new(cfg),
         }
@@ -210,11 +220,17 @@ impl SimServer {
         if self.cfg.clock != Clock::Lockstep || g.done {
             return;
         }
-        if g.tick == 0 && g.agents.len() < self.cfg.wait_for && g.started.elapsed() < self.cfg.start_grace {
+        if g.tick == 0
+            && g.agents.len() < self.cfg.wait_for
+            && g.started.elapsed() < self.cfg.start_grace
+        {
             return;
         }
         let mut advanced = false;
-        while !g.done && g.agents.iter().any(|a| a.live) && g.agents.iter().all(|a| !a.live || a.due > g.tick) {
+        while !g.done
+            && g.agents.iter().any(|a| a.live)
+            && g.agents.iter().all(|a| !a.live || a.due > g.tick)
+        {
             g.world.decision_step();
             Self::next_tick(&self.cfg, g);
             advanced = true;
@@ -295,7 +311,10 @@ impl SimServer {
                         continue;
                     }
                     g.world.physics_step();
-                    if g.world.steps().is_multiple_of(self.cfg.world.decision_steps as u64) {
+                    if g.world
+                        .steps()
+                        .is_multiple_of(self.cfg.world.decision_steps as u64)
+                    {
                         self.finish_tick(&mut g);
                     }
                 }
@@ -307,11 +326,17 @@ impl SimServer {
         if let Some(n) = &req.name
             && n.len() > 256
         {
-            return Err(ApiError(StatusCode::BAD_REQUEST, "name longer than 256 bytes".into()));
+            return Err(ApiError(
+                StatusCode::BAD_REQUEST,
+                "name longer than 256 bytes".into(),
+            ));
         }
         let mut g = self.lock();
         if g.agents.len() >= self.cfg.max_agents {
-            return Err(ApiError(StatusCode::CONFLICT, format!("the world is full ({} agents)", self.cfg.max_agents)));
+            return Err(ApiError(
+                StatusCode::CONFLICT,
+                format!("the world is full ({} agents)", self.cfg.max_agents),
+            ));
         }
         if g.done {
             return Err(ApiError(StatusCode::CONFLICT, "the world is done".into()));
@@ -320,7 +345,13 @@ impl SimServer {
         let start = g.world.start_pose(k);
         let idx = g.world.add_agent(start);
         let due = g.tick;
-        g.agents.push(AgentSlot { name: req.name.clone(), last_seen: Instant::now(), live: true, due, wake: None });
+        g.agents.push(AgentSlot {
+            name: req.name.clone(),
+            last_seen: Instant::now(),
+            live: true,
+            due,
+            wake: None,
+        });
         tracing::info!(agent = idx, name = ?req.name, "agent registered");
         Ok(RegisterResponse {
             agent: idx as u32,
@@ -335,25 +366,40 @@ impl SimServer {
 
     pub async fn act(&self, mut req: ActRequest) -> Result<ActResponse, ApiError> {
         if req.action.iter().any(|v| !v.is_finite()) {
-            return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, "action values must be finite".into()));
+            return Err(ApiError(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "action values must be finite".into(),
+            ));
         }
         if !(1..=MAX_HOLD_TICKS).contains(&req.hold) {
-            return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("hold must be 1..={MAX_HOLD_TICKS} ticks, got {}", req.hold)));
+            return Err(ApiError(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("hold must be 1..={MAX_HOLD_TICKS} ticks, got {}", req.hold),
+            ));
         }
         if let Some(r) = req.wake.obstacle_within_m
             && !(r.is_finite() && r >= 0.0)
         {
-            return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("wake.obstacle_within_m must be a finite distance >= 0, got {r}")));
+            return Err(ApiError(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("wake.obstacle_within_m must be a finite distance >= 0, got {r}"),
+            ));
         }
         if req.known_landmarks.len() > MAX_KNOWN_WORDS {
-            return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("known_landmarks has more than {MAX_KNOWN_WORDS} words")));
+            return Err(ApiError(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("known_landmarks has more than {MAX_KNOWN_WORDS} words"),
+            ));
         }
         let idx = req.agent as usize;
         let mut rx = self.tick_tx.subscribe();
         {
             let mut g = self.lock();
             if idx >= g.agents.len() {
-                return Err(ApiError(StatusCode::NOT_FOUND, format!("no agent {}", req.agent)));
+                return Err(ApiError(
+                    StatusCode::NOT_FOUND,
+                    format!("no agent {}", req.agent),
+                ));
             }
             if g.done {
                 return Err(ApiError(StatusCode::CONFLICT, "the world is done".into()));
@@ -365,7 +411,10 @@ impl SimServer {
                 if req.wake.landmark_enters_range {
                     g.world.insert_in_range(idx, &mut known);
                 }
-                Wake { on: req.wake, known }
+                Wake {
+                    on: req.wake,
+                    known,
+                }
             });
             let a = &mut g.agents[idx];
             a.last_seen = Instant::now();
@@ -376,7 +425,9 @@ impl SimServer {
         }
         // Answer at the agent's next decision tick; a realtime hold takes its
         // length in world time, lockstep as long as the slowest agent.
-        let held = Duration::from_secs_f32(self.cfg.world.dt * self.cfg.world.decision_steps as f32 * req.hold as f32);
+        let held = Duration::from_secs_f32(
+            self.cfg.world.dt * self.cfg.world.decision_steps as f32 * req.hold as f32,
+        );
         let limit = self.cfg.timeout * 4 + Duration::from_secs(1) + held;
         let _ = tokio::time::timeout(limit, async {
             loop {
@@ -394,16 +445,27 @@ impl SimServer {
         let mut g = self.lock();
         g.agents[idx].last_seen = Instant::now();
         let collisions = g.world.drain_events(idx);
-        Ok(ActResponse { tick: g.tick, scan: g.world.scan(idx), collisions, done: g.done })
+        Ok(ActResponse {
+            tick: g.tick,
+            scan: g.world.scan(idx),
+            collisions,
+            done: g.done,
+        })
     }
 }
 
-async fn register(State(s): State<SimServer>, body: Result<Json<RegisterRequest>, JsonRejection>) -> Result<Json<RegisterResponse>, ApiError> {
+async fn register(
+    State(s): State<SimServer>,
+    body: Result<Json<RegisterRequest>, JsonRejection>,
+) -> Result<Json<RegisterResponse>, ApiError> {
     let Json(req) = body?;
     Ok(Json(s.register(req)?))
 }
 
-async fn act(State(s): State<SimServer>, body: Result<Json<ActRequest>, JsonRejection>) -> Result<Json<ActResponse>, ApiError> {
+async fn act(
+    State(s): State<SimServer>,
+    body: Result<Json<ActRequest>, JsonRejection>,
+) -> Result<Json<ActResponse>, ApiError> {
     let Json(req) = body?;
     Ok(Json(s.act(req).await?))
 }
@@ -411,7 +473,8 @@ async fn act(State(s): State<SimServer>, body: Result<Json<ActRequest>, JsonReje
 async fn stream(State(s): State<SimServer>, ws: WebSocketUpgrade) -> Response {
     // Messages are a few KiB; the 128 KiB default read buffer is zeroed
     // before every read, which cost more than the rest of the exchange.
-    ws.read_buffer_size(STREAM_READ_BUFFER).on_upgrade(move |socket| serve_stream(s, socket))
+    ws.read_buffer_size(STREAM_READ_BUFFER)
+        .on_upgrade(move |socket| serve_stream(s, socket))
 }
 
 /// One agent's act stream: requests are answered one at a time, in order.
@@ -422,7 +485,14 @@ async fn serve_stream(s: SimServer, mut socket: WebSocket) {
             Ok(Message::Binary(b)) => match String::from_utf8(b.to_vec()) {
                 Ok(t) => t.into(),
                 Err(_) => {
-                    if send_stream_error(&mut socket, StatusCode::BAD_REQUEST, "act messages are UTF-8 JSON".into()).await.is_err() {
+                    if send_stream_error(
+                        &mut socket,
+                        StatusCode::BAD_REQUEST,
+                        "act messages are UTF-8 JSON".into(),
+                    )
+                    .await
+                    .is_err()
+                    {
                         return;
                     }
                     continue;
@@ -434,12 +504,22 @@ async fn serve_stream(s: SimServer, mut socket: WebSocket) {
         };
         let reply = match serde_json::from_str::<ActRequest>(text.as_str()) {
             Ok(req) => s.act(req).await,
-            Err(e) => Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, format!("bad act request: {e}"))),
+            Err(e) => Err(ApiError(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("bad act request: {e}"),
+            )),
         };
         let sent = match reply {
             Ok(resp) => match serde_json::to_string(&resp) {
                 Ok(body) => socket.send(Message::Text(body.into())).await,
-                Err(e) => send_stream_error(&mut socket, StatusCode::INTERNAL_SERVER_ERROR, e.to_string()).await,
+                Err(e) => {
+                    send_stream_error(
+                        &mut socket,
+                        StatusCode::INTERNAL_SERVER_ERROR,
+                        e.to_string(),
+                    )
+                    .await
+                }
             },
             Err(ApiError(status, error)) => send_stream_error(&mut socket, status, error).await,
         };
@@ -449,8 +529,16 @@ async fn serve_stream(s: SimServer, mut socket: WebSocket) {
     }
 }
 
-async fn send_stream_error(socket: &mut WebSocket, status: StatusCode, error: String) -> Result<(), axum::Error> {
-    let body = serde_json::to_string(&StreamError { status: status.as_u16(), error }).unwrap_or_default();
+async fn send_stream_error(
+    socket: &mut WebSocket,
+    status: StatusCode,
+    error: String,
+) -> Result<(), axum::Error> {
+    let body = serde_json::to_string(&StreamError {
+        status: status.as_u16(),
+        error,
+    })
+    .unwrap_or_default();
     socket.send(Message::Text(body.into())).await
 }
 
@@ -460,7 +548,11 @@ async fn world(State(s): State<SimServer>) -> Json<WorldState> {
 
 async fn healthz(State(s): State<SimServer>) -> Json<Health> {
     let g = s.lock();
-    Json(Health { status: "ok".into(), tick: g.tick, agents: g.agents.len() })
+    Json(Health {
+        status: "ok".into(),
+        tick: g.tick,
+        agents: g.agents.len(),
+    })
 }
 
 async fn not_found() -> ApiError {
@@ -483,15 +575,25 @@ pub fn app(state: SimServer) -> Router {
 /// on this machine (`lcx-sim serve --socket PATH`): a lockstep tick costs
 /// less kernel time than over loopback TCP. Runs no clock task: [`run`] does,
 /// and both must share one `state`.
-pub async fn run_unix(listener: tokio::net::UnixListener, state: SimServer, shutdown: impl Future<Output = ()> + Send + 'static) -> std::io::Result<()> {
+pub async fn run_unix(
+    listener: tokio::net::UnixListener,
+    state: SimServer,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(socket = ?addr.as_pathname(), "sim server listening on a Unix socket too");
     }
-    axum::serve(listener, app(state)).with_graceful_shutdown(shutdown).await
+    axum::serve(listener, app(state))
+        .with_graceful_shutdown(shutdown)
+        .await
 }
 
 /// Serve until `shutdown` resolves; runs the clock task alongside.
-pub async fn run(listener: tokio::net::TcpListener, state: SimServer, shutdown: impl Future<Output = ()> + Send + 'static) -> std::io::Result<()> {
+pub async fn run(
+    listener: tokio::net::TcpListener,
+    state: SimServer,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
     let addr = listener.local_addr()?;
     tracing::info!(%addr, clock = state.cfg.clock.as_str(), "sim server listening");
     let clock = tokio::spawn(state.clone().clock_loop());
@@ -501,7 +603,9 @@ pub async fn run(listener: tokio::net::TcpListener, state: SimServer, shutdown: 
             tracing::debug!(error = %e, "cannot set TCP_NODELAY");
         }
     });
-    let res = axum::serve(listener, app(state)).with_graceful_shutdown(shutdown).await;
+    let res = axum::serve(listener, app(state))
+        .with_graceful_shutdown(shutdown)
+        .await;
     clock.abort();
     res
 }

@@ -46,7 +46,14 @@ pub struct WorldConfig {
 
 impl Default for WorldConfig {
     fn default() -> Self {
-        WorldConfig { dt: 0.02, decision_steps: 5, max_accel: 20.0, max_ang_accel: 100.0, solver_iterations: 4, free_space_shortcut: true }
+        WorldConfig {
+            dt: 0.02,
+            decision_steps: 5,
+            max_accel: 20.0,
+            max_ang_accel: 100.0,
+            solver_iterations: 4,
+            free_space_shortcut: true,
+        }
     }
 }
 
@@ -57,12 +64,29 @@ struct Collector {
 }
 
 impl EventHandler for Collector {
-    fn handle_collision_event(&self, _b: &RigidBodySet, _c: &ColliderSet, event: rapier2d::geometry::CollisionEvent, _p: Option<&ContactPair>) {
+    fn handle_collision_event(
+        &self,
+        _b: &RigidBodySet,
+        _c: &ColliderSet,
+        event: rapier2d::geometry::CollisionEvent,
+        _p: Option<&ContactPair>,
+    ) {
         if let rapier2d::geometry::CollisionEvent::Started(a, b, _) = event {
-            self.started.lock().unwrap_or_else(|e| e.into_inner()).push((a, b));
+            self.started
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push((a, b));
         }
     }
-    fn handle_contact_force_event(&self, _dt: Real, _b: &RigidBodySet, _c: &ColliderSet, _p: &ContactPair, _m: Real) {}
+    fn handle_contact_force_event(
+        &self,
+        _dt: Real,
+        _b: &RigidBodySet,
+        _c: &ColliderSet,
+        _p: &ContactPair,
+        _m: Real,
+    ) {
+    }
     fn handle_soft_body_tear_event(&self, _s: &SoftBodySet, _e: &SoftBodyTearEvent) {}
 }
 
@@ -103,14 +127,42 @@ impl World {
         let a = map.arena;
         let t = WALL_THICKNESS;
         let walls = [
-            Rect { x_min: a.x_min - t, y_min: a.y_min - t, x_max: a.x_min, y_max: a.y_max + t },
-            Rect { x_min: a.x_max, y_min: a.y_min - t, x_max: a.x_max + t, y_max: a.y_max + t },
-            Rect { x_min: a.x_min, y_min: a.y_min - t, x_max: a.x_max, y_max: a.y_min },
-            Rect { x_min: a.x_min, y_min: a.y_max, x_max: a.x_max, y_max: a.y_max + t },
+            Rect {
+                x_min: a.x_min - t,
+                y_min: a.y_min - t,
+                x_max: a.x_min,
+                y_max: a.y_max + t,
+            },
+            Rect {
+                x_min: a.x_max,
+                y_min: a.y_min - t,
+                x_max: a.x_max + t,
+                y_max: a.y_max + t,
+            },
+            Rect {
+                x_min: a.x_min,
+                y_min: a.y_min - t,
+                x_max: a.x_max,
+                y_max: a.y_min,
+            },
+            Rect {
+                x_min: a.x_min,
+                y_min: a.y_max,
+                x_max: a.x_max,
+                y_max: a.y_max + t,
+            },
         ];
-        for (tag, r) in map.obstacles.iter().map(|r| (TAG_OBSTACLE, r)).chain(walls.iter().map(|r| (TAG_WALL, r))) {
+        for (tag, r) in map
+            .obstacles
+            .iter()
+            .map(|r| (TAG_OBSTACLE, r))
+            .chain(walls.iter().map(|r| (TAG_WALL, r)))
+        {
             let c = ColliderBuilder::cuboid(0.5 * r.width(), 0.5 * r.height())
-                .translation(Vector::new(0.5 * (r.x_min + r.x_max), 0.5 * (r.y_min + r.y_max)))
+                .translation(Vector::new(
+                    0.5 * (r.x_min + r.x_max),
+                    0.5 * (r.y_min + r.y_max),
+                ))
                 .friction(0.0)
                 .restitution(0.0)
                 .user_data(tag);
@@ -122,7 +174,20 @@ impl World {
         let density = 1.0;
         let mass = density * std::f32::consts::PI * AGENT_RADIUS * AGENT_RADIUS;
         let inertia = 0.5 * mass * AGENT_RADIUS * AGENT_RADIUS;
-        World { cfg, map, lm_grid, boxes, phys, collector: Collector::default(), agents: Vec::new(), step: 0, decisions: 0, free_decisions: 0, mass, inertia }
+        World {
+            cfg,
+            map,
+            lm_grid,
+            boxes,
+            phys,
+            collector: Collector::default(),
+            agents: Vec::new(),
+            step: 0,
+            decisions: 0,
+            free_decisions: 0,
+            mass,
+            inertia,
+        }
     }
 
     /// Add an agent at `pose`; returns its index.
@@ -142,7 +207,12 @@ impl World {
             .active_events(ActiveEvents::COLLISION_EVENTS)
             .user_data(TAG_AGENT | idx as u128);
         self.phys.insert_collider(col, Some(body));
-        self.agents.push(AgentBody { body, action: [0.0; 3], events: Vec::new(), collisions: 0 });
+        self.agents.push(AgentBody {
+            body,
+            action: [0.0; 3],
+            events: Vec::new(),
+            collisions: 0,
+        });
         idx
     }
 
@@ -197,7 +267,11 @@ impl World {
     pub fn pose(&self, agent: usize) -> Pose {
         let rb = &self.phys.bodies[self.agents[agent].body];
         let t = rb.translation();
-        Pose { x: t.x, y: t.y, theta: rb.rotation().angle() }
+        Pose {
+            x: t.x,
+            y: t.y,
+            theta: rb.rotation().angle(),
+        }
     }
 
     /// Contacts started so far by `agent`.
@@ -243,10 +317,26 @@ impl World {
         }
         self.phys.step_with_events(&(), &self.collector);
         self.step += 1;
-        let started = std::mem::take(&mut *self.collector.started.lock().unwrap_or_else(|e| e.into_inner()));
+        let started = std::mem::take(
+            &mut *self
+                .collector
+                .started
+                .lock()
+                .unwrap_or_else(|e| e.into_inner()),
+        );
         for (h1, h2) in started {
-            let t1 = self.phys.colliders.get(h1).map(|c| c.user_data).unwrap_or(0);
-            let t2 = self.phys.colliders.get(h2).map(|c| c.user_data).unwrap_or(0);
+            let t1 = self
+                .phys
+                .colliders
+                .get(h1)
+                .map(|c| c.user_data)
+                .unwrap_or(0);
+            let t2 = self
+                .phys
+                .colliders
+                .get(h2)
+                .map(|c| c.user_data)
+                .unwrap_or(0);
             self.record_contact(t1, t2);
             self.record_contact(t2, t1);
         }
@@ -264,7 +354,10 @@ impl World {
             _ => return,
         };
         if let Some(a) = self.agents.get_mut(idx) {
-            a.events.push(CollisionEvent { step: self.step, with });
+            a.events.push(CollisionEvent {
+                step: self.step,
+                with,
+            });
             a.collisions += 1;
         }
     }
@@ -348,7 +441,11 @@ impl World {
 
     /// Whether `b` is visible from `a` (no obstacle crosses the segment).
     pub fn line_of_sight(&self, a: [f32; 2], b: [f32; 2]) -> bool {
-        !self.map.obstacles.iter().any(|o| segment_hits_rect(a, b, o))
+        !self
+            .map
+            .obstacles
+            .iter()
+            .any(|o| segment_hits_rect(a, b, o))
     }
 
     /// The sensor scan of `agent`, into `out` (cleared first).
@@ -382,9 +479,16 @@ impl World {
                 let in_sight = if overflow {
                     !obstacles.iter().any(|o| segment_hits_rect(me, q, o))
                 } else {
-                    !near[..nn].iter().any(|&i| segment_hits_rect(me, q, &obstacles[i]))
+                    !near[..nn]
+                        .iter()
+                        .any(|&i| segment_hits_rect(me, q, &obstacles[i]))
                 };
-                out.landmarks.push(ScanLandmark { id, x: c * dx + s * dy, y: -s * dx + c * dy, in_sight });
+                out.landmarks.push(ScanLandmark {
+                    id,
+                    x: c * dx + s * dy,
+                    y: -s * dx + c * dy,
+                    in_sight,
+                });
             }
         });
         for (j, a) in self.agents.iter().enumerate() {
@@ -400,7 +504,12 @@ impl World {
         }
         for b in &self.boxes {
             if point_rect_distance(me, b) <= SENSOR_RANGE {
-                out.obstacles.push(ScanBox::from_world_aabb([b.x_min - p.x, b.y_min - p.y], [b.x_max - p.x, b.y_max - p.y], c, s));
+                out.obstacles.push(ScanBox::from_world_aabb(
+                    [b.x_min - p.x, b.y_min - p.y],
+                    [b.x_max - p.x, b.y_max - p.y],
+                    c,
+                    s,
+                ));
             }
         }
     }
@@ -425,14 +534,19 @@ impl World {
     /// Whether a live landmark within sensor range of `agent` is missing from the bitset `known`.
     pub fn landmark_in_range_outside(&self, agent: usize, known: &[u32]) -> bool {
         let mut found = false;
-        self.for_each_in_range(agent, |id| found |= !lcx_proto::sim_api::bitset_contains(known, id));
+        self.for_each_in_range(agent, |id| {
+            found |= !lcx_proto::sim_api::bitset_contains(known, id)
+        });
         found
     }
 
     /// Distance from `agent`'s centre to the nearest obstacle or wall, metres.
     pub fn obstacle_distance(&self, agent: usize) -> f32 {
         let p = self.pose(agent);
-        self.boxes.iter().map(|b| point_rect_distance([p.x, p.y], b)).fold(f32::INFINITY, f32::min)
+        self.boxes
+            .iter()
+            .map(|b| point_rect_distance([p.x, p.y], b))
+            .fold(f32::INFINITY, f32::min)
     }
 
     /// The sensor scan of `agent`.
@@ -458,7 +572,13 @@ impl LandmarkGrid {
         let cell = SENSOR_RANGE;
         let nx = ((a.width() + 2.0 * WALL_THICKNESS) / cell).ceil() as usize + 1;
         let ny = ((a.height() + 2.0 * WALL_THICKNESS) / cell).ceil() as usize + 1;
-        let mut g = LandmarkGrid { x0: a.x_min - WALL_THICKNESS, y0: a.y_min - WALL_THICKNESS, nx, ny, cells: vec![Vec::new(); nx * ny] };
+        let mut g = LandmarkGrid {
+            x0: a.x_min - WALL_THICKNESS,
+            y0: a.y_min - WALL_THICKNESS,
+            nx,
+            ny,
+            cells: vec![Vec::new(); nx * ny],
+        };
         for l in map.landmarks.iter().filter(|l| !l.destroyed) {
             let (ix, iy) = g.key([l.x, l.y]);
             g.cells[iy * nx + ix].push((l.id, [l.x, l.y]));
@@ -466,8 +586,12 @@ impl LandmarkGrid {
         g
     }
     fn key(&self, p: [f32; 2]) -> (usize, usize) {
-        let ix = ((p[0] - self.x0) / SENSOR_RANGE).floor().clamp(0.0, (self.nx - 1) as f32) as usize;
-        let iy = ((p[1] - self.y0) / SENSOR_RANGE).floor().clamp(0.0, (self.ny - 1) as f32) as usize;
+        let ix = ((p[0] - self.x0) / SENSOR_RANGE)
+            .floor()
+            .clamp(0.0, (self.nx - 1) as f32) as usize;
+        let iy = ((p[1] - self.y0) / SENSOR_RANGE)
+            .floor()
+            .clamp(0.0, (self.ny - 1) as f32) as usize;
         (ix, iy)
     }
     fn for_each_near(&self, p: [f32; 2], mut f: impl FnMut(u32, [f32; 2])) {
@@ -491,19 +615,41 @@ mod tests {
     fn small_map(obstacles: Vec<Rect>, landmarks: Vec<[f32; 2]>, starts: Vec<Pose>) -> MapFile {
         MapFile {
             seed: 0,
-            arena: Rect { x_min: -50.0, y_min: -50.0, x_max: 50.0, y_max: 50.0 },
+            arena: Rect {
+                x_min: -50.0,
+                y_min: -50.0,
+                x_max: 50.0,
+                y_max: 50.0,
+            },
             landmark_mode: Default::default(),
             footprints: vec![15.0],
             destroy: 0.0,
             starts,
-            landmarks: landmarks.iter().enumerate().map(|(i, p)| LandmarkInfo { id: i as u32, x: p[0], y: p[1], destroyed: false }).collect(),
+            landmarks: landmarks
+                .iter()
+                .enumerate()
+                .map(|(i, p)| LandmarkInfo {
+                    id: i as u32,
+                    x: p[0],
+                    y: p[1],
+                    destroyed: false,
+                })
+                .collect(),
             obstacles,
         }
     }
 
     #[test]
     fn drives_forward_in_body_frame() {
-        let map = small_map(vec![], vec![], vec![Pose { x: 0.0, y: 0.0, theta: std::f32::consts::FRAC_PI_2 }]);
+        let map = small_map(
+            vec![],
+            vec![],
+            vec![Pose {
+                x: 0.0,
+                y: 0.0,
+                theta: std::f32::consts::FRAC_PI_2,
+            }],
+        );
         let mut w = World::new(map, WorldConfig::default());
         w.add_start_agents(1);
         w.set_action(0, [1.0, 0.0, 0.0]);
@@ -531,10 +677,27 @@ mod tests {
 
     #[test]
     fn free_space_shortcut_matches_rapier() {
-        let starts = vec![Pose { x: -20.0, y: 0.0, theta: 0.3 }, Pose { x: 20.0, y: 10.0, theta: -2.0 }];
+        let starts = vec![
+            Pose {
+                x: -20.0,
+                y: 0.0,
+                theta: 0.3,
+            },
+            Pose {
+                x: 20.0,
+                y: 10.0,
+                theta: -2.0,
+            },
+        ];
         let map = small_map(vec![], vec![], starts);
         let mut fast = World::new(map.clone(), WorldConfig::default());
-        let mut slow = World::new(map, WorldConfig { free_space_shortcut: false, ..Default::default() });
+        let mut slow = World::new(
+            map,
+            WorldConfig {
+                free_space_shortcut: false,
+                ..Default::default()
+            },
+        );
         for w in [&mut fast, &mut slow] {
             w.add_start_agents(2);
         }
@@ -550,7 +713,10 @@ mod tests {
         assert_eq!(fast.steps(), slow.steps());
         for i in 0..2 {
             let (p, q) = (fast.pose(i), slow.pose(i));
-            assert!((p.x - q.x).abs() < 2e-3 && (p.y - q.y).abs() < 2e-3, "{p:?} {q:?}");
+            assert!(
+                (p.x - q.x).abs() < 2e-3 && (p.y - q.y).abs() < 2e-3,
+                "{p:?} {q:?}"
+            );
             let dt = (p.theta - q.theta).sin().abs();
             assert!(dt < 1e-3, "{p:?} {q:?}");
         }
@@ -558,7 +724,15 @@ mod tests {
 
     #[test]
     fn wall_contact_is_reported_and_blocks() {
-        let map = small_map(vec![], vec![], vec![Pose { x: 45.0, y: 0.0, theta: 0.0 }]);
+        let map = small_map(
+            vec![],
+            vec![],
+            vec![Pose {
+                x: 45.0,
+                y: 0.0,
+                theta: 0.0,
+            }],
+        );
         let mut w = World::new(map, WorldConfig::default());
         w.add_start_agents(1);
         w.set_action(0, [1.0, 0.0, 0.0]);
@@ -576,9 +750,30 @@ mod tests {
     #[test]
     fn obstacle_and_agent_contacts() {
         let map = small_map(
-            vec![Rect { x_min: 10.0, y_min: -5.0, x_max: 20.0, y_max: 5.0 }],
+            vec![Rect {
+                x_min: 10.0,
+                y_min: -5.0,
+                x_max: 20.0,
+                y_max: 5.0,
+            }],
             vec![],
-            vec![Pose { x: 5.0, y: 0.0, theta: 0.0 }, Pose { x: -5.0, y: 0.0, theta: 0.0 }, Pose { x: -9.0, y: 0.0, theta: 0.0 }],
+            vec![
+                Pose {
+                    x: 5.0,
+                    y: 0.0,
+                    theta: 0.0,
+                },
+                Pose {
+                    x: -5.0,
+                    y: 0.0,
+                    theta: 0.0,
+                },
+                Pose {
+                    x: -9.0,
+                    y: 0.0,
+                    theta: 0.0,
+                },
+            ],
         );
         let mut w = World::new(map, WorldConfig::default());
         w.add_start_agents(3);
@@ -599,9 +794,31 @@ mod tests {
     #[test]
     fn scan_is_body_frame_with_line_of_sight() {
         let map = small_map(
-            vec![Rect { x_min: 4.0, y_min: 2.0, x_max: 6.0, y_max: 20.0 }],
-            vec![[10.0, 0.0], [10.0, 5.0], [0.0, 14.0], [0.0, 16.0], [-3.0, -3.0]],
-            vec![Pose { x: 0.0, y: 0.0, theta: std::f32::consts::FRAC_PI_2 }, Pose { x: 0.0, y: -10.0, theta: 0.0 }],
+            vec![Rect {
+                x_min: 4.0,
+                y_min: 2.0,
+                x_max: 6.0,
+                y_max: 20.0,
+            }],
+            vec![
+                [10.0, 0.0],
+                [10.0, 5.0],
+                [0.0, 14.0],
+                [0.0, 16.0],
+                [-3.0, -3.0],
+            ],
+            vec![
+                Pose {
+                    x: 0.0,
+                    y: 0.0,
+                    theta: std::f32::consts::FRAC_PI_2,
+                },
+                Pose {
+                    x: 0.0,
+                    y: -10.0,
+                    theta: 0.0,
+                },
+            ],
         );
         let mut w = World::new(map, WorldConfig::default());
         w.add_start_agents(2);
@@ -626,7 +843,20 @@ mod tests {
 
     #[test]
     fn observation_png_renders() {
-        let map = small_map(vec![Rect { x_min: 4.0, y_min: 2.0, x_max: 6.0, y_max: 20.0 }], vec![[3.0, 0.0]], vec![Pose { x: 0.0, y: 0.0, theta: 0.0 }]);
+        let map = small_map(
+            vec![Rect {
+                x_min: 4.0,
+                y_min: 2.0,
+                x_max: 6.0,
+                y_max: 20.0,
+            }],
+            vec![[3.0, 0.0]],
+            vec![Pose {
+                x: 0.0,
+                y: 0.0,
+                theta: 0.0,
+            }],
+        );
         let mut w = World::new(map, WorldConfig::default());
         w.add_start_agents(1);
         let obs = lcx_proto::sensor::encode(&w.scan(0), |_| false);
@@ -639,7 +869,12 @@ mod tests {
 
     #[test]
     fn generated_world_runs() {
-        let map = MapFile::generate(&ScenarioConfig { seed: 5, obstacles: ObstacleSpec::Count(10), ..Default::default() }).unwrap();
+        let map = MapFile::generate(&ScenarioConfig {
+            seed: 5,
+            obstacles: ObstacleSpec::Count(10),
+            ..Default::default()
+        })
+        .unwrap();
         let mut w = World::new(map, WorldConfig::default());
         w.add_start_agents(4);
         for k in 0..4 {

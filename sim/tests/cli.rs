@@ -11,15 +11,31 @@ fn scenario_writes_map_and_png_then_serve_loads_it() {
     let map = dir.join("map.json");
     let png = dir.join("map.png");
     let out = Command::new(env!("CARGO_BIN_EXE_lcx-sim"))
-        .args(["scenario", "--seed", "4", "--obstacles", "10", "--destroy", "0.2", "--out"])
+        .args([
+            "scenario",
+            "--seed",
+            "4",
+            "--obstacles",
+            "10",
+            "--destroy",
+            "0.2",
+            "--out",
+        ])
         .arg(&map)
         .arg("--png")
         .arg(&png)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("landmarks") && stdout.contains("10 obstacles"), "{stdout}");
+    assert!(
+        stdout.contains("landmarks") && stdout.contains("10 obstacles"),
+        "{stdout}"
+    );
     let m = lcx_sim::MapFile::load(&map).unwrap();
     assert_eq!(m.seed, 4);
     assert_eq!(m.obstacles.len(), 10);
@@ -27,7 +43,10 @@ fn scenario_writes_map_and_png_then_serve_loads_it() {
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
 
     // bad flags fail with a message
-    let bad = Command::new(env!("CARGO_BIN_EXE_lcx-sim")).args(["scenario", "--mode", "nope"]).output().unwrap();
+    let bad = Command::new(env!("CARGO_BIN_EXE_lcx-sim"))
+        .args(["scenario", "--mode", "nope"])
+        .output()
+        .unwrap();
     assert!(!bad.status.success());
 
     let mut child = Command::new(env!("CARGO_BIN_EXE_lcx-sim"))
@@ -38,15 +57,31 @@ fn scenario_writes_map_and_png_then_serve_loads_it() {
         .spawn()
         .unwrap();
     let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
     let url = line.trim().rsplit(' ').next().unwrap().to_string();
     assert!(url.starts_with("http://127.0.0.1:"), "{line}");
     let rt = tokio::runtime::Runtime::new().unwrap();
     let res: Result<(), String> = rt.block_on(async {
         let c = reqwest::Client::new();
-        let h: lcx_proto::sim_api::Health = c.get(format!("{url}/healthz")).send().await.map_err(|e| e.to_string())?.json().await.map_err(|e| e.to_string())?;
+        let h: lcx_proto::sim_api::Health = c
+            .get(format!("{url}/healthz"))
+            .send()
+            .await
+            .map_err(|e| e.to_string())?
+            .json()
+            .await
+            .map_err(|e| e.to_string())?;
         assert_eq!(h.status, "ok");
-        let w: lcx_proto::sim_api::WorldState = c.get(format!("{url}/world")).send().await.map_err(|e| e.to_string())?.json().await.map_err(|e| e.to_string())?;
+        let w: lcx_proto::sim_api::WorldState = c
+            .get(format!("{url}/world"))
+            .send()
+            .await
+            .map_err(|e| e.to_string())?
+            .json()
+            .await
+            .map_err(|e| e.to_string())?;
         assert_eq!(w.seed, 4);
         assert_eq!(w.landmarks.len(), m.landmarks.len());
         Ok(())

@@ -13,12 +13,31 @@ use lcx_sim::{AgentAction, BatchedEnv, EnvConfig, MapFile, ObstacleSpec, Scenari
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn server_scan_plus_agent_encoder_equals_batched_env() {
     for seed in [3u64, 17] {
-        let map = MapFile::generate(&ScenarioConfig { seed, obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() }).unwrap();
+        let map = MapFile::generate(&ScenarioConfig {
+            seed,
+            obstacles: ObstacleSpec::Count(10),
+            destroy: 0.2,
+            ..Default::default()
+        })
+        .unwrap();
         let n = 4;
-        let mut env = BatchedEnv::new(EnvConfig { worlds: 1, agents: n, ..Default::default() }).unwrap();
+        let mut env = BatchedEnv::new(EnvConfig {
+            worlds: 1,
+            agents: n,
+            ..Default::default()
+        })
+        .unwrap();
         env.reset_world_with_map(0, map.clone()).unwrap();
 
-        let server = SimServer::new(map, ServerConfig { clock: Clock::Lockstep, timeout: Duration::from_secs(10), max_agents: n, ..Default::default() });
+        let server = SimServer::new(
+            map,
+            ServerConfig {
+                clock: Clock::Lockstep,
+                timeout: Duration::from_secs(10),
+                max_agents: n,
+                ..Default::default()
+            },
+        );
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let base = format!("http://{}", listener.local_addr().unwrap());
         let (stop, rx) = tokio::sync::oneshot::channel::<()>();
@@ -28,7 +47,15 @@ async fn server_scan_plus_agent_encoder_equals_batched_env() {
         let c = reqwest::Client::new();
         let mut scans: Vec<Scan> = Vec::new();
         for _ in 0..n {
-            let text = c.post(format!("{base}/v1/register")).json(&RegisterRequest::default()).send().await.unwrap().text().await.unwrap();
+            let text = c
+                .post(format!("{base}/v1/register"))
+                .json(&RegisterRequest::default())
+                .send()
+                .await
+                .unwrap()
+                .text()
+                .await
+                .unwrap();
             let r: RegisterResponse = serde_json::from_str(&text).unwrap();
             scans.push(r.scan);
         }
@@ -38,18 +65,47 @@ async fn server_scan_plus_agent_encoder_equals_batched_env() {
             for a in 0..n {
                 let agent_side = encode(&scans[a], |id| env.detected(0, a, id));
                 let env_side = &env.observations()[a * OBS_LEN..(a + 1) * OBS_LEN];
-                assert_eq!(&scans[a], env.scan(0, a), "seed {seed} step {step} agent {a}: scans differ");
-                assert!(agent_side.as_slice() == env_side, "seed {seed} step {step} agent {a}: tensors differ");
+                assert_eq!(
+                    &scans[a],
+                    env.scan(0, a),
+                    "seed {seed} step {step} agent {a}: scans differ"
+                );
+                assert!(
+                    agent_side.as_slice() == env_side,
+                    "seed {seed} step {step} agent {a}: tensors differ"
+                );
                 compared += 1;
             }
-            let motion: Vec<[f32; 3]> = (0..n).map(|a| [1.0, ((step + a) % 5) as f32 * 0.5 - 1.0, if step % 20 < 10 { 0.7 } else { -0.4 }]).collect();
-            let acts: Vec<AgentAction> = (0..n).map(|a| AgentAction { motion: motion[a], observe: (step + a) % 4 == 0 }).collect();
+            let motion: Vec<[f32; 3]> = (0..n)
+                .map(|a| {
+                    [
+                        1.0,
+                        ((step + a) % 5) as f32 * 0.5 - 1.0,
+                        if step % 20 < 10 { 0.7 } else { -0.4 },
+                    ]
+                })
+                .collect();
+            let acts: Vec<AgentAction> = (0..n)
+                .map(|a| AgentAction {
+                    motion: motion[a],
+                    observe: (step + a) % 4 == 0,
+                })
+                .collect();
             env.step(&acts).unwrap();
             let futs = (0..n).map(|a| {
                 let c = c.clone();
                 let url = format!("{base}/v1/act");
                 let body = ActRequest::new(a as u32, motion[a]);
-                async move { c.post(url).json(&body).send().await.unwrap().text().await.unwrap() }
+                async move {
+                    c.post(url)
+                        .json(&body)
+                        .send()
+                        .await
+                        .unwrap()
+                        .text()
+                        .await
+                        .unwrap()
+                }
             });
             let texts = futures_join_all(futs).await;
             for (a, t) in texts.into_iter().enumerate() {
@@ -66,7 +122,9 @@ async fn server_scan_plus_agent_encoder_equals_batched_env() {
     }
 }
 
-async fn futures_join_all<F: std::future::Future<Output = String> + Send + 'static>(futs: impl Iterator<Item = F>) -> Vec<String> {
+async fn futures_join_all<F: std::future::Future<Output = String> + Send + 'static>(
+    futs: impl Iterator<Item = F>,
+) -> Vec<String> {
     let handles: Vec<_> = futs.map(tokio::spawn).collect();
     let mut out = Vec::new();
     for h in handles {

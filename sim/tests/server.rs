@@ -6,21 +6,48 @@ use std::time::{Duration, Instant};
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use http_body_util::BodyExt;
-use lcx_proto::sim_api::{ActRequest, ActResponse, ErrorBody, Health, RegisterRequest, RegisterResponse, WakeOn, WorldState};
+use lcx_proto::sim_api::{
+    ActRequest, ActResponse, ErrorBody, Health, RegisterRequest, RegisterResponse, WakeOn,
+    WorldState,
+};
 use lcx_sim::server::{Clock, ServerConfig, SimServer, app};
 use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig};
 use tower::ServiceExt;
 
 fn map() -> MapFile {
-    MapFile::generate(&ScenarioConfig { seed: 9, obstacles: ObstacleSpec::Count(10), destroy: 0.2, ..Default::default() }).unwrap()
+    MapFile::generate(&ScenarioConfig {
+        seed: 9,
+        obstacles: ObstacleSpec::Count(10),
+        destroy: 0.2,
+        ..Default::default()
+    })
+    .unwrap()
 }
 
 fn server(clock: Clock, timeout_ms: u64) -> SimServer {
-    SimServer::new(map(), ServerConfig { clock, timeout: Duration::from_millis(timeout_ms), max_agents: 4, ..Default::default() })
+    SimServer::new(
+        map(),
+        ServerConfig {
+            clock,
+            timeout: Duration::from_millis(timeout_ms),
+            max_agents: 4,
+            ..Default::default()
+        },
+    )
 }
 
-async fn call(app: axum::Router, method: &str, uri: &str, body: &str) -> (StatusCode, serde_json::Value) {
-    let req = Request::builder().method(method).uri(uri).header("content-type", "application/json").body(Body::from(body.to_string())).unwrap();
+async fn call(
+    app: axum::Router,
+    method: &str,
+    uri: &str,
+    body: &str,
+) -> (StatusCode, serde_json::Value) {
+    let req = Request::builder()
+        .method(method)
+        .uri(uri)
+        .header("content-type", "application/json")
+        .body(Body::from(body.to_string()))
+        .unwrap();
     let res = app.oneshot(req).await.unwrap();
     let status = res.status();
     let bytes = res.into_body().collect().await.unwrap().to_bytes();
@@ -59,11 +86,31 @@ async fn register_world_health_and_errors() {
 
     for (uri, body, want) in [
         ("/v1/register", "{not json", StatusCode::BAD_REQUEST),
-        ("/v1/register", r#"{"nme":"x"}"#, StatusCode::UNPROCESSABLE_ENTITY),
-        ("/v1/act", r#"{"agent":0,"action":[0,0]}"#, StatusCode::UNPROCESSABLE_ENTITY),
-        ("/v1/act", r#"{"agent":0,"action":[0,0,0],"extra":1}"#, StatusCode::UNPROCESSABLE_ENTITY),
-        ("/v1/act", r#"{"agent":7,"action":[0,0,0]}"#, StatusCode::NOT_FOUND),
-        ("/v1/act", r#"{"agent":-1,"action":[0,0,0]}"#, StatusCode::UNPROCESSABLE_ENTITY),
+        (
+            "/v1/register",
+            r#"{"nme":"x"}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
+        (
+            "/v1/act",
+            r#"{"agent":0,"action":[0,0]}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
+        (
+            "/v1/act",
+            r#"{"agent":0,"action":[0,0,0],"extra":1}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
+        (
+            "/v1/act",
+            r#"{"agent":7,"action":[0,0,0]}"#,
+            StatusCode::NOT_FOUND,
+        ),
+        (
+            "/v1/act",
+            r#"{"agent":-1,"action":[0,0,0]}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
         ("/nope", "", StatusCode::NOT_FOUND),
     ] {
         let (st, v) = call(app(s.clone()), "POST", uri, body).await;
@@ -73,13 +120,22 @@ async fn register_world_health_and_errors() {
     }
     // full world: 409
     for _ in 0..3 {
-        assert_eq!(call(app(s.clone()), "POST", "/v1/register", "{}").await.0, StatusCode::OK);
+        assert_eq!(
+            call(app(s.clone()), "POST", "/v1/register", "{}").await.0,
+            StatusCode::OK
+        );
     }
     let (st, _) = call(app(s.clone()), "POST", "/v1/register", "{}").await;
     assert_eq!(st, StatusCode::CONFLICT);
 }
 
-async fn spawn(s: SimServer) -> (String, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<std::io::Result<()>>) {
+async fn spawn(
+    s: SimServer,
+) -> (
+    String,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<std::io::Result<()>>,
+) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -89,7 +145,11 @@ async fn spawn(s: SimServer) -> (String, tokio::sync::oneshot::Sender<()>, tokio
     (format!("http://{addr}"), tx, h)
 }
 
-async fn post<T: serde::de::DeserializeOwned>(c: &reqwest::Client, url: String, body: &impl serde::Serialize) -> T {
+async fn post<T: serde::de::DeserializeOwned>(
+    c: &reqwest::Client,
+    url: String,
+    body: &impl serde::Serialize,
+) -> T {
     let r = c.post(url).json(body).send().await.unwrap();
     assert!(r.status().is_success(), "{}", r.status());
     r.json().await.unwrap()
@@ -100,12 +160,27 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     let s = server(Clock::Lockstep, 300);
     let (base, stop, handle) = spawn(s.clone()).await;
     let c = reqwest::Client::new();
-    let a: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest { name: Some("a".into()) }).await;
-    let b: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let a: RegisterResponse = post(
+        &c,
+        format!("{base}/v1/register"),
+        &RegisterRequest {
+            name: Some("a".into()),
+        },
+    )
+    .await;
+    let b: RegisterResponse = post(
+        &c,
+        format!("{base}/v1/register"),
+        &RegisterRequest::default(),
+    )
+    .await;
     assert_eq!((a.agent, b.agent), (0, 1));
     // both act: each round advances exactly one tick
     for round in 1..=5u64 {
-        let (qa, qb) = (ActRequest::new(0, [1.0, 0.0, 0.0]), ActRequest::new(1, [1.0, 0.0, 5.0]));
+        let (qa, qb) = (
+            ActRequest::new(0, [1.0, 0.0, 0.0]),
+            ActRequest::new(1, [1.0, 0.0, 5.0]),
+        );
         let fa = post::<ActResponse>(&c, format!("{base}/v1/act"), &qa);
         let fb = post::<ActResponse>(&c, format!("{base}/v1/act"), &qb);
         let (ra, rb) = tokio::join!(fa, fb);
@@ -116,17 +191,30 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     // agent 1 goes silent: agent 0 is answered after about the timeout, and
     // agent 1 is stopped
     let t = Instant::now();
-    let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [0.0, 0.0, 0.0])).await;
+    let r: ActResponse = post(
+        &c,
+        format!("{base}/v1/act"),
+        &ActRequest::new(0, [0.0, 0.0, 0.0]),
+    )
+    .await;
     let waited = t.elapsed();
     assert_eq!(r.tick, 6);
-    assert!(waited >= Duration::from_millis(200) && waited < Duration::from_millis(1500), "{waited:?}");
+    assert!(
+        waited >= Duration::from_millis(200) && waited < Duration::from_millis(1500),
+        "{waited:?}"
+    );
     let w = s.world_state();
     assert!(!w.agents[1].live);
     assert_eq!(w.agents[1].action, [0.0; 3]);
     // once stopped, agent 0 alone drives the clock at full speed
     let t = Instant::now();
     for k in 7..=26u64 {
-        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [0.5, 0.0, 0.0])).await;
+        let r: ActResponse = post(
+            &c,
+            format!("{base}/v1/act"),
+            &ActRequest::new(0, [0.5, 0.0, 0.0]),
+        )
+        .await;
         assert_eq!(r.tick, k);
     }
     assert!(t.elapsed() < Duration::from_millis(2000));
@@ -134,7 +222,9 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     // (agent 1 acts first: agent 0 is live and owes an action, so the world waits)
     let c1 = c.clone();
     let b1 = base.clone();
-    let fb = tokio::spawn(async move { post::<ActResponse>(&c1, format!("{b1}/v1/act"), &ActRequest::new(1, [0.0; 3])).await });
+    let fb = tokio::spawn(async move {
+        post::<ActResponse>(&c1, format!("{b1}/v1/act"), &ActRequest::new(1, [0.0; 3])).await
+    });
     tokio::time::sleep(Duration::from_millis(50)).await;
     assert_eq!(s.tick(), 26);
     let ra: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [0.0; 3])).await;
@@ -150,15 +240,30 @@ async fn collisions_are_reported_to_the_agent() {
     let s = server(Clock::Lockstep, 2000);
     let (base, stop, handle) = spawn(s.clone()).await;
     let c = reqwest::Client::new();
-    let _a: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let _a: RegisterResponse = post(
+        &c,
+        format!("{base}/v1/register"),
+        &RegisterRequest::default(),
+    )
+    .await;
     // start pose is 5 m from both walls facing the centre: back into the corner
     let mut events = Vec::new();
     for _ in 0..40 {
-        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [-1.0, 0.0, 0.0])).await;
+        let r: ActResponse = post(
+            &c,
+            format!("{base}/v1/act"),
+            &ActRequest::new(0, [-1.0, 0.0, 0.0]),
+        )
+        .await;
         events.extend(r.collisions);
     }
     assert!(!events.is_empty());
-    assert!(events.iter().all(|e| e.with == lcx_proto::sim_api::ContactWith::Wall), "{events:?}");
+    assert!(
+        events
+            .iter()
+            .all(|e| e.with == lcx_proto::sim_api::ContactWith::Wall),
+        "{events:?}"
+    );
     let _ = stop.send(());
     handle.await.unwrap().unwrap();
 }
@@ -168,11 +273,21 @@ async fn realtime_clock_runs_at_50_hz() {
     let s = server(Clock::Realtime, 2000);
     let (base, stop, handle) = spawn(s.clone()).await;
     let c = reqwest::Client::new();
-    let _a: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let _a: RegisterResponse = post(
+        &c,
+        format!("{base}/v1/register"),
+        &RegisterRequest::default(),
+    )
+    .await;
     let t = Instant::now();
     let mut last = 0;
     for _ in 0..5 {
-        let r: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [1.0, 0.0, 0.0])).await;
+        let r: ActResponse = post(
+            &c,
+            format!("{base}/v1/act"),
+            &ActRequest::new(0, [1.0, 0.0, 0.0]),
+        )
+        .await;
         assert!(r.tick > last);
         last = r.tick;
     }
@@ -188,14 +303,26 @@ async fn realtime_clock_runs_at_50_hz() {
 
 #[tokio::test]
 async fn max_ticks_ends_the_world() {
-    let s = SimServer::new(map(), ServerConfig { max_ticks: Some(3), ..Default::default() });
+    let s = SimServer::new(
+        map(),
+        ServerConfig {
+            max_ticks: Some(3),
+            ..Default::default()
+        },
+    );
     s.register(RegisterRequest::default()).unwrap();
     for t in 1..=3u64 {
         let r = s.act(ActRequest::new(0, [1.0, 0.0, 0.0])).await.unwrap();
         assert_eq!(r.tick, t);
         assert_eq!(r.done, t == 3);
     }
-    let (st, v) = call(app(s.clone()), "POST", "/v1/act", r#"{"agent":0,"action":[0,0,0]}"#).await;
+    let (st, v) = call(
+        app(s.clone()),
+        "POST",
+        "/v1/act",
+        r#"{"agent":0,"action":[0,0,0]}"#,
+    )
+    .await;
     assert_eq!(st, StatusCode::CONFLICT, "{v}");
     assert!(s.world_state().done);
     assert_eq!(s.world_state().step, 15);
@@ -203,24 +330,50 @@ async fn max_ticks_ends_the_world() {
 
 #[tokio::test]
 async fn lockstep_waits_for_the_expected_agents_before_the_first_tick() {
-    let s = SimServer::new(map(), ServerConfig { wait_for: 2, timeout: std::time::Duration::from_secs(5), ..Default::default() });
-    let first = s.register(lcx_proto::sim_api::RegisterRequest { name: None }).unwrap();
+    let s = SimServer::new(
+        map(),
+        ServerConfig {
+            wait_for: 2,
+            timeout: std::time::Duration::from_secs(5),
+            ..Default::default()
+        },
+    );
+    let first = s
+        .register(lcx_proto::sim_api::RegisterRequest { name: None })
+        .unwrap();
     // Agent 0 acts alone: the world must not advance while agent 1 is missing.
     let early = tokio::spawn({
         let s = s.clone();
-        async move { s.act(lcx_proto::sim_api::ActRequest::new(first.agent, [1.0, 0.0, 0.0])).await }
+        async move {
+            s.act(lcx_proto::sim_api::ActRequest::new(
+                first.agent,
+                [1.0, 0.0, 0.0],
+            ))
+            .await
+        }
     });
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
-    assert!(!early.is_finished(), "tick 0 advanced before the second agent registered");
-    let second = s.register(lcx_proto::sim_api::RegisterRequest { name: None }).unwrap();
-    let late = s.act(lcx_proto::sim_api::ActRequest::new(second.agent, [0.0; 3])).await.unwrap();
+    assert!(
+        !early.is_finished(),
+        "tick 0 advanced before the second agent registered"
+    );
+    let second = s
+        .register(lcx_proto::sim_api::RegisterRequest { name: None })
+        .unwrap();
+    let late = s
+        .act(lcx_proto::sim_api::ActRequest::new(second.agent, [0.0; 3]))
+        .await
+        .unwrap();
     assert_eq!(late.tick, 1);
     assert_eq!(early.await.unwrap().unwrap().tick, 1);
 }
 
 fn dist_to_nearest_box(w: &WorldState, x: f32, y: f32) -> f32 {
     let a = w.arena;
-    let walls = (x - a.x_min).min(a.x_max - x).min(y - a.y_min).min(a.y_max - y);
+    let walls = (x - a.x_min)
+        .min(a.x_max - x)
+        .min(y - a.y_min)
+        .min(a.y_max - y);
     w.obstacles.iter().fold(walls, |d, o| {
         let dx = (o.x_min - x).max(0.0).max(x - o.x_max);
         let dy = (o.y_min - y).max(0.0).max(y - o.y_max);
@@ -233,7 +386,13 @@ async fn a_hold_is_one_request_with_the_physics_of_acting_every_tick() {
     let action = [1.0, 0.2, 0.3];
     let held = SimServer::new(map(), ServerConfig::default());
     held.register(RegisterRequest::default()).unwrap();
-    let r = held.act(ActRequest { hold: 40, ..ActRequest::new(0, action) }).await.unwrap();
+    let r = held
+        .act(ActRequest {
+            hold: 40,
+            ..ActRequest::new(0, action)
+        })
+        .await
+        .unwrap();
     assert_eq!(r.tick, 40);
     let stepped = SimServer::new(map(), ServerConfig::default());
     stepped.register(RegisterRequest::default()).unwrap();
@@ -248,16 +407,32 @@ async fn a_hold_is_one_request_with_the_physics_of_acting_every_tick() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lockstep_runs_the_other_agents_through_a_hold() {
-    let s = SimServer::new(map(), ServerConfig { timeout: Duration::from_secs(5), ..Default::default() });
+    let s = SimServer::new(
+        map(),
+        ServerConfig {
+            timeout: Duration::from_secs(5),
+            ..Default::default()
+        },
+    );
     s.register(RegisterRequest::default()).unwrap();
     s.register(RegisterRequest::default()).unwrap();
     let holder = tokio::spawn({
         let s = s.clone();
-        async move { s.act(ActRequest { hold: 10, ..ActRequest::new(0, [1.0, 0.0, 0.0]) }).await.unwrap() }
+        async move {
+            s.act(ActRequest {
+                hold: 10,
+                ..ActRequest::new(0, [1.0, 0.0, 0.0])
+            })
+            .await
+            .unwrap()
+        }
     });
     for t in 1..=10u64 {
         let r = s.act(ActRequest::new(1, [0.5, 0.0, 0.0])).await.unwrap();
-        assert_eq!(r.tick, t, "the other agent steps every tick during the hold");
+        assert_eq!(
+            r.tick, t,
+            "the other agent steps every tick during the hold"
+        );
     }
     let r = holder.await.unwrap();
     assert_eq!(r.tick, 10, "the holder is answered when its hold ends");
@@ -282,22 +457,50 @@ async fn wake_conditions_end_a_hold_early() {
     let d0 = dist_to_nearest_box(&w, p.x, p.y);
     assert!(d0 > 2.0, "start pose {p:?} is {d0} m from a box");
     let within = d0 - 1.0;
-    let wake = WakeOn { obstacle_within_m: Some(within), ..WakeOn::default() };
-    let r = s.act(ActRequest { hold: 5000, wake, ..ActRequest::new(0, [-1.0, 0.0, 0.0]) }).await.unwrap();
+    let wake = WakeOn {
+        obstacle_within_m: Some(within),
+        ..WakeOn::default()
+    };
+    let r = s
+        .act(ActRequest {
+            hold: 5000,
+            wake,
+            ..ActRequest::new(0, [-1.0, 0.0, 0.0])
+        })
+        .await
+        .unwrap();
     assert!(r.tick < 5000, "the hold ran to its end");
     let w = s.world_state();
     let p = w.agents[0].pose;
     let d = dist_to_nearest_box(&w, p.x, p.y);
-    assert!(d <= within + 1e-3 && d > within - 0.3, "woke at {d} m, asked for {within} m, tick {}", r.tick);
+    assert!(
+        d <= within + 1e-3 && d > within - 0.3,
+        "woke at {d} m, asked for {within} m, tick {}",
+        r.tick
+    );
 
     // driving forward: a new landmark comes within range
     let s = SimServer::new(map(), ServerConfig::default());
     let reg = s.register(RegisterRequest::default()).unwrap();
     let before: Vec<u32> = reg.scan.landmarks.iter().map(|l| l.id).collect();
-    let wake = WakeOn { landmark_enters_range: true, ..WakeOn::default() };
-    let r = s.act(ActRequest { hold: 5000, wake, ..ActRequest::new(0, [1.0, 0.0, 0.0]) }).await.unwrap();
+    let wake = WakeOn {
+        landmark_enters_range: true,
+        ..WakeOn::default()
+    };
+    let r = s
+        .act(ActRequest {
+            hold: 5000,
+            wake,
+            ..ActRequest::new(0, [1.0, 0.0, 0.0])
+        })
+        .await
+        .unwrap();
     assert!(r.tick < 5000, "no landmark came within range");
-    assert!(r.scan.landmarks.iter().any(|l| !before.contains(&l.id)), "woke at tick {} without a new landmark", r.tick);
+    assert!(
+        r.scan.landmarks.iter().any(|l| !before.contains(&l.id)),
+        "woke at tick {} without a new landmark",
+        r.tick
+    );
     // the same hold with every landmark known to the agent is not woken by any
     let s3 = SimServer::new(map(), ServerConfig::default());
     s3.register(RegisterRequest::default()).unwrap();
@@ -305,13 +508,25 @@ async fn wake_conditions_end_a_hold_early() {
     for l in &s3.world_state().landmarks {
         lcx_proto::sim_api::bitset_insert(&mut known, l.id);
     }
-    let all_known = ActRequest { hold: 300, wake, known_landmarks: known, ..ActRequest::new(0, [1.0, 0.0, 0.0]) };
+    let all_known = ActRequest {
+        hold: 300,
+        wake,
+        known_landmarks: known,
+        ..ActRequest::new(0, [1.0, 0.0, 0.0])
+    };
     assert_eq!(s3.act(all_known).await.unwrap().tick, 300);
     // one tick earlier nothing new was in range: a hold of r.tick - 1 ticks runs to its end
     let s2 = SimServer::new(map(), ServerConfig::default());
     s2.register(RegisterRequest::default()).unwrap();
     if r.tick > 1 {
-        let r2 = s2.act(ActRequest { hold: (r.tick - 1) as u32, wake, ..ActRequest::new(0, [1.0, 0.0, 0.0]) }).await.unwrap();
+        let r2 = s2
+            .act(ActRequest {
+                hold: (r.tick - 1) as u32,
+                wake,
+                ..ActRequest::new(0, [1.0, 0.0, 0.0])
+            })
+            .await
+            .unwrap();
         assert_eq!(r2.tick, r.tick - 1);
     }
 }
@@ -343,9 +558,16 @@ async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
     use lcx_proto::sim_api::StreamError;
     use tokio_tungstenite::tungstenite::Message;
 
-    async fn next_text(ws: &mut (impl StreamExt<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin)) -> String {
+    async fn next_text(
+        ws: &mut (impl StreamExt<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin),
+    ) -> String {
         loop {
-            match ws.next().await.expect("stream open").expect("no stream error") {
+            match ws
+                .next()
+                .await
+                .expect("stream open")
+                .expect("no stream error")
+            {
                 Message::Text(t) => return t.to_string(),
                 Message::Ping(_) | Message::Pong(_) => continue,
                 other => panic!("unexpected message {other:?}"),
@@ -359,20 +581,37 @@ async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
     reference.register(RegisterRequest::default()).unwrap();
     let mut want = Vec::new();
     for hold in [1, 7, 1] {
-        want.push(reference.act(ActRequest { hold, ..ActRequest::new(0, action) }).await.unwrap());
+        want.push(
+            reference
+                .act(ActRequest {
+                    hold,
+                    ..ActRequest::new(0, action)
+                })
+                .await
+                .unwrap(),
+        );
     }
 
     let s = server(Clock::Lockstep, 2000);
     let (base, stop, handle) = spawn(s.clone()).await;
     let c = reqwest::Client::new();
-    let _: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let _: RegisterResponse = post(
+        &c,
+        format!("{base}/v1/register"),
+        &RegisterRequest::default(),
+    )
+    .await;
     let url = format!("{}/v1/stream", base.replace("http://", "ws://"));
     let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
     let mut got = Vec::new();
     for (k, hold) in [1, 7, 1].into_iter().enumerate() {
         if k == 1 {
             // bad messages between good ones: a clear status each, nothing advances
-            for (bad, status) in [("not json", 422), (r#"{"agent":0,"action":[0,0,0],"hold":0}"#, 422), (r#"{"agent":9,"action":[0,0,0]}"#, 404)] {
+            for (bad, status) in [
+                ("not json", 422),
+                (r#"{"agent":0,"action":[0,0,0],"hold":0}"#, 422),
+                (r#"{"agent":9,"action":[0,0,0]}"#, 404),
+            ] {
                 ws.send(Message::text(bad)).await.unwrap();
                 let e: StreamError = serde_json::from_str(&next_text(&mut ws).await).unwrap();
                 assert_eq!(e.status, status, "{bad}: {}", e.error);
@@ -380,15 +619,29 @@ async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
             }
             assert_eq!(s.tick(), 1, "a refused act must not advance the world");
         }
-        let req = ActRequest { hold, ..ActRequest::new(0, action) };
-        ws.send(Message::text(serde_json::to_string(&req).unwrap())).await.unwrap();
+        let req = ActRequest {
+            hold,
+            ..ActRequest::new(0, action)
+        };
+        ws.send(Message::text(serde_json::to_string(&req).unwrap()))
+            .await
+            .unwrap();
         got.push(serde_json::from_str::<ActResponse>(&next_text(&mut ws).await).unwrap());
     }
-    assert_eq!(got.iter().map(|r| r.tick).collect::<Vec<_>>(), vec![1, 8, 9]);
+    assert_eq!(
+        got.iter().map(|r| r.tick).collect::<Vec<_>>(),
+        vec![1, 8, 9]
+    );
     for (g, w) in got.iter().zip(&want) {
-        assert_eq!(serde_json::to_value(g).unwrap(), serde_json::to_value(w).unwrap());
+        assert_eq!(
+            serde_json::to_value(g).unwrap(),
+            serde_json::to_value(w).unwrap()
+        );
     }
-    assert_eq!(s.world_state().agents[0].pose, reference.world_state().agents[0].pose);
+    assert_eq!(
+        s.world_state().agents[0].pose,
+        reference.world_state().agents[0].pose
+    );
     let _ = ws.close(None).await;
     let _ = stop.send(());
     handle.await.unwrap().unwrap();
@@ -412,15 +665,34 @@ async fn the_unix_socket_serves_the_same_world_as_the_tcp_port() {
     }));
 
     let c = reqwest::Client::new();
-    let a: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
-    let b: RegisterResponse = post(&c, format!("{base}/v1/register"), &RegisterRequest::default()).await;
+    let a: RegisterResponse = post(
+        &c,
+        format!("{base}/v1/register"),
+        &RegisterRequest::default(),
+    )
+    .await;
+    let b: RegisterResponse = post(
+        &c,
+        format!("{base}/v1/register"),
+        &RegisterRequest::default(),
+    )
+    .await;
     let io = tokio::net::UnixStream::connect(&path).await.unwrap();
-    let (mut ws, _) = tokio_tungstenite::client_async("ws://localhost/v1/stream", io).await.unwrap();
+    let (mut ws, _) = tokio_tungstenite::client_async("ws://localhost/v1/stream", io)
+        .await
+        .unwrap();
     for tick in 1..=3u64 {
         // agent a on the Unix socket, agent b over TCP: the tick needs both
         let req = ActRequest::new(a.agent, [1.0, 0.0, 0.0]);
-        ws.send(Message::text(serde_json::to_string(&req).unwrap())).await.unwrap();
-        let over_tcp: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(b.agent, [0.0, 1.0, 0.0])).await;
+        ws.send(Message::text(serde_json::to_string(&req).unwrap()))
+            .await
+            .unwrap();
+        let over_tcp: ActResponse = post(
+            &c,
+            format!("{base}/v1/act"),
+            &ActRequest::new(b.agent, [0.0, 1.0, 0.0]),
+        )
+        .await;
         let over_unix: ActResponse = loop {
             if let Message::Text(t) = ws.next().await.unwrap().unwrap() {
                 break serde_json::from_str(t.as_str()).unwrap();

@@ -13,19 +13,29 @@ use std::time::Duration;
 /// `target/<profile>/`, found from the test executable (`target/<profile>/deps/`).
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    exe.parent().and_then(Path::parent).expect("target/<profile>/deps").to_path_buf()
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps")
+        .to_path_buf()
 }
 
 /// The path of a workspace binary; panics with the command to build it.
 pub fn binary(name: &str) -> PathBuf {
     let path = bin_dir().join(name);
-    assert!(path.exists(), "{} is missing: run `cargo build --workspace --bins` first (scripts/test.sh does)", path.display());
+    assert!(
+        path.exists(),
+        "{} is missing: run `cargo build --workspace --bins` first (scripts/test.sh does)",
+        path.display()
+    );
     path
 }
 
 /// The repository root (for models/).
 pub fn repo_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ is inside the repo").to_path_buf()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is inside the repo")
+        .to_path_buf()
 }
 
 /// A child process killed when dropped.
@@ -50,13 +60,21 @@ pub fn start_listening(program: &Path, args: &[&str], log: &Path) -> Running {
         .spawn()
         .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
     // owned by a `Running` from here on, so a failed start is killed and reaped too
-    let mut running = Running { child, url: String::new() };
+    let mut running = Running {
+        child,
+        url: String::new(),
+    };
     let mut reader = BufReader::new(running.child.stdout.take().expect("piped"));
     let mut line = String::new();
     loop {
         line.clear();
         let n = reader.read_line(&mut line).expect("read stdout");
-        assert!(n > 0, "{} exited before listening; log:\n{}", program.display(), std::fs::read_to_string(log).unwrap_or_default());
+        assert!(
+            n > 0,
+            "{} exited before listening; log:\n{}",
+            program.display(),
+            std::fs::read_to_string(log).unwrap_or_default()
+        );
         if let Some(at) = line.find("http://") {
             // Keep draining stdout so the child never blocks on a full pipe.
             std::thread::spawn(move || for _ in reader.lines() {});
@@ -68,7 +86,10 @@ pub fn start_listening(program: &Path, args: &[&str], log: &Path) -> Running {
 
 /// Sends SIGTERM and waits up to `grace`; then SIGKILL. Returns whether it exited 0.
 pub fn terminate(child: &mut Child, grace: Duration) -> bool {
-    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM);
+    let _ = nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    );
     let deadline = std::time::Instant::now() + grace;
     while std::time::Instant::now() < deadline {
         if let Ok(Some(status)) = child.try_wait() {

@@ -11,13 +11,25 @@ const OBS: usize = 40;
 
 fn run_bench(out: &std::path::Path) -> String {
     let output = Command::new(binary("lcx"))
-        .args(["bench", "--quick", "--policies", "lcca,greedy", "--observations", &OBS.to_string(), "--out"])
+        .args([
+            "bench",
+            "--quick",
+            "--policies",
+            "lcca,greedy",
+            "--observations",
+            &OBS.to_string(),
+            "--out",
+        ])
         .arg(out)
         .env("RUST_LOG", "info")
         .output()
         .expect("lcx runs");
     let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
-    assert!(output.status.success(), "lcx bench failed:\n{stderr}\n{}", String::from_utf8_lossy(&output.stdout));
+    assert!(
+        output.status.success(),
+        "lcx bench failed:\n{stderr}\n{}",
+        String::from_utf8_lossy(&output.stdout)
+    );
     stderr
 }
 
@@ -28,7 +40,11 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
     run_bench(&out);
 
     let aggregate = std::fs::read_to_string(out.join("aggregate.csv")).unwrap();
-    let rows: Vec<Vec<&str>> = aggregate.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let rows: Vec<Vec<&str>> = aggregate
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
     assert_eq!(rows.len(), 6, "3 conditions x 2 policies:\n{aggregate}");
     for row in &rows {
         let (condition, policy, runs) = (row[1], row[3], row[4]);
@@ -36,30 +52,62 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
         // The aggregate's c0 mean is the mean of the runs' c0 at OBS observations.
         let mut c0 = Vec::new();
         for seed in 1..=2 {
-            let curve = std::fs::read_to_string(out.join(format!("runs/{condition}/{policy}/seed-{seed}/curve.csv"))).unwrap();
+            let curve = std::fs::read_to_string(
+                out.join(format!("runs/{condition}/{policy}/seed-{seed}/curve.csv")),
+            )
+            .unwrap();
             let lines: Vec<&str> = curve.lines().collect();
             assert_eq!(lines[0], "observation,c0,c1,c2,requests,bytes");
-            assert!(lines.len() > OBS, "run {condition}/{policy}/{seed} stopped early: {} rows", lines.len() - 1);
+            assert!(
+                lines.len() > OBS,
+                "run {condition}/{policy}/{seed} stopped early: {} rows",
+                lines.len() - 1
+            );
             let at: Vec<f64> = lines[OBS].split(',').map(|x| x.parse().unwrap()).collect();
             assert_eq!(at[0] as usize, OBS);
-            assert!(at[1] > 0.0 && at[4] > 0.0, "no landmark found or no request counted: {at:?}");
+            assert!(
+                at[1] > 0.0 && at[4] > 0.0,
+                "no landmark found or no request counted: {at:?}"
+            );
             c0.push(at[1]);
         }
         let mean = (c0[0] + c0[1]) / 2.0;
         let reported: f64 = row[5].parse().unwrap();
-        assert!((reported - mean).abs() < 0.051, "aggregate c0 {reported} != mean of runs {mean} for {row:?}");
+        assert!(
+            (reported - mean).abs() < 0.051,
+            "aggregate c0 {reported} != mean of runs {mean} for {row:?}"
+        );
     }
     let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
-    assert!(summary.contains("## occupancy sweep") && summary.contains("## destruction sweep"), "{summary}");
-    for png in ["occupancy-at-40.png", "destruction-at-40.png", "occ-0-curves.png", "occ-0.227-curves.png", "pl-0.2-curves.png"] {
+    assert!(
+        summary.contains("## occupancy sweep") && summary.contains("## destruction sweep"),
+        "{summary}"
+    );
+    for png in [
+        "occupancy-at-40.png",
+        "destruction-at-40.png",
+        "occ-0-curves.png",
+        "occ-0.227-curves.png",
+        "pl-0.2-curves.png",
+    ] {
         let bytes = std::fs::read(out.join(png)).unwrap_or_else(|_| panic!("{png} missing"));
-        assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000, "{png} is not a real plot");
+        assert!(
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000,
+            "{png} is not a real plot"
+        );
     }
 
     // A second run finds everything done and redoes nothing.
     let marker = out.join("runs/occ-0/lcca/seed-1/summary.json");
     let before: SystemTime = std::fs::metadata(&marker).unwrap().modified().unwrap();
     let log = run_bench(&out);
-    assert!(log.contains("already_done") && log.contains("12"), "resume not reported:\n{log}");
-    assert_eq!(std::fs::metadata(&marker).unwrap().modified().unwrap(), before, "a finished run was redone");
+    assert!(
+        log.contains("already_done") && log.contains("12"),
+        "resume not reported:\n{log}"
+    );
+    assert_eq!(
+        std::fs::metadata(&marker).unwrap().modified().unwrap(),
+        before,
+        "a finished run was redone"
+    );
 }

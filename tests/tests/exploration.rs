@@ -22,7 +22,19 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("server.db");
     let socket = dir.path().join("sim.sock");
-    let mut sim_args = vec!["serve", "--listen", "127.0.0.1:0", "--clock", "lockstep", "--agents", "4", "--seed", "3", "--obstacles", "10"];
+    let mut sim_args = vec![
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--clock",
+        "lockstep",
+        "--agents",
+        "4",
+        "--seed",
+        "3",
+        "--obstacles",
+        "10",
+    ];
     if unix_socket {
         sim_args.extend(["--socket", socket.to_str().unwrap()]);
     }
@@ -31,20 +43,24 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
         &["--listen", "127.0.0.1:0", "--db", db.to_str().unwrap()],
         &dir.path().join("server.log"),
     );
-    let sim = start_listening(
-        &binary("lcx-sim"),
-        &sim_args,
-        &dir.path().join("sim.log"),
-    );
+    let sim = start_listening(&binary("lcx-sim"), &sim_args, &dir.path().join("sim.log"));
     let mut agents = Vec::new();
     for i in 0..4 {
         let record = dir.path().join(format!("agent-{i}.jsonl"));
         let replica = dir.path().join(format!("agent-{i}-replica.json"));
         let mut args: Vec<String> = vec![
-            "--sim".into(), sim.url.clone(), "--server".into(), server.url.clone(),
-            "--policy".into(), policy.into(), "--seed".into(), i.to_string(),
-            "--observations-log".into(), record.display().to_string(),
-            "--replica-out".into(), replica.display().to_string(),
+            "--sim".into(),
+            sim.url.clone(),
+            "--server".into(),
+            server.url.clone(),
+            "--policy".into(),
+            policy.into(),
+            "--seed".into(),
+            i.to_string(),
+            "--observations-log".into(),
+            record.display().to_string(),
+            "--replica-out".into(),
+            replica.display().to_string(),
         ];
         args.extend(extra.iter().map(|s| s.to_string()));
         if unix_socket {
@@ -59,26 +75,41 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
         agents.push((child, record, replica));
     }
 
-    let client = reqwest::blocking::Client::builder().timeout(Duration::from_secs(5)).build().unwrap();
+    let client = reqwest::blocking::Client::builder()
+        .timeout(Duration::from_secs(5))
+        .build()
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(600);
     loop {
-        let health: Value = client.get(format!("{}/healthz", server.url)).send().unwrap().json().unwrap();
+        let health: Value = client
+            .get(format!("{}/healthz", server.url))
+            .send()
+            .unwrap()
+            .json()
+            .unwrap();
         if health["observations"].as_u64().unwrap() >= TARGET {
             break;
         }
         for (i, (child, _, _)) in agents.iter_mut().enumerate() {
             if let Some(status) = child.try_wait().unwrap() {
-                let log = std::fs::read_to_string(dir.path().join(format!("agent-{i}.log"))).unwrap_or_default();
+                let log = std::fs::read_to_string(dir.path().join(format!("agent-{i}.log")))
+                    .unwrap_or_default();
                 panic!("agent {i} exited early ({status}):\n{log}");
             }
         }
-        assert!(Instant::now() < deadline, "no {TARGET} observations within 10 minutes: {health}");
+        assert!(
+            Instant::now() < deadline,
+            "no {TARGET} observations within 10 minutes: {health}"
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
 
     // Stop the agents: each makes a final flush and writes its replica.
     for (i, (child, _, _)) in agents.iter_mut().enumerate() {
-        assert!(terminate(child, Duration::from_secs(20)), "agent {i} did not exit cleanly on SIGTERM");
+        assert!(
+            terminate(child, Duration::from_secs(20)),
+            "agent {i} did not exit cleanly on SIGTERM"
+        );
     }
 
     let mut union = LandmarkComplex::new();
@@ -93,36 +124,83 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
             let ids: Vec<u32> = serde_json::from_value(v["landmarks"].clone()).unwrap();
             union.insert_observation(&ids).unwrap();
         }
-        let r: Value = serde_json::from_str(&std::fs::read_to_string(replica).expect("agent wrote its replica")).unwrap();
+        let r: Value = serde_json::from_str(
+            &std::fs::read_to_string(replica).expect("agent wrote its replica"),
+        )
+        .unwrap();
         let simplices: Vec<Simplex> = serde_json::from_value(r["simplices"].clone()).unwrap();
         replicas.push(simplices);
         let out = std::fs::read_to_string(dir.path().join(format!("agent-{i}.out"))).unwrap();
-        let summary: Value = serde_json::from_str(out.lines().last().expect("agent printed its summary")).unwrap();
-        assert_eq!(summary["unacked_at_exit"], 0, "agent {i} left observations unacknowledged: {summary}");
+        let summary: Value =
+            serde_json::from_str(out.lines().last().expect("agent printed its summary")).unwrap();
+        assert_eq!(
+            summary["unacked_at_exit"], 0,
+            "agent {i} left observations unacknowledged: {summary}"
+        );
     }
     assert_eq!(replicas.len(), 4, "every agent wrote its replica at exit");
 
-    let snap: ComplexSnapshot = client.get(format!("{}/complex", server.url)).send().unwrap().json().unwrap();
+    let snap: ComplexSnapshot = client
+        .get(format!("{}/complex", server.url))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
     assert!(snap.observations >= TARGET);
-    assert_eq!(snap.observations as usize, made.len(), "server observations != distinct observations the agents made");
+    assert_eq!(
+        snap.observations as usize,
+        made.len(),
+        "server observations != distinct observations the agents made"
+    );
     let by_dim = snap.simplices.unwrap();
-    let server_set: HashSet<Vec<u32>> = by_dim.d0.into_iter().chain(by_dim.d1).chain(by_dim.d2).collect();
+    let server_set: HashSet<Vec<u32>> = by_dim
+        .d0
+        .into_iter()
+        .chain(by_dim.d1)
+        .chain(by_dim.d2)
+        .collect();
     let union_set: HashSet<Vec<u32>> = union.simplices().iter().map(|s| s.ids()).collect();
-    assert_eq!(server_set.len(), union_set.len(), "server complex differs in size from the union of observations");
-    assert_eq!(server_set, union_set, "server complex != union of the agents' observations");
-    assert!(union.counts()[2] > 0, "the run found no triangle at all: the test would prove little");
+    assert_eq!(
+        server_set.len(),
+        union_set.len(),
+        "server complex differs in size from the union of observations"
+    );
+    assert_eq!(
+        server_set, union_set,
+        "server complex != union of the agents' observations"
+    );
+    assert!(
+        union.counts()[2] > 0,
+        "the run found no triangle at all: the test would prove little"
+    );
     for (i, replica) in replicas.iter().enumerate() {
         for s in replica {
-            assert!(server_set.contains(&s.ids()), "agent {i}'s replica holds {s:?}, which the server lacks");
+            assert!(
+                server_set.contains(&s.ids()),
+                "agent {i}'s replica holds {s:?}, which the server lacks"
+            );
         }
-        assert!(!replica.is_empty(), "agent {i}'s replica is empty: it never synced");
+        assert!(
+            !replica.is_empty(),
+            "agent {i}'s replica is empty: it never synced"
+        );
     }
 
-    let curve: Curve = client.get(format!("{}/complex/curve", server.url)).send().unwrap().json().unwrap();
+    let curve: Curve = client
+        .get(format!("{}/complex/curve", server.url))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
     assert_eq!(curve.observations, snap.observations);
     for w in curve.counts.windows(2) {
         for k in 0..3 {
-            assert!(w[0][k] <= w[1][k], "curve went down: {:?} -> {:?}", w[0], w[1]);
+            assert!(
+                w[0][k] <= w[1][k],
+                "curve went down: {:?} -> {:?}",
+                w[0],
+                w[1]
+            );
         }
     }
     drop(sim);
@@ -130,7 +208,10 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
     if unix_socket {
         // with --sim-socket an agent's acts have no other way to the sim
         let log = std::fs::read_to_string(dir.path().join("sim.log")).unwrap_or_default();
-        assert!(log.contains("listening on a Unix socket"), "the sim did not serve its Unix socket:\n{log}");
+        assert!(
+            log.contains("listening on a Unix socket"),
+            "the sim did not serve its Unix socket:\n{log}"
+        );
     }
 }
 

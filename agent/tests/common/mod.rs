@@ -111,10 +111,21 @@ async fn post_obs(State(st): State<Shared>, Json(batch): Json<ObservationBatch>)
     }
     if matches!(plan, Plan::LoseAck) {
         s.failed += 1;
-        return (StatusCode::INTERNAL_SERVER_ERROR, "{\"error\":\"ack lost\"}").into_response();
+        return (
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "{\"error\":\"ack lost\"}",
+        )
+            .into_response();
     }
     let update = s.complex.delta_since(batch.since);
-    Json(ObservationAck { version: s.complex.version(), accepted, duplicates, added: DimCounts::from(added), update }).into_response()
+    Json(ObservationAck {
+        version: s.complex.version(),
+        accepted,
+        duplicates,
+        added: DimCounts::from(added),
+        update,
+    })
+    .into_response()
 }
 
 async fn get_complex(State(st): State<Shared>, Query(q): Query<SinceQuery>) -> Response {
@@ -124,7 +135,14 @@ async fn get_complex(State(st): State<Shared>, Query(q): Query<SinceQuery>) -> R
     if since > c.version() {
         return (StatusCode::CONFLICT, "{\"error\":\"ahead\"}").into_response();
     }
-    Json(ComplexSnapshot { version: c.version(), observations: c.observations(), counts: c.counts().into(), simplices: None, update: Some(c.delta_since(since)) }).into_response()
+    Json(ComplexSnapshot {
+        version: c.version(),
+        observations: c.observations(),
+        counts: c.counts().into(),
+        simplices: None,
+        update: Some(c.delta_since(since)),
+    })
+    .into_response()
 }
 
 #[derive(serde::Deserialize)]
@@ -142,7 +160,8 @@ async fn plan(State(st): State<Shared>, Json(r): Json<PlanReq>) -> Response {
     let mut route: Vec<u32> = (100_000..100_011).collect();
     route.extend(r.visible.iter().copied());
     let goal = route.last().copied();
-    Json(serde_json::json!({"goal": goal, "route": route, "cell_size": route.len()})).into_response()
+    Json(serde_json::json!({"goal": goal, "route": route, "cell_size": route.len()}))
+        .into_response()
 }
 
 /// Starts the fake server on 127.0.0.1:0 (or on `listener`); returns its URL and state.
@@ -151,9 +170,21 @@ pub async fn fake_server(faults: Faults, seed: u64) -> (String, Shared) {
     fake_server_on(listener, faults, seed).await
 }
 
-pub async fn fake_server_on(listener: tokio::net::TcpListener, faults: Faults, seed: u64) -> (String, Shared) {
-    let state: Shared = Arc::new(Mutex::new(ServerState { faults, rng: Some(rand::rngs::StdRng::seed_from_u64(seed)), ..Default::default() }));
-    let app = axum::Router::new().route("/v1/observations", post(post_obs)).route("/complex", get(get_complex)).route("/v1/lcca/plan", post(plan)).with_state(state.clone());
+pub async fn fake_server_on(
+    listener: tokio::net::TcpListener,
+    faults: Faults,
+    seed: u64,
+) -> (String, Shared) {
+    let state: Shared = Arc::new(Mutex::new(ServerState {
+        faults,
+        rng: Some(rand::rngs::StdRng::seed_from_u64(seed)),
+        ..Default::default()
+    }));
+    let app = axum::Router::new()
+        .route("/v1/observations", post(post_obs))
+        .route("/complex", get(get_complex))
+        .route("/v1/lcca/plan", post(plan))
+        .with_state(state.clone());
     let url = format!("http://{}", listener.local_addr().unwrap());
     tokio::spawn(async move {
         axum::serve(listener, app).await.unwrap();
@@ -180,17 +211,33 @@ pub type SimShared = Arc<Mutex<SimState>>;
 fn scan_at(tick: u64, n: u32) -> Scan {
     let base = (tick as u32) % n.max(1);
     let landmarks = (0..4)
-        .map(|k| ScanLandmark { id: (base + k) % n, x: 2.0 + 3.0 * k as f32, y: 1.0 - k as f32, in_sight: k != 3 })
+        .map(|k| ScanLandmark {
+            id: (base + k) % n,
+            x: 2.0 + 3.0 * k as f32,
+            y: 1.0 - k as f32,
+            in_sight: k != 3,
+        })
         .collect();
-    Scan { landmarks, agents: vec![], obstacles: vec![] }
+    Scan {
+        landmarks,
+        agents: vec![],
+        obstacles: vec![],
+    }
 }
 
-async fn sim_register(State(st): State<SimShared>, Json(_r): Json<RegisterRequest>) -> Json<RegisterResponse> {
+async fn sim_register(
+    State(st): State<SimShared>,
+    Json(_r): Json<RegisterRequest>,
+) -> Json<RegisterResponse> {
     let mut s = st.lock().unwrap();
     s.agents += 1;
     Json(RegisterResponse {
         agent: s.agents,
-        start: Pose { x: 0.0, y: 0.0, theta: 0.0 },
+        start: Pose {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        },
         scan: scan_at(s.tick, s.landmarks),
         tick: s.tick,
         decision_steps: 5,
@@ -202,20 +249,41 @@ async fn sim_register(State(st): State<SimShared>, Json(_r): Json<RegisterReques
 async fn sim_act(State(st): State<SimShared>, Json(r): Json<ActRequest>) -> Response {
     let mut s = st.lock().unwrap();
     if r.action.iter().any(|v| !(-1.0..=1.0).contains(v)) {
-        return (StatusCode::BAD_REQUEST, "{\"error\":\"action out of range\"}").into_response();
+        return (
+            StatusCode::BAD_REQUEST,
+            "{\"error\":\"action out of range\"}",
+        )
+            .into_response();
     }
     if s.fail_after.is_some_and(|n| s.acts >= n) {
-        return (StatusCode::SERVICE_UNAVAILABLE, "{\"error\":\"sim is gone\"}").into_response();
+        return (
+            StatusCode::SERVICE_UNAVAILABLE,
+            "{\"error\":\"sim is gone\"}",
+        )
+            .into_response();
     }
     s.acts += 1;
     s.tick += 1;
-    Json(ActResponse { tick: s.tick, scan: scan_at(s.tick, s.landmarks), collisions: vec![], done: s.tick >= s.ticks }).into_response()
+    Json(ActResponse {
+        tick: s.tick,
+        scan: scan_at(s.tick, s.landmarks),
+        collisions: vec![],
+        done: s.tick >= s.ticks,
+    })
+    .into_response()
 }
 
 pub async fn fake_sim(ticks: u64, landmarks: u32) -> (String, SimShared) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let state: SimShared = Arc::new(Mutex::new(SimState { ticks, landmarks, ..Default::default() }));
-    let app = axum::Router::new().route("/v1/register", post(sim_register)).route("/v1/act", post(sim_act)).with_state(state.clone());
+    let state: SimShared = Arc::new(Mutex::new(SimState {
+        ticks,
+        landmarks,
+        ..Default::default()
+    }));
+    let app = axum::Router::new()
+        .route("/v1/register", post(sim_register))
+        .route("/v1/act", post(sim_act))
+        .with_state(state.clone());
     let url = format!("http://{}", listener.local_addr().unwrap());
     tokio::spawn(async move {
         axum::serve(listener, app).await.unwrap();
@@ -225,7 +293,9 @@ pub async fn fake_sim(ticks: u64, landmarks: u32) -> (String, SimShared) {
 
 /// The repository's models folder.
 pub fn models_dir() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("models")
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("models")
 }
 
 /// A TCP proxy that kills connections at random (see [`proxy`]).
@@ -250,11 +320,15 @@ pub async fn proxy(upstream: String, p: f64) -> Proxy {
     let (k, u, l) = (killed.clone(), up.clone(), lossy.clone());
     tokio::spawn(async move {
         loop {
-            let Ok((client, _)) = listener.accept().await else { return };
+            let Ok((client, _)) = listener.accept().await else {
+                return;
+            };
             let target = u.lock().unwrap().clone();
             let (k, l) = (k.clone(), l.clone());
             tokio::spawn(async move {
-                let Ok(server) = TcpStream::connect(&target).await else { return };
+                let Ok(server) = TcpStream::connect(&target).await else {
+                    return;
+                };
                 let (cr, cw) = client.into_split();
                 let (sr, sw) = server.into_split();
                 let up = tokio::spawn(pump(cr, sw, p, k.clone(), l.clone()));
@@ -263,13 +337,24 @@ pub async fn proxy(upstream: String, p: f64) -> Proxy {
             });
         }
     });
-    Proxy { url, killed, upstream: up, lossy }
+    Proxy {
+        url,
+        killed,
+        upstream: up,
+        lossy,
+    }
 }
 
 /// Copies `from` to `to` chunk by chunk until either side closes, or until a
 /// chunk draws the kill (probability `p` while `lossy` is on): then both
 /// halves are dropped without forwarding it.
-async fn pump(mut from: tokio::net::tcp::OwnedReadHalf, mut to: tokio::net::tcp::OwnedWriteHalf, p: f64, killed: Arc<AtomicU64>, lossy: Arc<AtomicBool>) {
+async fn pump(
+    mut from: tokio::net::tcp::OwnedReadHalf,
+    mut to: tokio::net::tcp::OwnedWriteHalf,
+    p: f64,
+    killed: Arc<AtomicU64>,
+    lossy: Arc<AtomicBool>,
+) {
     let mut buf = vec![0u8; 1 << 16];
     loop {
         let n = match from.read(&mut buf).await {

@@ -5,8 +5,13 @@
 //! is released while the worlds are stepped (`Python::detach`).
 
 use lcx_proto::sensor::{CHANNELS, GRID, OBS_LEN};
-use lcx_sim::{BatchedEnv as SimEnv, Curriculum, CurriculumConfig, EnvConfig, ObstacleSpec, RewardConfig, ScenarioConfig, StageParams, WorldConfig};
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use lcx_sim::{
+    BatchedEnv as SimEnv, Curriculum, CurriculumConfig, EnvConfig, ObstacleSpec, RewardConfig,
+    ScenarioConfig, StageParams, WorldConfig,
+};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -33,17 +38,43 @@ struct PyCurriculum {
 impl PyCurriculum {
     #[new]
     #[pyo3(signature = (stage_decisions=1_000_000, n_o=25, n_l=5, max_obstacles=15, p_start=0.05, p_step=0.05, p_max=0.5))]
-    fn new(stage_decisions: u64, n_o: u64, n_l: u64, max_obstacles: usize, p_start: f32, p_step: f32, p_max: f32) -> Self {
-        PyCurriculum { inner: Curriculum::new(CurriculumConfig { stage_decisions, n_o, n_l, max_obstacles, p_start, p_step, p_max }) }
+    fn new(
+        stage_decisions: u64,
+        n_o: u64,
+        n_l: u64,
+        max_obstacles: usize,
+        p_start: f32,
+        p_step: f32,
+        p_max: f32,
+    ) -> Self {
+        PyCurriculum {
+            inner: Curriculum::new(CurriculumConfig {
+                stage_decisions,
+                n_o,
+                n_l,
+                max_obstacles,
+                p_start,
+                p_step,
+                p_max,
+            }),
+        }
     }
     /// Parameters for episodes starting now: {stage, obstacles, destroy}.
     fn current<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         stage_dict(py, self.inner.current())
     }
-    fn advance_to<'py>(&mut self, py: Python<'py>, total_decisions: u64) -> PyResult<Bound<'py, PyDict>> {
+    fn advance_to<'py>(
+        &mut self,
+        py: Python<'py>,
+        total_decisions: u64,
+    ) -> PyResult<Bound<'py, PyDict>> {
         stage_dict(py, self.inner.advance_to(total_decisions))
     }
-    fn episode_finished<'py>(&mut self, py: Python<'py>, total_decisions: u64) -> PyResult<Bound<'py, PyDict>> {
+    fn episode_finished<'py>(
+        &mut self,
+        py: Python<'py>,
+        total_decisions: u64,
+    ) -> PyResult<Bound<'py, PyDict>> {
         stage_dict(py, self.inner.episode_finished(total_decisions))
     }
     #[getter]
@@ -70,26 +101,65 @@ impl PyBatchedEnv {
 
     fn per_agent_flags(&self, flags: &[bool]) -> Vec<bool> {
         let n = self.env.num_agents();
-        flags.iter().flat_map(|&f| std::iter::repeat_n(f, n)).collect()
+        flags
+            .iter()
+            .flat_map(|&f| std::iter::repeat_n(f, n))
+            .collect()
     }
 
     fn info_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let m = self.env.num_worlds();
         let d = PyDict::new(py);
         let infos: Vec<_> = (0..m).map(|w| self.env.info(w)).collect();
-        d.set_item("group_rewards", PyArray1::from_slice(py, self.env.group_rewards()))?;
-        d.set_item("reset", PyArray1::from_vec(py, infos.iter().map(|i| i.reset).collect()))?;
-        d.set_item("episode", PyArray1::from_vec(py, infos.iter().map(|i| i.episode).collect()))?;
-        d.set_item("seed", PyArray1::from_vec(py, infos.iter().map(|i| i.seed).collect()))?;
-        d.set_item("steps", PyArray1::from_vec(py, infos.iter().map(|i| i.steps).collect()))?;
+        d.set_item(
+            "group_rewards",
+            PyArray1::from_slice(py, self.env.group_rewards()),
+        )?;
+        d.set_item(
+            "reset",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.reset).collect()),
+        )?;
+        d.set_item(
+            "episode",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.episode).collect()),
+        )?;
+        d.set_item(
+            "seed",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.seed).collect()),
+        )?;
+        d.set_item(
+            "steps",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.steps).collect()),
+        )?;
         let counts: Vec<Vec<u64>> = infos.iter().map(|i| i.counts.to_vec()).collect();
-        d.set_item("counts", PyArray2::from_vec2(py, &counts).map_err(|e| PyRuntimeError::new_err(e.to_string()))?)?;
-        d.set_item("observations", PyArray1::from_vec(py, infos.iter().map(|i| i.observations).collect()))?;
-        d.set_item("alive_landmarks", PyArray1::from_vec(py, infos.iter().map(|i| i.alive_landmarks as u64).collect()))?;
-        d.set_item("collisions", PyArray1::from_vec(py, infos.iter().map(|i| i.collisions).collect()))?;
-        d.set_item("obstacles", PyArray1::from_vec(py, infos.iter().map(|i| i.obstacles as u64).collect()))?;
-        d.set_item("destroy", PyArray1::from_vec(py, infos.iter().map(|i| i.destroy).collect()))?;
-        d.set_item("episode_return", PyArray1::from_vec(py, infos.iter().map(|i| i.episode_return).collect()))?;
+        d.set_item(
+            "counts",
+            PyArray2::from_vec2(py, &counts).map_err(|e| PyRuntimeError::new_err(e.to_string()))?,
+        )?;
+        d.set_item(
+            "observations",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.observations).collect()),
+        )?;
+        d.set_item(
+            "alive_landmarks",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.alive_landmarks as u64).collect()),
+        )?;
+        d.set_item(
+            "collisions",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.collisions).collect()),
+        )?;
+        d.set_item(
+            "obstacles",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.obstacles as u64).collect()),
+        )?;
+        d.set_item(
+            "destroy",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.destroy).collect()),
+        )?;
+        d.set_item(
+            "episode_return",
+            PyArray1::from_vec(py, infos.iter().map(|i| i.episode_return).collect()),
+        )?;
         d.set_item("total_decisions", self.env.total_decisions())?;
         if let Some(c) = self.env.curriculum() {
             let cd = stage_dict(py, c.current())?;
@@ -130,9 +200,19 @@ impl PyBatchedEnv {
         arena: Option<(f32, f32, f32, f32)>,
         footprints: Option<Vec<f32>>,
     ) -> PyResult<Self> {
-        let mut scenario = ScenarioConfig { obstacles: ObstacleSpec::Count(obstacles), destroy, agents, ..Default::default() };
+        let mut scenario = ScenarioConfig {
+            obstacles: ObstacleSpec::Count(obstacles),
+            destroy,
+            agents,
+            ..Default::default()
+        };
         if let Some((x_min, y_min, x_max, y_max)) = arena {
-            scenario.arena = lcx_proto::sim_api::Rect { x_min, y_min, x_max, y_max };
+            scenario.arena = lcx_proto::sim_api::Rect {
+                x_min,
+                y_min,
+                x_max,
+                y_max,
+            };
         }
         if let Some(f) = footprints {
             scenario.footprints = f;
@@ -166,14 +246,22 @@ impl PyBatchedEnv {
                     "p_start" => cc.p_start = v.extract()?,
                     "p_step" => cc.p_step = v.extract()?,
                     "p_max" => cc.p_max = v.extract()?,
-                    other => return Err(PyValueError::new_err(format!("unknown curriculum key {other:?}"))),
+                    other => {
+                        return Err(PyValueError::new_err(format!(
+                            "unknown curriculum key {other:?}"
+                        )));
+                    }
                 }
             }
             env.set_curriculum(Some(Curriculum::new(cc)));
         }
         env.reset(seed).map_err(sim_err)?;
         let k = worlds * agents;
-        Ok(PyBatchedEnv { env, motion: vec![0.0; 3 * k], observe: vec![0; k] })
+        Ok(PyBatchedEnv {
+            env,
+            motion: vec![0.0; 3 * k],
+            observe: vec![0; k],
+        })
     }
 
     #[getter]
@@ -194,7 +282,11 @@ impl PyBatchedEnv {
     }
 
     /// Reset every world with maps derived from `seed`; returns obs [M*N, 4, 30, 30].
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, numpy::PyArray4<f32>>> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: u64,
+    ) -> PyResult<Bound<'py, numpy::PyArray4<f32>>> {
         let env = &mut self.env;
         py.detach(|| env.reset(seed).map(|_| ())).map_err(sim_err)?;
         self.obs_array(py)
@@ -214,10 +306,19 @@ impl PyBatchedEnv {
         py: Python<'py>,
         actions_cont: PyReadonlyArray2<'py, f32>,
         actions_disc: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, numpy::PyArray4<f32>>, Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyDict>)> {
+    ) -> PyResult<(
+        Bound<'py, numpy::PyArray4<f32>>,
+        Bound<'py, PyArray1<f32>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyDict>,
+    )> {
         let k = self.env.num_worlds() * self.env.num_agents();
         if actions_cont.shape() != [k, 3] {
-            return Err(PyValueError::new_err(format!("actions_cont must have shape [{k}, 3], got {:?}", actions_cont.shape())));
+            return Err(PyValueError::new_err(format!(
+                "actions_cont must have shape [{k}, 3], got {:?}",
+                actions_cont.shape()
+            )));
         }
         match actions_cont.as_slice() {
             Ok(s) => self.motion.copy_from_slice(s),
@@ -233,11 +334,15 @@ impl PyBatchedEnv {
         let disc = np.call_method1("ascontiguousarray", (actions_disc, "uint8"))?;
         let disc: PyReadonlyArray1<'py, u8> = disc.call_method1("reshape", (-1,))?.extract()?;
         if disc.len() != k {
-            return Err(PyValueError::new_err(format!("actions_disc must have {k} entries, got {}", disc.len())));
+            return Err(PyValueError::new_err(format!(
+                "actions_disc must have {k} entries, got {}",
+                disc.len()
+            )));
         }
         self.observe.copy_from_slice(disc.as_slice()?);
         let (env, motion, observe) = (&mut self.env, &self.motion, &self.observe);
-        py.detach(|| env.step_arrays(motion, observe)).map_err(sim_err)?;
+        py.detach(|| env.step_arrays(motion, observe))
+            .map_err(sim_err)?;
         let obs = self.obs_array(py)?;
         let rew = PyArray1::from_slice(py, self.env.rewards());
         let term = PyArray1::from_vec(py, self.per_agent_flags(self.env.terminations()));
