@@ -5,9 +5,12 @@
 //!   counts per observation).
 //! - [`server_api`]: the JSON bodies of the server's HTTP API.
 //! - [`sim_api`]: the JSON bodies of the sim server's HTTP API.
+//! - [`agent_api`]: what an agent process reports (its run summary and
+//!   metrics snapshot) and how it reaches the sim.
 //! - [`sensor`]: what a robot's sensor returns (a scan in its body frame) and
 //!   the one encoder that turns a scan into the policy's 4 x 30 x 30 grid.
 
+pub mod agent_api;
 pub mod complex;
 pub mod sensor;
 pub mod server_api;
