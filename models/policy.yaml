@@ -1,5 +1,5 @@
 model: policy.onnx
-format: ML-Agents 2.0 ONNX layout (DESIGN 6), opset 9
+format: ML-Agents 2.0 ONNX layout (docs/design.md#6-policy-file-format), opset 9
 algorithm: MA-POCA (lcx_train, PyTorch)
 date: 2026-12-15T00:07Z
 seed: 11
@@ -81,9 +81,10 @@ evaluation: 'lcx up via train/eval_lcx_up.py, lockstep, seeds 1-10, 10 obstacles
   p_l 0, counts at 1500 observations, deterministic outputs: 914.5 +- 25.1 / 5526.1
   +- 148.5 / 12575.7 +- 337.5 (0/1/2-simplices) vs LCCA 879.3 +- 16.0 / 3912.7 +-
   122.0 / 6968.0 +- 290.2 measured in the same session = 1.04 / 1.41 / 1.80x LCCA;
-  stochastic 0.98 / 1.36 / 1.79x. The issue''s bar (1.2x LCCA''s 0-simplices) is not
-  met and cannot be on these maps: they hold 939-1016 landmarks (mean 978), 1.2 x
-  879.3 = 1055. Details: docs/training.md section 7.'
+  stochastic 0.98 / 1.36 / 1.79x. The acceptance figure (1.2x LCCA''s 0-simplices,
+  docs/design.md#12-source-facts-and-paper-figures) is not met and cannot be on
+  these maps: they hold 939-1016 landmarks (mean 978), 1.2 x 879.3 = 1055. Details:
+  docs/training.md section 7.'
 final_curriculum:
   stage: 3
   obstacles: 15

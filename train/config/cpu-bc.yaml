@@ -2,7 +2,7 @@
 # imitates a scripted teacher on the grid (lcx_train/teacher.py,
 # "greedy_plus": GreedyPolicy's target-and-observe rule plus a frontier drive),
 # the critic is warmed up with the actor frozen, then MA-POCA fine-tunes on
-# DESIGN 7's reward with a BC term that fades out. Differences from cpu.yaml:
+# the reward of docs/design.md#7-reward with a BC term that fades out. Differences from cpu.yaml:
 # - bc: section (200 k teacher-labelled decisions on 0-15 obstacles, 30% DAgger),
 # - a gentler MA-POCA (lr 1e-4, beta 1e-3, epsilon 0.15) so that the
 #   fine-tune starts from the cloned behaviour instead of unlearning it,

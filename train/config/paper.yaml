@@ -1,4 +1,4 @@
-# The paper's setup (DESIGN 8) with ML-Agents' MA-POCA defaults.
+# The paper's setup (docs/design.md#8-curriculum) with ML-Agents' MA-POCA defaults.
 # buffer = time_horizon x worlds x agents = 64 x 40 x 4 = 10240 agent samples.
 seed: 0
 max_steps: 15000000          # 3 stages x 5 M agent steps
