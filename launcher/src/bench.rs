@@ -19,11 +19,12 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
+use lcx_common::child::{CpuList, available_cpus, job_cpus};
+use lcx_proto::sim_api::Clock;
 use plotters::prelude::*;
 
-use crate::children::{CpuList, available_cpus, job_cpus};
 use crate::stats::mean_ci;
-use crate::up::{UpArgs, up};
+use crate::up::{RunReport, Transport, UpArgs, up};
 
 /// Flags of `lcx bench`.
 #[derive(Debug, Clone, clap::Args)]
@@ -180,11 +181,8 @@ fn finished(dir: &Path) -> bool {
     let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else {
         return false;
     };
-    serde_json::from_str::<serde_json::Value>(&text)
-        .ok()
-        .is_some_and(|v| {
-            v["failures"].as_array().is_some_and(|f| f.is_empty()) && dir.join("curve.csv").exists()
-        })
+    serde_json::from_str::<RunReport>(&text)
+        .is_ok_and(|report| report.failures.is_empty() && dir.join("curve.csv").exists())
 }
 
 /// Reads a run's `curve.csv` as rows of `[c0, c1, c2, requests, bytes]`.
@@ -267,13 +265,13 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
                 policy: Some(spec.policy.arg.clone()),
                 stochastic: false,
                 no_hold: false,
-                sim_transport: "unix".into(),
+                sim_transport: Transport::Unix,
                 seed: spec.seed,
                 obstacles: spec.condition.obstacles,
                 occupancy: spec.condition.occupancy,
                 destroy: spec.condition.destroy,
                 agents: 4,
-                clock: "lockstep".into(),
+                clock: Clock::Lockstep,
                 observations: args.observations,
                 ticks: Some(args.max_ticks),
                 max_seconds: args.max_seconds,

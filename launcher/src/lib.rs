@@ -4,7 +4,7 @@
 //! `lcx bench` runs sweeps of such runs and aggregates them.
 
 pub mod bench;
-pub mod children;
+pub mod command_lines;
 pub mod plot;
 pub mod stats;
 pub mod up;

@@ -5,10 +5,12 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use lcx_proto::server_api::Curve;
+use lcx_common::child::{CpuList, Proc, binary, tail};
+use lcx_proto::server_api::{Curve, Health};
+use lcx_proto::sim_api::{Clock, Health as SimHealth};
 use serde_json::Value;
 
-use crate::children::{CpuList, Proc, binary, tail};
+use crate::command_lines::{self, SimPlan};
 use crate::plot;
 
 /// Everything `lcx up` can be told.
@@ -28,8 +30,8 @@ pub struct UpArgs {
     /// How agents send acts to the sim: `unix` (one WebSocket each, on a
     /// Unix socket of the sim), `ws` (the same on its TCP port) or `http` (a
     /// request per act). The last two are slower; for comparisons.
-    #[arg(long, default_value = "unix", value_parser = ["unix", "ws", "http"])]
-    pub sim_transport: String,
+    #[arg(long, value_enum, default_value_t = Transport::Unix)]
+    pub sim_transport: Transport,
     /// Map seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -46,8 +48,8 @@ pub struct UpArgs {
     #[arg(long, default_value_t = 4)]
     pub agents: u32,
     /// lockstep (as fast as the CPUs allow) or realtime (50 Hz).
-    #[arg(long, default_value = "lockstep")]
-    pub clock: String,
+    #[arg(long, default_value_t = Clock::Lockstep)]
+    pub clock: Clock,
     /// Stop once the server has received this many observations.
     #[arg(long, default_value_t = 1500)]
     pub observations: u64,
@@ -76,8 +78,19 @@ pub struct UpArgs {
     pub embedded: bool,
 }
 
-/// What a finished run reports.
-#[derive(Debug, serde::Serialize)]
+/// How a run's agents reach the sim.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// The act stream (a WebSocket) on a Unix socket of the sim: the fastest.
+    Unix,
+    /// The act stream on the sim's TCP port.
+    Ws,
+    /// One HTTP request per act.
+    Http,
+}
+
+/// What a finished run reports (`summary.json`; `lcx bench` reads it back).
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
 pub struct RunReport {
     pub policy: String,
     pub seed: u64,
@@ -107,6 +120,32 @@ fn default_policy(repo_hint: &Path) -> String {
 
 /// Runs one exploration; returns the report (also written to `out/summary.json`).
 pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
+    let out = out_dir(&args)?;
+    let policy = resolve_policy(&args)?;
+    let started = Instant::now();
+    let mut run = Run::start(&args, &out, &policy).await?;
+    let watched = watch(&args, &mut run, started).await;
+    let mut failures = watched.failures;
+    let stopped = run.stop(&mut failures, watched.interrupted).await;
+    let curve = stopped
+        .curve
+        .context("could not read the curve from the server")?;
+    let report = report(&args, policy, &curve, &stopped.summaries, watched.ticks, started, failures);
+    write_outputs(&args, &out, &curve, &report)?;
+    if !args.embedded {
+        print_summary(&report, args.observations, &out);
+    }
+    if watched.interrupted {
+        bail!("interrupted; partial results in {}", out.display());
+    }
+    if !report.failures.is_empty() {
+        bail!("run failed:\n{}", report.failures.join("\n"));
+    }
+    Ok(report)
+}
+
+/// The run folder (created), `runs/<unix time>` unless `--out` names one.
+fn out_dir(args: &UpArgs) -> anyhow::Result<PathBuf> {
     let out = args.out.clone().unwrap_or_else(|| {
         let now = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -115,6 +154,11 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         PathBuf::from(format!("runs/{now}"))
     });
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    Ok(out)
+}
+
+/// `--policy`, or the shipped model, checked to exist when it is a file.
+fn resolve_policy(args: &UpArgs) -> anyhow::Result<String> {
     let policy = args
         .policy
         .clone()
@@ -122,126 +166,70 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     if policy.ends_with(".onnx") && !Path::new(&policy).exists() {
         bail!("policy file {policy} does not exist");
     }
-    let bin = |name| binary(args.bin_dir.as_deref(), name);
-    let cpus = args.cpus.as_ref().map(|c| c.0.as_slice());
-    let started = Instant::now();
+    Ok(policy)
+}
 
-    // Server on a fresh database in the run folder.
-    let db = out.join("server.db");
-    for suffix in ["", "-wal", "-shm"] {
-        let _ = std::fs::remove_file(format!("{}{suffix}", db.display()));
-    }
-    let mut server = Proc::spawn(
-        "server",
-        &bin("lcx-server"),
-        &[
-            "--listen".into(),
-            "127.0.0.1:0".into(),
-            "--db".into(),
-            db.display().to_string(),
-        ],
-        out.join("server.log"),
-        cpus,
-    )?;
-    let server_url = server.address(Duration::from_secs(30)).await?;
+/// A run's processes and where they listen.
+struct Run {
+    server: Proc,
+    sim: Proc,
+    agents: Vec<Proc>,
+    server_url: String,
+    sim_url: String,
+    /// The sim's Unix socket, removed after the sim (a killed sim leaves it).
+    socket: Option<PathBuf>,
+    client: reqwest::Client,
+}
 
-    let mut sim_args: Vec<String> = vec![
-        "serve".into(),
-        "--listen".into(),
-        "127.0.0.1:0".into(),
-        "--clock".into(),
-        args.clock.clone(),
-        "--agents".into(),
-        args.agents.to_string(),
-        "--wait-for".into(),
-        args.agents.to_string(),
-        "--seed".into(),
-        args.seed.to_string(),
-        "--destroy".into(),
-        args.destroy.to_string(),
-        "--starts".into(),
-        args.agents.to_string(),
-    ];
-    match args.occupancy {
-        Some(o) => sim_args.extend(["--occupancy".into(), o.to_string()]),
-        None => sim_args.extend(["--obstacles".into(), args.obstacles.to_string()]),
-    }
-    // A short path in the temp folder: a socket path has at most 107 bytes,
-    // and run folders can be deep. The sim removes it when it exits.
-    let socket = (args.sim_transport == "unix").then(|| {
-        static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-        let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        std::env::temp_dir().join(format!("lcx-sim-{}-{n}.sock", std::process::id()))
-    });
-    if let Some(path) = &socket {
-        sim_args.extend(["--socket".into(), path.display().to_string()]);
-    }
-    let mut sim = Proc::spawn("sim", &bin("lcx-sim"), &sim_args, out.join("sim.log"), cpus)?;
-    let sim_url = sim.address(Duration::from_secs(60)).await?;
-    tracing::debug!(%server_url, %sim_url, %policy, out = %out.display(), "server and sim up");
+impl Run {
+    /// Starts the server (on a fresh database in the run folder), the sim,
+    /// then the agents, each learning the others' addresses.
+    async fn start(args: &UpArgs, out: &Path, policy: &str) -> anyhow::Result<Self> {
+        let bin = |name: &str| binary(args.bin_dir.as_deref(), name);
+        let cpus = args.cpus.as_ref().map(|c| c.0.as_slice());
+        let spawn = |name: &str, program: &str, argv: &[String], log: &str| {
+            Proc::spawn(name, &bin(program), argv, out.join(log), cpus)
+                .with_context(|| format!("build {program} with `cargo build --release`"))
+        };
+        let db = out.join("server.db");
+        for suffix in ["", "-wal", "-shm"] {
+            let _ = std::fs::remove_file(format!("{}{suffix}", db.display()));
+        }
+        let mut server = spawn("server", "lcx-server", &command_lines::server(&db), "server.log")?;
+        let server_url = server.address(Duration::from_secs(30)).await?;
 
-    let mut agents = Vec::new();
-    for i in 0..args.agents {
-        let mut a = vec![
-            "--sim".into(),
-            sim_url.clone(),
-            "--server".into(),
-            server_url.clone(),
-            "--policy".into(),
-            policy.clone(),
-            "--seed".into(),
-            (args.seed * 1000 + u64::from(i)).to_string(),
-            "--name".into(),
-            format!("agent-{i}"),
-        ];
-        if args.stochastic {
-            a.push("--stochastic".into());
+        let socket = (args.sim_transport == Transport::Unix).then(sim_socket_path);
+        let plan = SimPlan::from_args(args, socket.as_deref());
+        let mut sim = spawn("sim", "lcx-sim", &plan.sim_args(), "sim.log")?;
+        let sim_url = sim.address(Duration::from_secs(60)).await?;
+        tracing::debug!(%server_url, %sim_url, %policy, out = %out.display(), "server and sim up");
+
+        let mut agents = Vec::new();
+        for i in 0..args.agents {
+            let argv = plan.agent_args(i, &sim_url, &server_url, policy);
+            let name = format!("agent-{i}");
+            agents.push(spawn(&name, "lcx-agent", &argv, &format!("{name}.log"))?);
         }
-        if args.no_hold {
-            a.push("--no-hold".into());
-        }
-        a.push("--sim-transport".into());
-        match &socket {
-            Some(path) => a.extend([
-                "ws".into(),
-                "--sim-socket".into(),
-                path.display().to_string(),
-            ]),
-            None => a.push(args.sim_transport.clone()),
-        }
-        agents.push(Proc::spawn(
-            &format!("agent-{i}"),
-            &bin("lcx-agent"),
-            &a,
-            out.join(format!("agent-{i}.log")),
-            cpus,
-        )?);
+        let client = reqwest::Client::builder()
+            .timeout(Duration::from_secs(5))
+            .build()?;
+        Ok(Self {
+            server,
+            sim,
+            agents,
+            server_url,
+            sim_url,
+            socket,
+            client,
+        })
     }
 
-    let client = reqwest::Client::builder()
-        .timeout(Duration::from_secs(5))
-        .build()?;
-    let bar = if args.quiet || args.embedded {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(args.observations)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} obs  {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    let mut failures = Vec::new();
-    let mut last_log = Instant::now();
-    let mut ticks = 0u64;
-    let interrupted = loop {
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => break true,
-            _ = tokio::time::sleep(Duration::from_millis(250)) => {}
-        }
-        for p in std::iter::once(&mut server)
-            .chain(std::iter::once(&mut sim))
-            .chain(agents.iter_mut())
+    /// A failure line for every child that has exited.
+    fn exited(&mut self) -> Vec<String> {
+        let mut failures = Vec::new();
+        for p in std::iter::once(&mut self.server)
+            .chain(std::iter::once(&mut self.sim))
+            .chain(self.agents.iter_mut())
         {
             if let Some(status) = p.exited() {
                 failures.push(format!(
@@ -251,17 +239,97 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
                 ));
             }
         }
+        failures
+    }
+
+    /// Stops the agents first (their final flush needs the server), then
+    /// reads the curve, then stops the sim and the server. An unclean exit is
+    /// a failure unless the run already failed or was interrupted.
+    async fn stop(mut self, failures: &mut Vec<String>, interrupted: bool) -> Stopped {
+        for a in &self.agents {
+            a.terminate();
+        }
+        let mut summaries = Vec::new();
+        for a in self.agents.iter_mut() {
+            let (status, stdout) = a.stop(Duration::from_secs(10)).await;
+            if let Some(line) = stdout
+                .lines()
+                .rev()
+                .find(|l| l.trim_start().starts_with('{'))
+            {
+                summaries.push(serde_json::from_str::<Value>(line).unwrap_or(Value::Null));
+            }
+            if !status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
+                failures.push(format!(
+                    "{} did not exit cleanly ({status:?}); see {}",
+                    a.name,
+                    a.log.display()
+                ));
+            }
+        }
+        let curve = get_json(&self.client, &format!("{}/complex/curve", self.server_url)).await;
+        let _ = self.sim.stop(Duration::from_secs(5)).await;
+        if let Some(path) = &self.socket {
+            let _ = std::fs::remove_file(path);
+        }
+        let (server_status, _) = self.server.stop(Duration::from_secs(10)).await;
+        if !server_status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
+            failures.push(format!("server did not exit cleanly ({server_status:?})"));
+        }
+        Stopped { summaries, curve }
+    }
+}
+
+/// What the processes left behind once stopped.
+struct Stopped {
+    /// Each agent's one-line JSON summary, in agent order.
+    summaries: Vec<Value>,
+    /// The server's curve, read before it was stopped.
+    curve: Option<Curve>,
+}
+
+/// A short path in the temp folder: a socket path has at most 107 bytes, and
+/// run folders can be deep. The sim removes it when it exits.
+fn sim_socket_path() -> PathBuf {
+    static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    std::env::temp_dir().join(format!("lcx-sim-{}-{n}.sock", std::process::id()))
+}
+
+/// How the watch ended.
+struct Watched {
+    failures: Vec<String>,
+    /// The sim's last tick seen.
+    ticks: u64,
+    /// Stopped by a shutdown signal rather than by reaching the target.
+    interrupted: bool,
+}
+
+/// Polls the server and the sim four times a second, showing progress,
+/// until the target is reached, a child exits, time runs out or a shutdown
+/// signal arrives.
+async fn watch(args: &UpArgs, run: &mut Run, started: Instant) -> Watched {
+    let bar = progress_bar(args);
+    let mut last_log = Instant::now();
+    let mut ticks = 0u64;
+    let mut failures = Vec::new();
+    let shutdown = lcx_common::shutdown::signal();
+    tokio::pin!(shutdown);
+    let interrupted = loop {
+        tokio::select! {
+            _ = &mut shutdown => break true,
+            _ = tokio::time::sleep(Duration::from_millis(250)) => {}
+        }
+        failures.extend(run.exited());
         if !failures.is_empty() {
             break false;
         }
-        let health: Value = get_json(&client, &format!("{server_url}/healthz"))
-            .await
-            .unwrap_or(Value::Null);
-        let sim_health: Value = get_json(&client, &format!("{sim_url}/healthz"))
-            .await
-            .unwrap_or(Value::Null);
-        ticks = sim_health["tick"].as_u64().unwrap_or(ticks);
-        let observations = health["observations"].as_u64().unwrap_or(0);
+        let health: Option<Health> =
+            get_json(&run.client, &format!("{}/healthz", run.server_url)).await;
+        let sim_health: Option<SimHealth> =
+            get_json(&run.client, &format!("{}/healthz", run.sim_url)).await;
+        ticks = sim_health.map_or(ticks, |h| h.tick);
+        let observations = health.map_or(0, |h| h.observations);
         let rate = observations as f64 / started.elapsed().as_secs_f64().max(1e-3);
         bar.set_position(observations.min(args.observations));
         bar.set_message(format!("tick {ticks}  {rate:.0} obs/s"));
@@ -286,41 +354,36 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         }
     };
     bar.finish_and_clear();
+    Watched {
+        failures,
+        ticks,
+        interrupted,
+    }
+}
 
-    // Stop agents first (their final flush needs the server), then sim, server.
-    for a in &agents {
-        a.terminate();
-    }
-    let mut summaries = Vec::new();
-    for a in agents.iter_mut() {
-        let (status, stdout) = a.stop(Duration::from_secs(10)).await;
-        if let Some(line) = stdout
-            .lines()
-            .rev()
-            .find(|l| l.trim_start().starts_with('{'))
-        {
-            summaries.push(serde_json::from_str::<Value>(line).unwrap_or(Value::Null));
-        }
-        if !status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
-            failures.push(format!(
-                "{} did not exit cleanly ({status:?}); see {}",
-                a.name,
-                a.log.display()
-            ));
-        }
-    }
-    let curve: Option<Curve> = get_json(&client, &format!("{server_url}/complex/curve")).await;
-    let _ = sim.stop(Duration::from_secs(5)).await;
-    if let Some(path) = &socket {
-        // a sim that had to be killed leaves its socket file behind
-        let _ = std::fs::remove_file(path);
-    }
-    let (server_status, _) = server.stop(Duration::from_secs(10)).await;
-    if !server_status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
-        failures.push(format!("server did not exit cleanly ({server_status:?})"));
-    }
+fn progress_bar(args: &UpArgs) -> ProgressBar {
+    let bar = if args.quiet || args.embedded {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(args.observations)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} obs  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
 
-    let curve = curve.context("could not read the curve from the server")?;
+fn report(
+    args: &UpArgs,
+    policy: String,
+    curve: &Curve,
+    summaries: &[Value],
+    ticks: u64,
+    started: Instant,
+    failures: Vec<String>,
+) -> RunReport {
     let at = curve
         .counts
         .get(args.observations.saturating_sub(1) as usize)
@@ -333,8 +396,8 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
             .map(|s| s[key].as_u64().unwrap_or(0))
             .sum::<u64>()
     };
-    let report = RunReport {
-        policy: policy.clone(),
+    RunReport {
+        policy,
         seed: args.seed,
         agents: args.agents,
         observations: curve.observations,
@@ -346,14 +409,24 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         retries: sum("retries"),
         bytes_up: sum("bytes_up"),
         bytes_down: sum("bytes_down"),
-        agent_summaries: summaries,
-        failures: failures.clone(),
-    };
-    std::fs::write(out.join("curve.csv"), plot::curve_csv(&curve))?;
+        agent_summaries: summaries.to_vec(),
+        failures,
+    }
+}
+
+/// `curve.csv`, `curve.png` (a warning when it cannot be drawn) and
+/// `summary.json` in the run folder.
+fn write_outputs(
+    args: &UpArgs,
+    out: &Path,
+    curve: &Curve,
+    report: &RunReport,
+) -> anyhow::Result<()> {
+    std::fs::write(out.join("curve.csv"), plot::curve_csv(curve))?;
     let title = format!(
         "{} agents, policy {}, seed {}",
         args.agents,
-        short(&policy),
+        short(&report.policy),
         args.seed
     );
     if let Err(e) = plot::curve_png(&curve.counts, &title, &out.join("curve.png")) {
@@ -361,18 +434,9 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     }
     std::fs::write(
         out.join("summary.json"),
-        serde_json::to_string_pretty(&report)?,
+        serde_json::to_string_pretty(report)?,
     )?;
-    if !args.embedded {
-        print_summary(&report, args.observations, &out);
-    }
-    if interrupted {
-        bail!("interrupted (Ctrl-C); partial results in {}", out.display());
-    }
-    if !failures.is_empty() {
-        bail!("run failed:\n{}", failures.join("\n"));
-    }
-    Ok(report)
+    Ok(())
 }
 
 /// GET `url` as JSON; `None` when the request or the parse fails (a child

@@ -56,6 +56,9 @@ pub const CH_OBSTACLE: usize = 2;
 /// Channel of a landmark already in the agent's complex.
 pub const CH_DETECTED: usize = 3;
 
+/// Side of one grid cell, metres.
+pub const CELL_SIZE_M: f32 = 1.0;
+
 const HALF: f32 = GRID as f32 / 2.0; // 15.0
 const CELLS: usize = GRID * GRID;
 
@@ -185,6 +188,16 @@ fn cell_index(row: usize, col: usize) -> usize {
 
 /// Whether the centre of cell `(row, col)` lies within sensor range.
 #[inline]
+/// Body-frame centre of cell `(row, col)`: `(forward, left)` in metres
+/// (`(14.5 - row, 14.5 - col)`; row 0 is the farthest ahead, column 0 the
+/// leftmost).
+pub fn cell_centre(row: usize, col: usize) -> (f32, f32) {
+    (
+        (HALF - 0.5 - row as f32) * CELL_SIZE_M,
+        (HALF - 0.5 - col as f32) * CELL_SIZE_M,
+    )
+}
+
 pub const fn cell_in_range(row: usize, col: usize) -> bool {
     let cx = HALF - 0.5 - row as f32;
     let cy = HALF - 0.5 - col as f32;

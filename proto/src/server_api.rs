@@ -161,3 +161,15 @@ pub struct Plan {
     /// Vertices in the robot's graph-Voronoi cell.
     pub cell_size: usize,
 }
+
+/// `GET /healthz`: the server is up and how far the complex has grown.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Health {
+    /// `"ok"` whenever the server answers at all.
+    pub status: String,
+    /// The complex's version (its change-log length).
+    pub version: u64,
+    /// Distinct observations stored (the paper's x-axis).
+    pub observations: u64,
+}
+

@@ -244,6 +244,49 @@ pub struct WorldState {
     pub obstacles: Vec<Rect>,
 }
 
+/// How the sim's world advances (`lcx-sim serve --clock`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// One decision tick when every live agent has acted (with a timeout so a
+    /// dead agent cannot stall it): as fast as the CPUs allow, reproducible.
+    Lockstep,
+    /// Fixed 50 Hz physics; an agent that is late misses ticks.
+    Realtime,
+}
+
+impl Clock {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }
+    }
+}
+
+impl std::fmt::Display for Clock {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A clock name that is neither `lockstep` nor `realtime`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown clock `{0}` (expected lockstep or realtime)")]
+pub struct UnknownClock(pub String);
+
+impl std::str::FromStr for Clock {
+    type Err = UnknownClock;
+
+    fn from_str(s: &str) -> Result<Self, UnknownClock> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "lockstep" => Ok(Clock::Lockstep),
+            "realtime" => Ok(Clock::Realtime),
+            _ => Err(UnknownClock(s.to_owned())),
+        }
+    }
+}
+
 /// `GET /healthz`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Health {

@@ -22,8 +22,8 @@ pub enum AppError {
     #[error("since = {since} is ahead of the server's version {version}; resync from 0")]
     AheadOfServer { since: u64, version: u64 },
     /// The store could not commit; nothing of the request was acknowledged.
-    #[error("storage failure, nothing was acknowledged: {0}")]
-    Storage(String),
+    #[error("storage failure, nothing was acknowledged")]
+    Storage(#[source] std::sync::Arc<crate::store::StoreError>),
     /// The server is shutting down and takes no new writes.
     #[error("the server is shutting down")]
     ShuttingDown,
@@ -46,18 +46,20 @@ impl AppError {
 impl IntoResponse for AppError {
     fn into_response(self) -> Response {
         let status = self.status();
-        if status.is_server_error() {
-            tracing::warn!(error = %self, "request failed");
-        } else {
-            tracing::debug!(error = %self, %status, "request refused");
+        // The answer is this error's edge: its causes are printed here, once.
+        let mut message = self.to_string();
+        let mut cause = std::error::Error::source(&self);
+        while let Some(c) = cause {
+            message.push_str(": ");
+            message.push_str(&c.to_string());
+            cause = c.source();
         }
-        (
-            status,
-            Json(ErrorBody {
-                error: self.to_string(),
-            }),
-        )
-            .into_response()
+        if status.is_server_error() {
+            tracing::warn!(error = %message, "request failed");
+        } else {
+            tracing::debug!(error = %message, %status, "request refused");
+        }
+        (status, Json(ErrorBody { error: message })).into_response()
     }
 }
 

@@ -38,8 +38,6 @@ pub struct Global {
     /// Observation requests and request bytes received so far.
     pub requests_total: u64,
     pub bytes_total: u64,
-    /// Landmarks each robot reported seeing at its last LCCA plan request.
-    pub lcca_seeds: HashMap<u64, Vec<LandmarkId>>,
 }
 
 impl Global {
@@ -73,7 +71,9 @@ pub struct WriteJob {
     pub observations: Vec<StoredObservation>,
     /// Size of the request body, for the communication curve.
     pub bytes: u64,
-    pub reply: oneshot::Sender<Result<WriteOutcome, String>>,
+    /// The commit's outcome, or why nothing of the job was stored (one
+    /// store error answers every job of the failed group, hence the `Arc`).
+    pub reply: oneshot::Sender<Result<WriteOutcome, Arc<StoreError>>>,
 }
 
 /// What a job's observations did, once committed.
@@ -124,10 +124,11 @@ pub fn writer_loop(
         let fresh = match store.insert_group(&rows) {
             Ok(fresh) => fresh,
             Err(e) => {
+                let e = Arc::new(e);
                 tracing::error!(error = %e, jobs = group.len(), "group commit failed; nothing acknowledged");
                 (requests, bytes) = (requests_before, bytes_before);
                 for job in group.drain(..) {
-                    let _ = job.reply.send(Err(e.to_string()));
+                    let _ = job.reply.send(Err(Arc::clone(&e)));
                 }
                 continue;
             }

@@ -18,7 +18,10 @@ pub mod telemetry;
 
 use std::future::Future;
 use std::path::PathBuf;
-use std::sync::{Arc, RwLock};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, MutexGuard, RwLock};
+
+use lcx_proto::LandmarkId;
 
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
@@ -66,6 +69,9 @@ struct Inner {
     global: Arc<RwLock<Global>>,
     /// Queue to the writer thread; when every clone is dropped it closes the database.
     writer: mpsc::Sender<WriteJob>,
+    /// The LCCA baseline's state: the landmarks each robot reported seeing at
+    /// its last plan request. Its own lock, apart from the ingest path's.
+    lcca_seeds: Mutex<HashMap<u64, Vec<LandmarkId>>>,
 }
 
 impl AppState {
@@ -77,12 +83,13 @@ impl AppState {
             .expect("the writer never panics holding the lock")
     }
 
-    /// Write access, for the LCCA seeds only (observations go through the writer).
-    pub(crate) fn global_mut(&self) -> std::sync::RwLockWriteGuard<'_, Global> {
+    /// The LCCA baseline's per-robot seeds (see [`lcca`]). Take it before
+    /// [`AppState::global`] when both are needed.
+    pub(crate) fn lcca_seeds(&self) -> MutexGuard<'_, HashMap<u64, Vec<LandmarkId>>> {
         self.inner
-            .global
-            .write()
-            .expect("the writer never panics holding the lock")
+            .lcca_seeds
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     pub(crate) fn writer(&self) -> &mpsc::Sender<WriteJob> {
@@ -124,7 +131,11 @@ impl Server {
             .spawn(move || ingest::writer_loop(store, rx, writer_global))?;
         Ok(Self {
             state: AppState {
-                inner: Arc::new(Inner { global, writer: tx }),
+                inner: Arc::new(Inner {
+                    global,
+                    writer: tx,
+                    lcca_seeds: Mutex::default(),
+                }),
             },
             writer,
         })

@@ -20,39 +20,20 @@ struct Args {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    lcx_common::logging::init();
     let args = Args::parse();
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("cannot listen on {}", args.listen))?;
-    // One line on stdout with the bound address, so scripts and tests that
-    // pass port 0 can find the server.
-    println!("lcx-server listening on http://{}", listener.local_addr()?);
+    // Scripts and tests that pass port 0 find the server by this line.
+    lcx_common::address::announce("lcx-server", listener.local_addr()?);
     let config = lcx_server::Config { db_path: args.db };
-    lcx_server::run(listener, config, shutdown_signal())
+    let shutdown = async {
+        lcx_common::shutdown::signal().await;
+        tracing::info!("finishing in-flight requests");
+    };
+    lcx_server::run(listener, config, shutdown)
         .await
         .context("lcx-server failed")?;
     Ok(())
-}
-
-/// Resolves on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
-    tracing::info!("shutdown requested: finishing in-flight requests");
 }

@@ -10,6 +10,7 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{
+    Health,
     ComplexSnapshot, Curve, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ,
     ObservationAck, ObservationBatch, SimplicesByDim,
 };
@@ -258,13 +259,16 @@ async fn lcca_plan(
     let Json(request) = body?;
     let visible = LandmarkComplex::validate_observation(&request.visible)
         .map_err(|e| AppError::BadRequest(e.to_string()))?;
-    let mut global = state.global_mut();
-    global.lcca_seeds.insert(request.agent, visible);
-    let global = &*global;
+    // The baseline's own lock, taken before the complex's read lock (always
+    // in this order): planning never blocks ingest's writer for longer than a
+    // read, and never needs the write lock at all.
+    let mut seeds = state.lcca_seeds();
+    seeds.insert(request.agent, visible);
+    let global = state.global();
     Ok(Json(lcca::plan(
         &global.skeleton,
         &global.landmark_observations,
-        &global.lcca_seeds,
+        &seeds,
         request.agent,
     )))
 }
@@ -273,11 +277,11 @@ async fn healthz(State(state): State<AppState>) -> impl IntoResponse {
     let global = state.global();
     (
         StatusCode::OK,
-        Json(serde_json::json!({
-            "status": "ok",
-            "version": global.complex.version(),
-            "observations": global.complex.observations(),
-        })),
+        Json(Health {
+            status: "ok".to_owned(),
+            version: global.complex.version(),
+            observations: global.complex.observations(),
+        }),
     )
 }
 

@@ -5,16 +5,26 @@
 //! - [`world`]: one physical [`World`] with agents, contacts and scans.
 //! - [`env`]: [`BatchedEnv`], M worlds x N agents, rewards of DESIGN 7.
 //! - [`curriculum`]: the three-stage [`Curriculum`] of DESIGN 8.
-//! - [`server`]: the HTTP sim server ([`server::app`], [`server::run`]).
-//! - [`render`]: a picture of an encoded observation.
+//! - [`server`] (feature `server`): the HTTP sim server (`server::app`,
+//!   `server::run`).
+//! - [`render`] (feature `render`): PNG pictures of a map and of an encoded
+//!   observation.
+//!
+//! Features, in the manner of rapier: `server` (axum, tokio), `render`
+//! (plotters) and `cli` (the `lcx-sim` binary: both, plus clap), all on by
+//! default. The Python bindings build with none of them: the world, the
+//! scenarios and the batched environment need neither a runtime nor a
+//! plotting library.
 //!
 //! The reference is `docs/sim.md`.
 
 pub mod curriculum;
 pub mod env;
 pub mod geom;
+#[cfg(feature = "render")]
 pub mod render;
 pub mod scenario;
+#[cfg(feature = "server")]
 pub mod server;
 pub mod world;
 

@@ -1,11 +1,12 @@
 //! `lcx-sim`: generate scenarios, serve the world, benchmark the batched env.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use lcx_sim::server::{Clock, ServerConfig, SimServer};
+use lcx_proto::sim_api::Pose;
 use lcx_sim::{LandmarkMode, MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
 
 #[derive(Parser)]
@@ -53,38 +54,41 @@ enum Cmd {
         cell_px: u32,
     },
     /// Serve one shared world over HTTP.
-    Serve {
-        /// Load this map file (otherwise generate one from the scenario flags).
-        #[arg(long)]
-        map: Option<PathBuf>,
-        #[command(flatten)]
-        scen: GenArgs,
-        #[arg(long, value_enum, default_value_t = Clock::Lockstep)]
-        clock: Clock,
-        #[arg(long, default_value = "127.0.0.1:7100", env = "LCX_SIM_LISTEN")]
-        listen: String,
-        /// Also serve the API on this Unix socket (agents on this machine:
-        /// `lcx-agent --sim-socket PATH`); a stale socket file is replaced,
-        /// and the file is removed on exit.
-        #[arg(long, env = "LCX_SIM_SOCKET")]
-        socket: Option<std::path::PathBuf>,
-        /// Most agents that may register.
-        #[arg(long, default_value_t = 4)]
-        agents: usize,
-        /// Seconds of silence after which an agent counts as stopped.
-        #[arg(long, default_value_t = 2.0)]
-        timeout: f64,
-        /// The world is done after this many decision ticks.
-        #[arg(long)]
-        max_ticks: Option<u64>,
-        /// Rapier solver iterations.
-        #[arg(long, default_value_t = 4)]
-        solver_iterations: usize,
-        /// Lockstep: hold tick 0 until this many agents have registered (at
-        /// most 30 s), so nobody gets a head start. 0 = no wait.
-        #[arg(long, default_value_t = 0)]
-        wait_for: usize,
-    },
+    Serve(ServeArgs),
+}
+
+#[derive(Args)]
+struct ServeArgs {
+    /// Load this map file (otherwise generate one from the scenario flags).
+    #[arg(long)]
+    map: Option<PathBuf>,
+    #[command(flatten)]
+    scen: GenArgs,
+    #[arg(long, default_value_t = Clock::Lockstep)]
+    clock: Clock,
+    #[arg(long, default_value = "127.0.0.1:7100", env = "LCX_SIM_LISTEN")]
+    listen: String,
+    /// Also serve the API on this Unix socket (agents on this machine:
+    /// `lcx-agent --sim-socket PATH`); a stale socket file is replaced,
+    /// and the file is removed on exit.
+    #[arg(long, env = "LCX_SIM_SOCKET")]
+    socket: Option<std::path::PathBuf>,
+    /// Most agents that may register.
+    #[arg(long, default_value_t = 4)]
+    agents: usize,
+    /// Seconds of silence after which an agent counts as stopped.
+    #[arg(long, default_value_t = 2.0)]
+    timeout: f64,
+    /// The world is done after this many decision ticks.
+    #[arg(long)]
+    max_ticks: Option<u64>,
+    /// Rapier solver iterations.
+    #[arg(long, default_value_t = 4)]
+    solver_iterations: usize,
+    /// Lockstep: hold tick 0 until this many agents have registered (at
+    /// most 30 s), so nobody gets a head start. 0 = no wait.
+    #[arg(long, default_value_t = 0)]
+    wait_for: usize,
 }
 
 #[derive(Args, Clone)]
@@ -130,34 +134,14 @@ impl GenArgs {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    let cli = Cli::parse();
-    match cli.cmd {
+    lcx_common::logging::init();
+    match Cli::parse().cmd {
         Cmd::Scenario {
             scen,
             out,
             png,
             scale,
-        } => {
-            let map = MapFile::generate(&scen.config()?)?;
-            println!("{}", map.summary());
-            if let Some(p) = out {
-                map.save(&p)
-                    .with_context(|| format!("writing {}", p.display()))?;
-                tracing::info!(path = %p.display(), "map written");
-            }
-            if let Some(p) = png {
-                map.render_png(&p, scale)
-                    .with_context(|| format!("rendering {}", p.display()))?;
-                tracing::info!(path = %p.display(), "png written");
-            }
-            Ok(())
-        }
+        } => scenario(&scen, out, png, scale),
         Cmd::Grid {
             scen,
             map,
@@ -166,153 +150,163 @@ fn main() -> anyhow::Result<()> {
             heading,
             png,
             cell_px,
-        } => {
-            let map = match map {
-                Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
-                None => MapFile::generate(&scen.config()?)?,
-            };
-            println!("{}", map.summary());
-            let n = map.starts.len();
-            let mut w = lcx_sim::World::new(map, WorldConfig::default());
-            w.add_agent(lcx_proto::sim_api::Pose {
-                x,
-                y,
-                theta: heading.to_radians(),
-            });
-            for k in 1..n {
-                let p = w.start_pose(k);
-                w.add_agent(p);
-            }
-            let scan = w.scan(0);
-            println!(
-                "scan at ({x}, {y}, {heading} deg): {} landmarks ({} in sight: {:?}), {} agents, {} boxes",
-                scan.landmarks.len(),
-                scan.visible_ids().len(),
-                scan.visible_ids(),
-                scan.agents.len(),
-                scan.obstacles.len()
-            );
-            let obs = lcx_proto::sensor::encode(&scan, |_| false);
-            lcx_sim::render::render_observation_png(&obs, &png, cell_px)?;
-            Ok(())
+        } => grid(&scen, map, [x, y, heading], &png, cell_px),
+        Cmd::Serve(args) => serve(args),
+    }
+}
+
+/// `lcx-sim scenario`: one map, its summary, optionally its JSON and PNG.
+fn scenario(
+    scen: &GenArgs,
+    out: Option<PathBuf>,
+    png: Option<PathBuf>,
+    scale: f32,
+) -> anyhow::Result<()> {
+    let map = MapFile::generate(&scen.config()?)?;
+    println!("{}", map.summary());
+    if let Some(p) = out {
+        map.save(&p)
+            .with_context(|| format!("writing {}", p.display()))?;
+        tracing::info!(path = %p.display(), "map written");
+    }
+    if let Some(p) = png {
+        map.render_png(&p, scale)
+            .with_context(|| format!("rendering {}", p.display()))?;
+        tracing::info!(path = %p.display(), "png written");
+    }
+    Ok(())
+}
+
+/// `lcx-sim grid`: agent 0's encoded sensor grid at `[x, y, heading in
+/// degrees]`, as a picture.
+fn grid(
+    scen: &GenArgs,
+    map: Option<PathBuf>,
+    [x, y, heading]: [f32; 3],
+    png: &Path,
+    cell_px: u32,
+) -> anyhow::Result<()> {
+    let map = match map {
+        Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
+        None => MapFile::generate(&scen.config()?)?,
+    };
+    println!("{}", map.summary());
+    let n = map.starts.len();
+    let mut w = lcx_sim::World::new(map, WorldConfig::default());
+    w.add_agent(Pose {
+        x,
+        y,
+        theta: heading.to_radians(),
+    });
+    for k in 1..n {
+        let p = w.start_pose(k);
+        w.add_agent(p);
+    }
+    let scan = w.scan(0);
+    println!(
+        "scan at ({x}, {y}, {heading} deg): {} landmarks ({} in sight: {:?}), {} agents, {} boxes",
+        scan.landmarks.len(),
+        scan.visible_ids().len(),
+        scan.visible_ids(),
+        scan.agents.len(),
+        scan.obstacles.len()
+    );
+    let obs = lcx_proto::sensor::encode(&scan, |_| false);
+    lcx_sim::render::render_observation_png(&obs, png, cell_px)?;
+    Ok(())
+}
+
+/// `lcx-sim serve`: the map, the server's settings, then serving on one
+/// thread until a shutdown signal.
+fn serve(mut args: ServeArgs) -> anyhow::Result<()> {
+    let map = match &args.map {
+        Some(p) => MapFile::load(p).with_context(|| format!("loading {}", p.display()))?,
+        None => {
+            args.scen.starts = args.scen.starts.max(args.agents);
+            MapFile::generate(&args.scen.config()?)?
         }
-        Cmd::Serve {
-            map,
-            mut scen,
-            clock,
-            listen,
-            socket,
-            agents,
-            timeout,
-            max_ticks,
-            solver_iterations,
-            wait_for,
-        } => {
-            let map = match map {
-                Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
-                None => {
-                    scen.starts = scen.starts.max(agents);
-                    MapFile::generate(&scen.config()?)?
-                }
-            };
-            tracing::info!("{}", map.summary());
-            anyhow::ensure!(
-                timeout > 0.0 && timeout.is_finite(),
-                "--timeout must be positive"
-            );
-            let cfg = ServerConfig {
-                clock,
-                timeout: Duration::from_secs_f64(timeout),
-                max_agents: agents,
-                max_ticks,
-                wait_for,
-                start_grace: Duration::from_secs(30),
-                world: WorldConfig {
-                    solver_iterations,
-                    ..Default::default()
-                },
-            };
-            // One thread: the world is one mutex, and the acts of a tick wake one
-            // another; across threads each wake cost a futex round trip.
-            let rt = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()?;
-            rt.block_on(async move {
-                let listener = tokio::net::TcpListener::bind(&listen)
-                    .await
-                    .with_context(|| format!("binding {listen}"))?;
-                // bound before the address line: whoever reads it may connect to both
-                let unix = match &socket {
-                    Some(path) => Some(bind_unix(path)?),
-                    None => None,
-                };
-                // one stdout line with the bound address (useful with --listen 127.0.0.1:0)
-                {
-                    use std::io::Write;
-                    let mut out = std::io::stdout().lock();
-                    writeln!(
-                        out,
-                        "lcx-sim listening on http://{}",
-                        listener.local_addr()?
-                    )?;
-                    out.flush()?;
-                }
-                let server = SimServer::new(map, cfg);
-                let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-                let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
-                    let _ = rx.wait_for(|stop| *stop).await;
-                };
-                let unix_task = unix.map(|l| {
-                    tokio::spawn(lcx_sim::server::run_unix(
-                        l,
-                        server.clone(),
-                        stopped(stop_rx.clone()),
-                    ))
-                });
-                let signal = async move {
-                    let term = async {
-                        match tokio::signal::unix::signal(
-                            tokio::signal::unix::SignalKind::terminate(),
-                        ) {
-                            Ok(mut s) => {
-                                s.recv().await;
-                            }
-                            Err(_) => std::future::pending::<()>().await,
-                        }
-                    };
-                    tokio::select! { _ = tokio::signal::ctrl_c() => {}, _ = term => {} }
-                    tracing::info!("shutting down");
-                    let _ = stop_tx.send(true);
-                };
-                tokio::spawn(signal);
-                let served = lcx_sim::server::run(listener, server, stopped(stop_rx)).await;
-                if let Some(task) = unix_task {
-                    if served.is_err() {
-                        // no stop signal is coming: the TCP side failed
-                        task.abort();
-                    }
-                    match task.await {
-                        Ok(Err(e)) => tracing::warn!(error = %e, "the Unix socket server failed"),
-                        Err(e) if e.is_panic() => {
-                            tracing::warn!(error = %e, "the Unix socket server panicked")
-                        }
-                        Err(_) => {}
-                        Ok(Ok(())) => {}
-                    }
-                }
-                if let Some(path) = &socket {
-                    let _ = std::fs::remove_file(path);
-                }
-                served?;
-                Ok(())
-            })
+    };
+    tracing::info!("{}", map.summary());
+    let cfg = server_config(&args)?;
+    // One thread: the world is one mutex, and the acts of a tick wake one
+    // another; across threads each wake cost a futex round trip.
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(serve_world(SimServer::new(map, cfg), &args.listen, args.socket.as_deref()))
+}
+
+fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
+    anyhow::ensure!(
+        args.timeout > 0.0 && args.timeout.is_finite(),
+        "--timeout must be positive"
+    );
+    Ok(ServerConfig {
+        clock: args.clock,
+        timeout: Duration::from_secs_f64(args.timeout),
+        max_agents: args.agents,
+        max_ticks: args.max_ticks,
+        wait_for: args.wait_for,
+        start_grace: Duration::from_secs(30),
+        world: WorldConfig {
+            solver_iterations: args.solver_iterations,
+            ..Default::default()
+        },
+    })
+}
+
+/// Serves `server` on TCP (and on a Unix socket when asked) until SIGINT,
+/// SIGTERM or SIGHUP; removes the socket file on the way out.
+async fn serve_world(
+    server: SimServer,
+    listen: &str,
+    socket: Option<&Path>,
+) -> anyhow::Result<()> {
+    let listener = tokio::net::TcpListener::bind(listen)
+        .await
+        .with_context(|| format!("binding {listen}"))?;
+    // bound before the address line: whoever reads it may connect to both
+    let unix = socket.map(bind_unix).transpose()?;
+    lcx_common::address::announce("lcx-sim", listener.local_addr()?);
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.wait_for(|stop| *stop).await;
+    };
+    let unix_task = unix.map(|l| {
+        tokio::spawn(lcx_sim::server::run_unix(
+            l,
+            server.clone(),
+            stopped(stop_rx.clone()),
+        ))
+    });
+    tokio::spawn(async move {
+        lcx_common::shutdown::signal().await;
+        let _ = stop_tx.send(true);
+    });
+    let served = lcx_sim::server::run(listener, server, stopped(stop_rx)).await;
+    if let Some(task) = unix_task {
+        if served.is_err() {
+            // no stop signal is coming: the TCP side failed
+            task.abort();
+        }
+        match task.await {
+            Ok(Err(e)) => tracing::warn!(error = %e, "the Unix socket server failed"),
+            Err(e) if e.is_panic() => {
+                tracing::warn!(error = %e, "the Unix socket server panicked")
+            }
+            Err(_) | Ok(Ok(())) => {}
         }
     }
+    if let Some(path) = socket {
+        let _ = std::fs::remove_file(path);
+    }
+    served?;
+    Ok(())
 }
 
 /// Binds a Unix socket at `path`, replacing a stale socket file left by a
 /// killed sim (any other kind of file is an error, not overwritten).
-fn bind_unix(path: &std::path::Path) -> anyhow::Result<tokio::net::UnixListener> {
+fn bind_unix(path: &Path) -> anyhow::Result<tokio::net::UnixListener> {
     use std::os::unix::fs::FileTypeExt;
     if let Ok(meta) = std::fs::symlink_metadata(path) {
         anyhow::ensure!(

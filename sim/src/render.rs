@@ -1,5 +1,5 @@
-//! Pictures of an encoded observation (a debugging aid for people checking
-//! the sensor grid).
+//! Pictures (the `render` feature): a map file as a bird's-eye PNG, and an
+//! encoded observation (a debugging aid for people checking the sensor grid).
 
 use std::path::Path;
 
@@ -8,6 +8,74 @@ use lcx_proto::sensor::{
 };
 
 use crate::SimError;
+use crate::scenario::MapFile;
+
+impl MapFile {
+    /// Render to a PNG: obstacles grey, live landmarks blue, destroyed ones
+    /// red, start poses green with a heading stroke. `scale` pixels per metre.
+    pub fn render_png(&self, path: &Path, scale: f32) -> Result<(), SimError> {
+        use plotters::prelude::*;
+        let a = self.arena;
+        let margin = 10.0;
+        let w = ((a.width() + 2.0 * margin) * scale).ceil() as u32;
+        let h = ((a.height() + 2.0 * margin) * scale).ceil() as u32;
+        let to_px = |x: f32, y: f32| -> (i32, i32) {
+            (
+                ((x - a.x_min + margin) * scale).round() as i32,
+                ((a.y_max - y + margin) * scale).round() as i32,
+            )
+        };
+        let err = |e: String| SimError::Render(e);
+        let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        // walls
+        root.draw(&Rectangle::new(
+            [to_px(a.x_min, a.y_max), to_px(a.x_max, a.y_min)],
+            ShapeStyle::from(&BLACK).stroke_width(3),
+        ))
+        .map_err(|e| err(e.to_string()))?;
+        let grey = RGBColor(140, 140, 140);
+        for o in &self.obstacles {
+            root.draw(&Rectangle::new(
+                [to_px(o.x_min, o.y_max), to_px(o.x_max, o.y_min)],
+                grey.filled(),
+            ))
+            .map_err(|e| err(e.to_string()))?;
+        }
+        let r = (0.9 * scale).max(2.0) as i32;
+        for l in &self.landmarks {
+            let p = to_px(l.x, l.y);
+            if l.destroyed {
+                root.draw(&Cross::new(p, r, ShapeStyle::from(&RED).stroke_width(2)))
+                    .map_err(|e| err(e.to_string()))?;
+            } else {
+                root.draw(&Circle::new(p, r, BLUE.filled()))
+                    .map_err(|e| err(e.to_string()))?;
+            }
+        }
+        let green = RGBColor(0, 160, 0);
+        for s in &self.starts {
+            let p = to_px(s.x, s.y);
+            root.draw(&Circle::new(p, (2.0 * scale) as i32, green.filled()))
+                .map_err(|e| err(e.to_string()))?;
+            let q = to_px(s.x + 8.0 * s.theta.cos(), s.y + 8.0 * s.theta.sin());
+            root.draw(&PathElement::new(
+                vec![p, q],
+                ShapeStyle::from(&green).stroke_width(3),
+            ))
+            .map_err(|e| err(e.to_string()))?;
+            // sensor footprint
+            root.draw(&Circle::new(
+                p,
+                (lcx_proto::sensor::SENSOR_RANGE * scale) as i32,
+                ShapeStyle::from(&green).stroke_width(1),
+            ))
+            .map_err(|e| err(e.to_string()))?;
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+        Ok(())
+    }
+}
 
 /// Render one `[4, 30, 30]` observation as a bird's-eye picture, heading up:
 /// undetected landmark blue, agent green, obstacle/wall grey, detected

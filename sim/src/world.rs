@@ -11,10 +11,8 @@ use rapier2d::prelude::*;
 use crate::geom::{point_rect_distance, segment_hits_rect};
 use crate::scenario::MapFile;
 
-/// Forward and sideways speed at action 1, m/s.
-pub const MAX_SPEED: f32 = 2.0;
-/// Yaw rate at action 1, rad/s (300 deg/s).
-pub const MAX_YAW_RATE: f32 = 5.0 * std::f32::consts::PI / 3.0;
+/// The drive's limits, shared with the agent and the training bindings.
+pub use lcx_proto::drive::{MAX_SPEED, MAX_YAW_RATE};
 /// Wall thickness, metres (walls are boxes just outside the arena).
 pub const WALL_THICKNESS: f32 = 10.0;
 
@@ -47,8 +45,8 @@ pub struct WorldConfig {
 impl Default for WorldConfig {
     fn default() -> Self {
         WorldConfig {
-            dt: 0.02,
-            decision_steps: 5,
+            dt: lcx_proto::drive::PHYSICS_DT_S,
+            decision_steps: lcx_proto::drive::DECISION_STEPS,
             max_accel: 20.0,
             max_ang_accel: 100.0,
             solver_iterations: 4,

@@ -75,10 +75,10 @@ pub fn start_listening(program: &Path, args: &[&str], log: &Path) -> Running {
             program.display(),
             std::fs::read_to_string(log).unwrap_or_default()
         );
-        if let Some(at) = line.find("http://") {
+        if let Some(url) = lcx_common::address::parse(&line) {
+            running.url = url.to_owned();
             // Keep draining stdout so the child never blocks on a full pipe.
             std::thread::spawn(move || for _ in reader.lines() {});
-            running.url = line[at..].trim().to_owned();
             return running;
         }
     }
@@ -86,10 +86,7 @@ pub fn start_listening(program: &Path, args: &[&str], log: &Path) -> Running {
 
 /// Sends SIGTERM and waits up to `grace`; then SIGKILL. Returns whether it exited 0.
 pub fn terminate(child: &mut Child, grace: Duration) -> bool {
-    let _ = nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    );
+    lcx_common::child::sigterm(child.id());
     let deadline = std::time::Instant::now() + grace;
     while std::time::Instant::now() < deadline {
         if let Ok(Some(status)) = child.try_wait() {

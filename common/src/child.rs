@@ -1,16 +1,78 @@
-//! Child processes of a run: start a binary (optionally pinned to some CPUs),
-//! learn its address from its first stdout line, keep its logs, stop it with
-//! SIGTERM then SIGKILL.
+//! Child processes: start a binary (optionally pinned to some CPUs), learn
+//! its address from its stdout address line, keep its logs, stop it with
+//! SIGTERM then SIGKILL. Used by the launcher (`lcx up`, `lcx bench`); the
+//! cross-process tests share [`sigterm`] and [`crate::address::parse`].
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
 use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
 use nix::unistd::Pid;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, BufReader};
 use tokio::process::{Child, ChildStdout, Command};
+
+/// Why a child could not be started or reached.
+#[derive(Debug, thiserror::Error)]
+pub enum ChildError {
+    #[error("cannot create the log file {}", path.display())]
+    CreateLog {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot start {name} ({})", program.display())]
+    Spawn {
+        name: String,
+        program: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{name} exited before listening; see {}\n{tail}", log.display())]
+    ExitedBeforeListening {
+        name: String,
+        log: PathBuf,
+        /// The last lines of its log, so the reason shows without opening it.
+        tail: String,
+    },
+    #[error("{name} did not report its address within {within:?}; see {}", log.display())]
+    NoAddress {
+        name: String,
+        within: Duration,
+        log: PathBuf,
+    },
+    #[error("cannot read {name}'s output")]
+    ReadOutput {
+        name: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Cpus(#[from] CpuListError),
+    #[error("the thread spawning a pinned child panicked")]
+    PinnerPanicked,
+}
+
+/// A CPU list that cannot be used.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum CpuListError {
+    #[error("an empty CPU list")]
+    Empty,
+    #[error("`{part}` in CPU list `{list}` is not a CPU number")]
+    NotANumber { part: String, list: String },
+    #[error("CPU range `{part}` in `{list}` runs backwards")]
+    Backwards { part: String, list: String },
+    #[error("CPU list `{0}` names no CPU")]
+    NoCpu(String),
+    #[error("CPU {cpu} is past the largest CPU number this system supports ({max})")]
+    PastLimit { cpu: usize, max: usize },
+    #[error("CPU {cpu} in `{list}` is not available to this process (available: {available:?})")]
+    Unavailable {
+        cpu: usize,
+        list: String,
+        available: Vec<usize>,
+    },
+}
 
 /// One running child.
 pub struct Proc {
@@ -46,9 +108,11 @@ impl Proc {
         args: &[String],
         log: PathBuf,
         cpus: Option<&[usize]>,
-    ) -> anyhow::Result<Self> {
-        let log_file = std::fs::File::create(&log)
-            .with_context(|| format!("cannot create {}", log.display()))?;
+    ) -> Result<Self, ChildError> {
+        let log_file = std::fs::File::create(&log).map_err(|source| ChildError::CreateLog {
+            path: log.clone(),
+            source,
+        })?;
         let mut command = Command::new(program);
         command
             .args(args)
@@ -60,12 +124,10 @@ impl Proc {
             None => command.spawn(),
             Some(cpus) => spawn_pinned(command, cpus)?,
         };
-        let mut child = spawned.with_context(|| {
-            format!(
-                "cannot start {} ({}); build it with `cargo build --release`",
-                name,
-                program.display()
-            )
+        let mut child = spawned.map_err(|source| ChildError::Spawn {
+            name: name.to_owned(),
+            program: program.to_path_buf(),
+            source,
         })?;
         let stdout = child.stdout.take().map(BufReader::new);
         Ok(Self {
@@ -77,7 +139,7 @@ impl Proc {
     }
 
     /// Reads stdout lines until one holds `http://ADDR`; returns `http://ADDR`.
-    pub async fn address(&mut self, within: Duration) -> anyhow::Result<String> {
+    pub async fn address(&mut self, within: Duration) -> Result<String, ChildError> {
         let reader = self.stdout.as_mut().expect("stdout is piped");
         let found = tokio::time::timeout(within, async {
             let mut line = String::new();
@@ -86,26 +148,28 @@ impl Proc {
                 if reader.read_line(&mut line).await? == 0 {
                     return Ok::<_, std::io::Error>(None);
                 }
-                if let Some(at) = line.find("http://") {
-                    return Ok(Some(line[at..].trim().to_owned()));
+                if let Some(url) = crate::address::parse(&line) {
+                    return Ok(Some(url.to_owned()));
                 }
             }
         })
         .await;
         match found {
             Ok(Ok(Some(url))) => Ok(url),
-            Ok(Ok(None)) => bail!(
-                "{} exited before listening; see {}\n{}",
-                self.name,
-                self.log.display(),
-                tail(&self.log)
-            ),
-            Ok(Err(e)) => Err(e).context(format!("reading {}'s output", self.name)),
-            Err(_) => bail!(
-                "{} did not report its address within {within:?}; see {}",
-                self.name,
-                self.log.display()
-            ),
+            Ok(Ok(None)) => Err(ChildError::ExitedBeforeListening {
+                name: self.name.clone(),
+                log: self.log.clone(),
+                tail: tail(&self.log),
+            }),
+            Ok(Err(source)) => Err(ChildError::ReadOutput {
+                name: self.name.clone(),
+                source,
+            }),
+            Err(_) => Err(ChildError::NoAddress {
+                name: self.name.clone(),
+                within,
+                log: self.log.clone(),
+            }),
         }
     }
 
@@ -117,10 +181,7 @@ impl Proc {
     /// Sends SIGTERM.
     pub fn terminate(&self) {
         if let Some(pid) = self.child.id() {
-            let _ = nix::sys::signal::kill(
-                nix::unistd::Pid::from_raw(pid as i32),
-                nix::sys::signal::Signal::SIGTERM,
-            );
+            sigterm(pid);
         }
     }
 
@@ -152,7 +213,10 @@ impl Proc {
 /// first instruction (setting it on the pid afterwards would race with the
 /// threads the child starts, and `pre_exec` needs `unsafe`). The outer error is
 /// a bad CPU list, the inner one a failed spawn.
-fn spawn_pinned(mut command: Command, cpus: &[usize]) -> anyhow::Result<std::io::Result<Child>> {
+fn spawn_pinned(
+    mut command: Command,
+    cpus: &[usize],
+) -> Result<std::io::Result<Child>, ChildError> {
     let set = cpu_set(cpus)?;
     let runtime = tokio::runtime::Handle::current();
     let spawner = std::thread::spawn(move || {
@@ -161,20 +225,26 @@ fn spawn_pinned(mut command: Command, cpus: &[usize]) -> anyhow::Result<std::io:
         sched_setaffinity(Pid::from_raw(0), &set).map_err(std::io::Error::from)?;
         command.spawn()
     });
-    spawner
-        .join()
-        .map_err(|_| anyhow::anyhow!("the thread spawning a pinned child panicked"))
+    spawner.join().map_err(|_| ChildError::PinnerPanicked)
 }
 
-fn cpu_set(cpus: &[usize]) -> anyhow::Result<CpuSet> {
-    anyhow::ensure!(!cpus.is_empty(), "an empty CPU list");
+/// Sends SIGTERM to `pid` (a child that already exited is no error).
+pub fn sigterm(pid: u32) {
+    let _ = nix::sys::signal::kill(
+        Pid::from_raw(pid as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    );
+}
+
+fn cpu_set(cpus: &[usize]) -> Result<CpuSet, CpuListError> {
+    if cpus.is_empty() {
+        return Err(CpuListError::Empty);
+    }
     let mut set = CpuSet::new();
     for &cpu in cpus {
-        set.set(cpu).map_err(|_| {
-            anyhow::anyhow!(
-                "CPU {cpu} is past the largest CPU number this system supports ({})",
-                CpuSet::count()
-            )
+        set.set(cpu).map_err(|_| CpuListError::PastLimit {
+            cpu,
+            max: CpuSet::count(),
         })?;
     }
     Ok(set)
@@ -199,28 +269,34 @@ pub fn available_cpus() -> Vec<usize> {
 pub struct CpuList(pub Vec<usize>);
 
 impl std::str::FromStr for CpuList {
-    type Err = anyhow::Error;
+    type Err = CpuListError;
 
-    fn from_str(list: &str) -> anyhow::Result<Self> {
+    fn from_str(list: &str) -> Result<Self, CpuListError> {
         parse_cpus(list).map(CpuList)
     }
 }
 
 /// Parses a CPU list such as `0`, `0,2` or `0-3,6`; every CPU must be one this
 /// process may run on.
-pub fn parse_cpus(list: &str) -> anyhow::Result<Vec<usize>> {
+pub fn parse_cpus(list: &str) -> Result<Vec<usize>, CpuListError> {
     let mut cpus = Vec::new();
     for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
         let parse = |s: &str| {
             s.trim()
                 .parse::<usize>()
-                .with_context(|| format!("`{s}` in CPU list `{list}` is not a CPU number"))
+                .map_err(|_| CpuListError::NotANumber {
+                    part: s.trim().to_owned(),
+                    list: list.to_owned(),
+                })
         };
         match part.split_once('-') {
             Some((lo, hi)) => {
                 let (lo, hi) = (parse(lo)?, parse(hi)?);
                 if lo > hi {
-                    bail!("CPU range `{part}` in `{list}` runs backwards");
+                    return Err(CpuListError::Backwards {
+                        part: part.to_owned(),
+                        list: list.to_owned(),
+                    });
                 }
                 cpus.extend(lo..=hi);
             }
@@ -228,13 +304,17 @@ pub fn parse_cpus(list: &str) -> anyhow::Result<Vec<usize>> {
         }
     }
     if cpus.is_empty() {
-        bail!("CPU list `{list}` names no CPU");
+        return Err(CpuListError::NoCpu(list.to_owned()));
     }
     cpus.sort_unstable();
     cpus.dedup();
-    let allowed = available_cpus();
-    if let Some(bad) = cpus.iter().find(|c| !allowed.contains(c)) {
-        bail!("CPU {bad} in `{list}` is not available to this process (available: {allowed:?})");
+    let available = available_cpus();
+    if let Some(&cpu) = cpus.iter().find(|c| !available.contains(c)) {
+        return Err(CpuListError::Unavailable {
+            cpu,
+            list: list.to_owned(),
+            available,
+        });
     }
     Ok(cpus)
 }

@@ -29,13 +29,12 @@ use std::time::{Duration, Instant};
 use axum::extract::State;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::http::StatusCode;
-use axum::response::{IntoResponse, Response};
+use axum::response::Response;
 use axum::routing::{get, post};
 use axum::serve::ListenerExt;
 use axum::{Json, Router};
 use lcx_proto::sim_api::{
-    ActRequest, ActResponse, AgentState, ErrorBody, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS,
+    ActRequest, ActResponse, AgentState, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS,
     RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER, StreamError, WakeOn,
     WorldState,
 };
@@ -44,21 +43,12 @@ use tokio::sync::watch;
 use crate::scenario::MapFile;
 use crate::world::{World, WorldConfig};
 
-/// How the world advances.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Clock {
-    Lockstep,
-    Realtime,
-}
+mod error;
 
-impl Clock {
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            Clock::Lockstep => "lockstep",
-            Clock::Realtime => "realtime",
-        }
-    }
-}
+pub use error::ApiError;
+/// How the world advances (defined with the wire types, so the launcher and
+/// the agent share it).
+pub use lcx_proto::sim_api::Clock;
 
 /// Server settings.
 #[derive(Debug, Clone)]
@@ -138,22 +128,6 @@ pub struct SimServer {
     inner: Arc<Mutex<Inner>>,
     tick_tx: Arc<watch::Sender<u64>>,
     cfg: Arc<ServerConfig>,
-}
-
-/// An error answer: status plus `{"error": "..."}`.
-#[derive(Debug)]
-pub struct ApiError(pub StatusCode, pub String);
-
-impl IntoResponse for ApiError {
-    fn into_response(self) -> Response {
-        (self.0, Json(ErrorBody { error: self.1 })).into_response()
-    }
-}
-
-impl From<JsonRejection> for ApiError {
-    fn from(r: JsonRejection) -> Self {
-        ApiError(r.status(), r.body_text())
-    }
 }
 
 impl SimServer {
@@ -326,20 +300,16 @@ impl SimServer {
         if let Some(n) = &req.name
             && n.len() > 256
         {
-            return Err(ApiError(
-                StatusCode::BAD_REQUEST,
-                "name longer than 256 bytes".into(),
-            ));
+            return Err(ApiError::NameTooLong);
         }
         let mut g = self.lock();
         if g.agents.len() >= self.cfg.max_agents {
-            return Err(ApiError(
-                StatusCode::CONFLICT,
-                format!("the world is full ({} agents)", self.cfg.max_agents),
-            ));
+            return Err(ApiError::WorldFull {
+                max: self.cfg.max_agents,
+            });
         }
         if g.done {
-            return Err(ApiError(StatusCode::CONFLICT, "the world is done".into()));
+            return Err(ApiError::WorldDone);
         }
         let k = g.agents.len();
         let start = g.world.start_pose(k);
@@ -366,43 +336,28 @@ impl SimServer {
 
     pub async fn act(&self, mut req: ActRequest) -> Result<ActResponse, ApiError> {
         if req.action.iter().any(|v| !v.is_finite()) {
-            return Err(ApiError(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "action values must be finite".into(),
-            ));
+            return Err(ApiError::NonFiniteAction);
         }
         if !(1..=MAX_HOLD_TICKS).contains(&req.hold) {
-            return Err(ApiError(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                format!("hold must be 1..={MAX_HOLD_TICKS} ticks, got {}", req.hold),
-            ));
+            return Err(ApiError::BadHold(req.hold));
         }
         if let Some(r) = req.wake.obstacle_within_m
             && !(r.is_finite() && r >= 0.0)
         {
-            return Err(ApiError(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                format!("wake.obstacle_within_m must be a finite distance >= 0, got {r}"),
-            ));
+            return Err(ApiError::BadWakeDistance(r));
         }
         if req.known_landmarks.len() > MAX_KNOWN_WORDS {
-            return Err(ApiError(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                format!("known_landmarks has more than {MAX_KNOWN_WORDS} words"),
-            ));
+            return Err(ApiError::TooManyKnownWords);
         }
         let idx = req.agent as usize;
         let mut rx = self.tick_tx.subscribe();
         {
             let mut g = self.lock();
             if idx >= g.agents.len() {
-                return Err(ApiError(
-                    StatusCode::NOT_FOUND,
-                    format!("no agent {}", req.agent),
-                ));
+                return Err(ApiError::NoAgent(req.agent));
             }
             if g.done {
-                return Err(ApiError(StatusCode::CONFLICT, "the world is done".into()));
+                return Err(ApiError::WorldDone);
             }
             g.world.set_action(idx, req.action);
             let tick = g.tick;
@@ -485,13 +440,9 @@ async fn serve_stream(s: SimServer, mut socket: WebSocket) {
             Ok(Message::Binary(b)) => match String::from_utf8(b.to_vec()) {
                 Ok(t) => t.into(),
                 Err(_) => {
-                    if send_stream_error(
-                        &mut socket,
-                        StatusCode::BAD_REQUEST,
-                        "act messages are UTF-8 JSON".into(),
-                    )
-                    .await
-                    .is_err()
+                    if send_stream_error(&mut socket, ApiError::NotUtf8)
+                        .await
+                        .is_err()
                     {
                         return;
                     }
@@ -504,24 +455,14 @@ async fn serve_stream(s: SimServer, mut socket: WebSocket) {
         };
         let reply = match serde_json::from_str::<ActRequest>(text.as_str()) {
             Ok(req) => s.act(req).await,
-            Err(e) => Err(ApiError(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                format!("bad act request: {e}"),
-            )),
+            Err(e) => Err(ApiError::BadActRequest(e)),
         };
         let sent = match reply {
             Ok(resp) => match serde_json::to_string(&resp) {
                 Ok(body) => socket.send(Message::Text(body.into())).await,
-                Err(e) => {
-                    send_stream_error(
-                        &mut socket,
-                        StatusCode::INTERNAL_SERVER_ERROR,
-                        e.to_string(),
-                    )
-                    .await
-                }
+                Err(e) => send_stream_error(&mut socket, ApiError::Encode(e)).await,
             },
-            Err(ApiError(status, error)) => send_stream_error(&mut socket, status, error).await,
+            Err(e) => send_stream_error(&mut socket, e).await,
         };
         if sent.is_err() {
             return;
@@ -529,14 +470,10 @@ async fn serve_stream(s: SimServer, mut socket: WebSocket) {
     }
 }
 
-async fn send_stream_error(
-    socket: &mut WebSocket,
-    status: StatusCode,
-    error: String,
-) -> Result<(), axum::Error> {
+async fn send_stream_error(socket: &mut WebSocket, error: ApiError) -> Result<(), axum::Error> {
     let body = serde_json::to_string(&StreamError {
-        status: status.as_u16(),
-        error,
+        status: error.status().as_u16(),
+        error: error.message(),
     })
     .unwrap_or_default();
     socket.send(Message::Text(body.into())).await
@@ -556,7 +493,7 @@ async fn healthz(State(s): State<SimServer>) -> Json<Health> {
 }
 
 async fn not_found() -> ApiError {
-    ApiError(StatusCode::NOT_FOUND, "no such endpoint".into())
+    ApiError::NotFound
 }
 
 /// The HTTP routes.

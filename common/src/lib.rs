@@ -1,0 +1,14 @@
+//! What every LCX binary would otherwise write for itself (in the manner of
+//! quickwit-common): nothing here knows about landmarks, worlds or policies.
+//!
+//! - [`logging`]: one `tracing` subscriber set-up, logs on stderr.
+//! - [`shutdown`]: the future that resolves on Ctrl-C, SIGTERM or SIGHUP.
+//! - [`address`]: the one stdout line a server prints with the address it
+//!   bound, and how a parent finds it again.
+//! - [`child`]: start a binary (optionally pinned to CPUs), learn its address,
+//!   stop it with SIGTERM then SIGKILL; CPU lists.
+
+pub mod address;
+pub mod child;
+pub mod logging;
+pub mod shutdown;

@@ -1,0 +1,112 @@
+//! The command lines of a run's children, built in one place from typed
+//! settings: each flag name appears once here, next to the value it carries,
+//! so a renamed flag breaks one function, not a sweep.
+
+use std::path::{Path, PathBuf};
+
+use lcx_proto::sim_api::Clock;
+
+use crate::up::{Transport, UpArgs};
+
+/// `lcx-server` on an ephemeral loopback port with its database at `db`.
+pub fn server(db: &Path) -> Vec<String> {
+    vec![
+        "--listen".into(),
+        "127.0.0.1:0".into(),
+        "--db".into(),
+        db.display().to_string(),
+    ]
+}
+
+/// What the sim and the agents of one run are told.
+pub struct SimPlan {
+    pub clock: Clock,
+    pub agents: u32,
+    pub seed: u64,
+    pub destroy: f64,
+    /// A target occupancy, else an obstacle count.
+    pub occupancy: Option<f64>,
+    pub obstacles: u32,
+    /// The sim's Unix socket, when the agents' act streams use one.
+    pub socket: Option<PathBuf>,
+    pub transport: Transport,
+    pub stochastic: bool,
+    pub no_hold: bool,
+}
+
+impl SimPlan {
+    pub fn from_args(args: &UpArgs, socket: Option<&Path>) -> Self {
+        Self {
+            clock: args.clock,
+            agents: args.agents,
+            seed: args.seed,
+            destroy: args.destroy,
+            occupancy: args.occupancy,
+            obstacles: args.obstacles,
+            socket: socket.map(Path::to_path_buf),
+            transport: args.sim_transport,
+            stochastic: args.stochastic,
+            no_hold: args.no_hold,
+        }
+    }
+
+    /// `lcx-sim serve ...`: as many start poses and registrations as agents,
+    /// tick 0 held until all have registered.
+    pub fn sim_args(&self) -> Vec<String> {
+        let agents = self.agents.to_string();
+        let mut argv: Vec<String> = vec![
+            "serve".into(),
+            "--listen".into(),
+            "127.0.0.1:0".into(),
+            "--clock".into(),
+            self.clock.to_string(),
+            "--agents".into(),
+            agents.clone(),
+            "--wait-for".into(),
+            agents.clone(),
+            "--seed".into(),
+            self.seed.to_string(),
+            "--destroy".into(),
+            self.destroy.to_string(),
+            "--starts".into(),
+            agents,
+        ];
+        match self.occupancy {
+            Some(o) => argv.extend(["--occupancy".into(), o.to_string()]),
+            None => argv.extend(["--obstacles".into(), self.obstacles.to_string()]),
+        }
+        if let Some(path) = &self.socket {
+            argv.extend(["--socket".into(), path.display().to_string()]);
+        }
+        argv
+    }
+
+    /// `lcx-agent ...` for agent `i`: its own seed and name.
+    pub fn agent_args(&self, i: u32, sim_url: &str, server_url: &str, policy: &str) -> Vec<String> {
+        let mut argv: Vec<String> = vec![
+            "--sim".into(),
+            sim_url.into(),
+            "--server".into(),
+            server_url.into(),
+            "--policy".into(),
+            policy.into(),
+            "--seed".into(),
+            (self.seed * 1000 + u64::from(i)).to_string(),
+            "--name".into(),
+            format!("agent-{i}"),
+        ];
+        if self.stochastic {
+            argv.push("--stochastic".into());
+        }
+        if self.no_hold {
+            argv.push("--no-hold".into());
+        }
+        argv.push("--sim-transport".into());
+        match (&self.socket, self.transport) {
+            (Some(path), _) => argv.extend(["ws".into(), "--sim-socket".into(), path.display().to_string()]),
+            (None, Transport::Http) => argv.push("http".into()),
+            (None, Transport::Ws | Transport::Unix) => argv.push("ws".into()),
+        }
+        argv
+    }
+}
