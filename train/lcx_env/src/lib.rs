@@ -4,7 +4,10 @@
 //! Arrays cross the boundary as numpy arrays in one copy each way; the GIL
 //! is released while the worlds are stepped (`Python::detach`).
 
-use lcx_proto::sensor::{CHANNELS, GRID, OBS_LEN};
+use lcx_proto::sensor::{
+    AGENT_RADIUS, CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, CHANNELS, GRID, OBS_LEN,
+    SENSOR_RANGE,
+};
 use lcx_sim::{
     BatchedEnv as SimEnv, Curriculum, CurriculumConfig, EnvConfig, ObstacleSpec, RewardConfig,
     ScenarioConfig, StageParams, WorldConfig,
@@ -28,7 +31,7 @@ fn stage_dict<'py>(py: Python<'py>, p: StageParams) -> PyResult<Bound<'py, PyDic
     Ok(d)
 }
 
-/// The three-stage curriculum of DESIGN 8 (the sim's scheduler itself).
+/// The three-stage curriculum of docs/design.md#8-curriculum (the sim's scheduler itself).
 #[pyclass(name = "Curriculum", module = "lcx_env")]
 struct PyCurriculum {
     inner: Curriculum,
@@ -176,7 +179,7 @@ impl PyBatchedEnv {
     ///
     /// `obstacles` and `destroy` (p_l) apply when no curriculum is set;
     /// `curriculum` is a dict of `Curriculum` keyword arguments (or None).
-    /// Reward weights default to DESIGN 7.
+    /// Reward weights default to docs/design.md#7-reward.
     #[new]
     #[pyo3(signature = (worlds=1, agents=4, seed=0, obstacles=0, destroy=0.0, *, max_steps=20_000, threads=1,
         curriculum=None, simplex_weights=(1.0, 1.5, 2.0), comm=-2.0, collision=-5.0, completion=5000.0,
@@ -388,7 +391,16 @@ impl PyBatchedEnv {
 fn _lcx_env(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyBatchedEnv>()?;
     m.add_class::<PyCurriculum>()?;
+    // the encoder's constants (lcx_proto::sensor), so that Python never restates them
     m.add("OBS_LEN", OBS_LEN)?;
     m.add("OBS_SHAPE", (CHANNELS, GRID, GRID))?;
+    m.add("GRID", GRID)?;
+    m.add("CHANNELS", CHANNELS)?;
+    m.add("CH_UNDETECTED", CH_UNDETECTED)?;
+    m.add("CH_AGENT", CH_AGENT)?;
+    m.add("CH_OBSTACLE", CH_OBSTACLE)?;
+    m.add("CH_DETECTED", CH_DETECTED)?;
+    m.add("SENSOR_RANGE", SENSOR_RANGE)?;
+    m.add("AGENT_RADIUS", AGENT_RADIUS)?;
     Ok(())
 }

@@ -2,13 +2,34 @@
 
 - :class:`BatchedEnv`: M worlds x N agents of the Rust sim (``lcx_sim::BatchedEnv``),
   numpy in and out, GIL released while stepping.
-- :class:`Curriculum`: the sim's three-stage curriculum scheduler (DESIGN 8).
+- :class:`Curriculum`: the sim's three-stage curriculum scheduler (docs/design.md#8-curriculum).
 - :class:`LcxParallelEnv`: a PettingZoo ``ParallelEnv`` over one world.
+- the encoder's constants, from ``lcx_proto::sensor`` (docs/design.md#5-sensor-encoding):
+  ``OBS_SHAPE`` (CHANNELS, GRID, GRID), ``OBS_LEN``, ``GRID`` (cells per side, 1 m
+  cells centred on the agent), ``CHANNELS``, the channel indices ``CH_UNDETECTED``,
+  ``CH_AGENT``, ``CH_OBSTACLE``, ``CH_DETECTED``, ``SENSOR_RANGE`` and
+  ``AGENT_RADIUS`` (metres).
 """
 
-from ._lcx_env import OBS_LEN, OBS_SHAPE, BatchedEnv, Curriculum
+from ._lcx_env import (
+    AGENT_RADIUS,
+    CH_AGENT,
+    CH_DETECTED,
+    CH_OBSTACLE,
+    CH_UNDETECTED,
+    CHANNELS,
+    GRID,
+    OBS_LEN,
+    OBS_SHAPE,
+    SENSOR_RANGE,
+    BatchedEnv,
+    Curriculum,
+)
 
-__all__ = ["OBS_LEN", "OBS_SHAPE", "BatchedEnv", "Curriculum", "LcxParallelEnv", "parallel_env"]
+__all__ = [
+    "AGENT_RADIUS", "CH_AGENT", "CH_DETECTED", "CH_OBSTACLE", "CH_UNDETECTED", "CHANNELS", "GRID", "OBS_LEN", "OBS_SHAPE",
+    "SENSOR_RANGE", "BatchedEnv", "Curriculum", "LcxParallelEnv", "parallel_env",
+]
 
 
 def __getattr__(name):

@@ -2,11 +2,12 @@
 
 Spaces (the same objects on every call):
 
-- observation: ``Box(0, 1, (4, 30, 30), float32)`` - the one-hot grid of DESIGN 5;
+- observation: ``Box(0, 1, OBS_SHAPE, float32)``, OBS_SHAPE = (4, 30, 30) - the one-hot
+  grid of docs/design.md#5-sensor-encoding;
 - action: ``Dict({"move": Box(-1, 1, (3,), float32), "observe": Discrete(2)})`` -
   forward, right, rotate in [-1, 1], and 1 = observe and communicate now.
 
-Rewards per agent are the training rewards of DESIGN 7 as ML-Agents' POCA
+Rewards per agent are the training rewards of docs/design.md#7-reward as ML-Agents' POCA
 sees them when ``reward_mode="poca"`` (default): the agent's individual
 reward plus its group-mates' individual rewards plus the group reward.
 ``reward_mode="individual"`` gives individual + group reward only.
@@ -21,7 +22,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ._lcx_env import BatchedEnv
+from ._lcx_env import OBS_SHAPE, BatchedEnv
 
 
 class LcxParallelEnv(ParallelEnv):
@@ -37,7 +38,7 @@ class LcxParallelEnv(ParallelEnv):
         self.possible_agents = [f"agent_{i}" for i in range(agents)]
         self.agents = []
         self.render_mode = None
-        self._obs_space = spaces.Box(0.0, 1.0, (4, 30, 30), np.float32)
+        self._obs_space = spaces.Box(0.0, 1.0, tuple(OBS_SHAPE), np.float32)
         self._act_space = spaces.Dict({"move": spaces.Box(-1.0, 1.0, (3,), np.float32), "observe": spaces.Discrete(2)})
         self._obs = None
         self._seed = seed
