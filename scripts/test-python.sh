@@ -8,7 +8,10 @@
 #
 # Uses the repository's .venv (created by scripts/setup-python.sh). Installs
 # torch (CPU build; from PyPI it pulls CUDA wheels, ~3 GB, once), gymnasium,
-# pettingzoo, onnx, onnxruntime, pytest, maturin, pyyaml, matplotlib.
+# pettingzoo, onnx, onnxruntime, pytest, maturin, pyyaml, matplotlib,
+# then the trainer package itself in editable mode
+# (`pip install --no-deps -e train`, train/pyproject.toml), so that
+# `python -m lcx_train ...` works from any directory.
 # The bindings are rebuilt only when their Rust sources (train/lcx_env,
 # sim/, proto/) are newer than the installed module. Cargo shares
 # target/ with the workspace (CARGO_TARGET_DIR) so the sim is not rebuilt.
@@ -71,7 +74,25 @@ if [[ $need_build == 1 ]]; then
     touch "$STAMP"
 fi
 
-# the trainer package is used from the source tree (train/ on sys.path)
+# --- the trainer package (editable: the venv imports train/lcx_train itself) ---
+# -I: isolated mode, so the current directory (train/ perhaps) does not count
+lcx_train_installed() {
+    "$PY" -I - "$ROOT/train/lcx_train" <<'PY' 2>/dev/null
+import os, sys
+import lcx_train
+here = os.path.realpath(os.path.dirname(lcx_train.__file__))
+sys.exit(0 if here == os.path.realpath(sys.argv[1]) else 1)
+PY
+}
+if ! lcx_train_installed; then
+    echo "test-python: installing lcx_train (editable) from $ROOT/train" >&2
+    "$PY" -m pip install --quiet --disable-pip-version-check --no-deps -e "$ROOT/train" >&2
+    if ! lcx_train_installed; then
+        echo "error: lcx_train does not import from $ROOT/train after pip install -e" >&2
+        exit 1
+    fi
+fi
+
 if [[ $SETUP_ONLY == 1 ]]; then
     exit 0
 fi
