@@ -1,4 +1,4 @@
-"""Command line: python -m lcx_train {train,export,bench,plot} ...
+"""Command line: python -m lcx_train {train,export,bench,plot,env-eval,make-test-model} ...
 
   train  --config train/config/paper.yaml --run-dir runs/train-X [--resume] [--max-wall-minutes M]
          [--set poca.learning_rate=1e-4 ...]
@@ -6,6 +6,8 @@
   bench  [--worlds 16 --agents 4 --decisions 500]   env steps/s through the bindings, actor samples/s
   plot   --run-dir runs/train-X
   env-eval [--teacher greedy_plus | --checkpoint C [--stochastic]] [--worlds 4 --obstacles 10 --target 1500]
+  make-test-model [--out models/test-policy.onnx] [--wrong-shape] [--seed 7] [--hidden 256] [--no-mask]
+         [--float-discrete] [--continuous 3] [--symbolic-outputs]   random-weight models for lcx-agent's tests
 """
 
 from __future__ import annotations
@@ -173,6 +175,12 @@ def cmd_plot(a):
     print(plot_run(a.run_dir))
 
 
+def cmd_make_test_model(a):
+    from .make_test_model import run
+
+    run(a)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m lcx_train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -208,8 +216,16 @@ def main(argv=None):
     v.add_argument("--torch-threads", type=int, default=1)
     p = sub.add_parser("plot")
     p.add_argument("--run-dir", required=True)
+    from .make_test_model import __doc__ as mtm_doc
+    from .make_test_model import add_arguments as mtm_arguments
+
+    mtm = sub.add_parser("make-test-model", help="a random-weight ML-Agents-layout model for lcx-agent's tests",
+                         description=mtm_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    mtm_arguments(mtm)
     a = ap.parse_args(argv)
-    {"train": cmd_train, "export": cmd_export, "bench": cmd_bench, "plot": cmd_plot, "env-eval": cmd_env_eval}[a.cmd](a)
+    cmds = {"train": cmd_train, "export": cmd_export, "bench": cmd_bench, "plot": cmd_plot, "env-eval": cmd_env_eval,
+            "make-test-model": cmd_make_test_model}
+    cmds[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
-"""Export a trained actor to the ML-Agents 2.0 ONNX layout (DESIGN 6), opset 9.
+"""Export a trained actor to the ML-Agents 2.0 ONNX layout (docs/design.md#6-policy-file-format), opset 9.
 
 The graph is written node by node with ``onnx.helper`` from the actor's
 weights (no tracing), so the operators are exactly ML-Agents' set and the
-file loads in onnxruntime and in ``lcx-agent``:
+file loads in onnxruntime and in ``lcx-agent``. Names, shapes and constants
+come from :mod:`lcx_train.onnx_layout` (shared with the test-model builder):
 
 inputs   obs_0 float32 [batch, 4, 30, 30], action_masks float32 [batch, 2]
 outputs  version_number [1] = 3, memory_size [1] = 0,
@@ -21,9 +22,10 @@ import onnx
 import torch
 from onnx import TensorProto, helper, numpy_helper
 
-from .networks import N_CONT, N_DISC, Actor
+from . import onnx_layout as layout
+from .networks import N_DISC, Actor
 
-OPSET = 9
+OPSET = layout.OPSET
 
 
 def build_onnx(actor: Actor, doc: str = "") -> onnx.ModelProto:
@@ -42,7 +44,7 @@ def build_onnx(actor: Actor, doc: str = "") -> onnx.ModelProto:
         return node("Gemm", [x, const(prefix + ".weight", sd[prefix + ".weight"]), const(prefix + ".bias", sd[prefix + ".bias"])],
                     [out], transB=1)
 
-    x = node("Conv", ["obs_0", const("conv1.weight", sd["encoder.conv1.weight"]), const("conv1.bias", sd["encoder.conv1.bias"])],
+    x = node("Conv", [layout.OBS_INPUT, const("conv1.weight", sd["encoder.conv1.weight"]), const("conv1.bias", sd["encoder.conv1.bias"])],
              ["conv1"], kernel_shape=[8, 8], strides=[4, 4])
     x = node("LeakyRelu", [x], ["act1"], alpha=0.01)
     x = node("Conv", [x, const("conv2.weight", sd["encoder.conv2.weight"]), const("conv2.bias", sd["encoder.conv2.bias"])],
@@ -63,48 +65,26 @@ def build_onnx(actor: Actor, doc: str = "") -> onnx.ModelProto:
     mu = gemm(hidden, "mu", "mu")
     node("Clip", [mu], ["mu_clip"], min=-3.0, max=3.0)
     three = const("three", np.array(3.0, np.float32))
-    node("Div", ["mu_clip", three], ["deterministic_continuous_actions"])
+    node("Div", ["mu_clip", three], [layout.DET_CONT_OUTPUT])
     sigma = np.exp(np.clip(sd["log_sigma"], -20, 2)).astype(np.float32)
     node("RandomNormalLike", [mu], ["eps"], dtype=TensorProto.FLOAT)
     node("Mul", ["eps", const("sigma", sigma)], ["noise"])
     node("Add", [mu, "noise"], ["sample"])
     node("Clip", ["sample"], ["sample_clip"], min=-3.0, max=3.0)
-    node("Div", ["sample_clip", three], ["continuous_actions"])
+    node("Div", ["sample_clip", three], [layout.CONT_OUTPUT])
     # discrete: softmax * mask, renormalised (ML-Agents' branch masking)
     logits = gemm(hidden, "logits", "logits")
     node("Softmax", [logits], ["probs_raw"], axis=1)
-    node("Mul", ["probs_raw", "action_masks"], ["probs_masked"])
+    node("Mul", ["probs_raw", layout.MASK_INPUT], ["probs_masked"])
     node("ReduceSum", ["probs_masked"], ["probs_sum"], axes=[1], keepdims=1)
     node("Div", ["probs_masked", "probs_sum"], ["probs"])
     node("Add", ["probs", const("eps_small", np.array(1e-7, np.float32))], ["probs_eps"])
     node("Log", ["probs_eps"], ["log_probs"])
-    node("Multinomial", ["log_probs"], ["discrete_actions"], dtype=TensorProto.INT64, sample_size=1)
-    node("ArgMax", ["probs"], ["deterministic_discrete_actions"], axis=1, keepdims=1)
-    for name, val in [
-        ("version_number", np.array([3.0], np.float32)),
-        ("memory_size", np.array([0.0], np.float32)),
-        ("continuous_action_output_shape", np.array([float(N_CONT)], np.float32)),
-        ("discrete_action_output_shape", np.array([[float(N_DISC)]], np.float32)),
-    ]:
-        nodes.append(helper.make_node("Constant", [], [name], value=numpy_helper.from_array(val, name=f"{name}.value"), name=name))
-    inputs = [helper.make_tensor_value_info("obs_0", TensorProto.FLOAT, ["batch", 4, 30, 30]),
-              helper.make_tensor_value_info("action_masks", TensorProto.FLOAT, ["batch", N_DISC])]
-    outputs = [
-        helper.make_tensor_value_info("version_number", TensorProto.FLOAT, [1]),
-        helper.make_tensor_value_info("memory_size", TensorProto.FLOAT, [1]),
-        helper.make_tensor_value_info("continuous_actions", TensorProto.FLOAT, ["batch", N_CONT]),
-        helper.make_tensor_value_info("continuous_action_output_shape", TensorProto.FLOAT, [1]),
-        helper.make_tensor_value_info("deterministic_continuous_actions", TensorProto.FLOAT, ["batch", N_CONT]),
-        helper.make_tensor_value_info("discrete_actions", TensorProto.INT64, ["batch", 1]),
-        helper.make_tensor_value_info("discrete_action_output_shape", TensorProto.FLOAT, [1, 1]),
-        helper.make_tensor_value_info("deterministic_discrete_actions", TensorProto.INT64, ["batch", 1]),
-    ]
-    graph = helper.make_graph(nodes, "lcx_poca_policy", inputs, outputs, initializer=inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="lcx-train")
-    model.ir_version = 7
-    model.doc_string = doc or "LCX MA-POCA policy (ML-Agents 2.0 layout)"
-    onnx.checker.check_model(model)
-    return model
+    node("Multinomial", ["log_probs"], [layout.DISC_OUTPUT], dtype=TensorProto.INT64, sample_size=1)
+    node("ArgMax", ["probs"], [layout.DET_DISC_OUTPUT], axis=1, keepdims=1)
+    nodes.extend(layout.constant_nodes())
+    return layout.make_model("lcx_poca_policy", nodes, layout.inputs(), layout.outputs(), inits, "lcx-train",
+                             doc or "LCX MA-POCA policy (ML-Agents 2.0 layout)")
 
 
 def export(actor: Actor, path: str, doc: str = "") -> str:
@@ -129,5 +109,5 @@ def onnx_run(path: str, obs: np.ndarray, masks: np.ndarray | None = None):
     if masks is None:
         masks = np.ones((obs.shape[0], N_DISC), np.float32)
     names = [o.name for o in sess.get_outputs()]
-    out = sess.run(None, {"obs_0": obs, "action_masks": np.asarray(masks, np.float32)})
-    return dict(zip(names, out))
+    out = sess.run(None, {layout.OBS_INPUT: obs, layout.MASK_INPUT: np.asarray(masks, np.float32)})
+    return dict(zip(names, out, strict=True))

@@ -18,12 +18,11 @@ from __future__ import annotations
 import math
 
 import torch
-from torch import nn
 import torch.nn.functional as F
+from torch import nn
 
-OBS_SHAPE = (4, 30, 30)
-N_CONT = 3
-N_DISC = 2
+from .spaces import N_CONT, N_DISC, OBS_SHAPE
+
 EPSILON = 1e-7
 
 
@@ -197,7 +196,7 @@ class PocaCritic(nn.Module):
         return self.head(self.body(torch.cat([pooled, n], -1))).squeeze(-1)
 
     def encode(self, obs):
-        """obs [B, N, 4, 30, 30] -> [B, N, hidden]."""
+        """obs [B, N, *OBS_SHAPE] -> [B, N, hidden]."""
         b, n = obs.shape[:2]
         return self.encoder(obs.reshape(b * n, *obs.shape[2:])).view(b, n, -1)
 
