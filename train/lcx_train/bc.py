@@ -43,12 +43,13 @@ import torch.nn.functional as F
 import lcx_env
 
 from .networks import Actor
+from .spaces import N_CONT, OBS_SHAPE
 from .teacher import teacher_actions
 
 
 
 def bc_loss(actor, obs, cont_target, observe_target, observe_weight=(1.0, 1.0)):
-    """(total, mse, ce) for a batch: obs float [B, 4, 30, 30], cont_target [B, 3] in [-1, 1], observe_target [B] {0, 1}."""
+    """(total, mse, ce) for a batch: obs float [B, *OBS_SHAPE], cont_target [B, 3] in [-1, 1], observe_target [B] {0, 1}."""
     h = actor.hidden(obs)
     mu = actor.mu(h)
     logits = actor.logits(h)
@@ -59,7 +60,7 @@ def bc_loss(actor, obs, cont_target, observe_target, observe_weight=(1.0, 1.0)):
 
 
 def collect(cfg, n_samples, seed, actor=None, generator=None, log=None):
-    """Teacher-labelled samples: (obs uint8 [S, 4, 30, 30], cont float32 [S, 3], observe uint8 [S])."""
+    """Teacher-labelled samples: (obs uint8 [S, *OBS_SHAPE], cont float32 [S, 3], observe uint8 [S])."""
     b = cfg["bc"]
     e = cfg["env"]
     m, n = int(b["worlds"]), int(e["agents"])
@@ -69,8 +70,8 @@ def collect(cfg, n_samples, seed, actor=None, generator=None, log=None):
                              threads=e["threads"])
     obs = env.reset(seed)
     steps = -(-n_samples // (m * n))
-    out_o = np.zeros((steps * m * n, 4, 30, 30), np.uint8)
-    out_c = np.zeros((steps * m * n, 3), np.float32)
+    out_o = np.zeros((steps * m * n, *OBS_SHAPE), np.uint8)
+    out_c = np.zeros((steps * m * n, N_CONT), np.float32)
     out_d = np.zeros(steps * m * n, np.uint8)
     t0 = time.time()
     for t in range(steps):

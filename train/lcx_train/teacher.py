@@ -1,12 +1,15 @@
 """Scripted teachers on the encoded grid, for behaviour cloning (``bc:`` in a config).
 
 Everything is computed from what the Python side has: the batch of encoded
-observations [K, 4, 30, 30] (DESIGN 5: channels undetected landmark, agent,
-obstacle/wall, detected landmark; row 0 farthest ahead, column 0 leftmost,
-1 m cells). Body frame: x forward, y left; the centre of cell (row, col) is
-(14.5 - row, 14.5 - col). Actions are [forward, right, rotate] in [-1, 1]
-(right > 0 moves to the robot's right, rotate > 0 counter-clockwise) and the
-observe flag.
+observations [K, 4, 30, 30] (docs/design.md#5-sensor-encoding: channels
+undetected landmark, agent, obstacle/wall, detected landmark; row 0 farthest
+ahead, column 0 leftmost, 1 m cells). The grid size, the channel indices, the
+cell size and the cells' centres are the encoder's own, from the bindings
+(``lcx_env.GRID``, ``lcx_env.CH_*``, ``lcx_env.CELL_SIZE_M``,
+``lcx_env.cell_centres()``, all ``lcx_proto::sensor``). Body frame: x
+forward, y left; the centre of cell (row, col) is (14.5 - row, 14.5 - col).
+Actions are [forward, right, rotate] in [-1, 1] (right > 0 moves to the
+robot's right, rotate > 0 counter-clockwise) and the observe flag.
 
 Two teachers, both memoryless (a function of the grid alone, so a feed-forward
 actor can fit them):
@@ -36,24 +39,25 @@ from __future__ import annotations
 
 import numpy as np
 
-GRID = 30
-CH_UNDETECTED, CH_AGENT, CH_OBSTACLE, CH_DETECTED = 0, 1, 2, 3
+from lcx_env import CELL_SIZE_M, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, cell_centres
+
 TEACHERS = ("greedy", "greedy_plus")
 
-_rows, _cols = np.meshgrid(np.arange(GRID), np.arange(GRID), indexing="ij")
-CELL_X = (GRID / 2 - 0.5 - _rows).astype(np.float32).reshape(-1)  # forward, m
-CELL_Y = (GRID / 2 - 0.5 - _cols).astype(np.float32).reshape(-1)  # left, m
+_CENTRES = cell_centres()  # [GRID * GRID, 2] float32, row-major
+CELL_X = np.ascontiguousarray(_CENTRES[:, 0])  # forward, m
+CELL_Y = np.ascontiguousarray(_CENTRES[:, 1])  # left, m
 CELL_D2 = CELL_X**2 + CELL_Y**2
 
 
 def _cell_of(x, y):
-    row = np.clip(np.floor(GRID / 2 - x), 0, GRID - 1).astype(np.int64)
-    col = np.clip(np.floor(GRID / 2 - y), 0, GRID - 1).astype(np.int64)
+    """The cell holding body-frame point (x, y), as the encoder fills a landmark's cell: floor(GRID / 2 - x / cell size)."""
+    row = np.clip(np.floor(GRID / 2 - x / CELL_SIZE_M), 0, GRID - 1).astype(np.int64)
+    col = np.clip(np.floor(GRID / 2 - y / CELL_SIZE_M), 0, GRID - 1).astype(np.int64)
     return row * GRID + col
 
 
 def _segment_cells(step=0.1, start=0.5):
-    """[900, L] int: the cells on the segment from the agent to the centre of cell t (t excluded), padded with 900."""
+    """[GRID^2, L] int: the cells on the segment from the agent to the centre of cell t (t excluded), padded with GRID^2."""
     n = GRID * GRID
     lists = []
     for t in range(n):
@@ -82,13 +86,13 @@ def segments():
 
 
 def in_sight(obs):
-    """[K, 900] bool: undetected-landmark cells with no obstacle cell between them and the agent."""
+    """[K, GRID^2] bool: undetected-landmark cells with no obstacle cell between them and the agent."""
     obs = np.asarray(obs)
     k = obs.shape[0]
     und = obs[:, CH_UNDETECTED].reshape(k, -1) > 0.5
     obst = np.zeros((k, GRID * GRID + 1), bool)  # one extra, always free, cell for the padding
     obst[:, :-1] = obs[:, CH_OBSTACLE].reshape(k, -1) > 0.5
-    blocked = obst[:, segments()].any(-1)  # [K, 900 targets]
+    blocked = obst[:, segments()].any(-1)  # [K, GRID^2 targets]
     return und & ~blocked
 
 

@@ -37,6 +37,7 @@ import lcx_env
 
 from . import poca
 from .networks import Actor, PocaCritic
+from .spaces import N_CONT, OBS_SHAPE
 
 CSV_FIELDS = [
     "update", "steps", "decisions", "wall_s", "steps_per_s", "env_steps_per_s", "stage", "obstacles", "destroy",
@@ -134,10 +135,10 @@ class Trainer:
     def collect(self):
         m, n, t_len = self.m, self.n, self.cfg["poca"]["time_horizon"]
         k = m * n
-        obs = np.zeros((t_len + 1, k, 4, 30, 30), np.uint8)
-        cont = np.zeros((t_len, k, 3), np.float32)
+        obs = np.zeros((t_len + 1, k, *OBS_SHAPE), np.uint8)
+        cont = np.zeros((t_len, k, N_CONT), np.float32)
         disc = np.zeros((t_len, k), np.int64)
-        logp = np.zeros((t_len, k, 4), np.float32)
+        logp = np.zeros((t_len, k, N_CONT + 1), np.float32)  # per-component log probs
         rew = np.zeros((t_len, m), np.float32)
         term = np.zeros((t_len, m), bool)
         trunc = np.zeros((t_len, m), bool)
@@ -188,9 +189,9 @@ class Trainer:
         """obs [T+1, K, ...] uint8 -> values [T+1, M], baselines [T, M, N]."""
         t1 = obs.shape[0]
         m, n = self.m, self.n
-        og = torch.from_numpy(obs).view(t1 * m, n, 4, 30, 30)
+        og = torch.from_numpy(obs).view(t1 * m, n, *OBS_SHAPE)
         vals, bases = [], []
-        cg = torch.from_numpy(cont).view(-1, n, 3)
+        cg = torch.from_numpy(cont).view(-1, n, N_CONT)
         dg = torch.from_numpy(disc).view(-1, n)
         absent = torch.zeros(chunk, n)
         for s in range(0, t1 * m, chunk):
@@ -225,10 +226,10 @@ class Trainer:
         for g in self.opt.param_groups:
             g["lr"] = lr
         idx = np.nonzero(valid.reshape(-1))[0]  # group steps (t * M + w)
-        obs = torch.from_numpy(roll["obs"][:t_len]).view(t_len * m, n, 4, 30, 30)
-        cont = torch.from_numpy(roll["cont"]).view(t_len * m, n, 3)
+        obs = torch.from_numpy(roll["obs"][:t_len]).view(t_len * m, n, *OBS_SHAPE)
+        cont = torch.from_numpy(roll["cont"]).view(t_len * m, n, N_CONT)
         disc = torch.from_numpy(roll["disc"]).view(t_len * m, n)
-        old_lp = torch.from_numpy(roll["logp"]).view(t_len * m, n, 4)
+        old_lp = torch.from_numpy(roll["logp"]).view(t_len * m, n, N_CONT + 1)
         adv_t = torch.from_numpy(adv.astype(np.float32)).view(t_len * m, n)
         ret_t = torch.from_numpy(returns).view(t_len * m)
         old_v = torch.from_numpy(values[:t_len]).reshape(t_len * m)
@@ -239,8 +240,8 @@ class Trainer:
         if keep > 0:
             from .teacher import teacher_actions
 
-            tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, 4, 30, 30), self.cfg["bc"]["teacher"])
-            t_cont = torch.from_numpy(tc).view(t_len * m, n, 3)
+            tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, *OBS_SHAPE), self.cfg["bc"]["teacher"])
+            t_cont = torch.from_numpy(tc).view(t_len * m, n, N_CONT)
             t_obs = torch.from_numpy(to.astype(np.int64)).view(t_len * m, n)
         for _ in range(p["num_epoch"]):
             perm = idx[np.random.permutation(len(idx))]
@@ -248,10 +249,10 @@ class Trainer:
                 mb = torch.from_numpy(perm[s:s + groups])
                 b = len(mb)
                 o = obs[mb].float()
-                mu, ls, probs = self.actor.dist(o.view(b * n, 4, 30, 30))
-                lp, ent = Actor.log_prob_entropy(mu, ls, probs, cont[mb].view(b * n, 3), disc[mb].view(b * n))
+                mu, ls, probs = self.actor.dist(o.view(b * n, *OBS_SHAPE))
+                lp, ent = Actor.log_prob_entropy(mu, ls, probs, cont[mb].view(b * n, N_CONT), disc[mb].view(b * n))
                 ones = torch.ones(b * n)
-                pl = poca.policy_loss(adv_t[mb].view(-1), lp, old_lp[mb].view(b * n, 4), ones, eps)
+                pl = poca.policy_loss(adv_t[mb].view(-1), lp, old_lp[mb].view(b * n, N_CONT + 1), ones, eps)
                 absent = torch.zeros(b, n)
                 enc = self.critic.encode(o)
                 v = self.critic.value(enc, absent)
@@ -265,7 +266,7 @@ class Trainer:
                 if keep > 0 and not self.freeze_actor:
                     from .bc import bc_loss
 
-                    bcl, _, _ = bc_loss(self.actor, o.view(b * n, 4, 30, 30), t_cont[mb].view(b * n, 3), t_obs[mb].view(b * n))
+                    bcl, _, _ = bc_loss(self.actor, o.view(b * n, *OBS_SHAPE), t_cont[mb].view(b * n, N_CONT), t_obs[mb].view(b * n))
                     loss = loss + keep * bcl
                     stats["bc_loss"].append(bcl.item())
                 self.opt.zero_grad(set_to_none=True)

@@ -6,14 +6,16 @@ import numpy as np
 import pytest
 import torch
 
+import lcx_env
+
 from lcx_train import config
-from lcx_train.teacher import CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, TEACHERS, in_sight, teacher_actions
+from lcx_train.teacher import CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, TEACHERS, in_sight, teacher_actions
 
 BOTH = pytest.mark.parametrize("kind", TEACHERS)
 
 
 def grid():
-    return np.zeros((1, 4, 30, 30), np.float32)
+    return np.zeros((1, *lcx_env.OBS_SHAPE), np.float32)
 
 
 @BOTH
@@ -34,12 +36,12 @@ def test_heads_for_the_nearest_undetected_landmark(kind):
 def test_line_of_sight_on_the_grid():
     o = grid()
     o[0, CH_UNDETECTED, 5, 15] = 1  # 9.5 m ahead, slightly right
-    assert in_sight(o)[0, 5 * 30 + 15]
+    assert in_sight(o)[0, 5 * GRID + 15]
     o[0, CH_OBSTACLE, 10, 10:20] = 1  # a wall across, 4.5 m ahead
-    assert not in_sight(o)[0, 5 * 30 + 15]
+    assert not in_sight(o)[0, 5 * GRID + 15]
     o[0, CH_UNDETECTED, 14, 25] = 1  # to the right, not behind the wall
     s = in_sight(o)[0]
-    assert s[14 * 30 + 25] and s.sum() == 1
+    assert s[14 * GRID + 25] and s.sum() == 1
 
 
 @BOTH
@@ -111,7 +113,7 @@ def test_a_tiny_bc_fit_reduces_the_loss():
     torch.manual_seed(0)
     cfg = _smoke_cfg(samples=320, epochs=5, batch_size=32)
     data = bc.collect(cfg, 320, seed=3)
-    assert data[0].shape == (320, 4, 30, 30) and data[0].dtype == np.uint8
+    assert data[0].shape == (320, *lcx_env.OBS_SHAPE) and data[0].dtype == np.uint8
     assert 0 < data[2].mean() < 1  # both classes present
     actor = Actor(32, 2)
     w = bc.class_weights(data[2], "auto")

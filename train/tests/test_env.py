@@ -17,11 +17,11 @@ def acts(k, seed=0):
 def test_shapes_dtypes_and_info():
     env = lcx_env.BatchedEnv(3, 4, 7, 5, 0.0)
     obs = env.reset(7)
-    assert obs.shape == (12, 4, 30, 30) and obs.dtype == np.float32
+    assert obs.shape == (12, *lcx_env.OBS_SHAPE) and obs.dtype == np.float32
     assert set(np.unique(obs)) <= {0.0, 1.0}
     c, d = acts(12)
     obs, rew, term, trunc, info = env.step(c, d)
-    assert obs.shape == (12, 4, 30, 30)
+    assert obs.shape == (12, *lcx_env.OBS_SHAPE)
     assert rew.shape == (12,) and rew.dtype == np.float32
     assert term.shape == trunc.shape == (12,) and term.dtype == bool
     assert info["group_rewards"].shape == (3,)
@@ -123,7 +123,7 @@ def test_parallel_api_test():
 def test_pettingzoo_rewards_and_end():
     env = lcx_env.LcxParallelEnv(agents=2, max_steps=15)
     obs, infos = env.reset(seed=4)
-    assert set(obs) == {"agent_0", "agent_1"} and obs["agent_0"].shape == (4, 30, 30)
+    assert set(obs) == {"agent_0", "agent_1"} and obs["agent_0"].shape == lcx_env.OBS_SHAPE
     assert env.observation_space("agent_0").contains(obs["agent_0"])
     a = {ag: {"move": np.array([1, 0, 0], np.float32), "observe": 1 if ag == "agent_0" else 0} for ag in env.agents}
     _, r, term, trunc, info = env.step(a)

@@ -13,6 +13,7 @@ import lcx_env
 from lcx_train.export import build_onnx, export, onnx_run, torch_deterministic
 from lcx_train.networks import Actor
 
+# the ML-Agents 2.0 names, spelt out here (not taken from lcx_train.onnx_layout) so that a change there shows
 NAMES = ["version_number", "memory_size", "continuous_actions", "continuous_action_output_shape",
          "deterministic_continuous_actions", "discrete_actions", "discrete_action_output_shape",
          "deterministic_discrete_actions"]
@@ -51,7 +52,7 @@ def test_layout(model_path):
     assert sorted(o.name for o in m.graph.output) == sorted(NAMES)
     assert m.opset_import[0].version == 9
     dims = [d.dim_param or d.dim_value for d in m.graph.input[0].type.tensor_type.shape.dim]
-    assert dims == ["batch", 4, 30, 30]
+    assert dims == ["batch", *lcx_env.OBS_SHAPE]
     out = onnx_run(model_path, recorded_obs(2)[:5])
     assert out["version_number"].tolist() == [3.0]
     assert out["memory_size"].tolist() == [0.0]

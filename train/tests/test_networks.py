@@ -7,11 +7,12 @@ import pytest
 import torch
 
 from lcx_train.networks import Actor, PocaCritic, ResidualSelfAttention, SimpleVisualEncoder
+from lcx_train.spaces import OBS_SHAPE
 
 
 def obs(b, seed=0):
     g = torch.Generator().manual_seed(seed)
-    return (torch.rand((b, 4, 30, 30), generator=g) < 0.05).float()
+    return (torch.rand((b, *OBS_SHAPE), generator=g) < 0.05).float()
 
 
 def test_encoder_shapes_paper_size():
@@ -72,7 +73,7 @@ def test_critic_value_and_baseline_shapes_and_structure():
     torch.manual_seed(0)
     b, n = 3, 4
     critic = PocaCritic(32, 2, max_agents=n)
-    o = torch.stack([obs(n, s) for s in range(b)])  # [B, N, 4, 30, 30]
+    o = torch.stack([obs(n, s) for s in range(b)])  # [B, N, *OBS_SHAPE]
     cont = torch.randn(b, n, 3)
     disc = torch.randint(0, 2, (b, n))
     absent = torch.zeros(b, n)

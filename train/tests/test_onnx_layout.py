@@ -33,7 +33,12 @@ def test_encoder_constants_come_from_the_bindings():
     assert sorted(chans) == list(range(c))
     assert layout.OBS_SHAPE == tuple(lcx_env.OBS_SHAPE)
     # the grid covers the sensor range in 1 m cells
-    assert lcx_env.GRID == 2 * lcx_env.SENSOR_RANGE
+    assert lcx_env.GRID == 2 * lcx_env.SENSOR_RANGE / lcx_env.CELL_SIZE_M
+    centres = lcx_env.cell_centres()
+    assert centres.shape == (lcx_env.GRID**2, 2) and centres.dtype == np.float32
+    # row 0 farthest ahead, column 0 leftmost (docs/design.md#5-sensor-encoding)
+    assert centres[0].tolist() == [14.5, 14.5] and centres[-1].tolist() == [-14.5, -14.5]
+    assert centres[lcx_env.GRID - 1].tolist() == [14.5, -14.5]
 
 
 def test_layout_lists_agree():

@@ -6,6 +6,8 @@ import os
 import numpy as np
 import pytest
 
+import lcx_env
+
 from lcx_train import config
 from lcx_train.export import export, onnx_run, torch_deterministic
 from lcx_train.trainer import Trainer
@@ -75,4 +77,4 @@ def test_cli_train_and_export(tmp_path):
 
     meta = yaml.safe_load(open(tmp_path / "p.yaml"))
     assert meta["steps"] >= 200 and meta["evaluation"] == "not evaluated"
-    assert onnx_run(str(tmp_path / "p.onnx"), np.zeros((1, 4, 30, 30), np.float32))["version_number"][0] == 3.0
+    assert onnx_run(str(tmp_path / "p.onnx"), np.zeros((1, *lcx_env.OBS_SHAPE), np.float32))["version_number"][0] == 3.0

@@ -5,8 +5,8 @@
 //! is released while the worlds are stepped (`Python::detach`).
 
 use lcx_proto::sensor::{
-    AGENT_RADIUS, CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, CHANNELS, GRID, OBS_LEN,
-    SENSOR_RANGE,
+    AGENT_RADIUS, CELL_SIZE_M, CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, CHANNELS, GRID,
+    OBS_LEN, SENSOR_RANGE, cell_centre,
 };
 use lcx_sim::{
     BatchedEnv as SimEnv, Curriculum, CurriculumConfig, EnvConfig, ObstacleSpec, RewardConfig,
@@ -387,6 +387,20 @@ impl PyBatchedEnv {
     }
 }
 
+/// Body-frame centres of the grid's cells, row-major: float32 [GRID * GRID, 2],
+/// (forward, left) in metres, as the encoder places them
+/// (`lcx_proto::sensor::cell_centre`).
+#[pyfunction]
+fn cell_centres(py: Python<'_>) -> PyResult<Bound<'_, PyArray2<f32>>> {
+    let xy: Vec<f32> = (0..GRID * GRID)
+        .flat_map(|i| {
+            let (x, y) = cell_centre(i / GRID, i % GRID);
+            [x, y]
+        })
+        .collect();
+    PyArray1::from_vec(py, xy).reshape([GRID * GRID, 2])
+}
+
 #[pymodule]
 fn _lcx_env(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyBatchedEnv>()?;
@@ -402,5 +416,7 @@ fn _lcx_env(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CH_DETECTED", CH_DETECTED)?;
     m.add("SENSOR_RANGE", SENSOR_RANGE)?;
     m.add("AGENT_RADIUS", AGENT_RADIUS)?;
+    m.add("CELL_SIZE_M", CELL_SIZE_M)?;
+    m.add_function(wrap_pyfunction!(cell_centres, m)?)?;
     Ok(())
 }

@@ -7,12 +7,14 @@
 - the encoder's constants, from ``lcx_proto::sensor`` (docs/design.md#5-sensor-encoding):
   ``OBS_SHAPE`` (CHANNELS, GRID, GRID), ``OBS_LEN``, ``GRID`` (cells per side, 1 m
   cells centred on the agent), ``CHANNELS``, the channel indices ``CH_UNDETECTED``,
-  ``CH_AGENT``, ``CH_OBSTACLE``, ``CH_DETECTED``, ``SENSOR_RANGE`` and
-  ``AGENT_RADIUS`` (metres).
+  ``CH_AGENT``, ``CH_OBSTACLE``, ``CH_DETECTED``, ``SENSOR_RANGE``,
+  ``AGENT_RADIUS`` and ``CELL_SIZE_M`` (metres), and :func:`cell_centres`, the
+  body-frame (forward, left) centre of every cell, row-major [GRID * GRID, 2].
 """
 
 from ._lcx_env import (
     AGENT_RADIUS,
+    CELL_SIZE_M,
     CH_AGENT,
     CH_DETECTED,
     CH_OBSTACLE,
@@ -24,11 +26,12 @@ from ._lcx_env import (
     SENSOR_RANGE,
     BatchedEnv,
     Curriculum,
+    cell_centres,
 )
 
 __all__ = [
-    "AGENT_RADIUS", "CH_AGENT", "CH_DETECTED", "CH_OBSTACLE", "CH_UNDETECTED", "CHANNELS", "GRID", "OBS_LEN", "OBS_SHAPE",
-    "SENSOR_RANGE", "BatchedEnv", "Curriculum", "LcxParallelEnv", "parallel_env",
+    "AGENT_RADIUS", "CELL_SIZE_M", "CH_AGENT", "CH_DETECTED", "CH_OBSTACLE", "CH_UNDETECTED", "CHANNELS", "GRID", "OBS_LEN",
+    "OBS_SHAPE", "SENSOR_RANGE", "BatchedEnv", "Curriculum", "LcxParallelEnv", "cell_centres", "parallel_env",
 ]
 
 
