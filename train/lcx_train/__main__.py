@@ -43,11 +43,11 @@ def cmd_train(a):
         import torch
 
         cfg = torch.load(os.path.join(a.run_dir, "checkpoint.pt"), weights_only=False)["cfg"]
-        cfg = config._merge(cfg, _parse_set(a.set))
+        cfg = config.merge(config.from_dict(cfg), _parse_set(a.set))
     else:
         cfg = config.load(a.config, _parse_set(a.set))
     print(f"run dir {a.run_dir}; buffer {config.buffer_size(cfg)} agent samples per update; "
-          f"{cfg['env']['worlds']} worlds x {cfg['env']['agents']} agents", file=sys.stderr)
+          f"{cfg.env.worlds} worlds x {cfg.env.agents} agents", file=sys.stderr)
     tr = Trainer(cfg, a.run_dir, resume=a.resume)
     res = tr.run(max_wall_s=None if a.max_wall_minutes is None else 60.0 * a.max_wall_minutes)
     print(json.dumps(res), flush=True)
@@ -61,12 +61,13 @@ def cmd_train(a):
 def cmd_export(a):
     import torch
 
+    from . import config
     from .export import export
     from .networks import Actor
 
     ck = torch.load(a.checkpoint, weights_only=False)
-    cfg = ck["cfg"]
-    actor = Actor(cfg["network"]["hidden_units"], cfg["network"]["num_layers"])
+    cfg = config.from_dict(ck["cfg"])
+    actor = Actor(cfg.network.hidden_units, cfg.network.num_layers)
     actor.load_state_dict(ck["actor"])
     export(actor, a.out, doc=f"lcx-train {a.checkpoint} steps {ck['steps']}")
     print(f"exported {a.out} ({os.path.getsize(a.out)} bytes) from {a.checkpoint}: {ck['steps']} steps", file=sys.stderr)
@@ -78,16 +79,16 @@ def cmd_export(a):
             "format": "ML-Agents 2.0 ONNX layout (DESIGN 6), opset 9",
             "algorithm": "MA-POCA (lcx_train, PyTorch)",
             "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%MZ"),
-            "seed": cfg["seed"],
+            "seed": cfg.seed,
             "steps": int(ck["steps"]),
             "updates": int(ck["updates"]),
             "episodes": int(ck["episodes"]),
             "wall_s": round(float(ck["wall_s"]), 1),
             "steps_per_s": round(ck["steps"] / max(ck["wall_s"], 1e-9), 1),
-            "config": cfg,
+            "config": config.to_dict(cfg),
             "evaluation": a.evaluation or "not evaluated",
         }
-        if cfg.get("curriculum"):
+        if cfg.curriculum is not None:
             import lcx_env
 
             from .trainer import _curriculum_kwargs
@@ -153,8 +154,11 @@ def cmd_env_eval(a):
     if a.checkpoint:
         from .networks import Actor
 
+        from .config import from_dict
+
         ck = torch.load(a.checkpoint, weights_only=False)
-        actor = Actor(ck["cfg"]["network"]["hidden_units"], ck["cfg"]["network"]["num_layers"])
+        net = from_dict(ck["cfg"]).network
+        actor = Actor(net.hidden_units, net.num_layers)
         actor.load_state_dict(ck["actor"])
         pol = bc.actor_policy(actor, deterministic=not a.stochastic, generator=torch.Generator().manual_seed(a.seed))
         name = a.checkpoint + (" stochastic" if a.stochastic else " deterministic")
@@ -225,7 +229,12 @@ def main(argv=None):
     a = ap.parse_args(argv)
     cmds = {"train": cmd_train, "export": cmd_export, "bench": cmd_bench, "plot": cmd_plot, "env-eval": cmd_env_eval,
             "make-test-model": cmd_make_test_model}
-    cmds[a.cmd](a)
+    from .config import ConfigError
+
+    try:
+        cmds[a.cmd](a)
+    except ConfigError as e:  # an unknown key or a bad value in --config / --set: a usage error, not a traceback
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ MA-POCA loss, decaying linearly to 0 over ``bc.keep_steps`` agent steps.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -61,13 +62,13 @@ def bc_loss(actor, obs, cont_target, observe_target, observe_weight=(1.0, 1.0)):
 
 def collect(cfg, n_samples, seed, actor=None, generator=None, log=None):
     """Teacher-labelled samples: (obs uint8 [S, *OBS_SHAPE], cont float32 [S, 3], observe uint8 [S])."""
-    b = cfg["bc"]
-    e = cfg["env"]
-    m, n = int(b["worlds"]), int(e["agents"])
+    b = cfg.bc
+    e = cfg.env
+    m, n = int(b.worlds), int(e.agents)
     rng = np.random.default_rng(seed)
-    lo, hi = b["obstacles"]
-    env = lcx_env.BatchedEnv(m, n, seed, int(rng.integers(lo, hi + 1)), 0.0, max_steps=5 * int(b["episode_decisions"]),
-                             threads=e["threads"])
+    lo, hi = b.obstacles
+    env = lcx_env.BatchedEnv(m, n, seed, int(rng.integers(lo, hi + 1)), 0.0, max_steps=5 * int(b.episode_decisions),
+                             threads=e.threads)
     obs = env.reset(seed)
     steps = -(-n_samples // (m * n))
     out_o = np.zeros((steps * m * n, *OBS_SHAPE), np.uint8)
@@ -75,7 +76,7 @@ def collect(cfg, n_samples, seed, actor=None, generator=None, log=None):
     out_d = np.zeros(steps * m * n, np.uint8)
     t0 = time.time()
     for t in range(steps):
-        cont, observe = teacher_actions(obs, b["teacher"])
+        cont, observe = teacher_actions(obs, b.teacher)
         s = slice(t * m * n, (t + 1) * m * n)
         out_o[s], out_c[s], out_d[s] = obs, cont, observe
         if actor is not None:  # DAgger: the student drives
@@ -83,8 +84,8 @@ def collect(cfg, n_samples, seed, actor=None, generator=None, log=None):
                 c, d, _ = actor.act(torch.from_numpy(obs), generator=generator)
             act_c, act_d = Actor.env_action(c).numpy(), d.numpy().astype(np.uint8)
         else:
-            act_c = np.clip(cont + rng.normal(0, b["action_noise"], cont.shape), -1, 1).astype(np.float32)
-            act_d = (observe ^ (rng.random(len(observe)) < b["observe_flip"])).astype(np.uint8)
+            act_c = np.clip(cont + rng.normal(0, b.action_noise, cont.shape), -1, 1).astype(np.float32)
+            act_d = (observe ^ (rng.random(len(observe)) < b.observe_flip)).astype(np.uint8)
         obs, _, te, tr, info = env.step(act_c, act_d)
         if (te | tr).any():  # the next reset of these worlds happens at the next step: pick its obstacle count now
             env.set_stage(int(rng.integers(lo, hi + 1)), 0.0)
@@ -104,16 +105,16 @@ def class_weights(observe, spec):
 
 
 def fit(actor, data, cfg, generator, log=None):
-    b = cfg["bc"]
+    b = cfg.bc
     obs, cont, observe = data
-    w = class_weights(observe, b["observe_weight"])
-    opt = torch.optim.Adam(actor.parameters(), lr=b["learning_rate"])
+    w = class_weights(observe, b.observe_weight)
+    opt = torch.optim.Adam(actor.parameters(), lr=b.learning_rate)
     n = len(obs)
-    bs = int(b["batch_size"])
+    bs = int(b.batch_size)
     hist = []
     it = 0
     t0 = time.time()
-    for ep in range(int(b["epochs"])):
+    for ep in range(int(b.epochs)):
         perm = torch.randperm(n, generator=generator).numpy()
         for s in range(0, n, bs):
             i = perm[s:s + bs]
@@ -124,9 +125,9 @@ def fit(actor, data, cfg, generator, log=None):
             opt.step()
             hist.append((loss.item(), mse.item(), ce.item()))
             it += 1
-            if log and it % int(b["log_every"]) == 0:
-                h = np.mean(hist[-int(b["log_every"]):], 0)
-                log(f"bc fit: epoch {ep + 1}/{b['epochs']} batch {it} loss {h[0]:.4f} (mse {h[1]:.4f} ce {h[2]:.4f}) "
+            if log and it % int(b.log_every) == 0:
+                h = np.mean(hist[-int(b.log_every):], 0)
+                log(f"bc fit: epoch {ep + 1}/{b.epochs} batch {it} loss {h[0]:.4f} (mse {h[1]:.4f} ce {h[2]:.4f}) "
                     f"{it * bs / (time.time() - t0):.0f} samples/s")
     return hist, w
 
@@ -147,22 +148,23 @@ def agreement(actor, data, n=4096):
 def pretrain(trainer, log=None):
     """Collect, fit, set log sigma. Returns a summary dict (also stored in the checkpoint)."""
     cfg = trainer.cfg
-    b = cfg["bc"]
+    b = cfg.bc
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     t0 = time.time()
-    n_total = int(b["samples"])
-    n_dagger = int(round(n_total * float(b["dagger_fraction"])))
-    data = collect(cfg, n_total - n_dagger, cfg["seed"] * 7919 + 11, log=log)
+    n_total = int(b.samples)
+    n_dagger = int(round(n_total * float(b.dagger_fraction)))
+    data = collect(cfg, n_total - n_dagger, cfg.seed * 7919 + 11, log=log)
     t_collect = time.time() - t0
     hist, w = fit(trainer.actor, data, cfg, trainer.gen, log=log)
     if n_dagger > 0:
-        d2 = collect(cfg, n_dagger, cfg["seed"] * 7919 + 13, actor=trainer.actor, generator=trainer.gen, log=log)
+        d2 = collect(cfg, n_dagger, cfg.seed * 7919 + 13, actor=trainer.actor, generator=trainer.gen, log=log)
         data = tuple(np.concatenate([a, c]) for a, c in zip(data, d2))
-        hist2, w = fit(trainer.actor, data, {**cfg, "bc": {**b, "epochs": max(1, int(b["epochs"]) // 2)}}, trainer.gen, log=log)
+        half = dataclasses.replace(cfg, bc=dataclasses.replace(b, epochs=max(1, int(b.epochs) // 2)))
+        hist2, w = fit(trainer.actor, data, half, trainer.gen, log=log)
         hist += hist2
     with torch.no_grad():
-        trainer.actor.log_sigma.fill_(float(b["log_sigma"]))
-    held = collect(cfg, min(2048, max(256, n_total // 4)), cfg["seed"] * 7919 + 17)  # held out, for the agreement figures
+        trainer.actor.log_sigma.fill_(float(b.log_sigma))
+    held = collect(cfg, min(2048, max(256, n_total // 4)), cfg.seed * 7919 + 17)  # held out, for the agreement figures
     summary = {"samples": int(len(data[0])), "dagger_samples": n_dagger, "collect_s": round(t_collect, 1),
                "wall_s": round(time.time() - t0, 1), "first_loss": hist[0][0], "final_loss": float(np.mean([h[0] for h in hist[-50:]])),
                "observe_weight": list(w), "held_out": agreement(trainer.actor, held)}

@@ -1,102 +1,269 @@
-"""Trainer configuration: YAML merged over these defaults (the paper's values)."""
+"""Trainer configuration: YAML merged over these defaults (the paper's values), as typed dataclasses.
+
+The sections nest as in the YAML files (``env.reward``, ``curriculum``,
+``network``, ``poca``, ``bc``). :func:`load` and :func:`merge` take plain
+nested dicts (a YAML file, ``--set`` overrides) over a :class:`Config`; a
+key that is not a field is a :class:`ConfigError` naming it
+(``unknown config key 'poca.learnig_rate'``), and so is a value of the
+wrong type. Numbers are checked and converted: an int where a float is due
+becomes a float, and a string that reads as a number (PyYAML reads ``1e-4``
+without a dot as a string) becomes that number. ``curriculum: null``
+disables the curriculum (then ``obstacles``/``destroy`` hold); a mapping
+given where the default is null starts from that section's defaults.
+Checkpoints and ``config.json`` hold :func:`to_dict`'s plain dict.
+"""
 
 from __future__ import annotations
 
-import copy
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any
 
 import yaml
 
-DEFAULTS = {
-    "seed": 0,
-    "max_steps": 15_000_000,  # agent steps (decisions summed over agents), as ML-Agents counts
-    "checkpoint_minutes": 5.0,
-    "log_every_updates": 1,
-    "torch_threads": 1,  # 1: fastest on a shared 2-core machine (OpenMP spinning under load is ruinous); 0: torch default
-    "env": {
-        "worlds": 40,  # M; buffer = time_horizon * worlds * agents
-        "agents": 4,
-        "max_steps": 20_000,  # physics steps per episode
-        "threads": 1,  # sim threads (1 = stepping on the calling thread)
-        "reward": {  # DESIGN 7
-            "simplex_weights": [1.0, 1.5, 2.0],
-            "comm": -2.0,
-            "collision": -5.0,
-            "completion": 5000.0,
-            "per_step": -0.2,
-            "completion_fraction": 0.95,
-        },
-        "arena": None,  # [x_min, y_min, x_max, y_max] or None for the default
-        "footprints": None,
-    },
-    "curriculum": {  # DESIGN 8; null disables (then obstacles/destroy below)
-        "stage_steps": 5_000_000,  # agent steps per stage (the sim counts world decisions = stage_steps / agents)
-        "n_o": 25,
-        "n_l": 5,
-        "max_obstacles": 15,
-        "p_start": 0.05,
-        "p_step": 0.05,
-        "p_max": 0.5,
-    },
-    "obstacles": 0,
-    "destroy": 0.0,
-    "network": {"hidden_units": 256, "num_layers": 2},
-    "poca": {
-        "batch_size": 1024,  # agent samples per minibatch
-        "time_horizon": 64,
-        "learning_rate": 3.0e-4,
-        "learning_rate_schedule": "linear",
-        "beta": 5.0e-3,
-        "epsilon": 0.2,
-        "lambd": 0.95,
-        "gamma": 0.99,
-        "num_epoch": 3,
-        "reward_strength": 1.0,  # ML-Agents' extrinsic 'strength'
-        "max_grad_norm": None,
-    },
-    "bc": {  # behaviour-cloning initialisation from a scripted teacher (lcx_train/bc.py); off by default
-        "enabled": False,
-        "teacher": "greedy_plus",  # greedy | greedy_plus (lcx_train/teacher.py)
-        "samples": 200_000,  # teacher-labelled agent decisions
-        "worlds": 8,
-        "episode_decisions": 1000,
-        "obstacles": [0, 15],  # each collection episode draws its obstacle count from this range (p_l 0)
-        "action_noise": 0.3,  # std of the noise on the teacher's [-1, 1] motion while collecting
-        "observe_flip": 0.05,  # probability of flipping the teacher's observe flag while collecting
-        "dagger_fraction": 0.0,  # share of the samples collected with the fitted actor driving (DAgger)
-        "epochs": 4,
-        "batch_size": 256,
-        "learning_rate": 1.0e-3,
-        "observe_weight": "auto",  # weight of the observe class in the cross-entropy, or "auto" (inverse frequency, cap 5)
-        "log_sigma": -0.5,  # the actor's log sigma after the fit
-        "critic_warmup_updates": 5,  # MA-POCA updates with the actor frozen, after the fit
-        "keep_weight": 0.0,  # BC loss on each rollout (teacher labels) added to the MA-POCA loss, decaying to 0
-        "keep_steps": 500_000,  # ... over this many agent steps
-        "log_every": 200,  # fit minibatches between progress lines
-    },
-}
+
+class ConfigError(ValueError):
+    """An unknown key or a value of the wrong type in a trainer config."""
 
 
-def _merge(base, over):
-    out = copy.deepcopy(base)
+@dataclass
+class Reward:  # docs/design.md#7-reward
+    simplex_weights: list[float] = field(default_factory=lambda: [1.0, 1.5, 2.0])
+    comm: float = -2.0
+    collision: float = -5.0
+    completion: float = 5000.0
+    per_step: float = -0.2
+    completion_fraction: float = 0.95
+
+
+@dataclass
+class Env:
+    worlds: int = 40  # M; buffer = time_horizon * worlds * agents
+    agents: int = 4
+    max_steps: int = 20_000  # physics steps per episode
+    threads: int = 1  # sim threads (1 = stepping on the calling thread)
+    reward: Reward = field(default_factory=Reward)
+    arena: list[float] | None = None  # [x_min, y_min, x_max, y_max] or None for the default
+    footprints: list[float] | None = None
+
+
+@dataclass
+class Curriculum:  # docs/design.md#8-curriculum
+    stage_steps: int = 5_000_000  # agent steps per stage (the sim counts world decisions = stage_steps / agents)
+    n_o: int = 25
+    n_l: int = 5
+    max_obstacles: int = 15
+    p_start: float = 0.05
+    p_step: float = 0.05
+    p_max: float = 0.5
+
+
+@dataclass
+class Network:
+    hidden_units: int = 256
+    num_layers: int = 2
+
+
+@dataclass
+class Poca:
+    batch_size: int = 1024  # agent samples per minibatch
+    time_horizon: int = 64
+    learning_rate: float = 3.0e-4
+    learning_rate_schedule: str = "linear"
+    beta: float = 5.0e-3
+    epsilon: float = 0.2
+    lambd: float = 0.95
+    gamma: float = 0.99
+    num_epoch: int = 3
+    reward_strength: float = 1.0  # ML-Agents' extrinsic 'strength'
+    max_grad_norm: float | None = None
+
+
+@dataclass
+class BC:
+    """Behaviour-cloning initialisation from a scripted teacher (lcx_train/bc.py); off by default."""
+
+    enabled: bool = False
+    teacher: str = "greedy_plus"  # greedy | greedy_plus (lcx_train/teacher.py)
+    samples: int = 200_000  # teacher-labelled agent decisions
+    worlds: int = 8
+    episode_decisions: int = 1000
+    # each collection episode draws its obstacle count from this (inclusive) range, p_l 0
+    obstacles: list[int] = field(default_factory=lambda: [0, 15])
+    action_noise: float = 0.3  # std of the noise on the teacher's [-1, 1] motion while collecting
+    observe_flip: float = 0.05  # probability of flipping the teacher's observe flag while collecting
+    dagger_fraction: float = 0.0  # share of the samples collected with the fitted actor driving (DAgger)
+    epochs: int = 4
+    batch_size: int = 256
+    learning_rate: float = 1.0e-3
+    observe_weight: float | str = "auto"  # weight of the observe class in the cross-entropy, or "auto" (inverse frequency, cap 5)
+    log_sigma: float = -0.5  # the actor's log sigma after the fit
+    critic_warmup_updates: int = 5  # MA-POCA updates with the actor frozen, after the fit
+    keep_weight: float = 0.0  # BC loss on each rollout (teacher labels) added to the MA-POCA loss, decaying to 0
+    keep_steps: int = 500_000  # ... over this many agent steps
+    log_every: int = 200  # fit minibatches between progress lines
+
+    def __post_init__(self):
+        if isinstance(self.observe_weight, str) and self.observe_weight != "auto":
+            raise ConfigError(f"config key 'bc.observe_weight': a number or 'auto', got {self.observe_weight!r}")
+
+
+@dataclass
+class Config:
+    seed: int = 0
+    max_steps: int = 15_000_000  # agent steps (decisions summed over agents), as ML-Agents counts
+    checkpoint_minutes: float = 5.0
+    log_every_updates: int = 1
+    torch_threads: int | None = 1  # 1: fastest on a shared 2-core machine (OpenMP spinning under load is ruinous); 0/null: torch default
+    env: Env = field(default_factory=Env)
+    curriculum: Curriculum | None = field(default_factory=Curriculum)  # null disables (then obstacles/destroy below)
+    obstacles: int = 0
+    destroy: float = 0.0
+    network: Network = field(default_factory=Network)
+    poca: Poca = field(default_factory=Poca)
+    bc: BC = field(default_factory=BC)
+
+
+# --- building from plain data ------------------------------------------------------
+
+
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(path: str, tp, value):
+    """``value`` (plain YAML/JSON data) as type ``tp``, or a ConfigError naming ``path``."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _convert(path, a, value)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[-1] if len(errors) == 1 else f"config key {path!r}: {value!r} is none of "
+                          + " | ".join(_type_name(a) for a in args))
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            value = dataclasses.asdict(value)
+        if not isinstance(value, dict):
+            raise ConfigError(f"config key {path!r}: expected a mapping, got {value!r}")
+        return _build(tp, value, path + ".")
+    if origin is list:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"config key {path!r}: expected a list, got {value!r}")
+        (item,) = args or (Any,)
+        return [_convert(f"{path}[{i}]", item, v) for i, v in enumerate(value)]
+    bad = ConfigError(f"config key {path!r}: expected {_type_name(tp)}, got {value!r}")
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise bad
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise bad
+    if tp in (int, float):
+        if isinstance(value, bool):
+            raise bad
+        if isinstance(value, str):
+            try:
+                value = float(value) if tp is float else _int_from_str(value)
+            except ValueError:
+                raise bad from None
+        if tp is float and isinstance(value, (int, float)):
+            return float(value)
+        if tp is int:
+            if isinstance(value, int):
+                return value
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+        raise bad
+    raise TypeError(f"config field {path!r}: unsupported type {tp!r}")  # a field type this module does not handle
+
+
+def _int_from_str(s: str) -> int:
+    try:
+        return int(s)
+    except ValueError:
+        f = float(s)  # "1e6"
+        if not f.is_integer():
+            raise
+        return int(f)
+
+
+def _build(cls, data: dict, prefix: str = ""):
+    """An instance of dataclass ``cls`` from ``data`` over ``cls``'s defaults; unknown keys are errors."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for k in data:
+        if k not in names:
+            raise ConfigError(f"unknown config key {prefix + str(k)!r}")
+    kw = {k: _convert(prefix + k, hints[k], v) for k, v in data.items()}
+    return cls(**kw)
+
+
+def _deep_merge(base: dict, over: dict, prefix: str = "") -> dict:
+    out = dict(base)
     for k, v in (over or {}).items():
         if k not in out:
-            raise KeyError(f"unknown config key {k!r}")
+            raise ConfigError(f"unknown config key {prefix + str(k)!r}")
         if isinstance(out[k], dict) and isinstance(v, dict):
-            out[k] = _merge(out[k], v)
+            out[k] = _deep_merge(out[k], v, f"{prefix}{k}.")
         else:
             out[k] = v
     return out
 
 
-def load(path=None, overrides=None):
-    cfg = copy.deepcopy(DEFAULTS)
+# --- public -----------------------------------------------------------------------
+
+
+def to_dict(cfg: Config) -> dict:
+    """The plain nested dict (what config.json, checkpoints and policy YAML files hold)."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(data: dict | None) -> Config:
+    """A Config from a (possibly partial) nested dict over the defaults, e.g. a checkpoint's ``cfg``."""
+    if data is None:
+        return Config()
+    if not isinstance(data, dict):
+        raise ConfigError(f"a config is a mapping, got {data!r}")
+    return merge(Config(), data)
+
+
+def merge(cfg: Config, overrides: dict | None) -> Config:
+    """A new Config: ``overrides`` (nested dict) over ``cfg``. ``cfg`` is left unchanged."""
+    if not overrides:
+        return _build(Config, to_dict(cfg))
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"config overrides are a mapping, got {overrides!r}")
+    return _build(Config, _deep_merge(to_dict(cfg), overrides))
+
+
+def coerce(cfg: Config | dict | None) -> Config:
+    """A Config as it is, or one built from a plain dict (older checkpoints, callers with dicts)."""
+    return cfg if isinstance(cfg, Config) else from_dict(cfg)
+
+
+def load(path: str | None = None, overrides: dict | None = None) -> Config:
+    """The defaults, then the YAML file at ``path`` (if any), then ``overrides`` (if any)."""
+    cfg = Config()
     if path:
         with open(path) as f:
-            cfg = _merge(cfg, yaml.safe_load(f) or {})
+            cfg = merge(cfg, yaml.safe_load(f) or {})
     if overrides:
-        cfg = _merge(cfg, overrides)
+        cfg = merge(cfg, overrides)
     return cfg
 
 
-def buffer_size(cfg):
-    return cfg["poca"]["time_horizon"] * cfg["env"]["worlds"] * cfg["env"]["agents"]
+def buffer_size(cfg: Config) -> int:
+    return cfg.poca.time_horizon * cfg.env.worlds * cfg.env.agents

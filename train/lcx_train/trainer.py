@@ -35,7 +35,7 @@ import torch
 
 import lcx_env
 
-from . import poca
+from . import config, poca
 from .networks import Actor, PocaCritic
 from .spaces import N_CONT, OBS_SHAPE
 
@@ -47,61 +47,62 @@ CSV_FIELDS = [
 
 
 def _curriculum_kwargs(cfg):
-    c = cfg["curriculum"]
-    return dict(stage_decisions=max(1, int(c["stage_steps"]) // cfg["env"]["agents"]), n_o=c["n_o"], n_l=c["n_l"],
-                max_obstacles=c["max_obstacles"], p_start=c["p_start"], p_step=c["p_step"], p_max=c["p_max"])
+    c = cfg.curriculum
+    return dict(stage_decisions=max(1, int(c.stage_steps) // cfg.env.agents), n_o=c.n_o, n_l=c.n_l,
+                max_obstacles=c.max_obstacles, p_start=c.p_start, p_step=c.p_step, p_max=c.p_max)
 
 
 def make_env(cfg, seed):
-    e = cfg["env"]
-    r = e["reward"]
-    kw = dict(max_steps=e["max_steps"], threads=e["threads"], simplex_weights=tuple(r["simplex_weights"]), comm=r["comm"],
-              collision=r["collision"], completion=r["completion"], per_step=r["per_step"],
-              completion_fraction=r["completion_fraction"])
-    if e.get("arena"):
-        kw["arena"] = tuple(e["arena"])
-    if e.get("footprints"):
-        kw["footprints"] = list(e["footprints"])
-    return lcx_env.BatchedEnv(e["worlds"], e["agents"], seed, cfg["obstacles"], cfg["destroy"], **kw)
+    e = cfg.env
+    r = e.reward
+    kw = dict(max_steps=e.max_steps, threads=e.threads, simplex_weights=tuple(r.simplex_weights), comm=r.comm,
+              collision=r.collision, completion=r.completion, per_step=r.per_step,
+              completion_fraction=r.completion_fraction)
+    if e.arena:
+        kw["arena"] = tuple(e.arena)
+    if e.footprints:
+        kw["footprints"] = list(e.footprints)
+    return lcx_env.BatchedEnv(e.worlds, e.agents, seed, cfg.obstacles, cfg.destroy, **kw)
 
 
 class Trainer:
-    def __init__(self, cfg, run_dir, resume=False, quiet=False):
+    def __init__(self, cfg: config.Config | dict, run_dir, resume=False, quiet=False):
+        cfg = config.coerce(cfg)
         self.cfg = cfg
         self.run_dir = run_dir
         self.quiet = quiet
         os.makedirs(run_dir, exist_ok=True)
-        if cfg.get("torch_threads"):  # 0 or null: leave torch's default
-            torch.set_num_threads(int(cfg["torch_threads"]))
-        torch.manual_seed(cfg["seed"])
-        self.gen = torch.Generator().manual_seed(cfg["seed"] + 1)
-        net = cfg["network"]
-        self.m, self.n = cfg["env"]["worlds"], cfg["env"]["agents"]
-        self.actor = Actor(net["hidden_units"], net["num_layers"])
-        self.critic = PocaCritic(net["hidden_units"], net["num_layers"], max_agents=self.n)
-        p = cfg["poca"]
-        self.opt = torch.optim.Adam(list(self.actor.parameters()) + list(self.critic.parameters()), lr=p["learning_rate"])
+        if cfg.torch_threads:  # 0 or null: leave torch's default
+            torch.set_num_threads(int(cfg.torch_threads))
+        torch.manual_seed(cfg.seed)
+        self.gen = torch.Generator().manual_seed(cfg.seed + 1)
+        net = cfg.network
+        self.m, self.n = cfg.env.worlds, cfg.env.agents
+        self.actor = Actor(net.hidden_units, net.num_layers)
+        self.critic = PocaCritic(net.hidden_units, net.num_layers, max_agents=self.n)
+        p = cfg.poca
+        self.opt = torch.optim.Adam(list(self.actor.parameters()) + list(self.critic.parameters()), lr=p.learning_rate)
         self.steps = 0  # agent steps
         self.decisions = 0  # world decisions (the curriculum's clock)
         self.updates = 0
         self.episodes = 0
         self.wall_before = 0.0  # wall seconds of earlier sittings
         self.episode_ends = []  # world-decision clock at each finished episode (replays the curriculum on resume)
-        self.bc_summary = None  # set once the BC initialisation (cfg["bc"]) has run
+        self.bc_summary = None  # set once the BC initialisation (cfg.bc) has run
         self.freeze_actor = False
-        self.curriculum = lcx_env.Curriculum(**_curriculum_kwargs(cfg)) if cfg.get("curriculum") else None
+        self.curriculum = lcx_env.Curriculum(**_curriculum_kwargs(cfg)) if cfg.curriculum is not None else None
         self.ckpt_path = os.path.join(run_dir, "checkpoint.pt")
         if resume and os.path.exists(self.ckpt_path):
             self._load(self.ckpt_path)
         elif resume and not quiet:
             print(f"no checkpoint at {self.ckpt_path}: starting fresh", file=sys.stderr)
         # a resumed run continues on new maps: the env seed moves with the update count
-        self.env = make_env(cfg, cfg["seed"] * 1_000_003 + self.updates)
-        self.obs = self.env.reset(cfg["seed"] * 1_000_003 + self.updates)
+        self.env = make_env(cfg, cfg.seed * 1_000_003 + self.updates)
+        self.obs = self.env.reset(cfg.seed * 1_000_003 + self.updates)
         self._stage = None
         self._apply_stage()
         with open(os.path.join(run_dir, "config.json"), "w") as f:
-            json.dump(cfg, f, indent=1)
+            json.dump(config.to_dict(cfg), f, indent=1)
         self.csv_path = os.path.join(run_dir, "progress.csv")
         new_csv = not os.path.exists(self.csv_path)
         self.csv_file = open(self.csv_path, "a", newline="")
@@ -118,7 +119,7 @@ class Trainer:
     # --- curriculum --------------------------------------------------------------
     def stage(self):
         if self.curriculum is None:
-            return {"stage": 0, "obstacles": self.cfg["obstacles"], "destroy": self.cfg["destroy"]}
+            return {"stage": 0, "obstacles": self.cfg.obstacles, "destroy": self.cfg.destroy}
         return self.curriculum.current()
 
     def _apply_stage(self):
@@ -133,7 +134,7 @@ class Trainer:
 
     # --- rollout -------------------------------------------------------------------
     def collect(self):
-        m, n, t_len = self.m, self.n, self.cfg["poca"]["time_horizon"]
+        m, n, t_len = self.m, self.n, self.cfg.poca.time_horizon
         k = m * n
         obs = np.zeros((t_len + 1, k, *OBS_SHAPE), np.uint8)
         cont = np.zeros((t_len, k, N_CONT), np.float32)
@@ -143,7 +144,7 @@ class Trainer:
         term = np.zeros((t_len, m), bool)
         trunc = np.zeros((t_len, m), bool)
         valid = np.zeros((t_len, m), bool)
-        strength = self.cfg["poca"]["reward_strength"]
+        strength = self.cfg.poca.reward_strength
         env_time = 0.0
         for t in range(t_len):
             obs[t] = self.obs
@@ -207,17 +208,17 @@ class Trainer:
 
     # --- update --------------------------------------------------------------------
     def schedules(self):
-        p = self.cfg["poca"]
-        sch, mx = p["learning_rate_schedule"], self.cfg["max_steps"]
-        return (poca.decayed(p["learning_rate"], 1e-10, self.steps, mx, sch), poca.decayed(p["beta"], 1e-5, self.steps, mx, sch),
-                poca.decayed(p["epsilon"], 0.1, self.steps, mx, sch))
+        p = self.cfg.poca
+        sch, mx = p.learning_rate_schedule, self.cfg.max_steps
+        return (poca.decayed(p.learning_rate, 1e-10, self.steps, mx, sch), poca.decayed(p.beta, 1e-5, self.steps, mx, sch),
+                poca.decayed(p.epsilon, 0.1, self.steps, mx, sch))
 
     def update(self, roll):
-        p = self.cfg["poca"]
+        p = self.cfg.poca
         m, n = self.m, self.n
         t_len = roll["rew"].shape[0]
         values, baselines = self._values_baselines(roll["obs"], roll["cont"], roll["disc"])
-        returns = poca.lambda_returns(roll["rew"], values, roll["term"], roll["trunc"], p["gamma"], p["lambd"])  # [T, M]
+        returns = poca.lambda_returns(roll["rew"], values, roll["term"], roll["trunc"], p.gamma, p.lambd)  # [T, M]
         adv = returns[:, :, None] - baselines  # [T, M, N]
         valid = roll["valid"]
         va = adv[valid]
@@ -234,16 +235,16 @@ class Trainer:
         ret_t = torch.from_numpy(returns).view(t_len * m)
         old_v = torch.from_numpy(values[:t_len]).reshape(t_len * m)
         old_b = torch.from_numpy(baselines).view(t_len * m, n)
-        groups = max(1, p["batch_size"] // n)
+        groups = max(1, p.batch_size // n)
         stats = {"policy_loss": [], "value_loss": [], "baseline_loss": [], "entropy": [], "bc_loss": []}
         keep = self._bc_keep_weight()
         if keep > 0:
             from .teacher import teacher_actions
 
-            tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, *OBS_SHAPE), self.cfg["bc"]["teacher"])
+            tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, *OBS_SHAPE), self.cfg.bc.teacher)
             t_cont = torch.from_numpy(tc).view(t_len * m, n, N_CONT)
             t_obs = torch.from_numpy(to.astype(np.int64)).view(t_len * m, n)
-        for _ in range(p["num_epoch"]):
+        for _ in range(p.num_epoch):
             perm = idx[np.random.permutation(len(idx))]
             for s in range(0, len(perm), groups):
                 mb = torch.from_numpy(perm[s:s + groups])
@@ -271,8 +272,8 @@ class Trainer:
                     stats["bc_loss"].append(bcl.item())
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
-                if p.get("max_grad_norm"):
-                    torch.nn.utils.clip_grad_norm_(list(self.actor.parameters()) + list(self.critic.parameters()), p["max_grad_norm"])
+                if p.max_grad_norm:
+                    torch.nn.utils.clip_grad_norm_(list(self.actor.parameters()) + list(self.critic.parameters()), p.max_grad_norm)
                 self.opt.step()
                 stats["policy_loss"].append(pl.item())
                 stats["value_loss"].append(vl.item())
@@ -290,7 +291,7 @@ class Trainer:
         torch.save({
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "opt": self.opt.state_dict(),
             "steps": self.steps, "decisions": self.decisions, "updates": self.updates, "episodes": self.episodes,
-            "wall_s": self.wall(), "episode_ends": self.episode_ends, "cfg": self.cfg, "bc": self.bc_summary,
+            "wall_s": self.wall(), "episode_ends": self.episode_ends, "cfg": config.to_dict(self.cfg), "bc": self.bc_summary,
             "torch_rng": torch.get_rng_state(), "gen": self.gen.get_state(), "np_rng": np.random.get_state(),
         }, tmp)
         os.replace(tmp, path)
@@ -323,11 +324,11 @@ class Trainer:
         sitting_t0 = self._t0
         last_ckpt = time.time()
         steps0 = self.steps
-        every = self.cfg["checkpoint_minutes"] * 60.0
-        if self.cfg.get("bc", {}).get("enabled") and self.bc_summary is None:
+        every = self.cfg.checkpoint_minutes * 60.0
+        if self.cfg.bc.enabled and self.bc_summary is None:
             self.pretrain_bc()
             last_ckpt = time.time()
-        while self.steps < self.cfg["max_steps"]:
+        while self.steps < self.cfg.max_steps:
             if max_wall_s is not None and time.time() - sitting_t0 >= max_wall_s:
                 break
             t0 = time.perf_counter()
@@ -344,10 +345,10 @@ class Trainer:
                 "updates": self.updates, "episodes": self.episodes, "stage": self.stage()}
 
     def _bc_keep_weight(self):
-        b = self.cfg.get("bc") or {}
-        if not b.get("enabled") or not b.get("keep_weight"):
+        b = self.cfg.bc
+        if not b.enabled or not b.keep_weight:
             return 0.0
-        return float(b["keep_weight"]) * max(0.0, 1.0 - self.steps / max(1.0, float(b["keep_steps"])))
+        return float(b.keep_weight) * max(0.0, 1.0 - self.steps / max(1.0, float(b.keep_steps)))
 
     def pretrain_bc(self):
         """BC initialisation (lcx_train/bc.py), then critic warm-up updates with the actor frozen; checkpointed."""
@@ -356,7 +357,7 @@ class Trainer:
         log = None if self.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
         t0 = time.time()
         summary = bc.pretrain(self, log=log)
-        warm = int(self.cfg["bc"]["critic_warmup_updates"])
+        warm = int(self.cfg.bc.critic_warmup_updates)
         self.freeze_actor = True
         steps0, dec0, ep0, ends0 = self.steps, self.decisions, self.episodes, list(self.episode_ends)
         for i in range(warm):
@@ -368,7 +369,7 @@ class Trainer:
         # warm-up steps are not training steps of the policy: the clocks and the curriculum restart from 0
         self.steps, self.decisions, self.episodes, self.updates = steps0, dec0, ep0, 0
         self.episode_ends = ends0
-        self.curriculum = lcx_env.Curriculum(**_curriculum_kwargs(self.cfg)) if self.cfg.get("curriculum") else None
+        self.curriculum = lcx_env.Curriculum(**_curriculum_kwargs(self.cfg)) if self.cfg.curriculum is not None else None
         self._stage = None
         self._apply_stage()
         self.recent = []
@@ -410,11 +411,11 @@ class Trainer:
         row.update({k: st[k] for k in ("policy_loss", "value_loss", "baseline_loss", "entropy", "value_mean", "lr", "beta", "epsilon", "bc_loss")})
         row["ep_obs_per_c0"] = mean("observations") / mean("c0") if rec and mean("c0") > 0 else math.nan
         self.csv.writerow(row)
-        if self.updates % max(1, self.cfg["log_every_updates"]) == 0:
+        if self.updates % max(1, self.cfg.log_every_updates) == 0:
             self.csv_file.flush()
             self.ep_file.flush()
             if not self.quiet:
-                frac = 100.0 * self.steps / self.cfg["max_steps"]
+                frac = 100.0 * self.steps / self.cfg.max_steps
                 ep = f" ep_ret {row['ep_return']:.0f} c0 {row['ep_c0']:.0f}" if rec else ""
                 print(f"[{frac:5.1f}%] upd {self.updates} steps {self.steps} ({sps:.0f}/s) stage {st_p['stage']} "
                       f"obst {st_p['obstacles']} p_l {float(st_p['destroy']):.2f} eps {self.episodes}{ep} "

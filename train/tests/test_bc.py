@@ -102,7 +102,7 @@ def test_unknown_teacher_is_refused():
 
 def _smoke_cfg(**bc):
     cfg = config.load(os.path.join(os.path.dirname(__file__), "..", "config", "smoke.yaml"))
-    return config._merge(cfg, {"bc": {"enabled": True, "samples": 512, "worlds": 2, "episode_decisions": 40, "epochs": 3,
+    return config.merge(cfg, {"bc": {"enabled": True, "samples": 512, "worlds": 2, "episode_decisions": 40, "epochs": 3,
                                       "batch_size": 64, "critic_warmup_updates": 1, "log_every": 1000, **bc}})
 
 
@@ -129,15 +129,15 @@ def test_trainer_runs_bc_once_then_poca(tmp_path):
     from lcx_train.trainer import Trainer
 
     cfg = _smoke_cfg(samples=256, epochs=1, keep_weight=0.5, keep_steps=1000)
-    cfg = config._merge(cfg, {"max_steps": 128})
+    cfg = config.merge(cfg, {"max_steps": 128})
     d = str(tmp_path)
     tr = Trainer(cfg, d, quiet=True)
     res = tr.run()
     assert tr.bc_summary is not None and tr.bc_summary["samples"] == 256
     assert res["steps"] >= 128
-    assert abs(float(tr.actor.log_sigma.mean()) - cfg["bc"]["log_sigma"]) < 0.05
+    assert abs(float(tr.actor.log_sigma.mean()) - cfg.bc.log_sigma) < 0.05
     assert os.path.exists(os.path.join(d, "checkpoint-bc.pt")) and os.path.exists(os.path.join(d, "bc.json"))
-    tr2 = Trainer(config._merge(cfg, {"max_steps": res["steps"] + 64}), d, resume=True, quiet=True)
+    tr2 = Trainer(config.merge(cfg, {"max_steps": res["steps"] + 64}), d, resume=True, quiet=True)
     assert tr2.bc_summary == tr.bc_summary
     w = {k: v.clone() for k, v in tr2.actor.state_dict().items()}
     tr2.pretrain_bc = lambda: (_ for _ in ()).throw(AssertionError("BC ran again on resume"))

@@ -24,7 +24,7 @@ def run(tmp_path_factory):
 
 def test_smoke_run_goes_through_the_curriculum(run):
     cfg, d, tr, res = run
-    assert res["steps"] >= cfg["max_steps"]
+    assert res["steps"] >= cfg.max_steps
     assert res["episodes"] >= 4
     assert res["stage"]["stage"] == 3  # stage_steps 128: all three stages in 512 steps
     rows = list(csv.DictReader(open(os.path.join(d, "progress.csv"))))
@@ -39,7 +39,7 @@ def test_smoke_run_goes_through_the_curriculum(run):
 
 def test_resume_continues(run):
     cfg, d, tr, res = run
-    cfg2 = config._merge(cfg, {"max_steps": res["steps"] + 200})
+    cfg2 = config.merge(cfg, {"max_steps": res["steps"] + 200})
     tr2 = Trainer(cfg2, d, resume=True, quiet=True)
     assert tr2.steps == res["steps"] and tr2.updates == res["updates"]
     assert tr2.stage() == tr.stage()  # the curriculum replays to the same state
