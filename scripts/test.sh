@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The whole test suite, from a fresh clone: sets up what it needs (the
-# project's Python venv with ONNX Runtime from PyPI), then runs every Rust
-# test of the workspace (unit, property, HTTP, cross-process), then the
-# Python suite (bindings, MA-POCA trainer, ONNX export) with torch from PyPI.
+# project's Python venv with ONNX Runtime from PyPI), checks formatting and
+# lints (rustfmt, clippy with warnings as errors), then runs every Rust test
+# of the workspace (unit, property, HTTP, cross-process), then the Python
+# suite (bindings, MA-POCA trainer, ONNX export; ruff first) with torch from
+# PyPI.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -11,6 +13,13 @@ echo "== set-up: Python venv with onnxruntime"
 ORT_DYLIB_PATH="$(scripts/setup-python.sh | tail -n 1)"
 export ORT_DYLIB_PATH
 echo "ORT_DYLIB_PATH=$ORT_DYLIB_PATH"
+
+echo "== cargo fmt --check (the workspace and the bindings)"
+cargo fmt --all --check
+(cd train/lcx_env && cargo fmt --check)
+
+echo "== cargo clippy (warnings are errors)"
+cargo clippy --workspace --all-targets --locked -- -D warnings
 
 echo "== cargo build (tests need the binaries)"
 cargo build --workspace --bins --locked

@@ -230,10 +230,7 @@ fn spawn_pinned(
 
 /// Sends SIGTERM to `pid` (a child that already exited is no error).
 pub fn sigterm(pid: u32) {
-    let _ = nix::sys::signal::kill(
-        Pid::from_raw(pid as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    );
+    let _ = nix::sys::signal::kill(Pid::from_raw(pid as i32), nix::sys::signal::Signal::SIGTERM);
 }
 
 fn cpu_set(cpus: &[usize]) -> Result<CpuSet, CpuListError> {

@@ -103,7 +103,11 @@ impl SimPlan {
         }
         argv.push("--sim-transport".into());
         match (&self.socket, self.transport) {
-            (Some(path), _) => argv.extend(["ws".into(), "--sim-socket".into(), path.display().to_string()]),
+            (Some(path), _) => argv.extend([
+                "ws".into(),
+                "--sim-socket".into(),
+                path.display().to_string(),
+            ]),
             (None, Transport::Http) => argv.push("http".into()),
             (None, Transport::Ws | Transport::Unix) => argv.push("ws".into()),
         }

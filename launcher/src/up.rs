@@ -130,7 +130,15 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     let curve = stopped
         .curve
         .context("could not read the curve from the server")?;
-    let report = report(&args, policy, &curve, &stopped.summaries, watched.ticks, started, failures);
+    let report = report(
+        &args,
+        policy,
+        &curve,
+        &stopped.summaries,
+        watched.ticks,
+        started,
+        failures,
+    );
     write_outputs(&args, &out, &curve, &report)?;
     if !args.embedded {
         print_summary(&report, args.observations, &out);
@@ -195,7 +203,12 @@ impl Run {
         for suffix in ["", "-wal", "-shm"] {
             let _ = std::fs::remove_file(format!("{}{suffix}", db.display()));
         }
-        let mut server = spawn("server", "lcx-server", &command_lines::server(&db), "server.log")?;
+        let mut server = spawn(
+            "server",
+            "lcx-server",
+            &command_lines::server(&db),
+            "server.log",
+        )?;
         let server_url = server.address(Duration::from_secs(30)).await?;
 
         let socket = (args.sim_transport == Transport::Unix).then(sim_socket_path);

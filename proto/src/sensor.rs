@@ -1,4 +1,4 @@
-//! Sensor scan and the shared encoder (see DESIGN section 5).
+//! Sensor scan and the shared encoder (see docs/design.md#5-sensor-encoding).
 //!
 //! A [`Scan`] is what a robot's omni-directional proximity sensor of range
 //! [`SENSOR_RANGE`] returns, expressed in the robot's **body frame**:

@@ -172,4 +172,3 @@ pub struct Health {
     /// Distinct observations stored (the paper's x-axis).
     pub observations: u64,
 }
-

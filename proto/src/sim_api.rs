@@ -192,7 +192,7 @@ pub enum ContactWith {
     Agent(u32),
 }
 
-/// A contact that started (a new contact: the -5 penalty of DESIGN 7).
+/// A contact that started (a new contact: the -5 penalty of docs/design.md#7-reward).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CollisionEvent {
     /// Physics step (not decision tick) at which the contact started.

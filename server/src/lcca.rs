@@ -1,4 +1,4 @@
-//! What the LCCA-style frontier baseline (DESIGN section 9) needs from the
+//! What the LCCA-style frontier baseline (docs/design.md#9-baselines) needs from the
 //! server: the 1-skeleton of the global complex, per-landmark observation
 //! counts, a graph-Voronoi split of the skeleton into one cell per robot, and
 //! shortest skeleton paths. Metric-free: only landmark ids and edges.

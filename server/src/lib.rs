@@ -16,9 +16,9 @@ pub mod routes;
 pub mod store;
 pub mod telemetry;
 
+use std::collections::HashMap;
 use std::future::Future;
 use std::path::PathBuf;
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 
 use lcx_proto::LandmarkId;

@@ -10,8 +10,7 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{
-    Health,
-    ComplexSnapshot, Curve, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ,
+    ComplexSnapshot, Curve, Health, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ,
     ObservationAck, ObservationBatch, SimplicesByDim,
 };
 use serde::Deserialize;

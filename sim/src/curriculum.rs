@@ -1,4 +1,4 @@
-//! The three-stage training curriculum of DESIGN section 8.
+//! The three-stage training curriculum of docs/design.md#8-curriculum.
 //!
 //! Stages are equal in length, measured in decisions (the env's
 //! `total_decisions`, summed over worlds):

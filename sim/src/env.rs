@@ -1,6 +1,6 @@
 //! The batched training environment: M independent worlds x N agents,
 //! stepped one decision (5 physics steps) at a time, observations encoded
-//! with the shared [`lcx_proto::sensor`] encoder, rewards of DESIGN 7
+//! with the shared [`lcx_proto::sensor`] encoder, rewards of docs/design.md#7-reward
 //! computed with the shared [`LandmarkComplex`].
 //!
 //! Per agent and decision the action is `[forward, right, rotate]` plus a
@@ -28,7 +28,7 @@ use crate::curriculum::{Curriculum, StageParams};
 use crate::scenario::{MapFile, ObstacleSpec, ScenarioConfig};
 use crate::world::{World, WorldConfig};
 
-/// Reward weights (DESIGN 7).
+/// Reward weights (docs/design.md#7-reward).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RewardConfig {
     /// Weights of newly added 0-, 1-, 2-simplices of an observation.

@@ -3,8 +3,8 @@
 //!
 //! - [`scenario`]: [`ScenarioConfig`] -> [`MapFile`] (JSON load/save, PNG).
 //! - [`world`]: one physical [`World`] with agents, contacts and scans.
-//! - [`env`]: [`BatchedEnv`], M worlds x N agents, rewards of DESIGN 7.
-//! - [`curriculum`]: the three-stage [`Curriculum`] of DESIGN 8.
+//! - [`env`]: [`BatchedEnv`], M worlds x N agents, rewards of docs/design.md#7-reward.
+//! - [`curriculum`]: the three-stage [`Curriculum`] of docs/design.md#8-curriculum.
 //! - [`server`] (feature `server`): the HTTP sim server (`server::app`,
 //!   `server::run`).
 //! - [`render`] (feature `render`): PNG pictures of a map and of an encoded

@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
-use lcx_sim::server::{Clock, ServerConfig, SimServer};
 use lcx_proto::sim_api::Pose;
+use lcx_sim::server::{Clock, ServerConfig, SimServer};
 use lcx_sim::{LandmarkMode, MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
 
 #[derive(Parser)]
@@ -233,7 +233,11 @@ fn serve(mut args: ServeArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    rt.block_on(serve_world(SimServer::new(map, cfg), &args.listen, args.socket.as_deref()))
+    rt.block_on(serve_world(
+        SimServer::new(map, cfg),
+        &args.listen,
+        args.socket.as_deref(),
+    ))
 }
 
 fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
@@ -257,11 +261,7 @@ fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
 
 /// Serves `server` on TCP (and on a Unix socket when asked) until SIGINT,
 /// SIGTERM or SIGHUP; removes the socket file on the way out.
-async fn serve_world(
-    server: SimServer,
-    listen: &str,
-    socket: Option<&Path>,
-) -> anyhow::Result<()> {
+async fn serve_world(server: SimServer, listen: &str, socket: Option<&Path>) -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(listen)
         .await
         .with_context(|| format!("binding {listen}"))?;

@@ -29,7 +29,7 @@ pub const START_CLEARANCE: f32 = 15.0;
 /// Landmarks are never closer than this to each other.
 pub const MIN_LANDMARK_SPACING: f32 = 0.5;
 
-/// How landmarks are placed (DESIGN section 4).
+/// How landmarks are placed (docs/design.md#4-landmark-placement).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum LandmarkMode {

@@ -34,9 +34,8 @@ use axum::routing::{get, post};
 use axum::serve::ListenerExt;
 use axum::{Json, Router};
 use lcx_proto::sim_api::{
-    ActRequest, ActResponse, AgentState, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS,
-    RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER, StreamError, WakeOn,
-    WorldState,
+    ActRequest, ActResponse, AgentState, Health, MAX_HOLD_TICKS, MAX_KNOWN_WORDS, RegisterRequest,
+    RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER, StreamError, WakeOn, WorldState,
 };
 use tokio::sync::watch;
 
