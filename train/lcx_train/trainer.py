@@ -27,6 +27,7 @@ import csv
 import json
 import math
 import os
+import random
 import sys
 import time
 
@@ -74,8 +75,12 @@ class Trainer:
         os.makedirs(run_dir, exist_ok=True)
         if cfg.torch_threads:  # 0 or null: leave torch's default
             torch.set_num_threads(int(cfg.torch_threads))
+        # every generator from the run's seed: torch's global one (initial weights), the sampling generator,
+        # numpy's (minibatch order) and Python's; the envs' seeds are derived from it below
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.rng = np.random.default_rng(cfg.seed + 2)
+        random.seed(cfg.seed + 3)
         net = cfg.network
         self.m, self.n = cfg.env.worlds, cfg.env.agents
         self.actor = Actor(net.hidden_units, net.num_layers)
@@ -245,7 +250,7 @@ class Trainer:
             t_cont = torch.from_numpy(tc).view(t_len * m, n, N_CONT)
             t_obs = torch.from_numpy(to.astype(np.int64)).view(t_len * m, n)
         for _ in range(p.num_epoch):
-            perm = idx[np.random.permutation(len(idx))]
+            perm = idx[self.rng.permutation(len(idx))]
             for s in range(0, len(perm), groups):
                 mb = torch.from_numpy(perm[s:s + groups])
                 b = len(mb)
@@ -292,7 +297,8 @@ class Trainer:
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "opt": self.opt.state_dict(),
             "steps": self.steps, "decisions": self.decisions, "updates": self.updates, "episodes": self.episodes,
             "wall_s": self.wall(), "episode_ends": self.episode_ends, "cfg": config.to_dict(self.cfg), "bc": self.bc_summary,
-            "torch_rng": torch.get_rng_state(), "gen": self.gen.get_state(), "np_rng": np.random.get_state(),
+            "torch_rng": torch.get_rng_state(), "gen": self.gen.get_state(), "np_rng": self.rng.bit_generator.state,
+            "py_rng": random.getstate(),
         }, tmp)
         os.replace(tmp, path)
         return path
@@ -308,7 +314,10 @@ class Trainer:
         self.bc_summary = ck.get("bc")
         torch.set_rng_state(ck["torch_rng"])
         self.gen.set_state(ck["gen"])
-        np.random.set_state(ck["np_rng"])
+        if isinstance(ck.get("np_rng"), dict):  # older checkpoints hold numpy's legacy global state: start from the seed
+            self.rng.bit_generator.state = ck["np_rng"]
+        if "py_rng" in ck:
+            random.setstate(ck["py_rng"])
         if self.curriculum is not None:
             for d in self.episode_ends:
                 self.curriculum.episode_finished(d)

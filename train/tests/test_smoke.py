@@ -78,3 +78,20 @@ def test_cli_train_and_export(tmp_path):
     meta = yaml.safe_load(open(tmp_path / "p.yaml"))
     assert meta["steps"] >= 200 and meta["evaluation"] == "not evaluated"
     assert onnx_run(str(tmp_path / "p.onnx"), np.zeros((1, *lcx_env.OBS_SHAPE), np.float32))["version_number"][0] == 3.0
+
+
+def test_the_seed_fixes_the_run(tmp_path):
+    """Every generator (weights, sampling, minibatch order, maps) comes from cfg.seed: same seed, same weights."""
+    import torch
+
+    cfg = config.merge(config.load(os.path.join(os.path.dirname(__file__), "..", "config", "smoke.yaml")), {"max_steps": 96})
+
+    def weights(c, name):
+        tr = Trainer(c, str(tmp_path / name), quiet=True)
+        tr.run()
+        return tr.actor.state_dict()
+
+    a, b = weights(cfg, "a"), weights(cfg, "b")
+    assert all(torch.equal(v, b[k]) for k, v in a.items())
+    c = weights(config.merge(cfg, {"seed": cfg.seed + 1}), "c")
+    assert not all(torch.equal(v, c[k]) for k, v in a.items())

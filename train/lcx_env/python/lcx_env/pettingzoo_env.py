@@ -42,6 +42,7 @@ class LcxParallelEnv(ParallelEnv):
         self._act_space = spaces.Dict({"move": spaces.Box(-1.0, 1.0, (3,), np.float32), "observe": spaces.Discrete(2)})
         self._obs = None
         self._seed = seed
+        self._act_space.seed(int(seed))  # sampled actions are reproducible before any seeded reset too
 
     def observation_space(self, agent):
         return self._obs_space
@@ -55,9 +56,8 @@ class LcxParallelEnv(ParallelEnv):
     def reset(self, seed=None, options=None):
         if seed is not None:
             self._seed = int(seed)
-            # seed the action spaces too, so sampled actions are reproducible
-            for i, a in enumerate(self.possible_agents):
-                self._act_space.seed(int(seed) + i)
+            # seed the action space too (one object shared by all agents), so sampled actions are reproducible
+            self._act_space.seed(int(seed))
         obs = self._env.reset(self._seed)
         # next reset without a seed gives a new map
         self._seed += 1
