@@ -2,19 +2,21 @@
 # Python side of the test suite: the lcx_env bindings (PyO3 + maturin), the
 # MA-POCA trainer (train/lcx_train) and its tests (train/tests).
 #
-#   scripts/test-python.sh            # set up (idempotent) + build bindings + pytest
+#   scripts/test-python.sh            # set up (idempotent) + build bindings + ruff + pytest
 #   scripts/test-python.sh --setup    # only install packages and build the bindings
 #   scripts/test-python.sh -- -k onnx # extra arguments after -- go to pytest
 #
 # Uses the repository's .venv (created by scripts/setup-python.sh). Installs
 # torch (CPU build; from PyPI it pulls CUDA wheels, ~3 GB, once), gymnasium,
-# pettingzoo, onnx, onnxruntime, pytest, maturin, pyyaml, matplotlib,
-# then the trainer package itself in editable mode
+# pettingzoo, onnx, onnxruntime, pytest, maturin, pyyaml, matplotlib and
+# ruff, then the trainer package itself in editable mode
 # (`pip install --no-deps -e train`, train/pyproject.toml), so that
 # `python -m lcx_train ...` works from any directory.
 # The bindings are rebuilt only when their Rust sources (train/lcx_env,
 # sim/, proto/) are newer than the installed module. Cargo shares
 # target/ with the workspace (CARGO_TARGET_DIR) so the sim is not rebuilt.
+# Before pytest, `ruff check train` (configuration in train/pyproject.toml);
+# a lint failure fails the script, after pytest has run.
 # pytest exit code 5 (no tests collected) is a failure here: this suite
 # always has tests.
 set -euo pipefail
@@ -36,14 +38,17 @@ done
 
 bash "$ROOT/scripts/setup-python.sh" >/dev/null
 
+RUFF_VERSION="0.17.5"
 REQS=(
     "torch==2.15.*" "numpy" "gymnasium==1.4.*" "pettingzoo==1.27.*" "onnx"
-    "onnxruntime==1.31.1" "pytest" "maturin" "pyyaml" "matplotlib"
+    "onnxruntime==1.31.1" "pytest" "maturin" "pyyaml" "matplotlib" "ruff==$RUFF_VERSION"
 )
 have_reqs() {
-    "$PY" - <<'PY' 2>/dev/null
+    "$PY" - "$RUFF_VERSION" <<'PY' 2>/dev/null
 import importlib.metadata as m, sys
 want = {"torch": "2.15", "gymnasium": "1.4", "pettingzoo": "1.27", "onnxruntime": "1.31.1"}
+if m.version("ruff") != sys.argv[1]:
+    sys.exit(1)
 for k, v in want.items():
     if not m.version(k).startswith(v):
         sys.exit(1)
@@ -97,6 +102,14 @@ if [[ $SETUP_ONLY == 1 ]]; then
     exit 0
 fi
 
+# --- lint, then tests ----------------------------------------------------------
+cd "$ROOT"
+set +e
+"$VENV/bin/ruff" check train
+lint=$?
+set -e
+[[ $lint == 0 ]] || echo "test-python: ruff check train failed (see above); running pytest anyway" >&2
+
 cd "$ROOT/train"
 set +e
 "$PY" -m pytest -q tests "${PYTEST_ARGS[@]}"
@@ -104,6 +117,10 @@ rc=$?
 set -e
 if [[ $rc == 5 ]]; then
     echo "test-python: pytest collected no tests (treated as a failure)" >&2
+    exit 1
+fi
+if [[ $rc == 0 && $lint != 0 ]]; then
+    echo "test-python: pytest passed, ruff check train failed" >&2
     exit 1
 fi
 exit $rc

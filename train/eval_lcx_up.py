@@ -45,7 +45,8 @@ def run_one(lcx, policy, seed, out, a):
     s = json.load(open(path))
     reached = s["observations"] >= a.observations
     counts = s["counts_at_target"] if reached and s.get("counts_at_target") else s["counts_final"]
-    return {"policy": policy, "seed": seed, "stochastic": bool(a.stochastic and policy.endswith(".onnx")), "reached": reached, "rc": r.returncode, "observations": s["observations"], "counts": counts,
+    return {"policy": policy, "seed": seed, "stochastic": bool(a.stochastic and policy.endswith(".onnx")), "reached": reached,
+            "rc": r.returncode, "observations": s["observations"], "counts": counts,
             "ticks": s["ticks"], "wall_s": round(time.time() - t0, 1)}
 
 

@@ -136,9 +136,9 @@ def main():
     os.makedirs(args.out, exist_ok=True)
 
     t_start = time.time()
+    import gymnasium
     import ray
     import torch
-    import gymnasium
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
     from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
@@ -156,7 +156,7 @@ def main():
 
     result = {
         "what": "one parameter-shared PPO policy on lcx_env.LcxParallelEnv via ParallelPettingZooEnv, local, CPU",
-        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "host": {"cpus": os.cpu_count(), "cuda": bool(torch.cuda.is_available()), "platform": platform.platform()},
         "versions": versions,
         "install_seconds": scalar(os.environ.get("LCX_RLLIB_INSTALL_S")),

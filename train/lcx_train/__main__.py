@@ -62,7 +62,7 @@ def cmd_export(a):
     import torch
 
     from . import config
-    from .export import export
+    from .export import OPSET, export
     from .networks import Actor
 
     ck = torch.load(a.checkpoint, weights_only=False)
@@ -76,9 +76,9 @@ def cmd_export(a):
 
         meta = {
             "model": os.path.basename(a.out),
-            "format": "ML-Agents 2.0 ONNX layout (DESIGN 6), opset 9",
+            "format": f"ML-Agents 2.0 ONNX layout (docs/design.md#6-policy-file-format), opset {OPSET}",
             "algorithm": "MA-POCA (lcx_train, PyTorch)",
-            "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%MZ"),
+            "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%MZ"),
             "seed": cfg.seed,
             "steps": int(ck["steps"]),
             "updates": int(ck["updates"]),
@@ -152,9 +152,8 @@ def cmd_env_eval(a):
     if a.torch_threads:
         torch.set_num_threads(a.torch_threads)
     if a.checkpoint:
-        from .networks import Actor
-
         from .config import from_dict
+        from .networks import Actor
 
         ck = torch.load(a.checkpoint, weights_only=False)
         net = from_dict(ck["cfg"]).network

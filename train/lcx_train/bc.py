@@ -6,7 +6,7 @@ so ``--resume`` never repeats it):
 
 1. **collect**: ``bc.samples`` agent decisions from a ``bc.worlds`` x agents
    BatchedEnv, each episode on a random obstacle count in
-   ``bc.obstacles`` (inclusive range; DESIGN 8's 0-15), p_l 0, driven by the
+   ``bc.obstacles`` (inclusive range; the 0-15 of docs/design.md#8-curriculum), p_l 0, driven by the
    teacher (:mod:`lcx_train.teacher`) with Gaussian noise ``bc.action_noise``
    on its motion and the observe flag flipped with probability
    ``bc.observe_flip`` (so that the data also covers states off the
@@ -46,7 +46,6 @@ import lcx_env
 from .networks import Actor
 from .spaces import N_CONT, OBS_SHAPE
 from .teacher import teacher_actions
-
 
 
 def bc_loss(actor, obs, cont_target, observe_target, observe_weight=(1.0, 1.0)):
@@ -158,7 +157,7 @@ def pretrain(trainer, log=None):
     hist, w = fit(trainer.actor, data, cfg, trainer.gen, log=log)
     if n_dagger > 0:
         d2 = collect(cfg, n_dagger, cfg.seed * 7919 + 13, actor=trainer.actor, generator=trainer.gen, log=log)
-        data = tuple(np.concatenate([a, c]) for a, c in zip(data, d2))
+        data = tuple(np.concatenate([a, c]) for a, c in zip(data, d2, strict=True))
         half = dataclasses.replace(cfg, bc=dataclasses.replace(b, epochs=max(1, int(b.epochs) // 2)))
         hist2, w = fit(trainer.actor, data, half, trainer.gen, log=log)
         hist += hist2

@@ -417,7 +417,8 @@ class Trainer:
                "obstacles": st_p["obstacles"], "destroy": round(float(st_p["destroy"]), 4), "episodes": self.episodes,
                "ep_return": mean("ret"), "ep_len": mean("len"), "ep_c0": mean("c0"), "ep_c1": mean("c1"), "ep_c2": mean("c2"),
                "ep_observations": mean("observations"), "ep_collisions": mean("collisions"), "completed": mean("completed")}
-        row.update({k: st[k] for k in ("policy_loss", "value_loss", "baseline_loss", "entropy", "value_mean", "lr", "beta", "epsilon", "bc_loss")})
+        row.update({k: st[k] for k in ("policy_loss", "value_loss", "baseline_loss", "entropy", "value_mean", "lr", "beta", "epsilon",
+                                       "bc_loss")})
         row["ep_obs_per_c0"] = mean("observations") / mean("c0") if rec and mean("c0") > 0 else math.nan
         self.csv.writerow(row)
         if self.updates % max(1, self.cfg.log_every_updates) == 0:

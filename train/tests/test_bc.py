@@ -61,7 +61,7 @@ def test_observes_only_with_line_of_sight(kind):
 def test_turns_away_from_a_wall_ahead(kind):
     o = grid()
     o[0, CH_OBSTACLE, 11:14, 10:20] = 1  # 1.5-3.5 m ahead, 9 m wide
-    (fwd, right, rot), observe = teacher_actions(o, kind)[0][0], teacher_actions(o, kind)[1][0]
+    (fwd, _, rot), observe = teacher_actions(o, kind)[0][0], teacher_actions(o, kind)[1][0]
     assert fwd <= 0.0
     assert abs(rot) > 0.5
     assert not observe
