@@ -6,8 +6,6 @@ use std::path::{Path, PathBuf};
 
 use lcx_proto::sim_api::Clock;
 
-use crate::up::{Transport, UpArgs};
-
 /// `lcx-server` on an ephemeral loopback port with its database at `db`.
 pub fn server(db: &Path) -> Vec<String> {
     vec![
@@ -16,6 +14,17 @@ pub fn server(db: &Path) -> Vec<String> {
         "--db".into(),
         db.display().to_string(),
     ]
+}
+
+/// How a run's agents reach the sim.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// The act stream (a WebSocket) on a Unix socket of the sim: the fastest.
+    Unix,
+    /// The act stream on the sim's TCP port.
+    Ws,
+    /// One HTTP request per act.
+    Http,
 }
 
 /// What the sim and the agents of one run are told.
@@ -35,21 +44,6 @@ pub struct SimPlan {
 }
 
 impl SimPlan {
-    pub fn from_args(args: &UpArgs, socket: Option<&Path>) -> Self {
-        Self {
-            clock: args.clock,
-            agents: args.agents,
-            seed: args.seed,
-            destroy: args.destroy,
-            occupancy: args.occupancy,
-            obstacles: args.obstacles,
-            socket: socket.map(Path::to_path_buf),
-            transport: args.sim_transport,
-            stochastic: args.stochastic,
-            no_hold: args.no_hold,
-        }
-    }
-
     /// `lcx-sim serve ...`: as many start poses and registrations as agents,
     /// tick 0 held until all have registered.
     pub fn sim_args(&self) -> Vec<String> {

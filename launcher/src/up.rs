@@ -10,6 +10,7 @@ use lcx_proto::server_api::{Curve, Health};
 use lcx_proto::sim_api::{Clock, Health as SimHealth};
 use serde_json::Value;
 
+pub use crate::command_lines::Transport;
 use crate::command_lines::{self, SimPlan};
 use crate::plot;
 
@@ -76,17 +77,6 @@ pub struct UpArgs {
     /// Set by `lcx bench`: no bar, no progress lines, no table.
     #[arg(skip = false)]
     pub embedded: bool,
-}
-
-/// How a run's agents reach the sim.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Transport {
-    /// The act stream (a WebSocket) on a Unix socket of the sim: the fastest.
-    Unix,
-    /// The act stream on the sim's TCP port.
-    Ws,
-    /// One HTTP request per act.
-    Http,
 }
 
 /// What a finished run reports (`summary.json`; `lcx bench` reads it back).
@@ -212,7 +202,7 @@ impl Run {
         let server_url = server.address(Duration::from_secs(30)).await?;
 
         let socket = (args.sim_transport == Transport::Unix).then(sim_socket_path);
-        let plan = SimPlan::from_args(args, socket.as_deref());
+        let plan = sim_plan(args, socket.clone());
         let mut sim = spawn("sim", "lcx-sim", &plan.sim_args(), "sim.log")?;
         let sim_url = sim.address(Duration::from_secs(60)).await?;
         tracing::debug!(%server_url, %sim_url, %policy, out = %out.display(), "server and sim up");
@@ -299,6 +289,21 @@ struct Stopped {
     summaries: Vec<Value>,
     /// The server's curve, read before it was stopped.
     curve: Option<Curve>,
+}
+
+fn sim_plan(args: &UpArgs, socket: Option<PathBuf>) -> SimPlan {
+    SimPlan {
+        clock: args.clock,
+        agents: args.agents,
+        seed: args.seed,
+        destroy: args.destroy,
+        occupancy: args.occupancy,
+        obstacles: args.obstacles,
+        socket,
+        transport: args.sim_transport,
+        stochastic: args.stochastic,
+        no_hold: args.no_hold,
+    }
 }
 
 /// A short path in the temp folder: a socket path has at most 107 bytes, and

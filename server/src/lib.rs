@@ -7,29 +7,28 @@
 //! - [`app`] builds the [`axum::Router`] from an [`AppState`], so tests drive
 //!   it with `oneshot` or through a real socket.
 //! - [`ingest`] holds the writer thread (group commit), [`store`] the SQLite
-//!   schema, [`error`] the one `AppError`.
+//!   schema, [`error`] the one `AppError`, [`state`] what handlers share.
 
 pub mod error;
 pub mod ingest;
 pub mod lcca;
 pub mod routes;
+pub mod state;
 pub mod store;
 pub mod telemetry;
 
-use std::collections::HashMap;
 use std::future::Future;
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex, MutexGuard, RwLock};
-
-use lcx_proto::LandmarkId;
+use std::sync::{Arc, RwLock};
 
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
 
 pub use error::AppError;
 pub use routes::app;
+pub use state::AppState;
 
-use ingest::{Global, WriteJob};
+use ingest::Global;
 use store::{Store, StoreError};
 
 /// How a server is set up.
@@ -56,45 +55,6 @@ pub enum ServerError {
     Io(#[from] std::io::Error),
     #[error("the writer thread panicked")]
     WriterPanicked,
-}
-
-/// What every handler shares. Cheap to clone.
-#[derive(Clone)]
-pub struct AppState {
-    inner: Arc<Inner>,
-}
-
-struct Inner {
-    /// Committed state, read by handlers, written only by the writer thread.
-    global: Arc<RwLock<Global>>,
-    /// Queue to the writer thread; when every clone is dropped it closes the database.
-    writer: mpsc::Sender<WriteJob>,
-    /// The LCCA baseline's state: the landmarks each robot reported seeing at
-    /// its last plan request. Its own lock, apart from the ingest path's.
-    lcca_seeds: Mutex<HashMap<u64, Vec<LandmarkId>>>,
-}
-
-impl AppState {
-    /// Read access to the committed state.
-    pub fn global(&self) -> std::sync::RwLockReadGuard<'_, Global> {
-        self.inner
-            .global
-            .read()
-            .expect("the writer never panics holding the lock")
-    }
-
-    /// The LCCA baseline's per-robot seeds (see [`lcca`]). Take it before
-    /// [`AppState::global`] when both are needed.
-    pub(crate) fn lcca_seeds(&self) -> MutexGuard<'_, HashMap<u64, Vec<LandmarkId>>> {
-        self.inner
-            .lcca_seeds
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
-    }
-
-    pub(crate) fn writer(&self) -> &mpsc::Sender<WriteJob> {
-        &self.inner.writer
-    }
 }
 
 /// An opened server: the state rebuilt from disk and the writer thread.
@@ -130,13 +90,7 @@ impl Server {
             .name("lcx-writer".into())
             .spawn(move || ingest::writer_loop(store, rx, writer_global))?;
         Ok(Self {
-            state: AppState {
-                inner: Arc::new(Inner {
-                    global,
-                    writer: tx,
-                    lcca_seeds: Mutex::default(),
-                }),
-            },
+            state: AppState::new(global, tx),
             writer,
         })
     }

@@ -16,10 +16,10 @@ use lcx_proto::server_api::{
 use serde::Deserialize;
 use tokio::sync::oneshot;
 
-use crate::AppState;
 use crate::error::AppError;
 use crate::ingest::WriteJob;
 use crate::lcca;
+use crate::state::AppState;
 use crate::store::StoredObservation;
 use crate::telemetry;
 
