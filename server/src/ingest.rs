@@ -94,39 +94,26 @@ pub fn writer_loop(
 ) -> Result<(), StoreError> {
     let mut group: Vec<WriteJob> = Vec::new();
     let mut rows: Vec<StoredObservation> = Vec::new();
-    let (mut requests, mut bytes) = {
+    let mut totals = {
         let g = global
             .read()
             .expect("no writer panics while holding the lock");
-        (g.requests_total, g.bytes_total)
+        Totals {
+            requests: g.requests_total,
+            bytes: g.bytes_total,
+        }
     };
     while let Some(first) = jobs.blocking_recv() {
-        group.clear();
-        group.push(first);
-        while group.len() < MAX_GROUP_JOBS {
-            match jobs.try_recv() {
-                Ok(job) => group.push(job),
-                Err(_) => break,
-            }
-        }
-        rows.clear();
-        let (requests_before, bytes_before) = (requests, bytes);
-        for job in &group {
-            requests += 1;
-            bytes += job.bytes;
-            rows.extend(job.observations.iter().map(|o| StoredObservation {
-                requests,
-                bytes,
-                ..o.clone()
-            }));
-        }
+        take_group(first, &mut jobs, &mut group);
+        let before = totals;
+        stamp_rows(&group, &mut totals, &mut rows);
         let started = std::time::Instant::now();
         let fresh = match store.insert_group(&rows) {
             Ok(fresh) => fresh,
             Err(e) => {
                 let e = Arc::new(e);
                 tracing::error!(error = %e, jobs = group.len(), "group commit failed; nothing acknowledged");
-                (requests, bytes) = (requests_before, bytes_before);
+                totals = before;
                 for job in group.drain(..) {
                     let _ = job.reply.send(Err(Arc::clone(&e)));
                 }
@@ -135,45 +122,95 @@ pub fn writer_loop(
         };
         metrics::histogram!("lcx_commit_duration_seconds").record(started.elapsed().as_secs_f64());
         metrics::histogram!("lcx_commit_group_jobs").record(group.len() as f64);
-
-        let mut outcomes = Vec::with_capacity(group.len());
-        {
-            let mut global = global
-                .write()
-                .expect("no writer panics while holding the lock");
-            let mut fresh_iter = fresh.iter().zip(&rows);
-            for job in &group {
-                let mut outcome = WriteOutcome {
-                    accepted: 0,
-                    duplicates: 0,
-                    added: Added::default(),
-                    version: 0,
-                };
-                for _ in &job.observations {
-                    let (is_fresh, obs) = fresh_iter.next().expect("one flag per row");
-                    if *is_fresh {
-                        outcome.accepted += 1;
-                        outcome.added += global.merge(obs);
-                    } else {
-                        outcome.duplicates += 1;
-                    }
-                }
-                outcome.version = global.complex.version();
-                global.requests_total = requests;
-                global.bytes_total = bytes;
-                outcomes.push(outcome);
-            }
-        }
-        let accepted: u64 = outcomes.iter().map(|o| o.accepted).sum();
-        let duplicates: u64 = outcomes.iter().map(|o| o.duplicates).sum();
-        metrics::counter!("lcx_observations_accepted_total").increment(accepted);
-        metrics::counter!("lcx_observations_duplicate_total").increment(duplicates);
-        for (job, outcome) in group.drain(..).zip(outcomes) {
-            // A client that gave up waiting is fine: its observations are
-            // committed and a resend will be answered as duplicates.
-            let _ = job.reply.send(Ok(outcome));
-        }
+        let outcomes = merge_group(&global, &group, &fresh, &rows, totals);
+        answer_group(&mut group, outcomes);
     }
     tracing::info!("writer stopping: closing the database");
     store.close()
+}
+
+/// Requests and request bytes received so far (the communication curve's
+/// running totals).
+#[derive(Clone, Copy)]
+struct Totals {
+    requests: u64,
+    bytes: u64,
+}
+
+/// `first` and whatever else is queued right now, up to [`MAX_GROUP_JOBS`].
+fn take_group(first: WriteJob, jobs: &mut mpsc::Receiver<WriteJob>, group: &mut Vec<WriteJob>) {
+    group.clear();
+    group.push(first);
+    while group.len() < MAX_GROUP_JOBS {
+        match jobs.try_recv() {
+            Ok(job) => group.push(job),
+            Err(_) => break,
+        }
+    }
+}
+
+/// The group's rows, each stamped with the running request and byte totals
+/// at its request.
+fn stamp_rows(group: &[WriteJob], totals: &mut Totals, rows: &mut Vec<StoredObservation>) {
+    rows.clear();
+    for job in group {
+        totals.requests += 1;
+        totals.bytes += job.bytes;
+        rows.extend(job.observations.iter().map(|o| StoredObservation {
+            requests: totals.requests,
+            bytes: totals.bytes,
+            ..o.clone()
+        }));
+    }
+}
+
+/// Merges the committed group's fresh rows into the shared state under one
+/// write lock; one outcome per job.
+fn merge_group(
+    global: &RwLock<Global>,
+    group: &[WriteJob],
+    fresh: &[bool],
+    rows: &[StoredObservation],
+    totals: Totals,
+) -> Vec<WriteOutcome> {
+    let mut global = global
+        .write()
+        .expect("no writer panics while holding the lock");
+    let mut fresh_iter = fresh.iter().zip(rows);
+    let mut outcomes = Vec::with_capacity(group.len());
+    for job in group {
+        let mut outcome = WriteOutcome {
+            accepted: 0,
+            duplicates: 0,
+            added: Added::default(),
+            version: 0,
+        };
+        for _ in &job.observations {
+            let (is_fresh, obs) = fresh_iter.next().expect("one flag per row");
+            if *is_fresh {
+                outcome.accepted += 1;
+                outcome.added += global.merge(obs);
+            } else {
+                outcome.duplicates += 1;
+            }
+        }
+        outcome.version = global.complex.version();
+        global.requests_total = totals.requests;
+        global.bytes_total = totals.bytes;
+        outcomes.push(outcome);
+    }
+    outcomes
+}
+
+/// Counts the outcomes and answers each job.
+fn answer_group(group: &mut Vec<WriteJob>, outcomes: Vec<WriteOutcome>) {
+    let accepted: u64 = outcomes.iter().map(|o| o.accepted).sum();
+    let duplicates: u64 = outcomes.iter().map(|o| o.duplicates).sum();
+    metrics::counter!("lcx_observations_accepted_total").increment(accepted);
+    metrics::counter!("lcx_observations_duplicate_total").increment(duplicates);
+    for (job, outcome) in group.drain(..).zip(outcomes) {
+        // A client that gave up waiting is fine: its observations are
+        // committed and a resend will be answered as duplicates.
+        let _ = job.reply.send(Ok(outcome));
+    }
 }
