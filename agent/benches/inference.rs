@@ -12,9 +12,9 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use criterion::Criterion;
-use lcx_agent::policy::{
-    ActionMask, GreedyPolicy, OnnxOptions, OnnxPolicy, Policy, Sampling, Sensed,
-};
+use lcx_agent::policy::greedy::GreedyPolicy;
+use lcx_agent::policy::onnx::{OnnxOptions, OnnxPolicy, Sampling};
+use lcx_agent::policy::{ActionMask, Policy, Sensed};
 use lcx_proto::sensor::{OBS_LEN, Scan, ScanBox, ScanLandmark, encode_into};
 
 fn scan() -> Scan {

@@ -1,17 +1,26 @@
 //! One LCX robot (DESIGN section 2): sensor encoding (the shared encoder of
 //! `lcx_proto::sensor`), a policy ([`policy`]), a local replica of the
 //! landmark complex and an outbox of unacknowledged observations
-//! ([`outbox`]), and the sense -> decide -> act loop against the sim
+//! ([`outbox`]) that the uplink task ([`uplink`]) flushes to the server, the
+//! link to the sim ([`sim_link`]), and the sense -> decide -> act loop
 //! ([`runner`]). See `docs/agent.md`.
+//!
+//! Imports point one way: `runner` uses `sim_link`, `uplink`, `policy` and
+//! `metrics`; `uplink` uses `outbox`, `backoff` and `metrics`; `sim_link`
+//! uses `backoff` and `metrics`; the policies use `policy`'s types (and the
+//! ONNX one `runtime`), never the loop or the network tasks; only `main.rs`
+//! uses `runner`.
 
-pub mod lcca;
+pub mod backoff;
 pub mod metrics;
-pub mod onnx_prune;
 pub mod outbox;
 pub mod policy;
 pub mod runner;
 pub mod runtime;
+pub mod sim_link;
+pub mod uplink;
 
-pub use policy::{
-    Action, ActionMask, GreedyPolicy, OnnxOptions, OnnxPolicy, Policy, PolicySpec, Sampling,
-};
+pub use policy::greedy::GreedyPolicy;
+pub use policy::onnx::{OnnxOptions, OnnxPolicy, Sampling};
+pub use policy::spec::PolicySpec;
+pub use policy::{Action, ActionMask, Policy};

@@ -7,7 +7,8 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 use lcx_agent::metrics::AgentMetrics;
-use lcx_agent::policy::{OnnxOptions, PolicySpec, Sampling};
+use lcx_agent::policy::onnx::{OnnxOptions, Sampling};
+use lcx_agent::policy::spec::PolicySpec;
 use lcx_agent::runner::{self, RunConfig};
 use tokio::sync::watch;
 
@@ -79,7 +80,7 @@ struct Cli {
     /// How acts travel to the sim: `ws` (one WebSocket kept open, GET
     /// /v1/stream) or `http` (a POST /v1/act per act).
     #[arg(long, value_enum, default_value = "ws")]
-    sim_transport: runner::SimTransport,
+    sim_transport: lcx_agent::sim_link::SimTransport,
     /// With `--sim-transport ws`: open the act stream on this Unix socket of
     /// the sim (`lcx-sim serve --socket PATH`) instead of its TCP port.
     #[arg(long)]

@@ -9,7 +9,8 @@ use std::time::Duration;
 
 use common::{Faults, fake_server, fake_sim, models_dir};
 use lcx_agent::metrics::AgentMetrics;
-use lcx_agent::policy::{GreedyPolicy, OnnxOptions, OnnxPolicy};
+use lcx_agent::policy::greedy::GreedyPolicy;
+use lcx_agent::policy::onnx::{OnnxOptions, OnnxPolicy};
 use lcx_agent::runner::{RunConfig, StopReason, run};
 use tokio::sync::watch;
 

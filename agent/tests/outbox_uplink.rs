@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 
 use common::{Faults, fake_server, fake_server_on};
 use lcx_agent::metrics::AgentMetrics;
-use lcx_agent::outbox::{Outbox, PushOutcome, Uplink, UplinkConfig};
+use lcx_agent::outbox::{Outbox, PushOutcome};
+use lcx_agent::uplink::{Uplink, UplinkConfig};
 use lcx_proto::LandmarkComplex;
 
 fn config(url: &str) -> UplinkConfig {

@@ -4,9 +4,9 @@
 
 mod common;
 
-use lcx_agent::policy::{
-    ActionMask, ModelError, OnnxOptions, OnnxPolicy, Policy, Sampling, Sensed,
-};
+use lcx_agent::policy::onnx::{OnnxOptions, OnnxPolicy, Sampling};
+use lcx_agent::policy::onnx_layout::ModelError;
+use lcx_agent::policy::{ActionMask, Policy, Sensed};
 use lcx_proto::sensor::Scan;
 use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN};
 

@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 
 use common::proxy;
 use lcx_agent::metrics::AgentMetrics;
-use lcx_agent::outbox::{Outbox, PushOutcome, Uplink, UplinkConfig};
+use lcx_agent::outbox::{Outbox, PushOutcome};
+use lcx_agent::uplink::{Uplink, UplinkConfig};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::ComplexSnapshot;
 use tokio::net::TcpListener;

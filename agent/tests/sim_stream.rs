@@ -10,8 +10,9 @@ use std::time::Duration;
 
 use common::proxy;
 use lcx_agent::metrics::AgentMetrics;
-use lcx_agent::policy::GreedyPolicy;
-use lcx_agent::runner::{RunConfig, SimTransport, StopReason, run};
+use lcx_agent::policy::greedy::GreedyPolicy;
+use lcx_agent::runner::{RunConfig, StopReason, run};
+use lcx_agent::sim_link::SimTransport;
 use lcx_sim::server::{Clock, ServerConfig, SimServer};
 use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig};
 use tokio::net::TcpListener;

@@ -8,7 +8,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use lcx_agent::metrics::AgentMetrics;
-use lcx_agent::policy::{OnnxOptions, PolicySpec};
+use lcx_agent::policy::onnx::OnnxOptions;
+use lcx_agent::policy::spec::PolicySpec;
 use lcx_agent::runner::{RunConfig, StopReason, run};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{ComplexSnapshot, Curve};

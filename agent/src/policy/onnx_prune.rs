@@ -157,7 +157,23 @@ pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneErro
         .position(|f| f.number == MODEL_GRAPH && f.wire == WIRE_LEN)
         .ok_or(PruneError::NoGraph)?;
     let graph_fields = fields(model_fields[graph_at].payload)?;
+    check_declared(&graph_fields, outputs)?;
+    let (node_kept, needed) = needed_nodes(&graph_fields, outputs)?;
+    let graph = kept_graph(&graph_fields, &node_kept, &needed, outputs)?;
 
+    let mut out = Vec::with_capacity(model.len());
+    for (k, field) in model_fields.iter().enumerate() {
+        if k == graph_at {
+            put_len_field(&mut out, MODEL_GRAPH, &graph);
+        } else {
+            out.extend_from_slice(field.raw);
+        }
+    }
+    Ok(out)
+}
+
+/// Every name in `outputs` is a declared graph output.
+fn check_declared(graph_fields: &[Field<'_>], outputs: &[&str]) -> Result<(), PruneError> {
     for &name in outputs {
         let declared = graph_fields
             .iter()
@@ -167,7 +183,15 @@ pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneErro
             return Err(PruneError::MissingOutput(name.to_string()));
         }
     }
+    Ok(())
+}
 
+/// Which graph fields are nodes that `outputs` depend on (by field
+/// position), and every value name those nodes read (with `outputs`).
+fn needed_nodes<'a>(
+    graph_fields: &[Field<'a>],
+    outputs: &[&'a str],
+) -> Result<(Vec<bool>, HashSet<&'a str>), PruneError> {
     // Nodes are topologically sorted (an ONNX requirement), so one backward
     // pass finds every node the kept outputs depend on.
     let mut needed: HashSet<&str> = outputs.iter().copied().collect();
@@ -179,18 +203,7 @@ pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneErro
         .filter(|(_, f)| f.number == GRAPH_NODE)
     {
         let node_fields = fields(node.payload)?;
-        for attribute in node_fields.iter().filter(|f| f.number == NODE_ATTRIBUTE) {
-            if fields(attribute.payload)?
-                .iter()
-                .any(|f| f.number == ATTRIBUTE_GRAPH || f.number == ATTRIBUTE_GRAPHS)
-            {
-                let name = strings(&node_fields, NODE_NAME)?
-                    .first()
-                    .copied()
-                    .unwrap_or("(unnamed)");
-                return Err(PruneError::SubGraph(name.to_string()));
-            }
-        }
+        refuse_sub_graphs(&node_fields)?;
         if strings(&node_fields, NODE_OUTPUT)?
             .iter()
             .any(|o| needed.contains(o))
@@ -203,8 +216,36 @@ pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneErro
             );
         }
     }
+    Ok((node_kept, needed))
+}
 
-    let mut graph = Vec::with_capacity(model_fields[graph_at].payload.len());
+/// A node with a sub-graph attribute may read values of the outer graph that
+/// its inputs do not name: such models are not pruned.
+fn refuse_sub_graphs(node_fields: &[Field<'_>]) -> Result<(), PruneError> {
+    for attribute in node_fields.iter().filter(|f| f.number == NODE_ATTRIBUTE) {
+        if fields(attribute.payload)?
+            .iter()
+            .any(|f| f.number == ATTRIBUTE_GRAPH || f.number == ATTRIBUTE_GRAPHS)
+        {
+            let name = strings(node_fields, NODE_NAME)?
+                .first()
+                .copied()
+                .unwrap_or("(unnamed)");
+            return Err(PruneError::SubGraph(name.to_string()));
+        }
+    }
+    Ok(())
+}
+
+/// The graph's bytes with only the kept nodes, `outputs` and the needed
+/// initializers; every other field copied as it is.
+fn kept_graph(
+    graph_fields: &[Field<'_>],
+    node_kept: &[bool],
+    needed: &HashSet<&str>,
+    outputs: &[&str],
+) -> Result<Vec<u8>, PruneError> {
+    let mut graph = Vec::with_capacity(graph_fields.iter().map(|f| f.raw.len()).sum());
     for (k, field) in graph_fields.iter().enumerate() {
         let keep = match field.number {
             GRAPH_NODE => node_kept[k],
@@ -221,16 +262,7 @@ pub fn keep_outputs(model: &[u8], outputs: &[&str]) -> Result<Vec<u8>, PruneErro
             graph.extend_from_slice(field.raw);
         }
     }
-
-    let mut out = Vec::with_capacity(model.len());
-    for (k, field) in model_fields.iter().enumerate() {
-        if k == graph_at {
-            put_len_field(&mut out, MODEL_GRAPH, &graph);
-        } else {
-            out.extend_from_slice(field.raw);
-        }
-    }
-    Ok(out)
+    Ok(graph)
 }
 
 #[cfg(test)]

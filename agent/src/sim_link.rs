@@ -1,0 +1,340 @@
+//! The agent's link to the sim: registration with retries, and acts on a
+//! kept-open WebSocket (`GET /v1/stream`, over TCP or the sim's Unix socket)
+//! or as one `POST /v1/act` each, retried while the sim hiccups.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use lcx_proto::sim_api::{
+    ActRequest, ActResponse, RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER,
+    StreamError,
+};
+use serde::Serialize;
+use tokio::sync::watch;
+
+use crate::backoff::Backoff;
+use crate::metrics::AgentMetrics;
+
+/// How the agent sends its acts to the sim.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SimTransport {
+    /// `GET /v1/stream`, a WebSocket kept open for the run: no HTTP request
+    /// per tick (about half the CPU of a lockstep tick went to HTTP).
+    Ws,
+    /// `POST /v1/act`, one request per act.
+    Http,
+}
+
+/// Why registration failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RegisterError {
+    #[error("the sim at {url} is unreachable after {attempts} attempts: {last}")]
+    Unreachable {
+        url: String,
+        attempts: u32,
+        last: String,
+    },
+    #[error("the sim at {url} refused to register this agent: {reason}")]
+    Refused { url: String, reason: String },
+}
+
+/// How an act, retried while the sim fails, ended.
+#[derive(Debug)]
+pub enum ActOutcome {
+    /// The sim's answer.
+    Answer(ActResponse),
+    /// `stop` turned true while waiting for the sim.
+    Stopped,
+    /// The sim failed for longer than the give-up time, in a row.
+    Lost {
+        /// How long the sim failed, seconds.
+        secs: f64,
+        /// The last failure.
+        last: SimCallError,
+    },
+}
+
+/// An error with its chain of causes, `a: b: c`.
+pub(crate) fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let t = c.to_string();
+        if !s.contains(&t) {
+            s.push_str(": ");
+            s.push_str(&t);
+        }
+        cur = c.source();
+    }
+    s
+}
+
+/// Why one request to the sim failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SimCallError {
+    #[error("{}", chain(.0))]
+    Http(#[from] reqwest::Error),
+    #[error("sim answered {status}: {body}")]
+    Status { status: u16, body: String },
+    #[error("act stream: {0}")]
+    Stream(String),
+    /// The sim answered the WebSocket upgrade with this HTTP status: it has
+    /// no act stream (an older or a different sim).
+    #[error("the sim has no act stream (upgrade answered {0})")]
+    NoStream(u16),
+    #[error("no answer from the sim within {0:?}")]
+    Timeout(Duration),
+}
+
+/// A TCP or Unix-socket connection under the act stream.
+trait StreamIo: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
+impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> StreamIo for T {}
+
+type WsStream = tokio_tungstenite::WebSocketStream<Box<dyn StreamIo>>;
+
+/// The agent's end of the exchange with the sim: registration, then acts
+/// on a kept-open WebSocket (TCP or Unix socket) or as HTTP requests.
+pub struct SimLink {
+    transport: SimTransport,
+    client: reqwest::Client,
+    /// `{sim}/v1/register`
+    register_url: String,
+    /// `{sim}/v1/act`
+    act_url: String,
+    /// `ws://host:port/v1/stream`
+    stream_url: String,
+    /// Where the stream connects instead of the URL's host and port.
+    socket: Option<PathBuf>,
+    /// The open stream; dropped on any error and reopened by the next act.
+    ws: Option<WsStream>,
+}
+
+impl SimLink {
+    /// A link to the sim at base URL `sim`; connects on first use.
+    pub fn new(sim: &str, transport: SimTransport, socket: Option<PathBuf>) -> Self {
+        let base = sim.trim_end_matches('/');
+        // plain ws:// only, like the rest of the loopback/LAN links (no TLS)
+        let ws_base = base.strip_prefix("http://").map(|r| format!("ws://{r}"));
+        Self {
+            transport,
+            client: reqwest::Client::new(),
+            register_url: format!("{base}/v1/register"),
+            act_url: format!("{base}/v1/act"),
+            stream_url: format!(
+                "{}{STREAM_PATH}",
+                ws_base.unwrap_or_else(|| base.to_string())
+            ),
+            socket,
+            ws: None,
+        }
+    }
+
+    /// What error messages name: the stream's URL, or the act URL over HTTP.
+    pub fn url(&self) -> &str {
+        match self.transport {
+            SimTransport::Ws => &self.stream_url,
+            SimTransport::Http => &self.act_url,
+        }
+    }
+
+    /// Registers with the sim: up to `attempts` tries with backoff (100 ms
+    /// doubling to 2 s); a 4xx answer ends them at once.
+    pub async fn register(
+        &mut self,
+        name: Option<String>,
+        attempts: u32,
+        timeout: Duration,
+        metrics: &AgentMetrics,
+    ) -> Result<RegisterResponse, RegisterError> {
+        let url = self.register_url.clone();
+        let mut backoff = Backoff::new(Duration::from_millis(100), Duration::from_secs(2));
+        let attempts = attempts.max(1);
+        let request = RegisterRequest { name };
+        let mut last = String::new();
+        for attempt in 1..=attempts {
+            AgentMetrics::add(&metrics.sim_requests, 1);
+            match post_json::<_, RegisterResponse>(&self.client, &url, &request, timeout).await {
+                Ok(r) => return Ok(r),
+                Err(e) => {
+                    last = e.to_string();
+                    tracing::warn!(attempt, attempts, error = %last, "registering with the sim failed");
+                    // a 4xx will not get better
+                    if matches!(e, SimCallError::Status { status, .. } if (400..500).contains(&status))
+                    {
+                        return Err(RegisterError::Refused { url, reason: last });
+                    }
+                    if attempt < attempts {
+                        tokio::time::sleep(backoff.fail()).await;
+                    }
+                }
+            }
+        }
+        Err(RegisterError::Unreachable {
+            url,
+            attempts,
+            last,
+        })
+    }
+
+    /// One act, retried with backoff (50 ms doubling to 2 s) until the sim
+    /// answers, `stop` turns true, or the sim has failed for `give_up` in a row.
+    pub async fn act_retrying(
+        &mut self,
+        req: &ActRequest,
+        timeout: Duration,
+        give_up: Duration,
+        stop: &mut watch::Receiver<bool>,
+        metrics: &AgentMetrics,
+    ) -> ActOutcome {
+        let mut backoff = Backoff::new(Duration::from_millis(50), Duration::from_secs(2));
+        let failing_since = Instant::now();
+        loop {
+            AgentMetrics::add(&metrics.sim_requests, 1);
+            let r = tokio::select! {
+                r = self.act(req, timeout) => r,
+                _ = stop.wait_for(|s| *s) => return ActOutcome::Stopped,
+            };
+            match r {
+                Ok(r) => return ActOutcome::Answer(r),
+                Err(e) if failing_since.elapsed() > give_up => {
+                    return ActOutcome::Lost {
+                        secs: failing_since.elapsed().as_secs_f64(),
+                        last: e,
+                    };
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, "act failed; retrying");
+                    tokio::time::sleep(backoff.fail()).await;
+                }
+            }
+        }
+    }
+
+    /// One act, with `timeout` for the answer.
+    pub async fn act(
+        &mut self,
+        req: &ActRequest,
+        timeout: Duration,
+    ) -> Result<ActResponse, SimCallError> {
+        match self.transport {
+            SimTransport::Http => post_json(&self.client, &self.act_url, req, timeout).await,
+            SimTransport::Ws => match tokio::time::timeout(timeout, self.stream_act(req)).await {
+                Ok(Ok(r)) => Ok(r),
+                Ok(Err(SimCallError::NoStream(status))) => {
+                    tracing::warn!(status, url = %self.stream_url, "the sim has no act stream; sending acts as HTTP requests");
+                    self.transport = SimTransport::Http;
+                    post_json(&self.client, &self.act_url, req, timeout).await
+                }
+                Ok(Err(e)) => {
+                    // a refused request leaves the stream usable; anything else reconnects
+                    if !matches!(e, SimCallError::Status { .. }) {
+                        self.ws = None;
+                    }
+                    Err(e)
+                }
+                Err(_) => {
+                    // an answer may still be on its way: never read it as the next one's
+                    self.ws = None;
+                    Err(SimCallError::Timeout(timeout))
+                }
+            },
+        }
+    }
+
+    async fn stream_act(&mut self, req: &ActRequest) -> Result<ActResponse, SimCallError> {
+        use futures_util::{SinkExt, StreamExt};
+        use tokio_tungstenite::tungstenite::Message;
+        let ws = match &mut self.ws {
+            Some(ws) => ws,
+            None => self
+                .ws
+                .insert(connect_stream(&self.stream_url, self.socket.as_deref()).await?),
+        };
+        let body = serde_json::to_string(req).map_err(|e| SimCallError::Stream(e.to_string()))?;
+        ws.send(Message::text(body))
+            .await
+            .map_err(|e| SimCallError::Stream(chain(&e)))?;
+        loop {
+            let msg = match ws.next().await {
+                Some(Ok(m)) => m,
+                Some(Err(e)) => return Err(SimCallError::Stream(chain(&e))),
+                None => return Err(SimCallError::Stream("the sim closed the stream".into())),
+            };
+            let text = match &msg {
+                Message::Text(t) => t.as_str(),
+                Message::Binary(b) => {
+                    std::str::from_utf8(b).map_err(|e| SimCallError::Stream(e.to_string()))?
+                }
+                Message::Close(_) => {
+                    return Err(SimCallError::Stream("the sim closed the stream".into()));
+                }
+                _ => continue,
+            };
+            return match serde_json::from_str::<ActResponse>(text) {
+                Ok(r) => Ok(r),
+                Err(e) => match serde_json::from_str::<StreamError>(text) {
+                    Ok(err) => Err(SimCallError::Status {
+                        status: err.status,
+                        body: err.error.chars().take(300).collect(),
+                    }),
+                    Err(_) => Err(SimCallError::Stream(format!(
+                        "unreadable answer ({e}): {}",
+                        text.chars().take(200).collect::<String>()
+                    ))),
+                },
+            };
+        }
+    }
+}
+
+async fn connect_stream(url: &str, socket: Option<&Path>) -> Result<WsStream, SimCallError> {
+    let io: Box<dyn StreamIo> = match socket {
+        Some(path) => Box::new(tokio::net::UnixStream::connect(path).await.map_err(|e| {
+            SimCallError::Stream(format!(
+                "connecting to the sim's Unix socket {}: {e}",
+                path.display()
+            ))
+        })?),
+        None => {
+            let addr = url
+                .strip_prefix("ws://")
+                .and_then(|r| r.split('/').next())
+                .ok_or_else(|| SimCallError::Stream(format!("not a ws:// URL: {url}")))?;
+            let tcp = tokio::net::TcpStream::connect(addr)
+                .await
+                .map_err(|e| SimCallError::Stream(format!("connecting to {addr}: {e}")))?;
+            // one small message each way per tick: no Nagle delay
+            let _ = tcp.set_nodelay(true);
+            Box::new(tcp)
+        }
+    };
+    let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default()
+        .read_buffer_size(STREAM_READ_BUFFER);
+    let (ws, _) = tokio_tungstenite::client_async_with_config(url, io, Some(config))
+        .await
+        .map_err(|e| match e {
+            tokio_tungstenite::tungstenite::Error::Http(resp) => {
+                SimCallError::NoStream(resp.status().as_u16())
+            }
+            e => SimCallError::Stream(chain(&e)),
+        })?;
+    Ok(ws)
+}
+
+async fn post_json<B: Serialize, R: serde::de::DeserializeOwned>(
+    client: &reqwest::Client,
+    url: &str,
+    body: &B,
+    timeout: Duration,
+) -> Result<R, SimCallError> {
+    let resp = client.post(url).timeout(timeout).json(body).send().await?;
+    let status = resp.status();
+    if !status.is_success() {
+        let body = resp.text().await.unwrap_or_default();
+        return Err(SimCallError::Status {
+            status: status.as_u16(),
+            body: body.chars().take(300).collect(),
+        });
+    }
+    Ok(resp.json::<R>().await?)
+}

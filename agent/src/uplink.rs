@@ -1,0 +1,329 @@
+//! The uplink task: flushes the [`Outbox`] to the server and keeps its
+//! replica in step, in the background of the driving loop.
+//!
+//! - One request in flight at a time; it carries every pending observation
+//!   (`POST /v1/observations`), and what is queued meanwhile goes with the
+//!   next one.
+//! - Every request has a timeout; failures back off exponentially with
+//!   jitter ([`Backoff`]) and are retried, and the driving loop never waits
+//!   for the network (it only takes the outbox lock to encode and to push).
+//! - A replica marked stale is rebuilt from `GET /complex?since=0`.
+
+use std::sync::atomic::Ordering::Relaxed;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use lcx_proto::complex::{ComplexError, LandmarkId};
+use lcx_proto::server_api::{ComplexSnapshot, ObservationAck};
+use tokio::sync::{Notify, watch};
+
+use crate::backoff::Backoff;
+use crate::metrics::AgentMetrics;
+use crate::outbox::{Outbox, PushOutcome};
+
+/// Settings of the uplink.
+#[derive(Clone, Debug)]
+pub struct UplinkConfig {
+    /// Server base URL, e.g. `http://127.0.0.1:7700`.
+    pub server: String,
+    /// Timeout of each request.
+    pub request_timeout: Duration,
+    pub backoff_base: Duration,
+    pub backoff_max: Duration,
+}
+
+impl UplinkConfig {
+    pub fn new(server: impl Into<String>) -> Self {
+        Self {
+            server: server.into().trim_end_matches('/').to_string(),
+            request_timeout: Duration::from_secs(2),
+            backoff_base: Duration::from_millis(50),
+            backoff_max: Duration::from_secs(5),
+        }
+    }
+}
+
+/// Why one exchange with the server failed.
+#[derive(Debug, thiserror::Error)]
+pub enum UplinkError {
+    #[error("request failed: {}", crate::sim_link::chain(.0))]
+    Http(#[from] reqwest::Error),
+    #[error("server answered {status}: {body}")]
+    Status { status: u16, body: String },
+    #[error("cannot parse the server's answer: {0}")]
+    Parse(#[from] serde_json::Error),
+    #[error("the server's snapshot has no update")]
+    NoUpdate,
+    #[error("cannot rebuild the replica: {0}")]
+    Replica(#[from] ComplexError),
+}
+
+struct Shared {
+    outbox: Mutex<Outbox>,
+    notify: Notify,
+    metrics: Arc<AgentMetrics>,
+}
+
+/// The background task that flushes the outbox, and the handle to it.
+pub struct Uplink {
+    shared: Arc<Shared>,
+    stop: watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Uplink {
+    /// Starts the task (on the current tokio runtime).
+    pub fn start(outbox: Outbox, config: UplinkConfig, metrics: Arc<AgentMetrics>) -> Self {
+        let shared = Arc::new(Shared {
+            outbox: Mutex::new(outbox),
+            notify: Notify::new(),
+            metrics,
+        });
+        let (stop, stop_rx) = watch::channel(false);
+        let client = reqwest::Client::builder()
+            .pool_idle_timeout(Duration::from_secs(30))
+            .build()
+            .unwrap_or_else(|_| reqwest::Client::new());
+        let task = tokio::spawn(run_uplink(shared.clone(), config, client, stop_rx));
+        Self { shared, stop, task }
+    }
+
+    /// Runs `f` on the outbox (briefly; never across an await).
+    pub fn with_outbox<R>(&self, f: impl FnOnce(&mut Outbox) -> R) -> R {
+        let mut ob = self.shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
+        f(&mut ob)
+    }
+
+    /// Offers an observation and wakes the task to flush it.
+    pub fn push(&self, landmarks: &[LandmarkId]) -> PushOutcome {
+        let out = self.with_outbox(|ob| {
+            let o = ob.push(landmarks);
+            self.shared
+                .metrics
+                .pending
+                .store(ob.pending_len() as u64, Relaxed);
+            o
+        });
+        let m = &self.shared.metrics;
+        match &out {
+            PushOutcome::Queued(_) => {
+                AgentMetrics::add(&m.observations, 1);
+                self.shared.notify.notify_one();
+            }
+            PushOutcome::Redundant => AgentMetrics::add(&m.observations_dropped_redundant, 1),
+            PushOutcome::Full => AgentMetrics::add(&m.observations_refused_full, 1),
+            PushOutcome::Invalid(e) => {
+                tracing::warn!(error = %e, "observation not queued: invalid")
+            }
+        }
+        out
+    }
+
+    /// Stops the task after a last flush attempt that gives up at `deadline`.
+    /// Returns the observations still pending (not acknowledged).
+    pub async fn shutdown(mut self, deadline: Duration) -> usize {
+        self.shutdown_keep(deadline).await
+    }
+
+    /// [`Uplink::shutdown`] that keeps the handle, so the outbox and replica
+    /// can still be read (pushes are no longer sent).
+    pub async fn shutdown_keep(&mut self, deadline: Duration) -> usize {
+        let _ = self.stop.send(true);
+        self.shared.notify.notify_one();
+        if !self.task.is_finished()
+            && tokio::time::timeout(deadline, &mut self.task)
+                .await
+                .is_err()
+        {
+            self.task.abort();
+            let _ = (&mut self.task).await;
+        }
+        self.shared
+            .outbox
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .pending_len()
+    }
+}
+
+async fn run_uplink(
+    shared: Arc<Shared>,
+    config: UplinkConfig,
+    client: reqwest::Client,
+    mut stop: watch::Receiver<bool>,
+) {
+    let mut backoff = Backoff::new(config.backoff_base, config.backoff_max);
+    let mut retry_at: Option<Instant> = None;
+    let mut batch_no = 0u64;
+    loop {
+        let stopping = *stop.borrow();
+        let (has_pending, resync) = {
+            let ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
+            (ob.pending_len() > 0, ob.needs_resync())
+        };
+        if !has_pending && !resync {
+            if stopping {
+                return;
+            }
+            tokio::select! {
+                _ = shared.notify.notified() => {}
+                _ = stop.changed() => {}
+            }
+            continue;
+        }
+        if let Some(at) = retry_at {
+            let now = Instant::now();
+            if now < at {
+                // While stopping, keep trying at a short interval until the deadline.
+                let wait = if stopping {
+                    (at - now).min(Duration::from_millis(100))
+                } else {
+                    at - now
+                };
+                tokio::select! {
+                    _ = tokio::time::sleep(wait) => {}
+                    _ = stop.changed() => {}
+                }
+                if !stopping && Instant::now() < at {
+                    continue;
+                }
+            }
+        }
+        let result = if resync {
+            resync_replica(&shared, &config, &client).await
+        } else {
+            batch_no += 1;
+            flush_once(&shared, &config, &client, batch_no).await
+        };
+        match result {
+            Ok(()) => {
+                backoff.reset();
+                retry_at = None;
+            }
+            Err(e) => {
+                AgentMetrics::add(&shared.metrics.retries, 1);
+                let wait = backoff.fail();
+                tracing::debug!(error = %e, wait_ms = wait.as_millis() as u64, failures = backoff.failures(), "server exchange failed; retrying");
+                if backoff.failures() == 5 {
+                    tracing::warn!(error = %e, "server unreachable or failing; observations are kept and resent");
+                }
+                retry_at = Some(Instant::now() + wait);
+            }
+        }
+    }
+}
+
+/// One `POST /v1/observations` carrying the whole outbox.
+async fn flush_once(
+    shared: &Shared,
+    config: &UplinkConfig,
+    client: &reqwest::Client,
+    batch_no: u64,
+) -> Result<(), UplinkError> {
+    let (batch, prev_sent) = {
+        let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(batch) = ob.batch(batch_no) else {
+            return Ok(());
+        };
+        let up_to = batch.observations.last().map_or(0, |o| o.seq);
+        (batch, ob.mark_sent(up_to))
+    };
+    let up_to = batch.observations.last().map_or(0, |o| o.seq);
+    // observations sent before may have reached the server already (lost answer)
+    let resent = batch
+        .observations
+        .iter()
+        .filter(|o| o.seq <= prev_sent)
+        .count() as u64;
+    let since = batch.since;
+    let body = serde_json::to_vec(&batch)?;
+    let m = &shared.metrics;
+    AgentMetrics::add(&m.requests, 1);
+    AgentMetrics::add(&m.bytes_up, body.len() as u64);
+    let resp = client
+        .post(format!("{}/v1/observations", config.server))
+        .timeout(config.request_timeout)
+        .header(reqwest::header::CONTENT_TYPE, "application/json")
+        .body(body)
+        .send()
+        .await?;
+    let status = resp.status();
+    let bytes = resp.bytes().await?;
+    AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
+    if status == reqwest::StatusCode::CONFLICT {
+        // Our `since` is ahead of the server: rebuild the replica, then resend.
+        shared
+            .outbox
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .mark_resync();
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: String::from_utf8_lossy(&bytes).into_owned(),
+        });
+    }
+    if !status.is_success() {
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
+        });
+    }
+    let ack: ObservationAck = serde_json::from_slice(&bytes)?;
+    if ack.duplicates > resent {
+        // The server already held (agent, seq) pairs this agent never sent:
+        // another agent, or an earlier run, used the same id on this database.
+        AgentMetrics::add(&m.seq_collisions, ack.duplicates - resent);
+        tracing::error!(
+            agent = batch.agent,
+            duplicates = ack.duplicates,
+            resent,
+            "the server already had observations under this agent id that this agent never sent: they were not counted. \
+             Use a fresh server database per run, or give each agent a distinct --agent-id"
+        );
+    }
+    let out = {
+        let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
+        let out = ob.acknowledge(up_to, since, &ack);
+        m.pending.store(ob.pending_len() as u64, Relaxed);
+        m.replica_version.store(ob.replica().version(), Relaxed);
+        out
+    };
+    AgentMetrics::add(&m.observations_acked, out.acked as u64);
+    tracing::debug!(batch = batch_no, acked = out.acked, version = ack.version, added = ?ack.added, "observations acknowledged");
+    Ok(())
+}
+
+/// `GET /complex?since=0` and rebuild the replica.
+async fn resync_replica(
+    shared: &Shared,
+    config: &UplinkConfig,
+    client: &reqwest::Client,
+) -> Result<(), UplinkError> {
+    let m = &shared.metrics;
+    AgentMetrics::add(&m.requests, 1);
+    let resp = client
+        .get(format!("{}/complex?since=0", config.server))
+        .timeout(config.request_timeout.max(Duration::from_secs(5)))
+        .send()
+        .await?;
+    let status = resp.status();
+    let bytes = resp.bytes().await?;
+    AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
+    if !status.is_success() {
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
+        });
+    }
+    let snap: ComplexSnapshot = serde_json::from_slice(&bytes)?;
+    let delta = snap.update.ok_or(UplinkError::NoUpdate)?;
+    let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
+    ob.reset_replica(&delta)?;
+    m.replica_version.store(ob.replica().version(), Relaxed);
+    AgentMetrics::add(&m.resyncs, 1);
+    tracing::info!(
+        version = ob.replica().version(),
+        "replica resynced from version 0"
+    );
+    Ok(())
+}
