@@ -266,7 +266,10 @@ impl Outbox {
             match self.replica.apply_delta(&ack.update) {
                 Ok(a) => replica_added = a.new,
                 Err(e) => {
-                    tracing::warn!(error = %e, "cannot apply the server's update; resyncing from version 0");
+                    tracing::warn!(
+                        error = &e as &dyn std::error::Error,
+                        "cannot apply the server's update; resyncing from version 0"
+                    );
                     self.needs_resync = true;
                 }
             }

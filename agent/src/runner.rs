@@ -2,6 +2,7 @@
 //! act, pushing observations into the outbox that the uplink task flushes;
 //! the run's settings and its summary.
 
+use std::error::Error;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -17,7 +18,7 @@ use tokio::sync::watch;
 use crate::metrics::{AgentMetrics, MetricsSnapshot};
 use crate::outbox::{Outbox, PushOutcome};
 use crate::policy::{Action, ActionMask, Policy, PolicyError, Sensed};
-use crate::sim_link::{ActOutcome, RegisterError, SimLink, SimTransport};
+use crate::sim_link::{ActOutcome, RegisterError, SimCallError, SimLink, SimTransport};
 use crate::uplink::{Uplink, UplinkConfig};
 
 /// Settings of one robot run.
@@ -91,18 +92,22 @@ impl RunConfig {
 pub enum RunError {
     #[error(transparent)]
     Register(#[from] RegisterError),
-    #[error("the sim at {url} failed for {secs:.0} s in a row: {last}")]
+    #[error("the sim at {url} failed for {secs:.0} s in a row")]
     SimLost {
         url: String,
         secs: f64,
-        last: String,
+        /// The last failure.
+        #[source]
+        last: SimCallError,
+        /// What the run did until then (printed before the error).
         summary: Box<RunSummary>,
     },
-    #[error("policy failed: {0}")]
-    Policy(#[from] PolicyError),
-    #[error("cannot write {}: {source}", path.display())]
+    #[error("the policy failed")]
+    Policy(#[source] PolicyError),
+    #[error("cannot write {}", path.display())]
     Output {
         path: PathBuf,
+        #[source]
         source: std::io::Error,
     },
 }
@@ -277,7 +282,11 @@ impl<'a> Robot<'a> {
             Ok(a) => a,
             Err(e) => {
                 let unacked = self.uplink.shutdown_keep(self.config.final_flush).await;
-                tracing::error!(error = %e, unacked, "the policy failed; stopping after a final flush");
+                tracing::error!(
+                    error = &e as &dyn Error,
+                    unacked,
+                    "the policy failed; stopping after a final flush"
+                );
                 return Err(RunError::Policy(e));
             }
         };
@@ -345,7 +354,7 @@ impl<'a> Robot<'a> {
                 Err(RunError::SimLost {
                     url: self.link.url().to_string(),
                     secs,
-                    last: last.to_string(),
+                    last,
                     summary,
                 })
             }
@@ -459,7 +468,7 @@ impl ObservationsLog {
         match writeln!(self.w, "{line}") {
             Ok(()) => true,
             Err(e) => {
-                tracing::warn!(path = %self.path.display(), error = %e, "cannot write the observations log; not logging further");
+                tracing::warn!(path = %self.path.display(), error = &e as &dyn Error, "cannot write the observations log; not logging further");
                 false
             }
         }

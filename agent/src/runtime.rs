@@ -50,12 +50,16 @@ pub enum RuntimeError {
     )]
     EnvVarMissingFile { path: PathBuf },
     #[error(
-        "loading ONNX Runtime from {path} failed: {reason}. The agent needs onnxruntime=={ORT_VERSION} \
-         (run `scripts/setup-python.sh`, or `pip install onnxruntime=={ORT_VERSION}` and set {ORT_ENV_VAR})"
+        "loading ONNX Runtime from {path} failed (the agent needs onnxruntime=={ORT_VERSION}: \
+         run `scripts/setup-python.sh`, or `pip install onnxruntime=={ORT_VERSION}` and set {ORT_ENV_VAR})"
     )]
-    Load { path: PathBuf, reason: String },
-    #[error("creating the ONNX Runtime environment failed: {0}")]
-    Environment(String),
+    Load {
+        path: PathBuf,
+        #[source]
+        source: ort::LoadDynamicError,
+    },
+    #[error("creating the ONNX Runtime environment failed")]
+    Environment(#[source] ort::Error),
 }
 
 /// Resolves the library from the process's environment variable, current
@@ -151,14 +155,14 @@ pub fn environment() -> Result<ort::environment::Environment, RuntimeError> {
         return Ok(env.clone());
     }
     let (path, source) = resolve_library()?;
-    let builder = ort::init_from(&path).map_err(|e| RuntimeError::Load {
+    let builder = ort::init_from(&path).map_err(|source| RuntimeError::Load {
         path: path.clone(),
-        reason: e.to_string(),
+        source,
     })?;
     let env = builder
         .with_name("lcx-agent")
         .build()
-        .map_err(|e| RuntimeError::Environment(e.to_string()))?;
+        .map_err(RuntimeError::Environment)?;
     tracing::info!(path = %path.display(), ?source, "loaded ONNX Runtime");
     let _ = ENV.set(env.clone());
     Ok(env)

@@ -2,6 +2,7 @@
 //! kept-open WebSocket (`GET /v1/stream`, over TCP or the sim's Unix socket)
 //! or as one `POST /v1/act` each, retried while the sim hiccups.
 
+use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -11,6 +12,7 @@ use lcx_proto::sim_api::{
 };
 use serde::Serialize;
 use tokio::sync::watch;
+use tokio_tungstenite::tungstenite::Error as WsError;
 
 use crate::backoff::Backoff;
 use crate::metrics::AgentMetrics;
@@ -28,14 +30,20 @@ pub enum SimTransport {
 /// Why registration failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RegisterError {
-    #[error("the sim at {url} is unreachable after {attempts} attempts: {last}")]
+    #[error("the sim at {url} is unreachable after {attempts} attempts")]
     Unreachable {
         url: String,
         attempts: u32,
-        last: String,
+        /// The last attempt's failure.
+        #[source]
+        last: SimCallError,
     },
-    #[error("the sim at {url} refused to register this agent: {reason}")]
-    Refused { url: String, reason: String },
+    #[error("the sim at {url} refused to register this agent")]
+    Refused {
+        url: String,
+        #[source]
+        reason: SimCallError,
+    },
 }
 
 /// How an act, retried while the sim fails, ended.
@@ -54,34 +62,50 @@ pub enum ActOutcome {
     },
 }
 
-/// An error with its chain of causes, `a: b: c`.
-pub(crate) fn chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        let t = c.to_string();
-        if !s.contains(&t) {
-            s.push_str(": ");
-            s.push_str(&t);
-        }
-        cur = c.source();
-    }
-    s
-}
-
 /// Why one request to the sim failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SimCallError {
-    #[error("{}", chain(.0))]
+    #[error(transparent)]
     Http(#[from] reqwest::Error),
     #[error("sim answered {status}: {body}")]
     Status { status: u16, body: String },
-    #[error("act stream: {0}")]
-    Stream(String),
+    #[error("cannot encode the act")]
+    Encode(#[source] serde_json::Error),
+    #[error("cannot connect to the sim's Unix socket {}", path.display())]
+    ConnectUnix {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot connect to {addr}")]
+    ConnectTcp {
+        addr: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("not a ws:// URL: {0}")]
+    NotWsUrl(String),
+    #[error("the act stream's handshake failed")]
+    Handshake(#[source] Box<WsError>),
     /// The sim answered the WebSocket upgrade with this HTTP status: it has
     /// no act stream (an older or a different sim).
     #[error("the sim has no act stream (upgrade answered {0})")]
     NoStream(u16),
+    #[error("cannot send on the act stream")]
+    Send(#[source] Box<WsError>),
+    #[error("cannot read the act stream")]
+    Receive(#[source] Box<WsError>),
+    #[error("the sim closed the act stream")]
+    Closed,
+    #[error("the sim's answer on the act stream is not UTF-8")]
+    NotUtf8(#[source] std::str::Utf8Error),
+    #[error("unreadable answer on the act stream: {text}")]
+    Unreadable {
+        /// The answer's first 200 characters.
+        text: String,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error("no answer from the sim within {0:?}")]
     Timeout(Duration),
 }
@@ -150,30 +174,35 @@ impl SimLink {
         let mut backoff = Backoff::new(Duration::from_millis(100), Duration::from_secs(2));
         let attempts = attempts.max(1);
         let request = RegisterRequest { name };
-        let mut last = String::new();
-        for attempt in 1..=attempts {
+        let mut attempt = 1;
+        loop {
             AgentMetrics::add(&metrics.sim_requests, 1);
-            match post_json::<_, RegisterResponse>(&self.client, &url, &request, timeout).await {
+            let e = match post_json::<_, RegisterResponse>(&self.client, &url, &request, timeout)
+                .await
+            {
                 Ok(r) => return Ok(r),
-                Err(e) => {
-                    last = e.to_string();
-                    tracing::warn!(attempt, attempts, error = %last, "registering with the sim failed");
-                    // a 4xx will not get better
-                    if matches!(e, SimCallError::Status { status, .. } if (400..500).contains(&status))
-                    {
-                        return Err(RegisterError::Refused { url, reason: last });
-                    }
-                    if attempt < attempts {
-                        tokio::time::sleep(backoff.fail()).await;
-                    }
-                }
+                Err(e) => e,
+            };
+            tracing::warn!(
+                attempt,
+                attempts,
+                error = &e as &dyn Error,
+                "registering with the sim failed"
+            );
+            // a 4xx will not get better
+            if matches!(e, SimCallError::Status { status, .. } if (400..500).contains(&status)) {
+                return Err(RegisterError::Refused { url, reason: e });
             }
+            if attempt == attempts {
+                return Err(RegisterError::Unreachable {
+                    url,
+                    attempts,
+                    last: e,
+                });
+            }
+            tokio::time::sleep(backoff.fail()).await;
+            attempt += 1;
         }
-        Err(RegisterError::Unreachable {
-            url,
-            attempts,
-            last,
-        })
     }
 
     /// One act, retried with backoff (50 ms doubling to 2 s) until the sim
@@ -203,7 +232,7 @@ impl SimLink {
                     };
                 }
                 Err(e) => {
-                    tracing::warn!(error = %e, "act failed; retrying");
+                    tracing::warn!(error = &e as &dyn Error, "act failed; retrying");
                     tokio::time::sleep(backoff.fail()).await;
                 }
             }
@@ -250,24 +279,20 @@ impl SimLink {
                 .ws
                 .insert(connect_stream(&self.stream_url, self.socket.as_deref()).await?),
         };
-        let body = serde_json::to_string(req).map_err(|e| SimCallError::Stream(e.to_string()))?;
+        let body = serde_json::to_string(req).map_err(SimCallError::Encode)?;
         ws.send(Message::text(body))
             .await
-            .map_err(|e| SimCallError::Stream(chain(&e)))?;
+            .map_err(|e| SimCallError::Send(Box::new(e)))?;
         loop {
             let msg = match ws.next().await {
                 Some(Ok(m)) => m,
-                Some(Err(e)) => return Err(SimCallError::Stream(chain(&e))),
-                None => return Err(SimCallError::Stream("the sim closed the stream".into())),
+                Some(Err(e)) => return Err(SimCallError::Receive(Box::new(e))),
+                None => return Err(SimCallError::Closed),
             };
             let text = match &msg {
                 Message::Text(t) => t.as_str(),
-                Message::Binary(b) => {
-                    std::str::from_utf8(b).map_err(|e| SimCallError::Stream(e.to_string()))?
-                }
-                Message::Close(_) => {
-                    return Err(SimCallError::Stream("the sim closed the stream".into()));
-                }
+                Message::Binary(b) => std::str::from_utf8(b).map_err(SimCallError::NotUtf8)?,
+                Message::Close(_) => return Err(SimCallError::Closed),
                 _ => continue,
             };
             return match serde_json::from_str::<ActResponse>(text) {
@@ -277,10 +302,10 @@ impl SimLink {
                         status: err.status,
                         body: err.error.chars().take(300).collect(),
                     }),
-                    Err(_) => Err(SimCallError::Stream(format!(
-                        "unreadable answer ({e}): {}",
-                        text.chars().take(200).collect::<String>()
-                    ))),
+                    Err(_) => Err(SimCallError::Unreadable {
+                        text: text.chars().take(200).collect(),
+                        source: e,
+                    }),
                 },
             };
         }
@@ -288,35 +313,37 @@ impl SimLink {
 }
 
 async fn connect_stream(url: &str, socket: Option<&Path>) -> Result<WsStream, SimCallError> {
-    let io: Box<dyn StreamIo> = match socket {
-        Some(path) => Box::new(tokio::net::UnixStream::connect(path).await.map_err(|e| {
-            SimCallError::Stream(format!(
-                "connecting to the sim's Unix socket {}: {e}",
-                path.display()
-            ))
-        })?),
-        None => {
-            let addr = url
-                .strip_prefix("ws://")
-                .and_then(|r| r.split('/').next())
-                .ok_or_else(|| SimCallError::Stream(format!("not a ws:// URL: {url}")))?;
-            let tcp = tokio::net::TcpStream::connect(addr)
-                .await
-                .map_err(|e| SimCallError::Stream(format!("connecting to {addr}: {e}")))?;
-            // one small message each way per tick: no Nagle delay
-            let _ = tcp.set_nodelay(true);
-            Box::new(tcp)
-        }
-    };
+    let io: Box<dyn StreamIo> =
+        match socket {
+            Some(path) => Box::new(tokio::net::UnixStream::connect(path).await.map_err(
+                |source| SimCallError::ConnectUnix {
+                    path: path.to_path_buf(),
+                    source,
+                },
+            )?),
+            None => {
+                let addr = url
+                    .strip_prefix("ws://")
+                    .and_then(|r| r.split('/').next())
+                    .ok_or_else(|| SimCallError::NotWsUrl(url.to_string()))?;
+                let tcp = tokio::net::TcpStream::connect(addr)
+                    .await
+                    .map_err(|source| SimCallError::ConnectTcp {
+                        addr: addr.to_string(),
+                        source,
+                    })?;
+                // one small message each way per tick: no Nagle delay
+                let _ = tcp.set_nodelay(true);
+                Box::new(tcp)
+            }
+        };
     let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default()
         .read_buffer_size(STREAM_READ_BUFFER);
     let (ws, _) = tokio_tungstenite::client_async_with_config(url, io, Some(config))
         .await
         .map_err(|e| match e {
-            tokio_tungstenite::tungstenite::Error::Http(resp) => {
-                SimCallError::NoStream(resp.status().as_u16())
-            }
-            e => SimCallError::Stream(chain(&e)),
+            WsError::Http(resp) => SimCallError::NoStream(resp.status().as_u16()),
+            e => SimCallError::Handshake(Box::new(e)),
         })?;
     Ok(ws)
 }

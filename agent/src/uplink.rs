@@ -9,6 +9,7 @@
 //!   for the network (it only takes the outbox lock to encode and to push).
 //! - A replica marked stale is rebuilt from `GET /complex?since=0`.
 
+use std::error::Error;
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -46,15 +47,15 @@ impl UplinkConfig {
 /// Why one exchange with the server failed.
 #[derive(Debug, thiserror::Error)]
 pub enum UplinkError {
-    #[error("request failed: {}", crate::sim_link::chain(.0))]
+    #[error(transparent)]
     Http(#[from] reqwest::Error),
     #[error("server answered {status}: {body}")]
     Status { status: u16, body: String },
-    #[error("cannot parse the server's answer: {0}")]
+    #[error("cannot parse the server's answer")]
     Parse(#[from] serde_json::Error),
     #[error("the server's snapshot has no update")]
     NoUpdate,
-    #[error("cannot rebuild the replica: {0}")]
+    #[error("cannot rebuild the replica")]
     Replica(#[from] ComplexError),
 }
 
@@ -113,7 +114,7 @@ impl Uplink {
             PushOutcome::Redundant => AgentMetrics::add(&m.observations_dropped_redundant, 1),
             PushOutcome::Full => AgentMetrics::add(&m.observations_refused_full, 1),
             PushOutcome::Invalid(e) => {
-                tracing::warn!(error = %e, "observation not queued: invalid")
+                tracing::warn!(error = e as &dyn Error, "observation not queued: invalid")
             }
         }
         out
@@ -203,9 +204,17 @@ async fn run_uplink(
             Err(e) => {
                 AgentMetrics::add(&shared.metrics.retries, 1);
                 let wait = backoff.fail();
-                tracing::debug!(error = %e, wait_ms = wait.as_millis() as u64, failures = backoff.failures(), "server exchange failed; retrying");
+                tracing::debug!(
+                    error = &e as &dyn Error,
+                    wait_ms = wait.as_millis() as u64,
+                    failures = backoff.failures(),
+                    "server exchange failed; retrying"
+                );
                 if backoff.failures() == 5 {
-                    tracing::warn!(error = %e, "server unreachable or failing; observations are kept and resent");
+                    tracing::warn!(
+                        error = &e as &dyn Error,
+                        "server unreachable or failing; observations are kept and resent"
+                    );
                 }
                 retry_at = Some(Instant::now() + wait);
             }

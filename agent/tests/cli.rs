@@ -11,7 +11,8 @@ use common::{Faults, fake_server, fake_sim, models_dir};
 use lcx_agent::metrics::AgentMetrics;
 use lcx_agent::policy::greedy::GreedyPolicy;
 use lcx_agent::policy::onnx::{OnnxOptions, OnnxPolicy};
-use lcx_agent::runner::{RunConfig, StopReason, run};
+use lcx_agent::policy::{Action, ActionMask, Policy, PolicyError, Sensed};
+use lcx_agent::runner::{RunConfig, RunError, StopReason, run};
 use tokio::sync::watch;
 
 const BIN: &str = env!("CARGO_BIN_EXE_lcx-agent");
@@ -149,7 +150,51 @@ fn unreachable_sim_exits_non_zero_after_retries() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("unreachable after 3 attempts"), "{err}");
+    let last = err.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("lcx-agent: error: the sim at ")
+            && last.contains("unreachable after 3 attempts: "),
+        "{err}"
+    );
+    // each cause once
+    assert_eq!(last.matches("Connection refused").count(), 1, "{last}");
+}
+
+/// A policy whose every decision fails as a broken model run would.
+struct FailingInference;
+
+impl Policy for FailingInference {
+    fn name(&self) -> &str {
+        "failing"
+    }
+    fn decide(&mut self, _: &Sensed<'_>, _: ActionMask) -> Result<Action, PolicyError> {
+        Err(PolicyError::Inference(ort::Error::new(
+            "Non-zero status code returned while running Conv node",
+        )))
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_failing_inference_ends_the_run_with_each_cause_once() {
+    // ort::Error::new needs ONNX Runtime loaded
+    lcx_agent::runtime::environment().unwrap();
+    let (sim, _sim_state) = fake_sim(10_000, 50).await;
+    let (server, _server_state) = fake_server(Faults::default(), 1).await;
+    let (_tx, rx) = watch::channel(false);
+    let e = run(
+        quick(&sim, &server, 100),
+        Box::new(FailingInference),
+        Arc::new(AgentMetrics::new()),
+        rx,
+    )
+    .await
+    .unwrap_err();
+    assert!(matches!(e, RunError::Policy(_)), "{e:?}");
+    // as the binary prints it (anyhow's chain, `{:#}`)
+    assert_eq!(
+        format!("{:#}", anyhow::Error::from(e)),
+        "the policy failed: inference failed: Non-zero status code returned while running Conv node"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -372,10 +417,13 @@ fn a_sim_lost_mid_run_exits_non_zero_after_flushing_and_printing_the_summary() {
         .unwrap();
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
+    let last = stderr.lines().last().unwrap_or_default();
     assert!(
-        stderr.contains("failed for") && stderr.contains("503"),
+        last.starts_with("lcx-agent: error: the sim at ")
+            && last.contains(" s in a row: sim answered 503"),
         "{stderr}"
     );
+    assert_eq!(last.matches("503").count(), 1, "{last}");
     let v: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     assert_eq!(v["stop"], "sim_lost");

@@ -96,7 +96,22 @@ pub fn sector(x: f32, y: f32) -> Turn {
 
 /// Where plans come from (the server, or a test double).
 pub trait Planner: Send {
-    fn plan(&mut self, agent: u64, visible: &[u32]) -> Result<Plan, String>;
+    fn plan(&mut self, agent: u64, visible: &[u32]) -> Result<Plan, PlanError>;
+}
+
+/// Why a plan request failed (the robot then random-walks).
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error(transparent)]
+    Http(#[from] reqwest::Error),
+    #[error("server answered {status}: {body}")]
+    Status { status: u16, body: String },
+    #[error("the planner thread has no runtime")]
+    NoRuntime(#[source] std::sync::Arc<std::io::Error>),
+    #[error("the planner thread is gone")]
+    ThreadGone,
+    #[error("no plan within {0:?}")]
+    NoAnswer(Duration),
 }
 
 /// The LCCA baseline.
@@ -175,7 +190,10 @@ impl LccaPolicy {
         let nav = match self.planner.plan(self.agent, &visible) {
             Err(e) => {
                 self.plan_failures += 1;
-                tracing::debug!(error = %e, "LCCA plan request failed; random walk");
+                tracing::debug!(
+                    error = &e as &dyn std::error::Error,
+                    "LCCA plan request failed; random walk"
+                );
                 None
             }
             Ok(plan) if plan.route.len() <= SHORT_ROUTE_HOPS + 1 => {
@@ -281,11 +299,12 @@ mod tests {
     use super::*;
     use lcx_proto::sensor::{OBS_LEN, Scan, ScanLandmark};
 
-    struct Fixed(Result<Plan, String>, Vec<Vec<u32>>);
+    /// Answers every request with the plan, or fails when it has none.
+    struct Fixed(Option<Plan>, Vec<Vec<u32>>);
     impl Planner for Fixed {
-        fn plan(&mut self, _agent: u64, visible: &[u32]) -> Result<Plan, String> {
+        fn plan(&mut self, _agent: u64, visible: &[u32]) -> Result<Plan, PlanError> {
             self.1.push(visible.to_vec());
-            self.0.clone()
+            self.0.clone().ok_or(PlanError::ThreadGone)
         }
     }
 
@@ -364,7 +383,7 @@ mod tests {
             route: (0..12).chain([6]).collect(),
             cell_size: 20,
         };
-        let mut p = LccaPolicy::new(Box::new(Fixed(Ok(plan), vec![])), 1);
+        let mut p = LccaPolicy::new(Box::new(Fixed(Some(plan), vec![])), 1);
         p.on_registered(3, 0.1);
         let actions = drive(&mut p, 20_000);
         let observations = actions.iter().filter(|a| a.observe).count() as u64;
@@ -379,7 +398,7 @@ mod tests {
         // route ... 5 ... 6 (6 farther along, in sight to the left), > 10 hops
         let route: Vec<u32> = [100, 101, 102, 103, 104, 5, 105, 106, 107, 108, 109, 6, 7].into();
         let planner = Fixed(
-            Ok(Plan {
+            Some(Plan {
                 goal: Some(7),
                 route,
                 cell_size: 30,
@@ -400,7 +419,7 @@ mod tests {
     fn short_routes_and_failures_give_random_bursts() {
         let mut p = LccaPolicy::new(
             Box::new(Fixed(
-                Ok(Plan {
+                Some(Plan {
                     goal: Some(5),
                     route: vec![6, 5],
                     cell_size: 2,
@@ -413,7 +432,7 @@ mod tests {
         drive(&mut p, 1);
         assert!(!p.last_segment().unwrap().navigating);
         assert_eq!(p.random_left, RANDOM_BURST - 1);
-        let mut p = LccaPolicy::new(Box::new(Fixed(Err("down".into()), vec![])), 1);
+        let mut p = LccaPolicy::new(Box::new(Fixed(None, vec![])), 1);
         p.random_left = 0;
         drive(&mut p, 1);
         assert_eq!(p.plan_failures(), 1);
@@ -425,7 +444,7 @@ mod tests {
         let route: Vec<u32> = (200..215).chain([6]).collect();
         let mut p = LccaPolicy::new(
             Box::new(Fixed(
-                Ok(Plan {
+                Some(Plan {
                     goal: Some(6),
                     route,
                     cell_size: 30,
@@ -496,8 +515,8 @@ mod tests {
             route: (0..12).chain([6]).collect(),
             cell_size: 20,
         };
-        let mut every = LccaPolicy::new(Box::new(Fixed(Ok(plan()), vec![])), 4);
-        let mut held = LccaPolicy::new(Box::new(Fixed(Ok(plan()), vec![])), 4);
+        let mut every = LccaPolicy::new(Box::new(Fixed(Some(plan()), vec![])), 4);
+        let mut held = LccaPolicy::new(Box::new(Fixed(Some(plan()), vec![])), 4);
         let (c1, o1, d1) = commands(&mut every, 30_000, false);
         let (c2, o2, d2) = commands(&mut held, 30_000, true);
         assert_eq!(c1, c2, "same command at every tick");

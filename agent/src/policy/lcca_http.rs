@@ -1,8 +1,10 @@
 //! LCCA's plans from the server (`POST /v1/lcca/plan`) over HTTP.
 
+use std::sync::Arc;
+use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::Duration;
 
-use super::lcca::{PLAN_TIMEOUT, Plan, PlanRequest, Planner};
+use super::lcca::{PLAN_TIMEOUT, Plan, PlanError, PlanRequest, Planner};
 
 /// Plans from the server over HTTP, blocking the calling decision.
 ///
@@ -11,68 +13,77 @@ use super::lcca::{PLAN_TIMEOUT, Plan, PlanRequest, Planner};
 /// drives the robot's loop, the agent's single-threaded one included.
 pub struct HttpPlanner {
     /// To the planner thread: a request and where its answer goes.
-    requests: std::sync::mpsc::Sender<PlanJob>,
+    requests: mpsc::Sender<PlanJob>,
 }
 
-type PlanJob = (
-    PlanRequest,
-    std::sync::mpsc::SyncSender<Result<Plan, String>>,
-);
+type PlanJob = (PlanRequest, mpsc::SyncSender<Result<Plan, PlanError>>);
+
+/// How long a decision waits for the planner thread's answer.
+const PLAN_WAIT: Duration = PLAN_TIMEOUT.saturating_add(Duration::from_secs(1));
 
 impl HttpPlanner {
     pub fn new(server: &str) -> Self {
         let url = format!("{}/v1/lcca/plan", server.trim_end_matches('/'));
-        let (tx, rx) = std::sync::mpsc::channel::<PlanJob>();
+        let (tx, rx) = mpsc::channel::<PlanJob>();
         let spawned = std::thread::Builder::new()
             .name("lcca-planner".into())
-            .spawn(move || {
-                let rt = match tokio::runtime::Builder::new_current_thread()
-                    .enable_all()
-                    .build()
-                {
-                    Ok(rt) => rt,
-                    Err(e) => {
-                        for (_, reply) in rx {
-                            let _ = reply.send(Err(format!("the planner has no runtime: {e}")));
-                        }
-                        return;
-                    }
-                };
-                let client = reqwest::Client::new();
-                for (req, reply) in rx {
-                    let answer = rt.block_on(async {
-                        let resp = client
-                            .post(&url)
-                            .timeout(PLAN_TIMEOUT)
-                            .json(&req)
-                            .send()
-                            .await
-                            .map_err(|e| crate::sim_link::chain(&e))?;
-                        let status = resp.status();
-                        if !status.is_success() {
-                            let body = resp.text().await.unwrap_or_default();
-                            return Err(format!(
-                                "server answered {status}: {}",
-                                body.chars().take(200).collect::<String>()
-                            ));
-                        }
-                        resp.json::<Plan>()
-                            .await
-                            .map_err(|e| crate::sim_link::chain(&e))
-                    });
-                    let _ = reply.send(answer);
-                }
-            });
+            .spawn(move || serve_plans(&url, rx));
         if let Err(e) = spawned {
-            tracing::error!(error = %e, "cannot start the LCCA planner thread; plans will fail (random walks)");
+            tracing::error!(
+                error = &e as &dyn std::error::Error,
+                "cannot start the LCCA planner thread; plans will fail (random walks)"
+            );
         }
         Self { requests: tx }
     }
 }
 
+/// The planner thread: answers each job with one request to `url`.
+fn serve_plans(url: &str, jobs: mpsc::Receiver<PlanJob>) {
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            let e = Arc::new(e);
+            for (_, reply) in jobs {
+                let _ = reply.send(Err(PlanError::NoRuntime(e.clone())));
+            }
+            return;
+        }
+    };
+    let client = reqwest::Client::new();
+    for (req, reply) in jobs {
+        let _ = reply.send(rt.block_on(request_plan(&client, url, &req)));
+    }
+}
+
+async fn request_plan(
+    client: &reqwest::Client,
+    url: &str,
+    req: &PlanRequest,
+) -> Result<Plan, PlanError> {
+    let resp = client
+        .post(url)
+        .timeout(PLAN_TIMEOUT)
+        .json(req)
+        .send()
+        .await?;
+    let status = resp.status();
+    if !status.is_success() {
+        let body = resp.text().await.unwrap_or_default();
+        return Err(PlanError::Status {
+            status: status.as_u16(),
+            body: body.chars().take(200).collect(),
+        });
+    }
+    Ok(resp.json::<Plan>().await?)
+}
+
 impl Planner for HttpPlanner {
-    fn plan(&mut self, agent: u64, visible: &[u32]) -> Result<Plan, String> {
-        let (reply_tx, reply_rx) = std::sync::mpsc::sync_channel(1);
+    fn plan(&mut self, agent: u64, visible: &[u32]) -> Result<Plan, PlanError> {
+        let (reply_tx, reply_rx) = mpsc::sync_channel(1);
         self.requests
             .send((
                 PlanRequest {
@@ -81,20 +92,20 @@ impl Planner for HttpPlanner {
                 },
                 reply_tx,
             ))
-            .map_err(|_| "the planner thread is gone".to_string())?;
-        let wait = || {
-            reply_rx
-                .recv_timeout(PLAN_TIMEOUT + Duration::from_secs(1))
-                .map_err(|e| format!("no plan: {e}"))
+            .map_err(|_| PlanError::ThreadGone)?;
+        let wait = || match reply_rx.recv_timeout(PLAN_WAIT) {
+            Ok(answer) => answer,
+            Err(RecvTimeoutError::Timeout) => Err(PlanError::NoAnswer(PLAN_WAIT)),
+            Err(RecvTimeoutError::Disconnected) => Err(PlanError::ThreadGone),
         };
         // On a multi-threaded runtime, let its other tasks (maybe the very
         // server being asked, in tests) move off this worker while it waits.
         let multi_thread = tokio::runtime::Handle::try_current()
             .is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread);
         if multi_thread {
-            tokio::task::block_in_place(wait)?
+            tokio::task::block_in_place(wait)
         } else {
-            wait()?
+            wait()
         }
     }
 }

@@ -101,9 +101,15 @@ pub struct Sensed<'a> {
 /// Errors while deciding.
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
-    #[error("inference failed: {0}")]
-    Inference(String),
-    #[error("model output {tensor}: {problem}")]
+    #[error("inference failed")]
+    Inference(#[source] ort::Error),
+    #[error("model output `{tensor}` cannot be read as float32")]
+    ReadOutput {
+        tensor: &'static str,
+        #[source]
+        source: ort::Error,
+    },
+    #[error("model output `{tensor}`: {problem}")]
     BadOutput {
         tensor: &'static str,
         problem: String,

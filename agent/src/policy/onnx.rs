@@ -9,9 +9,11 @@
 //! (grid, mask), so a decision whose grid and mask equal the previous one's
 //! gets the previous action without a model run.
 
+use std::error::Error;
 use std::path::{Path, PathBuf};
 
 use lcx_proto::sensor::{CHANNELS, GRID, OBS_LEN};
+use ort::environment::Environment;
 use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions, Session};
 use ort::value::TensorRef;
 
@@ -106,12 +108,16 @@ impl OnnxPolicy {
         if !path.is_file() {
             return Err(ModelError::MissingFile { path });
         }
-        let load_err = |reason: String| ModelError::Load {
+        let bytes = std::fs::read(&path).map_err(|source| ModelError::Read {
             path: path.clone(),
-            reason,
+            source,
+        })?;
+        let load_err = |source: ort::Error| ModelError::Load {
+            path: path.clone(),
+            source,
         };
-        let bytes = std::fs::read(&path).map_err(|e| load_err(format!("cannot read it: {e}")))?;
-        let session = Self::session(&bytes, options).map_err(load_err)?;
+        let env = runtime::environment()?;
+        let session = Self::session(&env, &bytes, options).map_err(load_err)?;
         let has_mask = onnx_layout::check_inputs(
             &path,
             session.inputs().iter().map(|i| (i.name(), i.dtype())),
@@ -126,7 +132,7 @@ impl OnnxPolicy {
         );
         let (cont_name, disc_name) = Self::output_names(options.sampling);
         let run_options = RunOptions::new()
-            .map_err(|e| load_err(e.to_string()))?
+            .map_err(load_err)?
             .with_outputs(OutputSelector::no_default().with(cont_name).with(disc_name));
         let mut policy = Self {
             session,
@@ -141,41 +147,36 @@ impl OnnxPolicy {
         };
         policy.probe()?;
         if options.prune_graph {
-            policy.use_pruned_copy(&bytes, options);
+            policy.use_pruned_copy(&env, &bytes, options);
         }
         tracing::info!(model = %policy.path.display(), has_mask, sampling = ?options.sampling, pruned = policy.pruned, "loaded policy");
         Ok(policy)
     }
 
     /// A session on model bytes, with the agent's thread settings.
-    fn session(bytes: &[u8], options: &OnnxOptions) -> Result<Session, String> {
-        let env = runtime::environment().map_err(|e| e.to_string())?;
-        Session::builder(&env)
-            .map_err(|e| e.to_string())?
-            .with_intra_threads(options.intra_threads.max(1))
-            .map_err(|e| e.to_string())?
-            .with_inter_threads(1)
-            .map_err(|e| e.to_string())?
+    fn session(env: &Environment, bytes: &[u8], options: &OnnxOptions) -> ort::Result<Session> {
+        Session::builder(env)?
+            .with_intra_threads(options.intra_threads.max(1))?
+            .with_inter_threads(1)?
             .commit_from_memory(bytes)
-            .map_err(|e| e.to_string())
     }
 
     /// Swaps in the model cut down to the outputs it reads, if that copy
     /// builds and gives the same actions as the whole model on a few test
     /// grids; otherwise keeps the whole model and says why.
-    fn use_pruned_copy(&mut self, bytes: &[u8], options: &OnnxOptions) {
+    fn use_pruned_copy(&mut self, env: &Environment, bytes: &[u8], options: &OnnxOptions) {
         let (cont_name, disc_name) = Self::output_names(self.sampling);
         let pruned = match onnx_prune::keep_outputs(bytes, &[cont_name, disc_name]) {
             Ok(pruned) => pruned,
             Err(e) => {
-                tracing::warn!(model = %self.path.display(), "running the whole model: cannot prune it ({e})");
+                tracing::warn!(model = %self.path.display(), error = &e as &dyn Error, "running the whole model: cannot prune it");
                 return;
             }
         };
-        let session = match Self::session(&pruned, options) {
+        let session = match Self::session(env, &pruned, options) {
             Ok(s) => s,
             Err(e) => {
-                tracing::warn!(model = %self.path.display(), "running the whole model: the pruned copy does not load ({e})");
+                tracing::warn!(model = %self.path.display(), error = &e as &dyn Error, "running the whole model: the pruned copy does not load");
                 return;
             }
         };
@@ -234,23 +235,23 @@ impl OnnxPolicy {
     /// produces (declared shapes may leave sizes symbolic).
     fn probe(&mut self) -> Result<(), ModelError> {
         let path = self.path.clone();
-        let load_err = |reason: String| ModelError::Load {
+        let load_err = |source: ort::Error| ModelError::Probe {
             path: path.clone(),
-            reason: format!("probe run failed: {reason}"),
+            source,
         };
         let obs = vec![0.0f32; OBS_LEN];
         let mask = ActionMask::default().as_input();
         let obs_t = TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..]))
-            .map_err(|e| load_err(e.to_string()))?;
+            .map_err(load_err)?;
         let outputs = if self.has_mask {
             let mask_t = TensorRef::from_array_view(([1usize, OBSERVE_BRANCH], &mask[..]))
-                .map_err(|e| load_err(e.to_string()))?;
+                .map_err(load_err)?;
             self.session
                 .run(ort::inputs![INPUT_OBS => obs_t, INPUT_MASK => mask_t])
         } else {
             self.session.run(ort::inputs![INPUT_OBS => obs_t])
         }
-        .map_err(|e| load_err(e.to_string()))?;
+        .map_err(load_err)?;
         onnx_layout::check_produced(&path, |name| {
             outputs.get(name).map(|v| {
                 v.dtype()
@@ -281,7 +282,7 @@ impl OnnxPolicy {
 
     /// Runs the model on one observation.
     pub fn infer(&mut self, obs: &[f32; OBS_LEN], mask: ActionMask) -> Result<Action, PolicyError> {
-        let inf = |e: ort::Error| PolicyError::Inference(e.to_string());
+        let inf = PolicyError::Inference;
         let obs_t =
             TensorRef::from_array_view(([1usize, CHANNELS, GRID, GRID], &obs[..])).map_err(inf)?;
         let mask_in = mask.as_input();
@@ -304,12 +305,12 @@ impl OnnxPolicy {
             tensor: cont_name,
             problem: "missing".into(),
         })?;
-        let (_, c) = cont
-            .try_extract_tensor::<f32>()
-            .map_err(|e| PolicyError::BadOutput {
-                tensor: cont_name,
-                problem: e.to_string(),
-            })?;
+        let (_, c) =
+            cont.try_extract_tensor::<f32>()
+                .map_err(|source| PolicyError::ReadOutput {
+                    tensor: cont_name,
+                    source,
+                })?;
         if c.len() < CONT_ACTIONS {
             return Err(PolicyError::BadOutput {
                 tensor: cont_name,

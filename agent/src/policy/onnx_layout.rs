@@ -55,8 +55,24 @@ pub enum ModelError {
     MissingFile { path: PathBuf },
     #[error(transparent)]
     Runtime(#[from] RuntimeError),
-    #[error("ONNX Runtime could not load the model {}: {reason}", path.display())]
-    Load { path: PathBuf, reason: String },
+    #[error("cannot read the model file {}", path.display())]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("ONNX Runtime could not load the model {}", path.display())]
+    Load {
+        path: PathBuf,
+        #[source]
+        source: ort::Error,
+    },
+    #[error("model {}: the probe run on an empty grid failed", path.display())]
+    Probe {
+        path: PathBuf,
+        #[source]
+        source: ort::Error,
+    },
     #[error("model {}: {kind} `{tensor}` is missing (expected {expected}); a policy must use the ML-Agents 2.0 layout (DESIGN section 6)", path.display())]
     MissingTensor {
         path: PathBuf,
