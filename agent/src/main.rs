@@ -10,6 +10,7 @@ use lcx_agent::metrics::AgentMetrics;
 use lcx_agent::policy::onnx::{OnnxOptions, Sampling};
 use lcx_agent::policy::spec::PolicySpec;
 use lcx_agent::runner::{self, RunConfig};
+use lcx_proto::agent_api::SimTransport;
 use tokio::sync::watch;
 
 /// One LCX robot: registers with the sim, then scan -> encode -> policy -> act;
@@ -79,8 +80,8 @@ struct Cli {
     no_hold: bool,
     /// How acts travel to the sim: `ws` (one WebSocket kept open, GET
     /// /v1/stream) or `http` (a POST /v1/act per act).
-    #[arg(long, value_enum, default_value = "ws")]
-    sim_transport: lcx_agent::sim_link::SimTransport,
+    #[arg(long, default_value = "ws", value_parser = sim_transport_parser())]
+    sim_transport: SimTransport,
     /// With `--sim-transport ws`: open the act stream on this Unix socket of
     /// the sim (`lcx-sim serve --socket PATH`) instead of its TCP port.
     #[arg(long)]
@@ -92,6 +93,21 @@ struct Cli {
     /// copy cut down to the outputs the agent reads (slower; for comparisons).
     #[arg(long)]
     full_graph: bool,
+}
+
+/// `ws` or `http`, listed in `--help` and parsed with [`SimTransport`]'s `FromStr`.
+fn sim_transport_parser() -> impl clap::builder::TypedValueParser<Value = SimTransport> {
+    use clap::builder::{PossibleValue, TypedValueParser};
+    clap::builder::PossibleValuesParser::new(SimTransport::ALL.map(|t| {
+        PossibleValue::new(t.as_str()).help(match t {
+            SimTransport::Ws => {
+                "`GET /v1/stream`, a WebSocket kept open for the run: no HTTP request per tick \
+                 (about half the CPU of a lockstep tick went to HTTP)"
+            }
+            SimTransport::Http => "`POST /v1/act`, one request per act",
+        })
+    }))
+    .try_map(|s| s.parse::<SimTransport>())
 }
 
 fn secs(s: f64) -> Duration {

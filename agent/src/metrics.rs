@@ -5,7 +5,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::time::Duration;
 
-use serde::Serialize;
+use lcx_proto::agent_api::{LatencySummary, MetricsSnapshot};
 
 /// Counters and histograms of one agent. Cheap to update from any task.
 pub struct AgentMetrics {
@@ -58,43 +58,6 @@ impl Default for AgentMetrics {
 fn hist() -> hdrhistogram::Histogram<u64> {
     // 1 ns .. 100 s, 3 significant digits
     hdrhistogram::Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid bounds")
-}
-
-/// A latency summary in microseconds.
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
-pub struct LatencySummary {
-    pub count: u64,
-    pub p50_us: f64,
-    pub p99_us: f64,
-    pub max_us: f64,
-    pub mean_us: f64,
-}
-
-/// A snapshot of every metric (the JSON line printed on exit).
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct MetricsSnapshot {
-    pub agent: u64,
-    pub policy: String,
-    pub decisions: u64,
-    pub ticks: u64,
-    pub observe_decisions: u64,
-    pub observations: u64,
-    pub observations_acked: u64,
-    pub observations_pending: u64,
-    pub observations_dropped_redundant: u64,
-    pub observations_refused_full: u64,
-    pub requests: u64,
-    pub retries: u64,
-    pub resyncs: u64,
-    pub seq_collisions: u64,
-    pub bytes_up: u64,
-    pub bytes_down: u64,
-    pub sim_requests: u64,
-    pub collisions: u64,
-    pub replica_version: u64,
-    pub inference: LatencySummary,
-    /// One whole decision: encode + policy + bookkeeping (not the sim round trip).
-    pub decision: LatencySummary,
 }
 
 fn summarize(h: &hdrhistogram::Histogram<u64>) -> LatencySummary {

@@ -10,15 +10,15 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use lcx_proto::LandmarkId;
+use lcx_proto::agent_api::{RunSummary, SimTransport, StopReason, SummaryEvent};
 use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
 use lcx_proto::sim_api::{ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterResponse};
-use serde::Serialize;
 use tokio::sync::watch;
 
-use crate::metrics::{AgentMetrics, MetricsSnapshot};
+use crate::metrics::AgentMetrics;
 use crate::outbox::{Outbox, PushOutcome};
 use crate::policy::{Action, ActionMask, Policy, PolicyError, Sensed};
-use crate::sim_link::{ActOutcome, RegisterError, SimCallError, SimLink, SimTransport};
+use crate::sim_link::{ActOutcome, RegisterError, SimCallError, SimLink};
 use crate::uplink::{Uplink, UplinkConfig};
 
 /// Settings of one robot run.
@@ -110,35 +110,6 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
-}
-
-/// Why a run stopped.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StopReason {
-    MaxDecisions,
-    SimDone,
-    Shutdown,
-    /// The sim failed for `sim_give_up` in a row (the run is an error).
-    SimLost,
-}
-
-/// What a finished run reports (printed as one JSON line by `lcx-agent`).
-#[derive(Clone, Debug, Serialize)]
-pub struct RunSummary {
-    pub event: &'static str,
-    pub stop: StopReason,
-    /// Observations still unacknowledged after the final flush.
-    pub unacked_at_exit: usize,
-    pub wall_s: f64,
-    pub decisions_per_s: f64,
-    #[serde(flatten)]
-    pub metrics: MetricsSnapshot,
-    /// Replica simplex counts per dimension at exit.
-    pub replica_counts: [u64; 3],
-    /// Policy-specific counters (LCCA: segments, navigation segments, plans, ...).
-    #[serde(skip_serializing_if = "serde_json::Value::is_null")]
-    pub policy_stats: serde_json::Value,
 }
 
 /// Runs one robot until `max_decisions`, the sim's `done`, or `stop` turns true.
@@ -490,7 +461,7 @@ fn summary(
     let wall = started.elapsed().as_secs_f64();
     let m = metrics.snapshot(policy.name());
     RunSummary {
-        event: "agent_summary",
+        event: SummaryEvent::AgentSummary,
         stop,
         unacked_at_exit: unacked,
         wall_s: wall,

@@ -6,6 +6,7 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use lcx_proto::agent_api::SimTransport;
 use lcx_proto::sim_api::{
     ActRequest, ActResponse, RegisterRequest, RegisterResponse, STREAM_PATH, STREAM_READ_BUFFER,
     StreamError,
@@ -16,16 +17,6 @@ use tokio_tungstenite::tungstenite::Error as WsError;
 
 use crate::backoff::Backoff;
 use crate::metrics::AgentMetrics;
-
-/// How the agent sends its acts to the sim.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum SimTransport {
-    /// `GET /v1/stream`, a WebSocket kept open for the run: no HTTP request
-    /// per tick (about half the CPU of a lockstep tick went to HTTP).
-    Ws,
-    /// `POST /v1/act`, one request per act.
-    Http,
-}
 
 /// Why registration failed.
 #[derive(Debug, thiserror::Error)]

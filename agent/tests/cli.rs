@@ -12,7 +12,8 @@ use lcx_agent::metrics::AgentMetrics;
 use lcx_agent::policy::greedy::GreedyPolicy;
 use lcx_agent::policy::onnx::{OnnxOptions, OnnxPolicy};
 use lcx_agent::policy::{Action, ActionMask, Policy, PolicyError, Sensed};
-use lcx_agent::runner::{RunConfig, RunError, StopReason, run};
+use lcx_agent::runner::{RunConfig, RunError, run};
+use lcx_proto::agent_api::StopReason;
 use tokio::sync::watch;
 
 const BIN: &str = env!("CARGO_BIN_EXE_lcx-agent");

@@ -1,3 +1,208 @@
 //! What an agent process reports to whoever started it: the one-line JSON
 //! run summary it prints at exit and its metrics snapshot, and how it reaches
 //! the sim. Written by `lcx-agent`, read by the launcher and the tests.
+//!
+//! The summary line looks like this (`docs/agent.md`, *Command line*); the
+//! metrics snapshot's fields sit at its top level:
+//!
+//! ```json
+//! {"event":"agent_summary","stop":"sim_done","unacked_at_exit":0,"wall_s":1.64,"decisions_per_s":366.4,
+//!  "agent":0,"policy":"greedy","decisions":600,"ticks":600,"observe_decisions":9,"observations":9,
+//!  "observations_acked":9,"observations_pending":0,"observations_dropped_redundant":0,
+//!  "observations_refused_full":0,"requests":8,"retries":0,"resyncs":0,"seq_collisions":0,"bytes_up":794,
+//!  "bytes_down":2610,"sim_requests":601,"collisions":0,"replica_version":156,
+//!  "inference":{"count":600,"p50_us":12.0,"p99_us":32.6,"max_us":120.1,"mean_us":13.3},
+//!  "decision":{"count":600,"p50_us":80.2,"p99_us":583.7,"max_us":2895.9,"mean_us":97.3},
+//!  "replica_counts":[15,50,91]}
+//! ```
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+/// How an agent sends its acts to the sim (`lcx-agent --sim-transport`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SimTransport {
+    /// `GET /v1/stream`, a WebSocket kept open for the run: no HTTP request
+    /// per tick (about half the CPU of a lockstep tick went to HTTP).
+    Ws,
+    /// `POST /v1/act`, one request per act.
+    Http,
+}
+
+impl SimTransport {
+    /// Every transport, in the order the command line lists them.
+    pub const ALL: [SimTransport; 2] = [SimTransport::Ws, SimTransport::Http];
+
+    /// The command-line name: `ws` or `http`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SimTransport::Ws => "ws",
+            SimTransport::Http => "http",
+        }
+    }
+}
+
+impl fmt::Display for SimTransport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A transport name other than `ws` or `http`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown sim transport `{0}` (expected `ws` or `http`)")]
+pub struct UnknownTransport(pub String);
+
+impl FromStr for SimTransport {
+    type Err = UnknownTransport;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        SimTransport::ALL
+            .into_iter()
+            .find(|t| t.as_str() == s)
+            .ok_or_else(|| UnknownTransport(s.to_string()))
+    }
+}
+
+/// Why a run stopped (`stop` in the summary line).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// `--max-decisions` reached.
+    MaxDecisions,
+    /// The sim answered `done`.
+    SimDone,
+    /// SIGTERM or Ctrl-C.
+    Shutdown,
+    /// The sim failed for `--sim-give-up` in a row (the run is an error).
+    SimLost,
+}
+
+/// The `event` tag of the summary line: always `"agent_summary"`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SummaryEvent {
+    #[default]
+    AgentSummary,
+}
+
+/// What a finished run reports (printed as one JSON line by `lcx-agent`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub event: SummaryEvent,
+    pub stop: StopReason,
+    /// Observations still unacknowledged after the final flush.
+    pub unacked_at_exit: usize,
+    pub wall_s: f64,
+    pub decisions_per_s: f64,
+    #[serde(flatten)]
+    pub metrics: MetricsSnapshot,
+    /// Replica simplex counts per dimension at exit.
+    pub replica_counts: [u64; 3],
+    /// Policy-specific counters (LCCA: segments, navigation segments, plans,
+    /// ...; ONNX: repeated grids, whether the pruned graph ran; greedy:
+    /// chases given up). Absent when the policy has none.
+    #[serde(default, skip_serializing_if = "serde_json::Value::is_null")]
+    pub policy_stats: serde_json::Value,
+}
+
+/// A latency summary in microseconds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LatencySummary {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    pub mean_us: f64,
+}
+
+/// A snapshot of every counter of one agent (the summary line's metrics;
+/// the same counters are served as Prometheus text by `--metrics-listen`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MetricsSnapshot {
+    pub agent: u64,
+    pub policy: String,
+    /// Policy calls.
+    pub decisions: u64,
+    /// Sim decision ticks lived through (more than `decisions` when the
+    /// policy holds its command over several ticks).
+    pub ticks: u64,
+    pub observe_decisions: u64,
+    /// Observations queued in the outbox.
+    pub observations: u64,
+    pub observations_acked: u64,
+    pub observations_pending: u64,
+    pub observations_dropped_redundant: u64,
+    pub observations_refused_full: u64,
+    /// `POST /v1/observations` and `GET /complex` requests attempted.
+    pub requests: u64,
+    pub retries: u64,
+    pub resyncs: u64,
+    pub seq_collisions: u64,
+    pub bytes_up: u64,
+    pub bytes_down: u64,
+    /// Sim requests (register + act).
+    pub sim_requests: u64,
+    pub collisions: u64,
+    pub replica_version: u64,
+    /// The policy call alone.
+    pub inference: LatencySummary,
+    /// One whole decision: encode + policy + bookkeeping (not the sim round trip).
+    pub decision: LatencySummary,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LINE: &str = r#"{"event":"agent_summary","stop":"sim_done","unacked_at_exit":0,"wall_s":1.64,"decisions_per_s":366.4,"agent":0,"policy":"lcca","decisions":600,"ticks":640,"observe_decisions":9,"observations":9,"observations_acked":9,"observations_pending":0,"observations_dropped_redundant":0,"observations_refused_full":0,"requests":8,"retries":0,"resyncs":0,"seq_collisions":0,"bytes_up":794,"bytes_down":2610,"sim_requests":601,"collisions":0,"replica_version":156,"inference":{"count":600,"p50_us":12.0,"p99_us":32.6,"max_us":120.1,"mean_us":13.3},"decision":{"count":600,"p50_us":80.2,"p99_us":583.7,"max_us":2895.9,"mean_us":97.3},"replica_counts":[15,50,91],"policy_stats":{"segments":12}}"#;
+
+    #[test]
+    fn summary_line_round_trips_with_the_same_keys_in_the_same_order() {
+        let s: RunSummary = serde_json::from_str(LINE).unwrap();
+        assert_eq!(s.stop, StopReason::SimDone);
+        assert_eq!(s.metrics.ticks, 640);
+        assert_eq!(s.metrics.inference.p99_us, 32.6);
+        assert_eq!(s.policy_stats["segments"], 12);
+        assert_eq!(serde_json::to_string(&s).unwrap(), LINE);
+    }
+
+    #[test]
+    fn policy_stats_absent_when_null() {
+        let mut s: RunSummary = serde_json::from_str(LINE).unwrap();
+        s.policy_stats = serde_json::Value::Null;
+        let line = serde_json::to_string(&s).unwrap();
+        assert!(!line.contains("policy_stats"), "{line}");
+        let back: RunSummary = serde_json::from_str(&line).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn stop_reasons_and_event_tag() {
+        for (r, name) in [
+            (StopReason::MaxDecisions, "\"max_decisions\""),
+            (StopReason::SimDone, "\"sim_done\""),
+            (StopReason::Shutdown, "\"shutdown\""),
+            (StopReason::SimLost, "\"sim_lost\""),
+        ] {
+            assert_eq!(serde_json::to_string(&r).unwrap(), name);
+            assert_eq!(serde_json::from_str::<StopReason>(name).unwrap(), r);
+        }
+        assert!(serde_json::from_str::<SummaryEvent>("\"server_summary\"").is_err());
+    }
+
+    #[test]
+    fn transport_names() {
+        for t in SimTransport::ALL {
+            assert_eq!(t.to_string().parse::<SimTransport>().unwrap(), t);
+        }
+        assert_eq!("ws".parse::<SimTransport>().unwrap(), SimTransport::Ws);
+        assert_eq!(SimTransport::Http.to_string(), "http");
+        let e = "unix".parse::<SimTransport>().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "unknown sim transport `unix` (expected `ws` or `http`)"
+        );
+    }
+}
