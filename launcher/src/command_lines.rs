@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use lcx_proto::agent_api::SimTransport;
 use lcx_proto::sim_api::Clock;
 
 /// `lcx-server` on an ephemeral loopback port with its database at `db`.
@@ -95,15 +96,13 @@ impl SimPlan {
         if self.no_hold {
             argv.push("--no-hold".into());
         }
-        argv.push("--sim-transport".into());
-        match (&self.socket, self.transport) {
-            (Some(path), _) => argv.extend([
-                "ws".into(),
-                "--sim-socket".into(),
-                path.display().to_string(),
-            ]),
-            (None, Transport::Http) => argv.push("http".into()),
-            (None, Transport::Ws | Transport::Unix) => argv.push("ws".into()),
+        let transport = match self.transport {
+            Transport::Http if self.socket.is_none() => SimTransport::Http,
+            Transport::Http | Transport::Ws | Transport::Unix => SimTransport::Ws,
+        };
+        argv.extend(["--sim-transport".into(), transport.to_string()]);
+        if let Some(path) = &self.socket {
+            argv.extend(["--sim-socket".into(), path.display().to_string()]);
         }
         argv
     }

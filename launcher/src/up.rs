@@ -6,9 +6,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use lcx_common::child::{CpuList, Proc, binary, tail};
+use lcx_proto::agent_api::RunSummary;
 use lcx_proto::server_api::{Curve, Health};
 use lcx_proto::sim_api::{Clock, Health as SimHealth};
-use serde_json::Value;
 
 pub use crate::command_lines::Transport;
 use crate::command_lines::{self, SimPlan};
@@ -95,7 +95,7 @@ pub struct RunReport {
     pub retries: u64,
     pub bytes_up: u64,
     pub bytes_down: u64,
-    pub agent_summaries: Vec<Value>,
+    pub agent_summaries: Vec<RunSummary>,
     pub failures: Vec<String>,
 }
 
@@ -255,12 +255,22 @@ impl Run {
         let mut summaries = Vec::new();
         for a in self.agents.iter_mut() {
             let (status, stdout) = a.stop(Duration::from_secs(10)).await;
-            if let Some(line) = stdout
+            match stdout
                 .lines()
                 .rev()
                 .find(|l| l.trim_start().starts_with('{'))
+                .map(serde_json::from_str::<RunSummary>)
             {
-                summaries.push(serde_json::from_str::<Value>(line).unwrap_or(Value::Null));
+                Some(Ok(summary)) => summaries.push(summary),
+                // a summary this launcher cannot read is a failure, not zeros
+                Some(Err(e)) => failures.push(format!(
+                    "{} printed a summary line this launcher cannot read: {e}",
+                    a.name
+                )),
+                None if status.is_some_and(|s| s.success()) => {
+                    failures.push(format!("{} exited without a summary line", a.name))
+                }
+                None => {}
             }
             if !status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
                 failures.push(format!(
@@ -286,7 +296,7 @@ impl Run {
 /// What the processes left behind once stopped.
 struct Stopped {
     /// Each agent's one-line JSON summary, in agent order.
-    summaries: Vec<Value>,
+    summaries: Vec<RunSummary>,
     /// The server's curve, read before it was stopped.
     curve: Option<Curve>,
 }
@@ -397,7 +407,7 @@ fn report(
     args: &UpArgs,
     policy: String,
     curve: &Curve,
-    summaries: &[Value],
+    summaries: &[RunSummary],
     ticks: u64,
     started: Instant,
     failures: Vec<String>,
@@ -408,12 +418,7 @@ fn report(
         .or(curve.counts.last())
         .copied()
         .unwrap_or([0; 3]);
-    let sum = |key: &str| {
-        summaries
-            .iter()
-            .map(|s| s[key].as_u64().unwrap_or(0))
-            .sum::<u64>()
-    };
+    let sum = |field: fn(&RunSummary) -> u64| summaries.iter().map(field).sum::<u64>();
     RunReport {
         policy,
         seed: args.seed,
@@ -423,10 +428,10 @@ fn report(
         counts_final: curve.counts.last().copied().unwrap_or([0; 3]),
         wall_s: started.elapsed().as_secs_f64(),
         ticks,
-        requests: sum("requests"),
-        retries: sum("retries"),
-        bytes_up: sum("bytes_up"),
-        bytes_down: sum("bytes_down"),
+        requests: sum(|s| s.metrics.requests),
+        retries: sum(|s| s.metrics.retries),
+        bytes_up: sum(|s| s.metrics.bytes_up),
+        bytes_down: sum(|s| s.metrics.bytes_down),
         agent_summaries: summaries.to_vec(),
         failures,
     }

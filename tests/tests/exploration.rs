@@ -11,7 +11,8 @@ use std::collections::HashSet;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use lcx_proto::server_api::{ComplexSnapshot, Curve};
+use lcx_proto::agent_api::RunSummary;
+use lcx_proto::server_api::{ComplexSnapshot, Curve, Health};
 use lcx_proto::{LandmarkComplex, Simplex};
 use lcx_tests::{binary, repo_root, start_listening, terminate};
 use serde_json::Value;
@@ -81,13 +82,13 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(600);
     loop {
-        let health: Value = client
+        let health: Health = client
             .get(format!("{}/healthz", server.url))
             .send()
             .unwrap()
             .json()
             .unwrap();
-        if health["observations"].as_u64().unwrap() >= TARGET {
+        if health.observations >= TARGET {
             break;
         }
         for (i, (child, _, _)) in agents.iter_mut().enumerate() {
@@ -99,7 +100,7 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
         }
         assert!(
             Instant::now() < deadline,
-            "no {TARGET} observations within 10 minutes: {health}"
+            "no {TARGET} observations within 10 minutes: {health:?}"
         );
         std::thread::sleep(Duration::from_millis(200));
     }
@@ -131,11 +132,11 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
         let simplices: Vec<Simplex> = serde_json::from_value(r["simplices"].clone()).unwrap();
         replicas.push(simplices);
         let out = std::fs::read_to_string(dir.path().join(format!("agent-{i}.out"))).unwrap();
-        let summary: Value =
+        let summary: RunSummary =
             serde_json::from_str(out.lines().last().expect("agent printed its summary")).unwrap();
         assert_eq!(
-            summary["unacked_at_exit"], 0,
-            "agent {i} left observations unacknowledged: {summary}"
+            summary.unacked_at_exit, 0,
+            "agent {i} left observations unacknowledged: {summary:?}"
         );
     }
     assert_eq!(replicas.len(), 4, "every agent wrote its replica at exit");
