@@ -172,7 +172,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("cannot listen on {addr} for metrics"))?;
         tracing::info!(addr = %listener.local_addr()?, "serving /metrics");
-        tokio::spawn(runner::serve_metrics(
+        tokio::spawn(lcx_agent::metrics::serve(
             listener,
             metrics.clone(),
             policy_name.clone(),

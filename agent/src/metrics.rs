@@ -1,11 +1,16 @@
 //! Per-agent metrics: counters shared by the driving loop and the uplink
-//! task, an inference latency histogram, a JSON summary and Prometheus text.
+//! task, latency histograms, the JSON snapshot
+//! ([`lcx_proto::agent_api::MetricsSnapshot`]) and its Prometheus text
+//! (through `metrics-exporter-prometheus`), served on `GET /metrics`.
 
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use lcx_proto::agent_api::{LatencySummary, MetricsSnapshot};
+use metrics::Label;
+use metrics_exporter_prometheus::PrometheusBuilder;
+use tokio::sync::watch;
 
 /// Counters and histograms of one agent. Cheap to update from any task.
 pub struct AgentMetrics {
@@ -146,106 +151,169 @@ impl AgentMetrics {
         }
     }
 
-    /// Prometheus text exposition (version 0.0.4).
+    /// Prometheus text exposition (version 0.0.4) of a snapshot, labelled
+    /// `agent` and `policy`; see [`prometheus_text`].
     pub fn prometheus(&self, policy: &str) -> String {
-        let s = self.snapshot(policy);
-        let labels = format!(
-            "agent=\"{}\",policy=\"{}\"",
-            s.agent,
-            s.policy.replace('\\', "\\\\").replace('"', "\\\"")
-        );
-        let mut out = String::new();
-        let mut counter = |name: &str, help: &str, v: u64| {
-            out.push_str(&format!("# HELP lcx_agent_{name} {help}\n# TYPE lcx_agent_{name} counter\nlcx_agent_{name}{{{labels}}} {v}\n"));
-        };
-        counter("decisions_total", "Decisions taken.", s.decisions);
-        counter("ticks_total", "Sim decision ticks lived through.", s.ticks);
-        counter(
-            "observe_decisions_total",
-            "Decisions to observe.",
-            s.observe_decisions,
-        );
-        counter(
-            "observations_total",
-            "Observations queued for the server.",
-            s.observations,
-        );
-        counter(
-            "observations_acked_total",
-            "Observations acknowledged by the server.",
-            s.observations_acked,
-        );
-        counter(
-            "observations_dropped_redundant_total",
-            "Redundant observations not queued while the outbox was full.",
-            s.observations_dropped_redundant,
-        );
-        counter(
-            "observations_refused_full_total",
-            "Observe decisions refused while the outbox was full.",
-            s.observations_refused_full,
-        );
-        counter(
-            "requests_total",
-            "Observation requests sent to the server.",
-            s.requests,
-        );
-        counter(
-            "retries_total",
-            "Failed observation requests (retried).",
-            s.retries,
-        );
-        counter(
-            "resyncs_total",
-            "Replica resyncs from version 0.",
-            s.resyncs,
-        );
-        counter(
-            "seq_collisions_total",
-            "Observations the server already held under this agent id but this agent never sent.",
-            s.seq_collisions,
-        );
-        counter(
-            "bytes_up_total",
-            "Request body bytes sent to the server.",
-            s.bytes_up,
-        );
-        counter(
-            "bytes_down_total",
-            "Response body bytes received from the server.",
-            s.bytes_down,
-        );
-        counter("sim_requests_total", "Requests to the sim.", s.sim_requests);
-        counter(
-            "collisions_total",
-            "Collisions reported by the sim.",
-            s.collisions,
-        );
-        let mut gauge = |name: &str, help: &str, v: f64| {
-            out.push_str(&format!("# HELP lcx_agent_{name} {help}\n# TYPE lcx_agent_{name} gauge\nlcx_agent_{name}{{{labels}}} {v}\n"));
-        };
-        gauge(
-            "observations_pending",
-            "Observations in the outbox, not yet acknowledged.",
-            s.observations_pending as f64,
-        );
-        gauge(
-            "replica_version",
-            "Version of the local replica of the complex.",
-            s.replica_version as f64,
-        );
-        gauge(
-            "inference_p50_seconds",
-            "Policy inference latency, median.",
-            s.inference.p50_us / 1e6,
-        );
-        gauge(
-            "inference_p99_seconds",
-            "Policy inference latency, 99th percentile.",
-            s.inference.p99_us / 1e6,
-        );
-        out
+        prometheus_text(&self.snapshot(policy))
     }
+}
+
+/// The counters of the Prometheus page: name, help, value.
+type Series<T> = (&'static str, &'static str, fn(&MetricsSnapshot) -> T);
+
+const COUNTERS: &[Series<u64>] = &[
+    ("lcx_agent_decisions_total", "Decisions taken.", |s| {
+        s.decisions
+    }),
+    (
+        "lcx_agent_ticks_total",
+        "Sim decision ticks lived through.",
+        |s| s.ticks,
+    ),
+    (
+        "lcx_agent_observe_decisions_total",
+        "Decisions to observe.",
+        |s| s.observe_decisions,
+    ),
+    (
+        "lcx_agent_observations_total",
+        "Observations queued for the server.",
+        |s| s.observations,
+    ),
+    (
+        "lcx_agent_observations_acked_total",
+        "Observations acknowledged by the server.",
+        |s| s.observations_acked,
+    ),
+    (
+        "lcx_agent_observations_dropped_redundant_total",
+        "Redundant observations not queued while the outbox was full.",
+        |s| s.observations_dropped_redundant,
+    ),
+    (
+        "lcx_agent_observations_refused_full_total",
+        "Observe decisions refused while the outbox was full.",
+        |s| s.observations_refused_full,
+    ),
+    (
+        "lcx_agent_requests_total",
+        "Observation requests sent to the server.",
+        |s| s.requests,
+    ),
+    (
+        "lcx_agent_retries_total",
+        "Failed observation requests (retried).",
+        |s| s.retries,
+    ),
+    (
+        "lcx_agent_resyncs_total",
+        "Replica resyncs from version 0.",
+        |s| s.resyncs,
+    ),
+    (
+        "lcx_agent_seq_collisions_total",
+        "Observations the server already held under this agent id but this agent never sent.",
+        |s| s.seq_collisions,
+    ),
+    (
+        "lcx_agent_bytes_up_total",
+        "Request body bytes sent to the server.",
+        |s| s.bytes_up,
+    ),
+    (
+        "lcx_agent_bytes_down_total",
+        "Response body bytes received from the server.",
+        |s| s.bytes_down,
+    ),
+    (
+        "lcx_agent_sim_requests_total",
+        "Requests to the sim.",
+        |s| s.sim_requests,
+    ),
+    (
+        "lcx_agent_collisions_total",
+        "Collisions reported by the sim.",
+        |s| s.collisions,
+    ),
+];
+
+const GAUGES: &[Series<f64>] = &[
+    (
+        "lcx_agent_observations_pending",
+        "Observations in the outbox, not yet acknowledged.",
+        |s| s.observations_pending as f64,
+    ),
+    (
+        "lcx_agent_replica_version",
+        "Version of the local replica of the complex.",
+        |s| s.replica_version as f64,
+    ),
+    (
+        "lcx_agent_inference_p50_seconds",
+        "Policy inference latency, median.",
+        |s| s.inference.p50_us / 1e6,
+    ),
+    (
+        "lcx_agent_inference_p99_seconds",
+        "Policy inference latency, 99th percentile.",
+        |s| s.inference.p99_us / 1e6,
+    ),
+];
+
+/// Prometheus text exposition (version 0.0.4) of `s`, rendered by
+/// `metrics-exporter-prometheus`: the counters and gauges above, labelled
+/// `agent` and `policy`. Each call records into a recorder of its own (not
+/// the process's global one), so the page shows exactly this snapshot: no
+/// series left over under the id the agent had before it registered, and
+/// several agents in one process (the tests) never mix.
+pub fn prometheus_text(s: &MetricsSnapshot) -> String {
+    let recorder = PrometheusBuilder::new().build_recorder();
+    let labels = [
+        Label::new("agent", s.agent.to_string()),
+        Label::new("policy", s.policy.clone()),
+    ];
+    metrics::with_local_recorder(&recorder, || {
+        for (name, help, value) in COUNTERS {
+            metrics::describe_counter!(*name, *help);
+            metrics::counter!(*name, labels.iter()).absolute(value(s));
+        }
+        for (name, help, value) in GAUGES {
+            metrics::describe_gauge!(*name, *help);
+            metrics::gauge!(*name, labels.iter()).set(value(s));
+        }
+    });
+    recorder.handle().render()
+}
+
+/// Serves `GET /metrics` (Prometheus text) until `stop` turns true.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    metrics: Arc<AgentMetrics>,
+    policy: String,
+    mut stop: watch::Receiver<bool>,
+) -> std::io::Result<()> {
+    use axum::routing::get;
+    let app = axum::Router::new().route(
+        "/metrics",
+        get(move || {
+            let m = metrics.clone();
+            let p = policy.clone();
+            async move {
+                (
+                    [(
+                        axum::http::header::CONTENT_TYPE,
+                        "text/plain; version=0.0.4",
+                    )],
+                    m.prometheus(&p),
+                )
+            }
+        }),
+    );
+    axum::serve(listener, app)
+        .with_graceful_shutdown(async move {
+            let _ = stop.wait_for(|s| *s).await;
+        })
+        .await
 }
 
 #[cfg(test)]
@@ -268,6 +336,29 @@ mod tests {
             text.contains("lcx_agent_decisions_total{agent=\"0\",policy=\"greedy\"} 3"),
             "{text}"
         );
+        assert!(
+            text.contains("# TYPE lcx_agent_decisions_total counter\n"),
+            "{text}"
+        );
+        assert!(text.contains("# HELP lcx_agent_decisions_total Decisions taken.\n"));
+        assert!(text.contains("# TYPE lcx_agent_inference_p50_seconds gauge\n"));
+        assert!(
+            text.contains("lcx_agent_inference_p50_seconds{agent=\"0\",policy=\"greedy\"} 0.00002"),
+            "{text}"
+        );
+        // every series once, nothing else
+        let series: Vec<&str> = text
+            .lines()
+            .filter(|l| l.starts_with("lcx_agent_"))
+            .collect();
+        assert_eq!(series.len(), COUNTERS.len() + GAUGES.len(), "{text}");
+        // a fresh page per render: the id set at registration replaces 0
+        m.agent.store(7, Relaxed);
+        let text = m.prometheus("greedy");
+        assert!(!text.contains("agent=\"0\""), "{text}");
+        assert!(text.contains("lcx_agent_decisions_total{agent=\"7\",policy=\"greedy\"} 3"));
+        // label values are escaped by the exporter
+        assert!(m.prometheus("a\"b").contains("policy=\"a\\\"b\""));
         let json = serde_json::to_string(&s).unwrap();
         assert!(json.contains("\"decisions\":3"));
     }

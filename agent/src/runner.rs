@@ -475,34 +475,3 @@ fn summary(
         policy_stats: policy.stats(),
     }
 }
-
-/// Serves `GET /metrics` (Prometheus text) until `stop` turns true.
-pub async fn serve_metrics(
-    listener: tokio::net::TcpListener,
-    metrics: Arc<AgentMetrics>,
-    policy: String,
-    mut stop: watch::Receiver<bool>,
-) -> std::io::Result<()> {
-    use axum::routing::get;
-    let app = axum::Router::new().route(
-        "/metrics",
-        get(move || {
-            let m = metrics.clone();
-            let p = policy.clone();
-            async move {
-                (
-                    [(
-                        axum::http::header::CONTENT_TYPE,
-                        "text/plain; version=0.0.4",
-                    )],
-                    m.prometheus(&p),
-                )
-            }
-        }),
-    );
-    axum::serve(listener, app)
-        .with_graceful_shutdown(async move {
-            let _ = stop.wait_for(|s| *s).await;
-        })
-        .await
-}

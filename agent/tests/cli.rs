@@ -374,7 +374,7 @@ async fn metrics_endpoint_serves_prometheus_text() {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let (tx, rx) = watch::channel(false);
-    let h = tokio::spawn(lcx_agent::runner::serve_metrics(
+    let h = tokio::spawn(lcx_agent::metrics::serve(
         listener,
         metrics,
         "greedy".into(),
