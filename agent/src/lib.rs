@@ -5,11 +5,17 @@
 //! link to the sim ([`sim_link`]), and the sense -> decide -> act loop
 //! ([`runner`]). See `docs/agent.md`.
 //!
-//! Imports point one way: `runner` uses `sim_link`, `uplink`, `policy` and
-//! `metrics`; `uplink` uses `outbox`, `backoff` and `metrics`; `sim_link`
-//! uses `backoff` and `metrics`; the policies use `policy`'s types (and the
-//! ONNX one `runtime`), never the loop or the network tasks; only `main.rs`
-//! uses `runner`.
+//! Imports point one way: `runner` uses `sim_link`, `uplink`, `outbox`,
+//! `policy` and `metrics`; `uplink` uses `outbox`, `backoff` and `metrics`;
+//! `sim_link` uses `backoff` and `metrics`; the policies use `policy`'s
+//! types (and the ONNX one `runtime`), never the loop or the network tasks;
+//! only `main.rs` uses `runner`. `outbox`, `backoff`, `metrics` and
+//! `runtime` use no other module.
+//!
+//! What the process reports (the summary line, the metrics snapshot) and
+//! `SimTransport` are types of [`lcx_proto::agent_api`]. Errors follow one
+//! convention: each `Display` describes its own layer, the cause is its
+//! `#[source]`, and `main.rs` prints the chain once.
 
 pub mod backoff;
 pub mod metrics;

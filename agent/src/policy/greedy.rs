@@ -49,7 +49,7 @@ enum WanderLeg {
 /// Chance per decision that a straight wander turns (about every 10 s).
 const GREEDY_TURN_CHANCE: f64 = 0.01;
 /// Obstacle cells within this distance (cell centre) push the greedy robot away.
-const GREEDY_REPEL_M: f32 = 4.0;
+pub const GREEDY_REPEL_M: f32 = 4.0;
 /// A wander hold ends when an obstacle comes this close: the repulsion radius
 /// plus half a cell diagonal, so no obstacle cell within [`GREEDY_REPEL_M`] is missed.
 pub const GREEDY_WAKE_OBSTACLE_M: f32 = 5.0;
