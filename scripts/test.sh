@@ -18,6 +18,9 @@ echo "== cargo fmt --check (the workspace and the bindings)"
 cargo fmt --all --check
 (cd train/lcx_env && cargo fmt --check)
 
+echo "== module imports: no circle inside any crate"
+python3 scripts/module_graph.py >/dev/null || { python3 scripts/module_graph.py | grep -B20 "IMPORT CIRCLE"; exit 1; }
+
 echo "== cargo clippy (warnings are errors)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
