@@ -10,7 +10,9 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use lcx_proto::LandmarkId;
-use lcx_proto::agent_api::{RunSummary, SimTransport, StopReason, SummaryEvent};
+use lcx_proto::agent_api::{
+    ObservationRecord, ReplicaFile, RunSummary, SimTransport, StopReason, SummaryEvent,
+};
 use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
 use lcx_proto::sim_api::{ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterResponse};
 use tokio::sync::watch;
@@ -386,13 +388,17 @@ impl<'a> Robot<'a> {
         Ok(self.summary(stop, unacked, replica_counts))
     }
 
-    /// `{"agent":A,"version":V,"simplices":[[3],[3,7],...]}` (log order).
+    /// The `--replica-out` file ([`ReplicaFile`]).
     fn write_replica(&self, path: &Path) -> Result<(), RunError> {
-        let body = self.uplink.with_outbox(|ob| {
-            let r = ob.replica();
-            serde_json::json!({"agent": self.agent, "version": r.version(), "simplices": r.simplices().iter().map(|s| s.ids()).collect::<Vec<_>>()})
+        let file = self.uplink.with_outbox(|ob| ReplicaFile {
+            agent: self.agent,
+            simplices: ob.replica().simplices().to_vec(),
+            version: ob.replica().version(),
         });
-        std::fs::write(path, body.to_string()).map_err(|source| RunError::Output {
+        let written = serde_json::to_vec(&file)
+            .map_err(std::io::Error::from)
+            .and_then(|body| std::fs::write(path, body));
+        written.map_err(|source| RunError::Output {
             path: path.to_path_buf(),
             source,
         })
@@ -432,11 +438,18 @@ impl ObservationsLog {
         })
     }
 
-    /// Appends `{"agent":A,"seq":S,"landmarks":[...]}`; false (after a
+    /// Appends one [`ObservationRecord`] line; false (after a
     /// warning) when the file cannot be written, so the caller stops logging.
     fn append(&mut self, agent: u64, seq: u64, landmarks: &[LandmarkId]) -> bool {
-        let line = serde_json::json!({"agent": agent, "seq": seq, "landmarks": landmarks});
-        match writeln!(self.w, "{line}") {
+        let record = ObservationRecord {
+            agent,
+            landmarks: landmarks.to_vec(),
+            seq,
+        };
+        let written = serde_json::to_writer(&mut self.w, &record)
+            .map_err(std::io::Error::from)
+            .and_then(|()| writeln!(self.w));
+        match written {
             Ok(()) => true,
             Err(e) => {
                 tracing::warn!(path = %self.path.display(), error = &e as &dyn Error, "cannot write the observations log; not logging further");

@@ -12,7 +12,7 @@ use lcx_agent::policy::onnx::OnnxOptions;
 use lcx_agent::policy::spec::PolicySpec;
 use lcx_agent::runner::{RunConfig, run};
 use lcx_proto::LandmarkComplex;
-use lcx_proto::agent_api::StopReason;
+use lcx_proto::agent_api::{ObservationRecord, ReplicaFile, StopReason};
 use lcx_proto::server_api::{ComplexSnapshot, Curve};
 use lcx_sim::server::{Clock, ServerConfig, SimServer};
 use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig};
@@ -129,10 +129,9 @@ async fn four_agents_real_sim_real_server() {
         let text =
             std::fs::read_to_string(dir.path().join(format!("obs{i}.jsonl"))).unwrap_or_default();
         for line in text.lines() {
-            let v: serde_json::Value = serde_json::from_str(line).unwrap();
-            let landmarks: Vec<u32> = serde_json::from_value(v["landmarks"].clone()).unwrap();
-            union.insert_observation(&landmarks).unwrap();
-            assert!(distinct.insert((v["agent"].as_u64().unwrap(), v["seq"].as_u64().unwrap())));
+            let r: ObservationRecord = serde_json::from_str(line).unwrap();
+            union.insert_observation(&r.landmarks).unwrap();
+            assert!(distinct.insert((r.agent, r.seq)));
         }
     }
     let total_observations: u64 = summaries.iter().map(|s| s.metrics.observations).sum();
@@ -157,13 +156,14 @@ async fn four_agents_real_sim_real_server() {
     }
 
     // each replica is a subset of the server's complex
-    for i in 0..4 {
-        let v: serde_json::Value = serde_json::from_str(
+    for (i, summary) in summaries.iter().enumerate() {
+        let replica: ReplicaFile = serde_json::from_str(
             &std::fs::read_to_string(dir.path().join(format!("replica{i}.json"))).unwrap(),
         )
         .unwrap();
-        for s in v["simplices"].as_array().unwrap() {
-            let ids: Vec<u32> = serde_json::from_value(s.clone()).unwrap();
+        assert_eq!(replica.agent, summary.metrics.agent);
+        for s in &replica.simplices {
+            let ids = s.ids();
             assert!(
                 server_sets[ids.len() - 1].contains(&ids),
                 "agent {i}: {ids:?} not on the server"

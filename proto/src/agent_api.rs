@@ -1,6 +1,7 @@
 //! What an agent process reports to whoever started it: the one-line JSON
-//! run summary it prints at exit and its metrics snapshot, and how it reaches
-//! the sim. Written by `lcx-agent`, read by the launcher and the tests.
+//! run summary it prints at exit and its metrics snapshot, the lines of its
+//! `--observations-log` and its `--replica-out` file, and how it reaches the
+//! sim. Written by `lcx-agent`, read by the launcher and the tests.
 //!
 //! The summary line looks like this (`docs/agent.md`, *Command line*); the
 //! metrics snapshot's fields sit at its top level:
@@ -20,6 +21,8 @@ use std::fmt;
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
+
+use crate::complex::{LandmarkId, Simplex};
 
 /// How an agent sends its acts to the sim (`lcx-agent --sim-transport`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -152,6 +155,30 @@ pub struct MetricsSnapshot {
     pub decision: LatencySummary,
 }
 
+/// One line of `--observations-log`: an observation as it was queued,
+/// `{"agent":A,"landmarks":[...],"seq":S}` (fields in the order the files
+/// have always had).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ObservationRecord {
+    /// The agent id used with the server.
+    pub agent: u64,
+    /// The landmarks in sight, sorted and without repeats.
+    pub landmarks: Vec<LandmarkId>,
+    /// The observation's sequence number (from 1).
+    pub seq: u64,
+}
+
+/// The `--replica-out` file: the agent's replica of the complex at exit,
+/// `{"agent":A,"simplices":[[3],[3,7],...],"version":V}`, simplices in log
+/// order.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReplicaFile {
+    pub agent: u64,
+    pub simplices: Vec<Simplex>,
+    /// The replica's version (the server's log length it has applied).
+    pub version: u64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -190,6 +217,18 @@ mod tests {
             assert_eq!(serde_json::from_str::<StopReason>(name).unwrap(), r);
         }
         assert!(serde_json::from_str::<SummaryEvent>("\"server_summary\"").is_err());
+    }
+
+    #[test]
+    fn observation_record_and_replica_file() {
+        let line = r#"{"agent":2,"landmarks":[3,9],"seq":7}"#;
+        let r: ObservationRecord = serde_json::from_str(line).unwrap();
+        assert_eq!(r.landmarks, vec![3, 9]);
+        assert_eq!(serde_json::to_string(&r).unwrap(), line);
+        let file = r#"{"agent":2,"simplices":[[3],[9],[3,9]],"version":3}"#;
+        let f: ReplicaFile = serde_json::from_str(file).unwrap();
+        assert_eq!(f.simplices[2], Simplex::Edge(3, 9));
+        assert_eq!(serde_json::to_string(&f).unwrap(), file);
     }
 
     #[test]
