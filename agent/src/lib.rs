@@ -12,8 +12,9 @@
 //! only `main.rs` uses `runner`. `outbox`, `backoff`, `metrics` and
 //! `runtime` use no other module.
 //!
-//! What the process reports (the summary line, the metrics snapshot) and
-//! `SimTransport` are types of [`lcx_proto::agent_api`]. Errors follow one
+//! What the process reports (the summary line, the metrics snapshot, the
+//! observations log's lines, the replica file) and `SimTransport` are types
+//! of [`lcx_proto::agent_api`]. Errors follow one
 //! convention: each `Display` describes its own layer, the cause is its
 //! `#[source]`, and `main.rs` prints the chain once.
 
