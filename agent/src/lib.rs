@@ -1,4 +1,4 @@
-//! One LCX robot (DESIGN section 2): sensor encoding (the shared encoder of
+//! One LCX robot (docs/design.md#2-processes): sensor encoding (the shared encoder of
 //! `lcx_proto::sensor`), a policy ([`policy`]), a local replica of the
 //! landmark complex and an outbox of unacknowledged observations
 //! ([`outbox`]) that the uplink task ([`uplink`]) flushes to the server, the

@@ -114,27 +114,6 @@ fn secs(s: f64) -> Duration {
     Duration::from_secs_f64(s.max(0.001))
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(t) => t,
-                Err(_) => {
-                    let _ = ctrl_c.await;
-                    return;
-                }
-            };
-        tokio::select! {
-            _ = ctrl_c => {}
-            _ = term.recv() => {}
-        }
-    }
-    #[cfg(not(unix))]
-    let _ = ctrl_c.await;
-}
-
 async fn real_main(cli: Cli) -> anyhow::Result<()> {
     if let PolicySpec::Onnx(p) = &cli.policy
         && !p.is_file()
@@ -161,7 +140,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
 
     let (stop_tx, stop_rx) = watch::channel(false);
     tokio::spawn(async move {
-        shutdown_signal().await;
+        lcx_common::shutdown::signal().await;
         tracing::info!("stop requested; finishing with a final flush");
         let _ = stop_tx.send(true);
     });
@@ -210,12 +189,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    lcx_common::logging::init();
     let cli = Cli::parse();
     // One thread: the loop, the act stream and the uplink take turns on it.
     // A multi-threaded runtime woke another thread for every sim answer

@@ -1,11 +1,11 @@
-//! The greedy baseline (DESIGN 9).
+//! The greedy baseline (docs/design.md#9-baselines).
 
 use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, GRID};
 use rand::{Rng, SeedableRng};
 
 use super::{Action, ActionMask, Policy, PolicyError, Sensed, WakeOn};
 
-/// Greedy baseline (DESIGN 9): drive toward the nearest undetected landmark on
+/// Greedy baseline (docs/design.md#9-baselines): drive toward the nearest undetected landmark on
 /// the grid (channel 0), observe only when an undetected landmark is in line
 /// of sight. With none on the grid it wanders: straight ahead, a random turn
 /// now and then (1% per decision), turning on the spot while an obstacle

@@ -1,4 +1,4 @@
-//! The LCCA-style frontier baseline (DESIGN section 9), robot side.
+//! The LCCA-style frontier baseline (docs/design.md#9-baselines), robot side.
 //!
 //! Motion comes in segments `(radius, arc length, direction)` driven at full
 //! forward speed with yaw rate `v / radius`. At the end of each segment the
@@ -39,10 +39,9 @@ pub const STRAIGHT_SECTOR_DEG: f32 = 30.0;
 pub const NAV_ARC_M: f32 = 10.0;
 pub const NAV_RADIUS_M: f32 = 10.0;
 pub const PLAN_TIMEOUT: Duration = Duration::from_secs(2);
-/// Full forward speed, m/s (DESIGN 3).
-const SPEED: f32 = 2.0;
-/// Turn rate at rotate = 1, rad/s.
-const MAX_YAW_RATE: f32 = 5.0 * std::f32::consts::PI / 3.0;
+/// Full forward speed, m/s, and the turn rate at rotate = 1, rad/s: the
+/// drive's limits (docs/design.md#3-world).
+use lcx_proto::drive::{MAX_SPEED as SPEED, MAX_YAW_RATE};
 
 /// `POST /v1/lcca/plan` body and answer (`docs/server-api.md`).
 pub use lcx_proto::server_api::{Plan, PlanRequest};

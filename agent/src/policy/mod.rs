@@ -7,14 +7,14 @@
 //! types; each policy lives in a submodule that imports them (and nothing
 //! here imports a submodule):
 //!
-//! - [`onnx`]: a model in the ML-Agents 2.0 export layout (DESIGN 6), run
+//! - [`onnx`]: a model in the ML-Agents 2.0 export layout (docs/design.md#6-policy-file-format), run
 //!   with ONNX Runtime through `ort` on a copy pruned to the outputs it reads
 //!   ([`onnx_prune`]), with the previous decision cached. Its declared
 //!   tensors are checked at load time against the layout
 //!   ([`onnx_layout`]); a mismatching model is refused with
 //!   [`onnx_layout::ModelError`].
-//! - [`greedy`]: the sanity baseline of DESIGN 9.
-//! - [`lcca`]: the LCCA frontier baseline of DESIGN 9, planning from the
+//! - [`greedy`]: the sanity baseline of docs/design.md#9-baselines.
+//! - [`lcca`]: the LCCA frontier baseline of docs/design.md#9-baselines, planning from the
 //!   server's `POST /v1/lcca/plan` ([`lcca_http`]).
 //! - [`spec`]: which policy the command line names, and building it.
 

@@ -1,4 +1,4 @@
-//! The ONNX policy: a model in the ML-Agents 2.0 export layout (DESIGN 6),
+//! The ONNX policy: a model in the ML-Agents 2.0 export layout (docs/design.md#6-policy-file-format),
 //! run with ONNX Runtime through `ort`.
 //!
 //! At load time the declared inputs and outputs are checked and a probe run

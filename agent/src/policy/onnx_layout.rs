@@ -1,4 +1,4 @@
-//! The ML-Agents 2.0 export layout (DESIGN 6) that an ONNX policy must have:
+//! The ML-Agents 2.0 export layout (docs/design.md#6-policy-file-format) that an ONNX policy must have:
 //! the tensor names, the check of a model's declared inputs and outputs and
 //! of the shapes a probe run produces, and [`ModelError`].
 
@@ -73,7 +73,7 @@ pub enum ModelError {
         #[source]
         source: ort::Error,
     },
-    #[error("model {}: {kind} `{tensor}` is missing (expected {expected}); a policy must use the ML-Agents 2.0 layout (DESIGN section 6)", path.display())]
+    #[error("model {}: {kind} `{tensor}` is missing (expected {expected}); a policy must use the ML-Agents 2.0 layout (docs/design.md#6-policy-file-format)", path.display())]
     MissingTensor {
         path: PathBuf,
         kind: &'static str,

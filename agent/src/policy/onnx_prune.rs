@@ -1,6 +1,6 @@
 //! Drops the parts of an ONNX model that the agent never reads.
 //!
-//! An ML-Agents export (DESIGN 6) computes both the deterministic and the
+//! An ML-Agents export (docs/design.md#6-policy-file-format) computes both the deterministic and the
 //! sampled actions, and ONNX Runtime runs every node of a graph whatever
 //! outputs a call asks for. An agent reads one pair, so
 //! [`keep_outputs`] rewrites the model to those outputs and the nodes they

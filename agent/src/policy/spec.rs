@@ -16,7 +16,7 @@ pub enum PolicySpec {
     Onnx(PathBuf),
     /// The greedy baseline.
     Greedy,
-    /// The LCCA frontier baseline (DESIGN 9, [`super::lcca`]): plans from the
+    /// The LCCA frontier baseline (docs/design.md#9-baselines, [`super::lcca`]): plans from the
     /// server's `POST /v1/lcca/plan`.
     Lcca,
 }
