@@ -219,75 +219,103 @@ class Trainer:
                 poca.decayed(p.epsilon, 0.1, self.steps, mx, sch))
 
     def update(self, roll):
+        """One MA-POCA update over a rollout: advantages, then num_epoch passes of minibatches."""
         p = self.cfg.poca
-        m, n = self.m, self.n
-        t_len = roll["rew"].shape[0]
-        values, baselines = self._values_baselines(roll["obs"], roll["cont"], roll["disc"])
-        returns = poca.lambda_returns(roll["rew"], values, roll["term"], roll["trunc"], p.gamma, p.lambd)  # [T, M]
-        adv = returns[:, :, None] - baselines  # [T, M, N]
-        valid = roll["valid"]
-        va = adv[valid]
-        adv = (adv - va.mean()) / (va.std() + 1e-10)
+        values, baselines, returns, adv = self._advantages(roll)
         lr, beta, eps = self.schedules()
         for g in self.opt.param_groups:
             g["lr"] = lr
-        idx = np.nonzero(valid.reshape(-1))[0]  # group steps (t * M + w)
-        obs = torch.from_numpy(roll["obs"][:t_len]).view(t_len * m, n, *OBS_SHAPE)
-        cont = torch.from_numpy(roll["cont"]).view(t_len * m, n, N_CONT)
-        disc = torch.from_numpy(roll["disc"]).view(t_len * m, n)
-        old_lp = torch.from_numpy(roll["logp"]).view(t_len * m, n, N_CONT + 1)
-        adv_t = torch.from_numpy(adv.astype(np.float32)).view(t_len * m, n)
-        ret_t = torch.from_numpy(returns).view(t_len * m)
-        old_v = torch.from_numpy(values[:t_len]).reshape(t_len * m)
-        old_b = torch.from_numpy(baselines).view(t_len * m, n)
-        groups = max(1, p.batch_size // n)
+        batch = self._flat_batch(roll, values, baselines, returns, adv)
+        idx = np.nonzero(roll["valid"].reshape(-1))[0]  # group steps (t * M + w)
+        groups = max(1, p.batch_size // self.n)
         stats = {"policy_loss": [], "value_loss": [], "baseline_loss": [], "entropy": [], "bc_loss": []}
         keep = self._bc_keep_weight()
         if keep > 0:
-            from .teacher import teacher_actions
-
-            tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, *OBS_SHAPE), self.cfg.bc.teacher)
-            t_cont = torch.from_numpy(tc).view(t_len * m, n, N_CONT)
-            t_obs = torch.from_numpy(to.astype(np.int64)).view(t_len * m, n)
+            batch.update(self._teacher_targets(roll))
         for _ in range(p.num_epoch):
             perm = idx[self.rng.permutation(len(idx))]
             for s in range(0, len(perm), groups):
-                mb = torch.from_numpy(perm[s:s + groups])
-                b = len(mb)
-                o = obs[mb].float()
-                mu, ls, probs = self.actor.dist(o.view(b * n, *OBS_SHAPE))
-                lp, ent = Actor.log_prob_entropy(mu, ls, probs, cont[mb].view(b * n, N_CONT), disc[mb].view(b * n))
-                ones = torch.ones(b * n)
-                pl = poca.policy_loss(adv_t[mb].view(-1), lp, old_lp[mb].view(b * n, N_CONT + 1), ones, eps)
-                absent = torch.zeros(b, n)
-                enc = self.critic.encode(o)
-                v = self.critic.value(enc, absent)
-                vl = poca.value_loss(v, old_v[mb], ret_t[mb], torch.ones(b), eps)
-                bl_est = self.critic.baseline(enc, cont[mb], disc[mb], absent)
-                bl = poca.value_loss(bl_est, old_b[mb], ret_t[mb].unsqueeze(-1).expand(b, n), torch.ones(b, n), eps)
-                if self.freeze_actor:  # critic warm-up after BC: value and baseline only
-                    loss = 0.5 * (vl + 0.5 * bl)
-                else:
-                    loss = poca.poca_loss(pl, vl, bl, ent, ones, beta)
-                if keep > 0 and not self.freeze_actor:
-                    from .bc import bc_loss
-
-                    bcl, _, _ = bc_loss(self.actor, o.view(b * n, *OBS_SHAPE), t_cont[mb].view(b * n, N_CONT), t_obs[mb].view(b * n))
-                    loss = loss + keep * bcl
-                    stats["bc_loss"].append(bcl.item())
-                self.opt.zero_grad(set_to_none=True)
-                loss.backward()
-                if p.max_grad_norm:
-                    torch.nn.utils.clip_grad_norm_(list(self.actor.parameters()) + list(self.critic.parameters()), p.max_grad_norm)
-                self.opt.step()
-                stats["policy_loss"].append(pl.item())
-                stats["value_loss"].append(vl.item())
-                stats["baseline_loss"].append(bl.item())
-                stats["entropy"].append(ent.mean().item())
+                self._minibatch_step(batch, torch.from_numpy(perm[s:s + groups]), beta, eps, keep, stats)
         self.updates += 1
         out = {k: float(np.mean(v)) if v else math.nan for k, v in stats.items()}
         out.update(value_mean=float(values.mean()), lr=lr, beta=beta, epsilon=eps)
         return out
+
+    def _advantages(self, roll):
+        """Values, per-agent baselines, lambda-returns and normalised advantages of a rollout."""
+        p = self.cfg.poca
+        values, baselines = self._values_baselines(roll["obs"], roll["cont"], roll["disc"])
+        returns = poca.lambda_returns(roll["rew"], values, roll["term"], roll["trunc"], p.gamma, p.lambd)  # [T, M]
+        adv = returns[:, :, None] - baselines  # [T, M, N]
+        va = adv[roll["valid"]]
+        adv = (adv - va.mean()) / (va.std() + 1e-10)
+        return values, baselines, returns, adv
+
+    def _flat_batch(self, roll, values, baselines, returns, adv):
+        """The rollout as tensors indexed by group step (t * M + w)."""
+        m, n = self.m, self.n
+        t_len = roll["rew"].shape[0]
+        return {
+            "obs": torch.from_numpy(roll["obs"][:t_len]).view(t_len * m, n, *OBS_SHAPE),
+            "cont": torch.from_numpy(roll["cont"]).view(t_len * m, n, N_CONT),
+            "disc": torch.from_numpy(roll["disc"]).view(t_len * m, n),
+            "old_lp": torch.from_numpy(roll["logp"]).view(t_len * m, n, N_CONT + 1),
+            "adv": torch.from_numpy(adv.astype(np.float32)).view(t_len * m, n),
+            "ret": torch.from_numpy(returns).view(t_len * m),
+            "old_v": torch.from_numpy(values[:t_len]).reshape(t_len * m),
+            "old_b": torch.from_numpy(baselines).view(t_len * m, n),
+        }
+
+    def _teacher_targets(self, roll):
+        """The behaviour-cloning teacher's actions on the rollout's observations."""
+        from .teacher import teacher_actions
+
+        m, n = self.m, self.n
+        t_len = roll["rew"].shape[0]
+        tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, *OBS_SHAPE), self.cfg.bc.teacher)
+        return {
+            "t_cont": torch.from_numpy(tc).view(t_len * m, n, N_CONT),
+            "t_obs": torch.from_numpy(to.astype(np.int64)).view(t_len * m, n),
+        }
+
+    def _minibatch_step(self, batch, mb, beta, eps, keep, stats):
+        """Loss on the group steps `mb`, one optimiser step, losses appended to `stats`."""
+        p = self.cfg.poca
+        n = self.n
+        b = len(mb)
+        cont, disc = batch["cont"][mb], batch["disc"][mb]
+        o = batch["obs"][mb].float()
+        mu, ls, probs = self.actor.dist(o.view(b * n, *OBS_SHAPE))
+        lp, ent = Actor.log_prob_entropy(mu, ls, probs, cont.view(b * n, N_CONT), disc.view(b * n))
+        ones = torch.ones(b * n)
+        pl = poca.policy_loss(batch["adv"][mb].view(-1), lp, batch["old_lp"][mb].view(b * n, N_CONT + 1), ones, eps)
+        absent = torch.zeros(b, n)
+        enc = self.critic.encode(o)
+        v = self.critic.value(enc, absent)
+        ret = batch["ret"][mb]
+        vl = poca.value_loss(v, batch["old_v"][mb], ret, torch.ones(b), eps)
+        bl_est = self.critic.baseline(enc, cont, disc, absent)
+        bl = poca.value_loss(bl_est, batch["old_b"][mb], ret.unsqueeze(-1).expand(b, n), torch.ones(b, n), eps)
+        if self.freeze_actor:  # critic warm-up after BC: value and baseline only
+            loss = 0.5 * (vl + 0.5 * bl)
+        else:
+            loss = poca.poca_loss(pl, vl, bl, ent, ones, beta)
+        if keep > 0 and not self.freeze_actor:
+            from .bc import bc_loss
+
+            bcl, _, _ = bc_loss(self.actor, o.view(b * n, *OBS_SHAPE), batch["t_cont"][mb].view(b * n, N_CONT),
+                                batch["t_obs"][mb].view(b * n))
+            loss = loss + keep * bcl
+            stats["bc_loss"].append(bcl.item())
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if p.max_grad_norm:
+            torch.nn.utils.clip_grad_norm_(list(self.actor.parameters()) + list(self.critic.parameters()), p.max_grad_norm)
+        self.opt.step()
+        stats["policy_loss"].append(pl.item())
+        stats["value_loss"].append(vl.item())
+        stats["baseline_loss"].append(bl.item())
+        stats["entropy"].append(ent.mean().item())
 
     # --- checkpoints -----------------------------------------------------------------
     def save(self, path=None):
