@@ -181,7 +181,7 @@ impl BatchedEnv {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(k)
                     .build()
-                    .map_err(|e| SimError::Config(e.to_string()))?,
+                    .map_err(|source| SimError::ThreadPool { threads: k, source })?,
             ),
         };
         let (m, n) = (cfg.worlds, cfg.agents);

@@ -40,8 +40,28 @@ pub enum SimError {
     Config(String),
     #[error("invalid map: {0}")]
     Map(String),
-    #[error("{0}: {1}")]
-    Io(String, #[source] std::io::Error),
+    #[error("{} is not a map file", path.display())]
+    MapParse {
+        path: std::path::PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("cannot encode the map as JSON")]
+    MapEncode(#[source] serde_json::Error),
+    #[error("cannot access {}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot start {threads} environment threads")]
+    ThreadPool {
+        threads: usize,
+        #[source]
+        source: rayon::ThreadPoolBuildError,
+    },
+    /// A plotting failure (plotters' errors are generic over the backend,
+    /// so its text is kept).
     #[error("rendering failed: {0}")]
     Render(String),
     #[error("complex: {0}")]

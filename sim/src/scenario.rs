@@ -254,17 +254,24 @@ impl MapFile {
     }
 
     pub fn load(path: &Path) -> Result<MapFile, SimError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SimError::Io(path.display().to_string(), e))?;
-        let map: MapFile = serde_json::from_str(&text)
-            .map_err(|e| SimError::Map(format!("{}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let map: MapFile = serde_json::from_str(&text).map_err(|source| SimError::MapParse {
+            path: path.to_path_buf(),
+            source,
+        })?;
         map.validate()?;
         Ok(map)
     }
 
     pub fn save(&self, path: &Path) -> Result<(), SimError> {
-        let text = serde_json::to_string_pretty(self).map_err(|e| SimError::Map(e.to_string()))?;
-        std::fs::write(path, text).map_err(|e| SimError::Io(path.display().to_string(), e))
+        let text = serde_json::to_string_pretty(self).map_err(SimError::MapEncode)?;
+        std::fs::write(path, text).map_err(|source| SimError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
     }
 
     /// Whether the segment between two points is free of obstacles.

@@ -20,7 +20,15 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 fn sim_err(e: lcx_sim::SimError) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    // Python shows one message: this error and its causes, each once.
+    let mut message = e.to_string();
+    let mut cause = std::error::Error::source(&e);
+    while let Some(c) = cause {
+        message.push_str(": ");
+        message.push_str(&c.to_string());
+        cause = c.source();
+    }
+    PyValueError::new_err(message)
 }
 
 fn stage_dict<'py>(py: Python<'py>, p: StageParams) -> PyResult<Bound<'py, PyDict>> {
