@@ -20,3 +20,30 @@ pub mod server_api;
 pub mod sim_api;
 
 pub use complex::{Delta, LandmarkComplex, LandmarkId, Simplex};
+
+/// The one-line text of an error and its causes, each once (`a: b: c`):
+/// what an error body or a Python exception carries, where there is no
+/// `anyhow` to print the chain.
+pub fn error_text(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut cause = error.source();
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot load the map")]
+    struct Outer(#[source] std::io::Error);
+
+    #[test]
+    fn error_text_names_every_cause_once() {
+        let e = Outer(std::io::Error::other("disk on fire"));
+        assert_eq!(super::error_text(&e), "cannot load the map: disk on fire");
+    }
+}

@@ -47,13 +47,7 @@ impl IntoResponse for AppError {
     fn into_response(self) -> Response {
         let status = self.status();
         // The answer is this error's edge: its causes are printed here, once.
-        let mut message = self.to_string();
-        let mut cause = std::error::Error::source(&self);
-        while let Some(c) = cause {
-            message.push_str(": ");
-            message.push_str(&c.to_string());
-            cause = c.source();
-        }
+        let message = lcx_proto::error_text(&self);
         if status.is_server_error() {
             tracing::warn!(error = %message, "request failed");
         } else {

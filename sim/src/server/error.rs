@@ -64,14 +64,7 @@ impl ApiError {
 
     /// The text a client sees: this error and its causes, each once.
     pub fn message(&self) -> String {
-        let mut message = self.to_string();
-        let mut cause = std::error::Error::source(self);
-        while let Some(c) = cause {
-            message.push_str(": ");
-            message.push_str(&c.to_string());
-            cause = c.source();
-        }
-        message
+        lcx_proto::error_text(self)
     }
 }
 

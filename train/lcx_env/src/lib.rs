@@ -21,14 +21,7 @@ use pyo3::types::PyDict;
 
 fn sim_err(e: lcx_sim::SimError) -> PyErr {
     // Python shows one message: this error and its causes, each once.
-    let mut message = e.to_string();
-    let mut cause = std::error::Error::source(&e);
-    while let Some(c) = cause {
-        message.push_str(": ");
-        message.push_str(&c.to_string());
-        cause = c.source();
-    }
-    PyValueError::new_err(message)
+    PyValueError::new_err(lcx_proto::error_text(&e))
 }
 
 fn stage_dict<'py>(py: Python<'py>, p: StageParams) -> PyResult<Bound<'py, PyDict>> {
