@@ -137,7 +137,7 @@ impl LccaPolicy {
             planner,
             rng: rand::rngs::StdRng::seed_from_u64(seed),
             agent: 0,
-            period_s: 0.1,
+            period_s: lcx_proto::drive::DECISION_PERIOD_S,
             current: None,
             segments: 0,
             random_left: WARMUP_SEGMENTS,
