@@ -149,6 +149,11 @@ pub struct MetricsSnapshot {
     pub sim_requests: u64,
     pub collisions: u64,
     pub replica_version: u64,
+    /// The replica's Betti numbers: pieces and holes of this robot's map.
+    #[serde(default)]
+    pub replica_b0: u64,
+    #[serde(default)]
+    pub replica_b1: u64,
     /// The policy call alone.
     pub inference: LatencySummary,
     /// One whole decision: encode + policy + bookkeeping (not the sim round trip).
@@ -183,7 +188,7 @@ pub struct ReplicaFile {
 mod tests {
     use super::*;
 
-    const LINE: &str = r#"{"event":"agent_summary","stop":"sim_done","unacked_at_exit":0,"wall_s":1.64,"decisions_per_s":366.4,"agent":0,"policy":"lcca","decisions":600,"ticks":640,"observe_decisions":9,"observations":9,"observations_acked":9,"observations_pending":0,"observations_dropped_redundant":0,"observations_refused_full":0,"requests":8,"retries":0,"resyncs":0,"seq_collisions":0,"bytes_up":794,"bytes_down":2610,"sim_requests":601,"collisions":0,"replica_version":156,"inference":{"count":600,"p50_us":12.0,"p99_us":32.6,"max_us":120.1,"mean_us":13.3},"decision":{"count":600,"p50_us":80.2,"p99_us":583.7,"max_us":2895.9,"mean_us":97.3},"replica_counts":[15,50,91],"policy_stats":{"segments":12}}"#;
+    const LINE: &str = r#"{"event":"agent_summary","stop":"sim_done","unacked_at_exit":0,"wall_s":1.64,"decisions_per_s":366.4,"agent":0,"policy":"lcca","decisions":600,"ticks":640,"observe_decisions":9,"observations":9,"observations_acked":9,"observations_pending":0,"observations_dropped_redundant":0,"observations_refused_full":0,"requests":8,"retries":0,"resyncs":0,"seq_collisions":0,"bytes_up":794,"bytes_down":2610,"sim_requests":601,"collisions":0,"replica_version":156,"replica_b0":1,"replica_b1":0,"inference":{"count":600,"p50_us":12.0,"p99_us":32.6,"max_us":120.1,"mean_us":13.3},"decision":{"count":600,"p50_us":80.2,"p99_us":583.7,"max_us":2895.9,"mean_us":97.3},"replica_counts":[15,50,91],"policy_stats":{"segments":12}}"#;
 
     #[test]
     fn summary_line_round_trips_with_the_same_keys_in_the_same_order() {

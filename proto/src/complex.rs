@@ -10,10 +10,10 @@
 //! Cost of an insertion of `k` distinct landmarks is `O(k^3)` hash look-ups
 //! (the number of faces up to dimension 2), never `O(2^k)`.
 
-use std::collections::HashSet;
-use std::hash::{BuildHasherDefault, Hasher};
-
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+use crate::homology::{Betti, Homology};
+pub use crate::id_hash::{IdHasher, IdSet};
 
 /// A landmark's integer id.
 pub type LandmarkId = u32;
@@ -132,40 +132,6 @@ impl<'de> Deserialize<'de> for Simplex {
     }
 }
 
-/// FxHash-style hasher: simplices are a few small integers, and the default
-/// SipHash costs more than the rest of an insertion put together.
-#[derive(Default, Clone, Copy)]
-pub struct IdHasher(u64);
-
-impl Hasher for IdHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.write_u64(u64::from(b));
-        }
-    }
-    fn write_u8(&mut self, i: u8) {
-        self.write_u64(u64::from(i));
-    }
-    fn write_u32(&mut self, i: u32) {
-        self.write_u64(u64::from(i));
-    }
-    fn write_isize(&mut self, i: isize) {
-        self.write_u64(i as u64);
-    }
-    fn write_usize(&mut self, i: usize) {
-        self.write_u64(i as u64);
-    }
-    fn write_u64(&mut self, i: u64) {
-        self.0 = (self.0.rotate_left(5) ^ i).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
-    }
-}
-
-/// A hash set keyed with [`IdHasher`].
-pub type IdSet<T> = HashSet<T, BuildHasherDefault<IdHasher>>;
-
 /// What one observation newly added, per dimension.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Added {
@@ -211,6 +177,12 @@ pub struct LandmarkComplex {
     counts: [u64; 3],
     /// `curve[i]` = counts after observation `i + 1` (the paper's x-axis).
     curve: Vec<[u64; 3]>,
+    /// The Betti numbers, kept current with every added simplex; `None`
+    /// when the owner does not need them (see [`LandmarkComplex::without_homology`]).
+    homology: Option<Homology>,
+    /// `betti_curve[i]` = Betti numbers after observation `i + 1`, parallel
+    /// to `curve` (empty without homology).
+    betti_curve: Vec<Betti>,
 }
 
 impl Default for LandmarkComplex {
@@ -244,7 +216,37 @@ impl LandmarkComplex {
             log: Vec::new(),
             counts: [0; 3],
             curve: Vec::new(),
+            homology: Some(Homology::new()),
+            betti_curve: Vec::new(),
         })
+    }
+
+    /// An empty complex (faces up to dimension 2) that does not keep its
+    /// Betti numbers: for owners that never ask for them and insert at high
+    /// rates (the training env's reward).
+    pub fn without_homology() -> Self {
+        Self {
+            homology: None,
+            ..Self::new()
+        }
+    }
+
+    /// The Betti numbers now, or `None` for a complex built
+    /// [`without_homology`](LandmarkComplex::without_homology).
+    pub fn betti(&self) -> Option<Betti> {
+        self.homology.as_ref().map(Homology::betti)
+    }
+
+    /// Betti numbers after each observation, parallel to [`LandmarkComplex::curve`]
+    /// (empty without homology). A replica fed by deltas has none: the curve
+    /// is not replicated.
+    pub fn betti_curve(&self) -> &[Betti] {
+        &self.betti_curve
+    }
+
+    /// Column additions the homology's reductions performed (a cost figure).
+    pub fn homology_column_additions(&self) -> Option<u64> {
+        self.homology.as_ref().map(Homology::column_additions)
     }
 
     /// The dimension cap.
@@ -338,17 +340,46 @@ impl LandmarkComplex {
             for i in 0..k {
                 for j in i + 1..k {
                     for l in j + 1..k {
-                        self.add(Simplex::Triangle(ids[i], ids[j], ids[l]), &mut added);
+                        let triangle = Simplex::Triangle(ids[i], ids[j], ids[l]);
+                        if i == 0 {
+                            self.add(triangle, &mut added);
+                        } else {
+                            // The triangles over ids[0] were added above: this
+                            // one's boundary is their sum (see Homology::add_coned_triangle).
+                            self.add_coned(triangle, &mut added);
+                        }
                     }
                 }
             }
         }
         self.curve.push(self.counts);
+        if let Some(h) = &self.homology {
+            self.betti_curve.push(h.betti());
+        }
         Ok(added)
+    }
+
+    /// Adds a triangle whose three cone triangles over one vertex are stored.
+    fn add_coned(&mut self, triangle: Simplex, added: &mut Added) {
+        if self.members.insert(triangle) {
+            if let (Some(h), Simplex::Triangle(a, b, c)) = (&mut self.homology, triangle) {
+                h.add_coned_triangle(a, b, c);
+            }
+            self.log.push(triangle);
+            self.counts[2] += 1;
+            added.new[2] += 1;
+        }
     }
 
     fn add(&mut self, simplex: Simplex, added: &mut Added) {
         if self.members.insert(simplex) {
+            if let Some(h) = &mut self.homology {
+                match simplex {
+                    Simplex::Vertex(a) => h.add_vertex(a),
+                    Simplex::Edge(a, b) => h.add_edge(a, b),
+                    Simplex::Triangle(a, b, c) => h.add_triangle(a, b, c),
+                }
+            }
             self.log.push(simplex);
             self.counts[simplex.dim()] += 1;
             added.new[simplex.dim()] += 1;

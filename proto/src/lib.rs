@@ -3,6 +3,10 @@
 //! - [`complex`]: the landmark complex (simplices up to dimension 2, an
 //!   append-only change log with versions, deltas for replicas, the curve of
 //!   counts per observation).
+//! - [`homology`]: the complex's Betti numbers over Z/2, kept current as
+//!   simplices arrive.
+//! - [`holes`]: the holes the obstacles make in the free space (ground
+//!   truth for b1).
 //! - [`drive`]: the robot's speed and turn-rate limits, the physics step and
 //!   the decision period.
 //! - [`server_api`]: the JSON bodies of the server's HTTP API.
@@ -15,6 +19,9 @@
 pub mod agent_api;
 pub mod complex;
 pub mod drive;
+pub mod holes;
+pub mod homology;
+mod id_hash;
 pub mod sensor;
 pub mod server_api;
 pub mod sim_api;

@@ -132,6 +132,34 @@ pub struct Curve {
     /// `bytes[i]` = request body bytes received by then.
     #[serde(default)]
     pub bytes: Vec<u64>,
+    /// `b0[i]` = connected pieces of the complex after observation `i + 1`.
+    #[serde(default)]
+    pub b0: Vec<u64>,
+    /// `b1[i]` = its holes (independent 1-cycles not filled by triangles).
+    #[serde(default)]
+    pub b1: Vec<u64>,
+}
+
+/// `GET /complex/homology`: the global complex's Betti numbers over Z/2 at
+/// one version (kept current on every commit; see [`crate::homology`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HomologyReport {
+    /// The complex's version these numbers describe.
+    pub version: u64,
+    /// Observations stored at that version.
+    pub observations: u64,
+    /// Connected pieces.
+    pub b0: u64,
+    /// Holes: independent 1-cycles not filled by triangles.
+    pub b1: u64,
+    /// 2-cycles of the stored 2-skeleton (hollow tetrahedra of 4-landmark
+    /// views; not a property of the world).
+    pub b2: u64,
+    /// `V - E + T` = `b0 - b1 + b2`.
+    pub euler_characteristic: i64,
+    /// Time this request took to read the numbers, milliseconds (they are
+    /// maintained at ingest, so this is a lock and a copy).
+    pub elapsed_ms: f64,
 }
 
 /// Every error answer: `{"error": "..."}`.

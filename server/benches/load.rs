@@ -6,8 +6,11 @@
 //!
 //! so a slow-down as the complex grows shows as a ratio below 1.
 //!
+//! Then the same ingest with and without the Betti numbers (fresh servers
+//! taking turns), as a with/without ratio measured in this one run.
+//!
 //! Run: `cargo bench -p lcx-server --bench load` (add `-- --quick` for a
-//! short run). The server runs on its own 2-thread runtime in this process;
+//! short run, `-- --homology` for the with/without comparison only). The server runs on its own 2-thread runtime in this process;
 //! the clients share the same 2 cores, so the figures are a lower bound.
 
 use std::sync::Arc;
@@ -138,39 +141,139 @@ fn report(p: &Phase) -> f64 {
     rps
 }
 
+/// A server on its own 2-thread runtime, on a fresh database.
+struct RunningServer {
+    runtime: tokio::runtime::Runtime,
+    addr: String,
+    stop: tokio::sync::oneshot::Sender<()>,
+    handle: tokio::task::JoinHandle<Result<(), lcx_server::ServerError>>,
+    _dir: tempfile::TempDir,
+}
+
+impl RunningServer {
+    fn start(homology: bool) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let config = lcx_server::Config {
+            db_path: dir.path().join("load.db"),
+            homology,
+        };
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap();
+        let listener = runtime
+            .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+            .unwrap();
+        let addr = listener.local_addr().unwrap().to_string();
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let handle = runtime.spawn(lcx_server::run(listener, config, async {
+            let _ = stop_rx.await;
+        }));
+        Self {
+            runtime,
+            addr,
+            stop,
+            handle,
+            _dir: dir,
+        }
+    }
+
+    fn stop(self) {
+        self.stop.send(()).unwrap();
+        self.runtime.block_on(self.handle).unwrap().unwrap();
+    }
+}
+
+fn fresh_counters() -> (Arc<Vec<AtomicU64>>, Arc<Vec<AtomicU64>>) {
+    (
+        Arc::new((0..CLIENTS).map(|_| AtomicU64::new(0)).collect()),
+        Arc::new((0..CLIENTS).map(|_| AtomicU64::new(0)).collect()),
+    )
+}
+
+/// Ingest with and without the Betti numbers, on fresh servers taking
+/// turns (on, off, on, off, ...), each filled to `fill_to` observations at
+/// 100 per request and then measured at 1 per request. Medians per mode.
+fn compare_homology(
+    client_rt: &tokio::runtime::Runtime,
+    rounds: usize,
+    fill_to: u64,
+    measure: u64,
+) {
+    println!();
+    println!(
+        "ingest with and without homology ({rounds} fresh servers each, alternating; medians)"
+    );
+    let mut results: [Vec<(f64, f64)>; 2] = Default::default();
+    for round in 0..2 * rounds {
+        let homology = round % 2 == 0;
+        let server = RunningServer::start(homology);
+        let (next_seq, versions) = fresh_counters();
+        let (fill, late) = client_rt.block_on(async {
+            let fill = phase(
+                "fill",
+                &server.addr,
+                fill_to / 100,
+                100,
+                &next_seq,
+                &versions,
+            )
+            .await;
+            let late = phase("late", &server.addr, measure, 1, &next_seq, &versions).await;
+            (fill, late)
+        });
+        server.stop();
+        let fill_obs = fill.observations as f64 / fill.elapsed.as_secs_f64();
+        let late_rps = late.requests as f64 / late.elapsed.as_secs_f64();
+        results[usize::from(!homology)].push((fill_obs, late_rps));
+    }
+    let median = |xs: &mut Vec<f64>| {
+        xs.sort_by(f64::total_cmp);
+        xs[xs.len() / 2]
+    };
+    let mut figures = [[0.0; 2]; 2];
+    for (mode, runs) in results.iter().enumerate() {
+        figures[mode][0] = median(&mut runs.iter().map(|r| r.0).collect());
+        figures[mode][1] = median(&mut runs.iter().map(|r| r.1).collect());
+    }
+    println!("figure                                        with      without   with/without");
+    println!(
+        "fill to {fill_to} obs, 100 obs/request (obs/s)  {:>9.0} {:>9.0}   {:.3}",
+        figures[0][0],
+        figures[1][0],
+        figures[0][0] / figures[1][0]
+    );
+    println!(
+        "then 1 obs/request (req/s)                  {:>9.0} {:>9.0}   {:.3}",
+        figures[0][1],
+        figures[1][1],
+        figures[0][1] / figures[1][1]
+    );
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
-    let dir = tempfile::tempdir().unwrap();
-    let config = lcx_server::Config {
-        db_path: dir.path().join("load.db"),
-    };
-
-    let server_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    let listener = server_rt
-        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
-        .unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = server_rt.spawn(lcx_server::run(listener, config, async {
-        let _ = stop_rx.await;
-    }));
+    let only_homology = std::env::args().any(|a| a == "--homology");
+    let server = RunningServer::start(true);
+    let addr = server.addr.clone();
 
     let client_rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .unwrap();
-    let next_seq: Arc<Vec<AtomicU64>> = Arc::new((0..CLIENTS).map(|_| AtomicU64::new(0)).collect());
-    let versions: Arc<Vec<AtomicU64>> = Arc::new((0..CLIENTS).map(|_| AtomicU64::new(0)).collect());
+    let (next_seq, versions) = fresh_counters();
+    let fill_to: u64 = if quick { 20_000 } else { 100_000 };
+    let measure: u64 = if quick { 5_000 } else { 20_000 };
+    if only_homology {
+        server.stop();
+        compare_homology(&client_rt, if quick { 1 } else { 3 }, fill_to, measure);
+        return;
+    }
     println!(
         "lcx-server load: {CLIENTS} clients on loopback, durable commits (WAL, synchronous=FULL)"
     );
-    let fill_to: u64 = if quick { 20_000 } else { 100_000 };
-    let measure: u64 = if quick { 5_000 } else { 20_000 };
     client_rt.block_on(async {
         let first = phase(
             "first 1,000 observations (1 obs/request)",
@@ -244,6 +347,6 @@ fn main() {
             r_first
         );
     });
-    stop_tx.send(()).unwrap();
-    server_rt.block_on(server).unwrap().unwrap();
+    server.stop();
+    compare_homology(&client_rt, if quick { 1 } else { 3 }, fill_to, measure);
 }

@@ -29,6 +29,9 @@ pub enum AppError {
     ShuttingDown,
     #[error("no such route: {0}")]
     NotFound(String),
+    /// `/complex/homology` on a server started with `--no-homology`.
+    #[error("this server keeps no Betti numbers (started with --no-homology)")]
+    HomologyOff,
 }
 
 impl AppError {
@@ -38,7 +41,7 @@ impl AppError {
             AppError::Rejected { status, .. } => *status,
             AppError::AheadOfServer { .. } => StatusCode::CONFLICT,
             AppError::Storage(_) | AppError::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
-            AppError::NotFound(_) => StatusCode::NOT_FOUND,
+            AppError::NotFound(_) | AppError::HomologyOff => StatusCode::NOT_FOUND,
         }
     }
 }

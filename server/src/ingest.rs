@@ -21,7 +21,6 @@ use crate::store::{Store, StoreError, StoredObservation};
 pub const MAX_GROUP_JOBS: usize = 512;
 
 /// The in-memory state every reader sees: only committed observations.
-#[derive(Default)]
 pub struct Global {
     /// The global landmark complex, rebuilt from the store on start.
     pub complex: LandmarkComplex,
@@ -41,6 +40,24 @@ pub struct Global {
 }
 
 impl Global {
+    /// An empty state; `homology` says whether the complex keeps its Betti
+    /// numbers (see [`crate::Config::homology`]).
+    pub fn new(homology: bool) -> Self {
+        Self {
+            complex: if homology {
+                LandmarkComplex::new()
+            } else {
+                LandmarkComplex::without_homology()
+            },
+            landmark_observations: HashMap::new(),
+            agent_observations: HashMap::new(),
+            skeleton: Skeleton::default(),
+            communication: Vec::new(),
+            requests_total: 0,
+            bytes_total: 0,
+        }
+    }
+
     /// Merges one committed observation.
     pub fn merge(&mut self, obs: &StoredObservation) -> Added {
         let before = self.complex.version() as usize;

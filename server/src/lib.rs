@@ -36,12 +36,17 @@ use store::{Store, StoreError};
 pub struct Config {
     /// The SQLite database file (created with its folder if missing).
     pub db_path: PathBuf,
+    /// Keep the complex's Betti numbers current on every commit (served at
+    /// `/complex/homology` and in the curve). On by default; off only to
+    /// measure what it costs, or to save its memory on huge complexes.
+    pub homology: bool,
 }
 
 impl Default for Config {
     fn default() -> Self {
         Self {
             db_path: PathBuf::from("data/lcx-server.db"),
+            homology: true,
         }
     }
 }
@@ -70,7 +75,7 @@ impl Server {
         telemetry::init();
         let started = std::time::Instant::now();
         let store = Store::open(&config.db_path)?;
-        let mut global = Global::default();
+        let mut global = Global::new(config.homology);
         let stored = store.load_all()?;
         for obs in &stored {
             global.merge(obs);

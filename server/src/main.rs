@@ -16,6 +16,10 @@ struct Args {
     /// Address to listen on.
     #[arg(long, default_value = "127.0.0.1:7700", env = "LCX_LISTEN")]
     listen: SocketAddr,
+    /// Do not keep the complex's Betti numbers (`/complex/homology` answers
+    /// 404, the curve has no b0/b1 values); only to measure their cost.
+    #[arg(long, env = "LCX_NO_HOMOLOGY")]
+    no_homology: bool,
 }
 
 #[tokio::main]
@@ -27,7 +31,10 @@ async fn main() -> anyhow::Result<()> {
         .with_context(|| format!("cannot listen on {}", args.listen))?;
     // Scripts and tests that pass port 0 find the server by this line.
     lcx_common::address::announce("lcx-server", listener.local_addr()?);
-    let config = lcx_server::Config { db_path: args.db };
+    let config = lcx_server::Config {
+        db_path: args.db,
+        homology: !args.no_homology,
+    };
     let shutdown = async {
         lcx_common::shutdown::signal().await;
         tracing::info!("finishing in-flight requests");

@@ -10,8 +10,8 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{
-    ComplexSnapshot, Curve, Health, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ,
-    ObservationAck, ObservationBatch, SimplicesByDim,
+    ComplexSnapshot, Curve, Health, HomologyReport, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS,
+    MAX_BODY_BYTES, MAX_SEQ, ObservationAck, ObservationBatch, SimplicesByDim,
 };
 use serde::Deserialize;
 use tokio::sync::oneshot;
@@ -29,6 +29,7 @@ pub fn app(state: AppState) -> Router {
         .route("/v1/observations", post(post_observations))
         .route("/complex", get(get_complex))
         .route("/complex/curve", get(get_curve))
+        .route("/complex/homology", get(get_homology))
         .route("/v1/lcca/plan", post(lcca_plan))
         .route("/healthz", get(healthz))
         .route("/metrics", get(metrics_page))
@@ -220,26 +221,36 @@ async fn get_curve(
     let Query(query) = query?;
     let global = state.global();
     let counts = global.complex.curve();
+    let betti = global.complex.betti_curve();
     match query.format.as_deref() {
         None | Some("json") => Ok(Json(Curve {
             observations: counts.len() as u64,
             counts: counts.to_vec(),
             requests: global.communication.iter().map(|c| c[0]).collect(),
             bytes: global.communication.iter().map(|c| c[1]).collect(),
+            b0: betti.iter().map(|b| b.b0).collect(),
+            b1: betti.iter().map(|b| b.b1).collect(),
         })
         .into_response()),
         Some("csv") => {
-            let mut csv = String::with_capacity(24 * (counts.len() + 1));
-            csv.push_str("observation,c0,c1,c2,requests,bytes\n");
-            for (i, (c, comm)) in counts.iter().zip(&global.communication).enumerate() {
+            let mut csv = String::with_capacity(32 * (counts.len() + 1));
+            csv.push_str("observation,c0,c1,c2,requests,bytes,b0,b1\n");
+            for (i, ((c, comm), b)) in counts
+                .iter()
+                .zip(&global.communication)
+                .zip(betti)
+                .enumerate()
+            {
                 csv.push_str(&format!(
-                    "{},{},{},{},{},{}\n",
+                    "{},{},{},{},{},{},{},{}\n",
                     i + 1,
                     c[0],
                     c[1],
                     c[2],
                     comm[0],
-                    comm[1]
+                    comm[1],
+                    b.b0,
+                    b.b1
                 ));
             }
             Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response())
@@ -248,6 +259,25 @@ async fn get_curve(
             "unknown format {other:?}: use json or csv"
         ))),
     }
+}
+
+/// The global complex's Betti numbers, maintained by the writer on every
+/// commit: reading them costs the read lock and a copy.
+async fn get_homology(State(state): State<AppState>) -> Result<Json<HomologyReport>, AppError> {
+    let started = std::time::Instant::now();
+    let global = state.global();
+    let betti = global.complex.betti().ok_or(AppError::HomologyOff)?;
+    let (version, observations) = (global.complex.version(), global.complex.observations());
+    drop(global);
+    Ok(Json(HomologyReport {
+        version,
+        observations,
+        b0: betti.b0,
+        b1: betti.b1,
+        b2: betti.b2,
+        euler_characteristic: betti.euler_characteristic,
+        elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
+    }))
 }
 
 /// The LCCA baseline's next route for one robot (see [`crate::lcca`]).

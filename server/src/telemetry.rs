@@ -99,6 +99,15 @@ pub fn render(global: &Global) -> String {
     );
     let _ = writeln!(out, "# TYPE lcx_complex_version gauge");
     let _ = writeln!(out, "lcx_complex_version {}", global.complex.version());
+    if let Some(b) = global.complex.betti() {
+        let _ = writeln!(
+            out,
+            "# HELP lcx_complex_betti Betti numbers of the global complex over Z/2 (0: pieces, 1: holes)."
+        );
+        let _ = writeln!(out, "# TYPE lcx_complex_betti gauge");
+        let _ = writeln!(out, "lcx_complex_betti{{dim=\"0\"}} {}", b.b0);
+        let _ = writeln!(out, "lcx_complex_betti{{dim=\"1\"}} {}", b.b1);
+    }
     let _ = writeln!(
         out,
         "# HELP lcx_agents Agents that have sent at least one observation."

@@ -13,6 +13,7 @@ use tower::ServiceExt;
 fn open(dir: &tempfile::TempDir) -> Server {
     Server::open(&Config {
         db_path: dir.path().join("lcx.db"),
+        ..Config::default()
     })
     .unwrap()
 }
@@ -180,7 +181,7 @@ async fn curve_is_served_as_csv_too() {
     assert_eq!(
         std::str::from_utf8(&text).unwrap(),
         format!(
-            "observation,c0,c1,c2,requests,bytes\n1,3,3,1,1,{}\n",
+            "observation,c0,c1,c2,requests,bytes,b0,b1\n1,3,3,1,1,{},1,0\n",
             body.len()
         )
     );
@@ -391,6 +392,101 @@ async fn bad_query_strings_and_unknown_routes_get_json_errors() {
     assert!(body["error"].as_str().unwrap().contains("/v2/nothing"));
 }
 
+/// Posts one observation per landmark set, as agent 1 with seqs from `seq0`.
+async fn observe(server: &Server, seq0: u64, views: &[&[u32]]) {
+    for (i, ids) in views.iter().enumerate() {
+        let (status, body) = send(
+            server,
+            post(json!({"agent": 1, "observations": [{"seq": seq0 + i as u64, "landmarks": ids}]})),
+        )
+        .await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+    }
+}
+
+#[tokio::test]
+async fn homology_reports_the_holes_of_the_map_and_survives_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    // Views around two obstacles: a ring of 4 landmarks seen pairwise (a hole),
+    // and a separate ring of triangles (another hole, another piece).
+    observe(&server, 0, &[&[1, 2], &[2, 3], &[3, 4], &[4, 1]]).await;
+    observe(
+        &server,
+        10,
+        &[
+            &[10, 11, 12],
+            &[11, 12, 13],
+            &[12, 13, 14],
+            &[13, 14, 15],
+            &[14, 15, 10],
+            &[15, 10, 11],
+        ],
+    )
+    .await;
+    let (status, h) = send(&server, get("/complex/homology")).await;
+    assert_eq!(status, StatusCode::OK, "{h}");
+    assert_eq!(
+        (h["b0"].as_u64(), h["b1"].as_u64()),
+        (Some(2), Some(2)),
+        "{h}"
+    );
+    assert_eq!(h["observations"], 10);
+    let (_, complex) = send(&server, get("/complex")).await;
+    assert_eq!(h["version"], complex["version"]);
+    let c = &complex["counts"];
+    let euler = c["0"].as_i64().unwrap() - c["1"].as_i64().unwrap() + c["2"].as_i64().unwrap();
+    assert_eq!(h["euler_characteristic"].as_i64(), Some(euler));
+    // A view across the first ring fills its hole; one joining both makes one piece.
+    observe(&server, 20, &[&[1, 2, 3, 4], &[4, 10]]).await;
+    let (_, h) = send(&server, get("/complex/homology")).await;
+    assert_eq!(
+        (h["b0"].as_u64(), h["b1"].as_u64()),
+        (Some(1), Some(1)),
+        "{h}"
+    );
+    // The curve has the same numbers after each observation.
+    let (_, curve) = send(&server, get("/complex/curve")).await;
+    assert_eq!(curve["b0"], json!([1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2, 1]));
+    assert_eq!(curve["b1"], json!([0, 0, 0, 1, 1, 1, 1, 1, 2, 2, 1, 1]));
+    let (_, metrics) = send(&server, get("/metrics")).await;
+    let metrics = metrics.as_str().unwrap().to_owned();
+    assert!(
+        metrics.contains("lcx_complex_betti{dim=\"1\"} 1\n"),
+        "{metrics}"
+    );
+    server.close().await.unwrap();
+    // Rebuilt from the store: the same numbers and the same curve.
+    let server = open(&dir);
+    let (_, again) = send(&server, get("/complex/homology")).await;
+    assert_eq!(
+        (again["b0"].as_u64(), again["b1"].as_u64()),
+        (Some(1), Some(1))
+    );
+    let (_, curve_again) = send(&server, get("/complex/curve")).await;
+    assert_eq!(curve, curve_again);
+}
+
+#[tokio::test]
+async fn a_server_without_homology_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::open(&Config {
+        db_path: dir.path().join("lcx.db"),
+        homology: false,
+    })
+    .unwrap();
+    observe(&server, 0, &[&[1, 2, 3]]).await;
+    let (status, body) = send(&server, get("/complex/homology")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert!(
+        body["error"].as_str().unwrap().contains("--no-homology"),
+        "{body}"
+    );
+    let (_, curve) = send(&server, get("/complex/curve")).await;
+    assert_eq!(curve["b1"], json!([]));
+    assert_eq!(curve["counts"], json!([[3, 3, 1]]));
+}
+
 #[tokio::test]
 async fn the_complex_is_rebuilt_identically_after_a_restart() {
     let dir = tempfile::tempdir().unwrap();
@@ -457,6 +553,7 @@ async fn a_real_socket_serves_concurrent_clients_and_shuts_down_gracefully() {
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let config = Config {
         db_path: dir.path().join("lcx.db"),
+        ..Config::default()
     };
     let server = tokio::spawn(lcx_server::run(listener, config.clone(), async {
         let _ = stop_rx.await;

@@ -271,7 +271,8 @@ impl BatchedEnv {
         }
         Slot {
             world,
-            complex: LandmarkComplex::new(),
+            // The reward needs counts only; Betti numbers would cost every step.
+            complex: LandmarkComplex::without_homology(),
             first_seen: vec![u64::MAX; nl],
             synced: vec![0; n],
             scans,
