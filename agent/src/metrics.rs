@@ -49,9 +49,25 @@ pub struct AgentMetrics {
     pub collisions: AtomicU64,
     /// Replica size.
     pub replica_version: AtomicU64,
+    /// The replica's Betti numbers (this robot's picture of the map: pieces
+    /// and holes), to compare with the server's `/complex/homology`.
+    pub replica_b0: AtomicU64,
+    pub replica_b1: AtomicU64,
     pub pending: AtomicU64,
     inference_ns: Mutex<hdrhistogram::Histogram<u64>>,
     step_ns: Mutex<hdrhistogram::Histogram<u64>>,
+}
+
+impl AgentMetrics {
+    /// Records the replica's version and Betti numbers.
+    pub fn set_replica(&self, replica: &lcx_proto::LandmarkComplex) {
+        use std::sync::atomic::Ordering::Relaxed;
+        self.replica_version.store(replica.version(), Relaxed);
+        if let Some(b) = replica.betti() {
+            self.replica_b0.store(b.b0, Relaxed);
+            self.replica_b1.store(b.b1, Relaxed);
+        }
+    }
 }
 
 impl Default for AgentMetrics {
@@ -98,6 +114,8 @@ impl AgentMetrics {
             sim_requests: AtomicU64::new(0),
             collisions: AtomicU64::new(0),
             replica_version: AtomicU64::new(0),
+            replica_b0: AtomicU64::new(0),
+            replica_b1: AtomicU64::new(0),
             pending: AtomicU64::new(0),
             inference_ns: Mutex::new(hist()),
             step_ns: Mutex::new(hist()),
@@ -146,6 +164,8 @@ impl AgentMetrics {
             sim_requests: g(&self.sim_requests),
             collisions: g(&self.collisions),
             replica_version: g(&self.replica_version),
+            replica_b0: g(&self.replica_b0),
+            replica_b1: g(&self.replica_b1),
             inference: summarize(&self.inference_ns.lock().unwrap_or_else(|e| e.into_inner())),
             decision: summarize(&self.step_ns.lock().unwrap_or_else(|e| e.into_inner())),
         }
@@ -247,6 +267,16 @@ const GAUGES: &[Series<f64>] = &[
         "lcx_agent_replica_version",
         "Version of the local replica of the complex.",
         |s| s.replica_version as f64,
+    ),
+    (
+        "lcx_agent_replica_b0",
+        "Connected pieces of the local replica of the complex (its Betti number b0).",
+        |s| s.replica_b0 as f64,
+    ),
+    (
+        "lcx_agent_replica_b1",
+        "Holes in the local replica of the complex (its Betti number b1).",
+        |s| s.replica_b1 as f64,
     ),
     (
         "lcx_agent_inference_p50_seconds",

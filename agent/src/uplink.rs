@@ -294,7 +294,7 @@ async fn flush_once(
         let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
         let out = ob.acknowledge(up_to, since, &ack);
         m.pending.store(ob.pending_len() as u64, Relaxed);
-        m.replica_version.store(ob.replica().version(), Relaxed);
+        m.set_replica(ob.replica());
         out
     };
     AgentMetrics::add(&m.observations_acked, out.acked as u64);
@@ -328,7 +328,7 @@ async fn resync_replica(
     let delta = snap.update.ok_or(UplinkError::NoUpdate)?;
     let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
     ob.reset_replica(&delta)?;
-    m.replica_version.store(ob.replica().version(), Relaxed);
+    m.set_replica(ob.replica());
     AgentMetrics::add(&m.resyncs, 1);
     tracing::info!(
         version = ob.replica().version(),

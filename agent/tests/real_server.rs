@@ -29,9 +29,16 @@ async fn start_server(
     let addr = listener.local_addr().unwrap().to_string();
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let h = tokio::spawn(async move {
-        lcx_server::run(listener, lcx_server::Config { db_path: db }, async move {
-            let _ = rx.await;
-        })
+        lcx_server::run(
+            listener,
+            lcx_server::Config {
+                db_path: db,
+                ..Default::default()
+            },
+            async move {
+                let _ = rx.await;
+            },
+        )
         .await
         .unwrap();
     });

@@ -31,6 +31,7 @@ async fn four_agents_real_sim_real_server() {
         listener,
         lcx_server::Config {
             db_path: dir.path().join("lcx.db"),
+            ..Default::default()
         },
         async move {
             let _ = server_stop_rx.await;

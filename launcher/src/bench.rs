@@ -10,7 +10,10 @@
 //! - `<sweep>-at-<N>.png`: counts at N observations per condition with CI bars;
 //! - `<condition>-curves.png`: counts vs observations with shaded CI bands;
 //! - `summary.md`: the tables, with the ratios to LCCA of every learned policy
-//!   (`learned` = models/policy.onnx, and each ONNX file given).
+//!   (`learned` = models/policy.onnx, and each ONNX file given), and the
+//!   topology section (b1 against the world's holes, see [`crate::bench_topology`]);
+//! - `topology.csv`, `<condition>-topology.png`: the topology figures per run
+//!   and b1 vs observations per policy.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -23,6 +26,7 @@ use lcx_common::child::{CpuList, available_cpus, job_cpus};
 use lcx_proto::sim_api::Clock;
 use plotters::prelude::*;
 
+use crate::bench_topology;
 use crate::stats::mean_ci;
 use crate::up::{RunReport, Transport, UpArgs, up};
 
@@ -185,8 +189,9 @@ fn finished(dir: &Path) -> bool {
         .is_ok_and(|report| report.failures.is_empty() && dir.join("curve.csv").exists())
 }
 
-/// Reads a run's `curve.csv` as rows of `[c0, c1, c2, requests, bytes]`.
-fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 5]>> {
+/// Reads a run's `curve.csv` as rows of `[c0, c1, c2, requests, bytes, b0,
+/// b1]` (NaN where a curve has no b0/b1 columns).
+fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 7]>> {
     let text = std::fs::read_to_string(dir.join("curve.csv"))
         .with_context(|| format!("no curve in {}", dir.display()))?;
     let mut rows = Vec::new();
@@ -196,8 +201,9 @@ fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 5]>> {
             .skip(1)
             .map(|x| x.parse().unwrap_or(f64::NAN))
             .collect();
-        if v.len() == 5 {
-            rows.push([v[0], v[1], v[2], v[3], v[4]]);
+        if v.len() >= 5 {
+            let b = |i: usize| v.get(i).copied().unwrap_or(f64::NAN);
+            rows.push([v[0], v[1], v[2], v[3], v[4], b(5), b(6)]);
         }
     }
     Ok(rows)
@@ -330,7 +336,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
 }
 
 /// Per condition and policy: the runs' curves.
-type Curves = BTreeMap<(String, String), Vec<Vec<[f64; 5]>>>;
+type Curves = BTreeMap<(String, String), Vec<Vec<[f64; 7]>>>;
 
 fn aggregate(
     args: &BenchArgs,
@@ -358,7 +364,7 @@ fn aggregate(
         }
     }
     // Counts at N observations (the last point if a run has fewer).
-    let at = |runs: &Vec<Vec<[f64; 5]>>, k: usize| -> Vec<f64> {
+    let at = |runs: &Vec<Vec<[f64; 7]>>, k: usize| -> Vec<f64> {
         runs.iter()
             .filter_map(|r| {
                 r.get(n_obs.saturating_sub(1))
@@ -461,10 +467,72 @@ fn aggregate(
             n_obs,
         )?;
     }
+    topology_sections(args, conds, pols, seeds, &mut md)?;
     std::fs::write(args.out.join("aggregate.csv"), csv)?;
     std::fs::write(args.out.join("summary.md"), md)?;
     let command: Vec<String> = std::env::args().collect();
     std::fs::write(args.out.join("command.txt"), command.join(" ") + "\n")?;
+    Ok(())
+}
+
+/// The topology section of summary.md (b1 against the world's holes),
+/// `topology.csv` and a `<condition>-topology.png` per condition.
+fn topology_sections(
+    args: &BenchArgs,
+    conds: &[Condition],
+    pols: &[PolicyChoice],
+    seeds: u64,
+    md: &mut String,
+) -> anyhow::Result<()> {
+    let mut csv = String::from(bench_topology::CSV_HEADER);
+    let _ = writeln!(
+        md,
+        "\n## Topology: holes in the map (b1) against holes in the world\n\n\
+         Holes in the world: pieces of touching obstacles that do not touch the outer wall \
+         (docs/design.md#14-topology-of-the-map). b1 = holes from: the observation from which b1 \
+         equals the world's holes to the end of the run, median over the runs that end so; one piece \
+         from: the same for b0 = 1. Means ± 95% CI over seeds.\n"
+    );
+    for c in conds {
+        let mut per_policy = Vec::new();
+        for p in pols {
+            let mut runs = Vec::new();
+            for seed in 1..=seeds {
+                let dir = args
+                    .out
+                    .join("runs")
+                    .join(&c.label)
+                    .join(&p.label)
+                    .join(format!("seed-{seed}"));
+                if !finished(&dir) {
+                    continue;
+                }
+                let report: RunReport =
+                    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json"))?)
+                        .with_context(|| format!("cannot read {}/summary.json", dir.display()))?;
+                let Some(topology) = report.topology else {
+                    continue;
+                };
+                let curve = read_curve(&dir)?;
+                runs.push(bench_topology::TopologyRun {
+                    topology,
+                    b1: curve.iter().map(|row| row[6]).collect(),
+                });
+            }
+            per_policy.push(bench_topology::PolicyRuns {
+                policy: &p.label,
+                runs,
+            });
+        }
+        md.push_str(&bench_topology::condition_section(
+            &args.out,
+            &c.label,
+            &per_policy,
+            args.observations,
+            &mut csv,
+        )?);
+    }
+    std::fs::write(args.out.join("topology.csv"), csv)?;
     Ok(())
 }
 

@@ -4,7 +4,9 @@
 //! `lcx bench` runs sweeps of such runs and aggregates them.
 
 pub mod bench;
+pub mod bench_topology;
 pub mod command_lines;
 pub mod plot;
 pub mod stats;
+pub mod topology;
 pub mod up;

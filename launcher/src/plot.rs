@@ -6,23 +6,27 @@ use std::path::Path;
 use anyhow::Context;
 use plotters::prelude::*;
 
-/// `observation,c0,c1,c2,requests,bytes` rows (requests and bytes are the
-/// server's cumulative observation requests and request bytes when that
-/// observation was committed).
+/// `observation,c0,c1,c2,requests,bytes,b0,b1` rows (requests and bytes are
+/// the server's cumulative observation requests and request bytes when that
+/// observation was committed; b0 and b1 the complex's Betti numbers then,
+/// empty when the server keeps none).
 pub fn curve_csv(curve: &lcx_proto::server_api::Curve) -> String {
-    let mut out = String::from("observation,c0,c1,c2,requests,bytes\n");
+    let mut out = String::from("observation,c0,c1,c2,requests,bytes,b0,b1\n");
+    let cell = |v: Option<&u64>| v.map(u64::to_string).unwrap_or_default();
     for (i, c) in curve.counts.iter().enumerate() {
         let requests = curve.requests.get(i).copied().unwrap_or(0);
         let bytes = curve.bytes.get(i).copied().unwrap_or(0);
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{}",
             i + 1,
             c[0],
             c[1],
             c[2],
             requests,
-            bytes
+            bytes,
+            cell(curve.b0.get(i)),
+            cell(curve.b1.get(i))
         );
     }
     out

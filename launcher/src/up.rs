@@ -7,12 +7,14 @@ use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use lcx_common::child::{CpuList, Proc, binary, tail};
 use lcx_proto::agent_api::RunSummary;
+use lcx_proto::holes::obstacle_topology;
 use lcx_proto::server_api::{Curve, Health};
-use lcx_proto::sim_api::{Clock, Health as SimHealth};
+use lcx_proto::sim_api::{Clock, Health as SimHealth, WorldState};
 
 pub use crate::command_lines::Transport;
 use crate::command_lines::{self, SimPlan};
 use crate::plot;
+use crate::topology::{self, RunTopology};
 
 /// Everything `lcx up` can be told.
 #[derive(Debug, Clone, clap::Args)]
@@ -96,6 +98,10 @@ pub struct RunReport {
     pub bytes_up: u64,
     pub bytes_down: u64,
     pub agent_summaries: Vec<RunSummary>,
+    /// The complex's b0/b1 against the world's holes (absent when the server
+    /// keeps no Betti numbers or the sim's ground truth could not be read).
+    #[serde(default)]
+    pub topology: Option<RunTopology>,
     pub failures: Vec<String>,
 }
 
@@ -120,7 +126,14 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     let curve = stopped
         .curve
         .context("could not read the curve from the server")?;
-    let report = report(
+    let run_topology = stopped.world.as_ref().and_then(|w| {
+        topology::run_topology(
+            &curve,
+            args.observations,
+            obstacle_topology(&w.arena, &w.obstacles),
+        )
+    });
+    let mut report = report(
         &args,
         policy,
         &curve,
@@ -129,6 +142,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         started,
         failures,
     );
+    report.topology = run_topology;
     write_outputs(&args, &out, &curve, &report)?;
     if !args.embedded {
         print_summary(&report, args.observations, &out);
@@ -177,6 +191,8 @@ struct Run {
     /// The sim's Unix socket, removed after the sim (a killed sim leaves it).
     socket: Option<PathBuf>,
     client: reqwest::Client,
+    /// The run folder.
+    out: PathBuf,
 }
 
 impl Run {
@@ -224,6 +240,7 @@ impl Run {
             sim_url,
             socket,
             client,
+            out: out.to_path_buf(),
         })
     }
 
@@ -281,6 +298,19 @@ impl Run {
             }
         }
         let curve = get_json(&self.client, &format!("{}/complex/curve", self.server_url)).await;
+        // The map and the world it describes, for inspection and the topology figures.
+        let complex = get_text(&self.client, &format!("{}/complex", self.server_url)).await;
+        let world_text = get_text(&self.client, &format!("{}/world", self.sim_url)).await;
+        let world = world_text
+            .as_deref()
+            .and_then(|t| serde_json::from_str::<WorldState>(t).ok());
+        for (name, text) in [("complex.json", complex), ("world.json", world_text)] {
+            if let Some(text) = text
+                && let Err(e) = std::fs::write(self.out.join(name), text)
+            {
+                tracing::warn!(error = %e, file = name, "could not save");
+            }
+        }
         let _ = self.sim.stop(Duration::from_secs(5)).await;
         if let Some(path) = &self.socket {
             let _ = std::fs::remove_file(path);
@@ -289,7 +319,11 @@ impl Run {
         if !server_status.is_some_and(|s| s.success()) && failures.is_empty() && !interrupted {
             failures.push(format!("server did not exit cleanly ({server_status:?})"));
         }
-        Stopped { summaries, curve }
+        Stopped {
+            summaries,
+            curve,
+            world,
+        }
     }
 }
 
@@ -299,6 +333,8 @@ struct Stopped {
     summaries: Vec<RunSummary>,
     /// The server's curve, read before it was stopped.
     curve: Option<Curve>,
+    /// The sim's ground truth at the end, read before it was stopped.
+    world: Option<WorldState>,
 }
 
 fn sim_plan(args: &UpArgs, socket: Option<PathBuf>) -> SimPlan {
@@ -433,6 +469,7 @@ fn report(
         bytes_up: sum(|s| s.metrics.bytes_up),
         bytes_down: sum(|s| s.metrics.bytes_down),
         agent_summaries: summaries.to_vec(),
+        topology: None,
         failures,
     }
 }
@@ -455,11 +492,26 @@ fn write_outputs(
     if let Err(e) = plot::curve_png(&curve.counts, &title, &out.join("curve.png")) {
         tracing::warn!(error = %e, "could not draw curve.png");
     }
+    if let Some(t) = &report.topology
+        && let Err(e) =
+            topology::topology_png(curve, t.world.holes, &title, &out.join("topology.png"))
+    {
+        tracing::warn!(error = %e, "could not draw topology.png");
+    }
     std::fs::write(
         out.join("summary.json"),
         serde_json::to_string_pretty(report)?,
     )?;
     Ok(())
+}
+
+/// GET `url` as text; `None` when the request fails or is not a 200.
+async fn get_text(client: &reqwest::Client, url: &str) -> Option<String> {
+    let response = client.get(url).send().await.ok()?;
+    if !response.status().is_success() {
+        return None;
+    }
+    response.text().await.ok()
 }
 
 /// GET `url` as JSON; `None` when the request or the parse fails (a child
@@ -506,6 +558,26 @@ fn print_summary(r: &RunReport, target: u64, out: &Path) {
         "| bytes up / down                | {} / {} |",
         r.bytes_up, r.bytes_down
     );
+    if let Some(t) = &r.topology {
+        let from =
+            |o: Option<u64>| o.map_or_else(|| "not by the end".to_owned(), |n| n.to_string());
+        println!(
+            "| obstacles (at the wall), holes | {} ({}), {} |",
+            t.world.obstacles, t.world.wall_touching, t.world.holes
+        );
+        println!(
+            "| b0 / b1 at {target:<5}             | {} / {} |",
+            t.betti_at_target[0], t.betti_at_target[1]
+        );
+        println!(
+            "| one piece from observation     | {} |",
+            from(t.connected_from)
+        );
+        println!(
+            "| b1 = holes from observation    | {} |",
+            from(t.holes_match_from)
+        );
+    }
     let found: u64 = r.counts_final.iter().sum();
     if found > 0 {
         println!(

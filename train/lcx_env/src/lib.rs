@@ -402,6 +402,55 @@ fn cell_centres(py: Python<'_>) -> PyResult<Bound<'_, PyArray2<f32>>> {
     PyArray1::from_vec(py, xy).reshape([GRID * GRID, 2])
 }
 
+/// The Betti numbers of a simplicial complex over Z/2, as the LCX server
+/// computes them (`lcx_proto::homology`, incrementally, faces first).
+/// `simplices`: every simplex once, each 1 to 3 distinct landmark ids, closed
+/// under faces, in any order. Returns a dict with b0, b1, b2 and
+/// euler_characteristic.
+#[pyfunction]
+fn betti<'py>(py: Python<'py>, simplices: Vec<Vec<u32>>) -> PyResult<Bound<'py, PyDict>> {
+    use lcx_proto::Simplex;
+    use std::collections::HashSet;
+    let mut parsed = Vec::with_capacity(simplices.len());
+    for ids in &simplices {
+        let s = Simplex::from_ids(ids).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        parsed.push(s);
+    }
+    let members: HashSet<Simplex> = parsed.iter().copied().collect();
+    if members.len() != parsed.len() {
+        return Err(PyValueError::new_err("a simplex is listed twice"));
+    }
+    if let Some((s, f)) = parsed.iter().find_map(|s| {
+        s.facets()
+            .into_iter()
+            .find(|f| !members.contains(f))
+            .map(|f| (s, f))
+    }) {
+        return Err(PyValueError::new_err(format!(
+            "not closed under faces: {:?} lacks its face {:?}",
+            s.ids(),
+            f.ids()
+        )));
+    }
+    // Faces first: vertices, then edges, then triangles, each in the given order.
+    parsed.sort_by_key(Simplex::dim);
+    let mut h = lcx_proto::homology::Homology::new();
+    for s in &parsed {
+        match *s {
+            Simplex::Vertex(a) => h.add_vertex(a),
+            Simplex::Edge(a, b) => h.add_edge(a, b),
+            Simplex::Triangle(a, b, c) => h.add_triangle(a, b, c),
+        }
+    }
+    let b = h.betti();
+    let d = PyDict::new(py);
+    d.set_item("b0", b.b0)?;
+    d.set_item("b1", b.b1)?;
+    d.set_item("b2", b.b2)?;
+    d.set_item("euler_characteristic", b.euler_characteristic)?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _lcx_env(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyBatchedEnv>()?;
@@ -419,5 +468,6 @@ fn _lcx_env(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("AGENT_RADIUS", AGENT_RADIUS)?;
     m.add("CELL_SIZE_M", CELL_SIZE_M)?;
     m.add_function(wrap_pyfunction!(cell_centres, m)?)?;
+    m.add_function(wrap_pyfunction!(betti, m)?)?;
     Ok(())
 }

@@ -10,6 +10,8 @@
   ``CH_AGENT``, ``CH_OBSTACLE``, ``CH_DETECTED``, ``SENSOR_RANGE``,
   ``AGENT_RADIUS`` and ``CELL_SIZE_M`` (metres), and :func:`cell_centres`, the
   body-frame (forward, left) centre of every cell, row-major [GRID * GRID, 2].
+- :func:`betti`: the Betti numbers of a simplicial complex over Z/2 as the
+  LCX server computes them (``lcx_proto::homology``).
 """
 
 from ._lcx_env import (
@@ -26,12 +28,13 @@ from ._lcx_env import (
     SENSOR_RANGE,
     BatchedEnv,
     Curriculum,
+    betti,
     cell_centres,
 )
 
 __all__ = [
     "AGENT_RADIUS", "CELL_SIZE_M", "CH_AGENT", "CH_DETECTED", "CH_OBSTACLE", "CH_UNDETECTED", "CHANNELS", "GRID", "OBS_LEN",
-    "OBS_SHAPE", "SENSOR_RANGE", "BatchedEnv", "Curriculum", "LcxParallelEnv", "cell_centres", "parallel_env",
+    "OBS_SHAPE", "SENSOR_RANGE", "BatchedEnv", "Curriculum", "LcxParallelEnv", "betti", "cell_centres", "parallel_env",
 ]
 
 
