@@ -9,7 +9,7 @@
 # Uses the repository's .venv (created by scripts/setup-python.sh). Installs
 # torch (CPU build; from PyPI it pulls CUDA wheels, ~3 GB, once), gymnasium,
 # pettingzoo, onnx, onnxruntime, pytest, maturin, pyyaml, matplotlib and
-# ruff, then the trainer package itself in editable mode
+# ruff and gudhi (the homology cross-check), then the trainer package itself in editable mode
 # (`pip install --no-deps -e train`, train/pyproject.toml), so that
 # `python -m lcx_train ...` works from any directory.
 # The bindings are rebuilt only when their Rust sources (train/lcx_env,
@@ -42,11 +42,12 @@ RUFF_VERSION="0.17.5"
 REQS=(
     "torch==2.15.*" "numpy" "gymnasium==1.4.*" "pettingzoo==1.27.*" "onnx"
     "onnxruntime==1.31.1" "pytest" "maturin" "pyyaml" "matplotlib" "ruff==$RUFF_VERSION"
+    "gudhi==3.13.*"
 )
 have_reqs() {
     "$PY" - "$RUFF_VERSION" <<'PY' 2>/dev/null
 import importlib.metadata as m, sys
-want = {"torch": "2.15", "gymnasium": "1.4", "pettingzoo": "1.27", "onnxruntime": "1.31.1"}
+want = {"torch": "2.15", "gymnasium": "1.4", "pettingzoo": "1.27", "onnxruntime": "1.31.1", "gudhi": "3.13"}
 if m.version("ruff") != sys.argv[1]:
     sys.exit(1)
 for k, v in want.items():
