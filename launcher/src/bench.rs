@@ -45,6 +45,10 @@ pub struct BenchArgs {
     /// Which sweeps: occupancy, destruction or both.
     #[arg(long, default_value = "both")]
     pub sweep: String,
+    /// Only these conditions of the chosen sweeps, by label, comma separated
+    /// (e.g. `occ-0.227,pl-0`; default: all of them).
+    #[arg(long, value_delimiter = ',')]
+    pub conditions: Vec<String>,
     /// Policies, comma separated: learned (models/policy.onnx), lcca, greedy,
     /// or paths of ONNX files.
     #[arg(long, value_delimiter = ',', default_value = "learned,lcca,greedy")]
@@ -211,7 +215,14 @@ fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 7]>> {
 
 /// Runs the sweep and writes every output; returns the results folder.
 pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
-    let conds = conditions(&args.sweep, args.quick)?;
+    let mut conds = conditions(&args.sweep, args.quick)?;
+    if !args.conditions.is_empty() {
+        let known: Vec<String> = conds.iter().map(|c| c.label.clone()).collect();
+        if let Some(unknown) = args.conditions.iter().find(|l| !known.contains(l)) {
+            bail!("unknown condition {unknown:?}: the chosen sweeps have {}", known.join(", "));
+        }
+        conds.retain(|c| args.conditions.contains(&c.label));
+    }
     let pols = policies(&args.policies)?;
     let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { 10 });
     let cpus = available_cpus();

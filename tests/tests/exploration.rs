@@ -12,7 +12,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use lcx_proto::agent_api::RunSummary;
-use lcx_proto::server_api::{ComplexSnapshot, Curve, Health};
+use lcx_proto::server_api::{ComplexSnapshot, Curve, Health, HomologyReport};
 use lcx_proto::{LandmarkComplex, Simplex};
 use lcx_tests::{binary, repo_root, start_listening, terminate};
 use serde_json::Value;
@@ -138,6 +138,10 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
             summary.unacked_at_exit, 0,
             "agent {i} left observations unacknowledged: {summary:?}"
         );
+        assert!(
+            summary.metrics.replica_b0 >= 1,
+            "agent {i} reported no piece in its replica: {summary:?}"
+        );
     }
     assert_eq!(replicas.len(), 4, "every agent wrote its replica at exit");
 
@@ -194,6 +198,27 @@ fn explore(policy: &str, extra: &[&str], unix_socket: bool) {
         .json()
         .unwrap();
     assert_eq!(curve.observations, snap.observations);
+    // The map's topology does not depend on the order views arrived in: the
+    // server's Betti numbers (built in commit order) equal those of the
+    // union built agent by agent.
+    let homology: HomologyReport = client
+        .get(format!("{}/complex/homology", server.url))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    let expected = union.betti().unwrap();
+    assert_eq!(
+        (homology.b0, homology.b1, homology.euler_characteristic),
+        (expected.b0, expected.b1, expected.euler_characteristic),
+        "server's homology {homology:?} != the union's {expected:?}"
+    );
+    assert_eq!(homology.version, snap.version);
+    assert_eq!(
+        (curve.b0.last().copied(), curve.b1.last().copied()),
+        (Some(homology.b0), Some(homology.b1)),
+        "the curve's last b0/b1 differ from /complex/homology"
+    );
     for w in curve.counts.windows(2) {
         for k in 0..3 {
             assert!(
