@@ -219,7 +219,10 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
     if !args.conditions.is_empty() {
         let known: Vec<String> = conds.iter().map(|c| c.label.clone()).collect();
         if let Some(unknown) = args.conditions.iter().find(|l| !known.contains(l)) {
-            bail!("unknown condition {unknown:?}: the chosen sweeps have {}", known.join(", "));
+            bail!(
+                "unknown condition {unknown:?}: the chosen sweeps have {}",
+                known.join(", ")
+            );
         }
         conds.retain(|c| args.conditions.contains(&c.label));
     }
