@@ -11,6 +11,7 @@ use lcx_agent::policy::onnx::{OnnxOptions, Sampling};
 use lcx_agent::policy::spec::PolicySpec;
 use lcx_agent::runner::{self, RunConfig};
 use lcx_proto::agent_api::SimTransport;
+use lcx_proto::server_api::Health;
 use tokio::sync::watch;
 
 /// One LCX robot: registers with the sim, then scan -> encode -> policy -> act;
@@ -18,6 +19,11 @@ use tokio::sync::watch;
 #[derive(Parser, Debug)]
 #[command(name = "lcx-agent", version)]
 struct Cli {
+    /// Finish (final flush, summary line, exit 0) once the server holds this
+    /// many observations, polling its `/healthz` every second: for runs with
+    /// no launcher to stop the agents (`docker compose`).
+    #[arg(long, env = "LCX_OBSERVATIONS")]
+    until_observations: Option<u64>,
     /// Sim base URL.
     #[arg(long, env = "LCX_SIM", default_value = "http://127.0.0.1:7100")]
     sim: String,
@@ -110,6 +116,37 @@ fn sim_transport_parser() -> impl clap::builder::TypedValueParser<Value = SimTra
     .try_map(|s| s.parse::<SimTransport>())
 }
 
+/// Polls the server's `/healthz` every second and asks for the stop once it
+/// holds `target` observations (an unreachable server is asked again).
+async fn stop_at_target(server: String, target: u64, stop: Arc<watch::Sender<bool>>) {
+    let url = format!("{}/healthz", server.trim_end_matches('/'));
+    let Ok(client) = reqwest::Client::builder()
+        .timeout(Duration::from_secs(2))
+        .build()
+    else {
+        tracing::error!("cannot build an HTTP client; --until-observations is ignored");
+        return;
+    };
+    loop {
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let health = match client.get(&url).send().await {
+            Ok(r) => r.json::<Health>().await.ok(),
+            Err(_) => None,
+        };
+        if let Some(h) = health
+            && h.observations >= target
+        {
+            tracing::info!(
+                observations = h.observations,
+                target,
+                "the server holds the target; finishing with a final flush"
+            );
+            let _ = stop.send(true);
+            return;
+        }
+    }
+}
+
 fn secs(s: f64) -> Duration {
     Duration::from_secs_f64(s.max(0.001))
 }
@@ -139,11 +176,20 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     let policy_name = policy.name().to_string();
 
     let (stop_tx, stop_rx) = watch::channel(false);
+    let stop_tx = Arc::new(stop_tx);
+    let on_signal = Arc::clone(&stop_tx);
     tokio::spawn(async move {
         lcx_common::shutdown::signal().await;
         tracing::info!("stop requested; finishing with a final flush");
-        let _ = stop_tx.send(true);
+        let _ = on_signal.send(true);
     });
+    if let Some(target) = cli.until_observations {
+        tokio::spawn(stop_at_target(
+            cli.server.clone(),
+            target,
+            Arc::clone(&stop_tx),
+        ));
+    }
 
     let metrics = Arc::new(AgentMetrics::new());
     if let Some(addr) = &cli.metrics_listen {

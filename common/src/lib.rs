@@ -5,10 +5,13 @@
 //! - [`shutdown`]: the future that resolves on Ctrl-C, SIGTERM or SIGHUP.
 //! - [`address`]: the one stdout line a server prints with the address it
 //!   bound, and how a parent finds it again.
+//! - [`health`]: a blocking `GET /healthz` with `std` only (container health
+//!   checks).
 //! - [`child`]: start a binary (optionally pinned to CPUs), learn its address,
 //!   stop it with SIGTERM then SIGKILL; CPU lists.
 
 pub mod address;
 pub mod child;
+pub mod health;
 pub mod logging;
 pub mod shutdown;

@@ -20,12 +20,22 @@ struct Args {
     /// 404, the curve has no b0/b1 values); only to measure their cost.
     #[arg(long, env = "LCX_NO_HOMOLOGY")]
     no_homology: bool,
+    /// Only probe `GET /healthz` of a server listening on `--listen` and exit
+    /// 0 when it answers 200, 1 otherwise (a container's health check; the
+    /// image has no curl).
+    #[arg(long)]
+    health_check: bool,
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     lcx_common::logging::init();
     let args = Args::parse();
+    if args.health_check {
+        lcx_common::health::probe(args.listen, "/healthz", std::time::Duration::from_secs(3))
+            .context("health check failed")?;
+        return Ok(());
+    }
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("cannot listen on {}", args.listen))?;
