@@ -4,7 +4,8 @@
 # lints (rustfmt, clippy with warnings as errors), then runs every Rust test
 # of the workspace (unit, property, HTTP, cross-process), then the Python
 # suite (bindings, MA-POCA trainer, ONNX export; ruff first) with torch from
-# PyPI.
+# PyPI; then, where a Docker engine answers, the docker compose deployment
+# end to end (deploy/test-compose.sh).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -32,3 +33,11 @@ cargo test --workspace --locked --no-fail-fast
 
 echo "== Python: bindings (PyO3), trainer, export (pytest)"
 scripts/test-python.sh
+
+echo "== docker compose: the 4-agent run in containers (deploy/test-compose.sh)"
+if docker info >/dev/null 2>&1; then
+    # the debug binaries the steps above built, not a release build of its own
+    LCX_PROFILE=debug LCX_BIN_DIR="$ROOT/target/debug" deploy/test-compose.sh
+else
+    echo "SKIPPED: no Docker engine answers \`docker info\` here; deploy/test-compose.sh did not run"
+fi
