@@ -57,7 +57,7 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
             )
             .unwrap();
             let lines: Vec<&str> = curve.lines().collect();
-            assert_eq!(lines[0], "observation,c0,c1,c2,requests,bytes");
+            assert_eq!(lines[0], "observation,c0,c1,c2,requests,bytes,b0,b1");
             assert!(
                 lines.len() > OBS,
                 "run {condition}/{policy}/{seed} stopped early: {} rows",
@@ -69,6 +69,7 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
                 at[1] > 0.0 && at[4] > 0.0,
                 "no landmark found or no request counted: {at:?}"
             );
+            assert!(at[6] >= 1.0, "the map has no piece at all (b0 = {})", at[6]);
             c0.push(at[1]);
         }
         let mean = (c0[0] + c0[1]) / 2.0;
@@ -83,7 +84,35 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
         summary.contains("## occupancy sweep") && summary.contains("## destruction sweep"),
         "{summary}"
     );
+    // The topology section: one row per run, the world's holes from its
+    // obstacles (none in the empty arena), b1 from the curve.
+    assert!(summary.contains("## Topology"), "{summary}");
+    let topology = std::fs::read_to_string(out.join("topology.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = topology
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(
+        rows.len(),
+        12,
+        "3 conditions x 2 policies x 2 seeds:\n{topology}"
+    );
+    for row in &rows {
+        let (condition, obstacles, holes) = (row[0], row[2], row[4]);
+        if condition == "occ-0" {
+            assert_eq!((obstacles, holes), ("0", "0"), "{row:?}");
+        } else {
+            assert!(obstacles.parse::<u64>().unwrap() > 0, "{row:?}");
+        }
+        assert!(
+            holes.parse::<u64>().unwrap() <= obstacles.parse().unwrap(),
+            "{row:?}"
+        );
+    }
     for png in [
+        "occ-0-topology.png",
+        "pl-0.2-topology.png",
         "occupancy-at-40.png",
         "destruction-at-40.png",
         "occ-0-curves.png",
