@@ -342,14 +342,53 @@ pub fn job_cpus(cpus: &[usize], jobs: usize) -> Vec<Vec<usize>> {
 
 /// The last lines of a log file, for error messages.
 pub fn tail(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let text = strip_ansi(&std::fs::read_to_string(path).unwrap_or_default());
     let lines: Vec<&str> = text.lines().collect();
     lines[lines.len().saturating_sub(8)..].join("\n")
+}
+
+/// `text` without ANSI escape sequences (a child's coloured log lines end up
+/// in failure messages and summary.json, which are read as plain text).
+pub fn strip_ansi(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c != '\u{1b}' {
+            out.push(c);
+            continue;
+        }
+        // CSI: ESC [ parameters... final byte in @..~; other escapes: ESC + one char.
+        if chars.peek() == Some(&'[') {
+            chars.next();
+            for c in chars.by_ref() {
+                if ('@'..='~').contains(&c) {
+                    break;
+                }
+            }
+        } else {
+            chars.next();
+        }
+    }
+    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn colour_codes_are_stripped_from_log_tails() {
+        let coloured = "\u{1b}[2m2026-12-16T19:41:27Z\u{1b}[0m \u{1b}[32m INFO\u{1b}[0m \u{1b}[2mlcx::up\u{1b}[0m\u{1b}[2m:\u{1b}[0m done";
+        assert_eq!(
+            strip_ansi(coloured),
+            "2026-12-16T19:41:27Z  INFO lcx::up: done"
+        );
+        assert_eq!(strip_ansi("plain, ünïcode"), "plain, ünïcode");
+        let dir = std::env::temp_dir().join(format!("lcx-tail-{}", std::process::id()));
+        std::fs::write(&dir, format!("{coloured}\n")).unwrap();
+        assert!(!tail(&dir).contains('\u{1b}'));
+        let _ = std::fs::remove_file(&dir);
+    }
 
     #[test]
     fn cpu_lists_parse_ranges_and_refuse_what_this_process_cannot_use() {

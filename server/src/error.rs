@@ -29,6 +29,8 @@ pub enum AppError {
     ShuttingDown,
     #[error("no such route: {0}")]
     NotFound(String),
+    #[error("{path} does not answer {method}")]
+    MethodNotAllowed { method: String, path: String },
     /// `/complex/homology` on a server started with `--no-homology`.
     #[error("this server keeps no Betti numbers (started with --no-homology)")]
     HomologyOff,
@@ -42,6 +44,7 @@ impl AppError {
             AppError::AheadOfServer { .. } => StatusCode::CONFLICT,
             AppError::Storage(_) | AppError::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
             AppError::NotFound(_) | AppError::HomologyOff => StatusCode::NOT_FOUND,
+            AppError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
         }
     }
 }

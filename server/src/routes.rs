@@ -2,7 +2,7 @@
 //! [`AppError`] with a `{"error": ...}` body.
 
 use axum::body::Bytes;
-use axum::extract::rejection::{BytesRejection, JsonRejection, QueryRejection};
+use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{DefaultBodyLimit, Query, State};
 use axum::http::{HeaderMap, StatusCode, Uri, header};
 use axum::response::IntoResponse;
@@ -35,12 +35,25 @@ pub fn app(state: AppState) -> Router {
         .route("/metrics", get(metrics_page))
         .route_layer(axum::middleware::from_fn(telemetry::track))
         .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(axum::middleware::from_fn(telemetry::limit_request_head))
         .with_state(state)
 }
 
-async fn not_found(uri: Uri) -> AppError {
+/// No route: a JSON 404, counted under `route="unmatched"`.
+async fn not_found(method: axum::http::Method, uri: Uri) -> AppError {
+    telemetry::count_unrouted(&method, StatusCode::NOT_FOUND);
     AppError::NotFound(uri.path().to_owned())
+}
+
+/// A route that exists, with another method: a JSON 405, counted likewise.
+async fn method_not_allowed(method: axum::http::Method, uri: Uri) -> AppError {
+    telemetry::count_unrouted(&method, StatusCode::METHOD_NOT_ALLOWED);
+    AppError::MethodNotAllowed {
+        method: method.to_string(),
+        path: uri.path().to_owned(),
+    }
 }
 
 /// Parses a JSON body the way axum's `Json` does (415 without a JSON content
@@ -55,7 +68,8 @@ fn parse_json<T: serde::de::DeserializeOwned>(
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.split(';').next())
         .is_some_and(|mime| {
-            let mime = mime.trim();
+            // Media types are case-insensitive (RFC 9110, 8.3.1).
+            let mime = mime.trim().to_ascii_lowercase();
             mime == "application/json"
                 || (mime.starts_with("application/") && mime.ends_with("+json"))
         });
@@ -283,9 +297,15 @@ async fn get_homology(State(state): State<AppState>) -> Result<Json<HomologyRepo
 /// The LCCA baseline's next route for one robot (see [`crate::lcca`]).
 async fn lcca_plan(
     State(state): State<AppState>,
-    body: Result<Json<lcca::PlanRequest>, JsonRejection>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<lcca::Plan>, AppError> {
-    let Json(request) = body?;
+    let body = body.map_err(|r| AppError::Rejected {
+        status: r.status(),
+        message: r.body_text(),
+    })?;
+    // The same body rules as every JSON route (content type, syntax, fields).
+    let request: lcca::PlanRequest = parse_json(&headers, &body)?;
     let visible = LandmarkComplex::validate_observation(&request.visible)
         .map_err(|e| AppError::BadRequest(e.to_string()))?;
     // The baseline's own lock, taken before the complex's read lock (always

@@ -49,6 +49,58 @@ pub fn init() {
     });
 }
 
+/// Longest request target (path and query) answered normally; longer gets a
+/// JSON 414. Far below hyper's own limit, whose answers have no body.
+pub const MAX_URI_BYTES: usize = 8 * 1024;
+
+/// Most header bytes (names and values) answered normally; more gets a JSON 431.
+pub const MAX_HEADER_BYTES: usize = 16 * 1024;
+
+/// Refuses oversized request targets and headers with the project's JSON
+/// error body (and counts them), before routing reads anything else.
+pub async fn limit_request_head(req: Request, next: Next) -> Response {
+    use axum::http::StatusCode;
+    use axum::response::IntoResponse;
+    let uri_len = req.uri().path_and_query().map_or(0, |p| p.as_str().len());
+    let header_len: usize = req
+        .headers()
+        .iter()
+        .map(|(k, v)| k.as_str().len() + v.len())
+        .sum();
+    let refusal = if uri_len > MAX_URI_BYTES {
+        Some((
+            StatusCode::URI_TOO_LONG,
+            format!("the request target is {uri_len} bytes; at most {MAX_URI_BYTES} are accepted"),
+        ))
+    } else if header_len > MAX_HEADER_BYTES {
+        Some((
+            StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
+            format!("the headers are {header_len} bytes; at most {MAX_HEADER_BYTES} are accepted"),
+        ))
+    } else {
+        None
+    };
+    match refusal {
+        Some((status, message)) => {
+            count_unrouted(req.method(), status);
+            crate::AppError::Rejected { status, message }.into_response()
+        }
+        None => next.run(req).await,
+    }
+}
+
+/// Counts a request answered before or without a route (404, 405, 414, 431)
+/// under `route="unmatched"`.
+pub fn count_unrouted(method: &axum::http::Method, status: axum::http::StatusCode) {
+    metrics::counter!(
+        "lcx_http_requests_total",
+        "method" => method.as_str().to_owned(),
+        "route" => "unmatched",
+        "status" => status.as_u16().to_string()
+    )
+    .increment(1);
+}
+
 /// Counts every request by route and status and records its latency.
 pub async fn track(req: Request, next: Next) -> Response {
     let started = Instant::now();

@@ -392,6 +392,67 @@ async fn bad_query_strings_and_unknown_routes_get_json_errors() {
     assert!(body["error"].as_str().unwrap().contains("/v2/nothing"));
 }
 
+#[tokio::test]
+async fn every_refusal_has_a_json_body_and_is_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    // A route that exists, another method.
+    let (status, body) = send(
+        &server,
+        Request::delete("/complex").body(Body::empty()).unwrap(),
+    )
+    .await;
+    assert_eq!(status, StatusCode::METHOD_NOT_ALLOWED);
+    assert!(body["error"].as_str().unwrap().contains("DELETE"), "{body}");
+    // An oversized request target and oversized headers.
+    let long = format!("/complex?since={}", "9".repeat(9000));
+    let (status, body) = send(&server, get(&long)).await;
+    assert_eq!(status, StatusCode::URI_TOO_LONG);
+    assert!(body["error"].as_str().unwrap().contains("bytes"), "{body}");
+    let big = Request::get("/healthz")
+        .header("x-padding", "p".repeat(17 * 1024))
+        .body(Body::empty())
+        .unwrap();
+    let (status, body) = send(&server, big).await;
+    assert_eq!(status, StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE);
+    assert!(body["error"].is_string(), "{body}");
+    // Unrouted answers are counted like the others.
+    send(&server, get("/v2/nothing")).await;
+    let (_, metrics) = send(&server, get("/metrics")).await;
+    let metrics = metrics.as_str().unwrap().to_owned();
+    for status in ["404", "405", "414", "431"] {
+        assert!(
+            metrics.contains(&format!("route=\"unmatched\",status=\"{status}\"")),
+            "no {status} counted:\n{metrics}"
+        );
+    }
+}
+
+#[tokio::test]
+async fn media_types_are_case_insensitive_on_every_route() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let with_type = |uri: &str, mime: &str, body: Value| {
+        Request::post(uri)
+            .header(header::CONTENT_TYPE, mime)
+            .body(Body::from(body.to_string()))
+            .unwrap()
+    };
+    let obs = json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2]}]});
+    let plan = json!({"agent": 1, "visible": [1]});
+    for mime in ["Application/JSON", "application/json; charset=UTF-8"] {
+        let (status, body) = send(&server, with_type("/v1/observations", mime, obs.clone())).await;
+        assert_eq!(status, StatusCode::OK, "{mime}: {body}");
+        let (status, body) = send(&server, with_type("/v1/lcca/plan", mime, plan.clone())).await;
+        assert_eq!(status, StatusCode::OK, "{mime}: {body}");
+    }
+    for uri in ["/v1/observations", "/v1/lcca/plan"] {
+        let (status, body) = send(&server, with_type(uri, "text/plain", plan.clone())).await;
+        assert_eq!(status, StatusCode::UNSUPPORTED_MEDIA_TYPE, "{uri}: {body}");
+        assert!(body["error"].is_string());
+    }
+}
+
 /// Posts one observation per landmark set, as agent 1 with seqs from `seq0`.
 async fn observe(server: &Server, seq0: u64, views: &[&[u32]]) {
     for (i, ids) in views.iter().enumerate() {
