@@ -147,6 +147,16 @@ async fn stop_at_target(server: String, target: u64, stop: Arc<watch::Sender<boo
     }
 }
 
+/// The summary line on stdout. A launcher that died took the pipe with it:
+/// that is logged, not a panic.
+fn print_summary_line(line: &str) {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{line}").and_then(|()| out.flush()) {
+        tracing::warn!(error = %e, "could not print the summary line (no one is reading stdout)");
+    }
+}
+
 fn secs(s: f64) -> Duration {
     Duration::from_secs_f64(s.max(0.001))
 }
@@ -222,12 +232,12 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     config.sim_socket = cli.sim_socket;
     match runner::run(config, policy, metrics, stop_rx).await {
         Ok(summary) => {
-            println!("{}", serde_json::to_string(&summary)?);
+            print_summary_line(&serde_json::to_string(&summary)?);
             Ok(())
         }
         Err(e) => {
             if let runner::RunError::SimLost { summary, .. } = &e {
-                println!("{}", serde_json::to_string(summary)?);
+                print_summary_line(&serde_json::to_string(summary)?);
             }
             Err(e.into())
         }

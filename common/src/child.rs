@@ -119,6 +119,11 @@ impl Proc {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::from(log_file))
+            // the child stops by itself if this process dies, even by SIGKILL
+            .env(
+                crate::shutdown::PARENT_PID_ENV,
+                std::process::id().to_string(),
+            )
             .kill_on_drop(true);
         let spawned = match cpus {
             None => command.spawn(),

@@ -11,7 +11,19 @@ pub enum Signal {
     Terminate,
     /// SIGHUP: the terminal or the parent session went away.
     Hangup,
+    /// The launcher that started this process is gone (killed, even with
+    /// SIGKILL): see [`PARENT_PID_ENV`].
+    ParentGone,
 }
+
+/// Set by a launcher in its children's environment to its own pid: a child
+/// whose parent is no longer that process (it died and the child was
+/// re-parented) shuts down as if it had been sent SIGTERM. What
+/// `PR_SET_PDEATHSIG` does, without `unsafe` in a pre-exec hook.
+pub const PARENT_PID_ENV: &str = "LCX_EXIT_WITH_PARENT";
+
+/// How often a child compares its parent's pid with [`PARENT_PID_ENV`].
+const PARENT_POLL: std::time::Duration = std::time::Duration::from_millis(250);
 
 impl fmt::Display for Signal {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -19,11 +31,13 @@ impl fmt::Display for Signal {
             Signal::Interrupt => "SIGINT",
             Signal::Terminate => "SIGTERM",
             Signal::Hangup => "SIGHUP",
+            Signal::ParentGone => "parent gone",
         })
     }
 }
 
-/// Resolves on the first of SIGINT, SIGTERM or SIGHUP and says which.
+/// Resolves on the first of SIGINT, SIGTERM or SIGHUP, or when the parent
+/// named by [`PARENT_PID_ENV`] is gone, and says which.
 ///
 /// The handlers are installed when this is first polled; a signal whose
 /// handler cannot be installed (never the case on Linux) is simply not
@@ -42,9 +56,27 @@ pub async fn signal() -> Signal {
         _ = one(SignalKind::interrupt()) => Signal::Interrupt,
         _ = one(SignalKind::terminate()) => Signal::Terminate,
         _ = one(SignalKind::hangup()) => Signal::Hangup,
+        _ = parent_gone() => Signal::ParentGone,
     };
     tracing::info!(signal = %which, "shutdown requested");
     which
+}
+
+/// Resolves once this process's parent is not the pid in [`PARENT_PID_ENV`];
+/// never when the variable is unset or not a pid.
+async fn parent_gone() {
+    let Some(expected) = std::env::var(PARENT_PID_ENV)
+        .ok()
+        .and_then(|v| v.trim().parse::<u32>().ok())
+    else {
+        return std::future::pending().await;
+    };
+    loop {
+        if std::os::unix::process::parent_id() != expected {
+            return;
+        }
+        tokio::time::sleep(PARENT_POLL).await;
+    }
 }
 
 #[cfg(test)]

@@ -123,9 +123,19 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     let watched = watch(&args, &mut run, started).await;
     let mut failures = watched.failures;
     let stopped = run.stop(&mut failures, watched.interrupted).await;
-    let curve = stopped
-        .curve
-        .context("could not read the curve from the server")?;
+    // A server that died takes its curve along: keep the last one read
+    // during the run, say so, and still write every output.
+    let curve = match stopped.curve {
+        Some(curve) => curve,
+        None => {
+            let last = watched.last_curve.unwrap_or_else(empty_curve);
+            failures.push(format!(
+                "could not read the curve from the server at the end; curve.csv holds the last one read during the run ({} observations)",
+                last.observations
+            ));
+            last
+        }
+    };
     let run_topology = stopped.world.as_ref().and_then(|w| {
         topology::run_topology(
             &curve,
@@ -360,8 +370,25 @@ fn sim_socket_path() -> PathBuf {
     std::env::temp_dir().join(format!("lcx-sim-{}-{n}.sock", std::process::id()))
 }
 
+fn empty_curve() -> Curve {
+    Curve {
+        observations: 0,
+        counts: Vec::new(),
+        requests: Vec::new(),
+        bytes: Vec::new(),
+        b0: Vec::new(),
+        b1: Vec::new(),
+    }
+}
+
+/// How often the watch reads the whole curve, so that a server that dies
+/// mid-run leaves a curve behind.
+const CURVE_EVERY: Duration = Duration::from_secs(5);
+
 /// How the watch ended.
 struct Watched {
+    /// The server's curve as last read during the run.
+    last_curve: Option<Curve>,
     failures: Vec<String>,
     /// The sim's last tick seen.
     ticks: u64,
@@ -377,6 +404,8 @@ async fn watch(args: &UpArgs, run: &mut Run, started: Instant) -> Watched {
     let mut last_log = Instant::now();
     let mut ticks = 0u64;
     let mut failures = Vec::new();
+    let mut last_curve = None;
+    let mut curve_read = Instant::now();
     let shutdown = lcx_common::shutdown::signal();
     tokio::pin!(shutdown);
     let interrupted = loop {
@@ -393,6 +422,14 @@ async fn watch(args: &UpArgs, run: &mut Run, started: Instant) -> Watched {
         let sim_health: Option<SimHealth> =
             get_json(&run.client, &format!("{}/healthz", run.sim_url)).await;
         ticks = sim_health.map_or(ticks, |h| h.tick);
+        if curve_read.elapsed() >= CURVE_EVERY {
+            curve_read = Instant::now();
+            if let Some(curve) =
+                get_json::<Curve>(&run.client, &format!("{}/complex/curve", run.server_url)).await
+            {
+                last_curve = Some(curve);
+            }
+        }
         let observations = health.map_or(0, |h| h.observations);
         let rate = observations as f64 / started.elapsed().as_secs_f64().max(1e-3);
         bar.set_position(observations.min(args.observations));
@@ -419,6 +456,7 @@ async fn watch(args: &UpArgs, run: &mut Run, started: Instant) -> Watched {
     };
     bar.finish_and_clear();
     Watched {
+        last_curve,
         failures,
         ticks,
         interrupted,

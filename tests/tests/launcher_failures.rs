@@ -1,0 +1,171 @@
+//! `lcx up` when things go wrong, through the real binaries:
+//! - a server killed mid-run: `lcx up` exits non-zero, prints the failure
+//!   it recorded, and still writes summary.json and the curve it last read;
+//! - `lcx up` itself killed with SIGKILL: its children (server, sim, agents)
+//!   stop by themselves instead of running on as orphans.
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use lcx_tests::{bin_dir, binary};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+
+/// `lcx up` with LCCA agents (no ONNX Runtime needed) and a target it will
+/// not reach within the test, in `out`.
+fn start_up(out: &Path) -> Child {
+    Command::new(binary("lcx"))
+        .args([
+            "up",
+            "--policy",
+            "lcca",
+            "--quiet",
+            "--observations",
+            "100000000",
+            "--max-seconds",
+            "120",
+        ])
+        .arg("--out")
+        .arg(out)
+        .arg("--bin-dir")
+        .arg(bin_dir())
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("lcx starts")
+}
+
+/// Live (not zombie) processes whose parent is `parent`, with their command names.
+fn children(parent: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid ...
+        let Some(close) = stat.rfind(')') else {
+            continue;
+        };
+        let comm = stat[stat.find('(').unwrap_or(0) + 1..close].to_owned();
+        let rest: Vec<&str> = stat[close + 1..].split_whitespace().collect();
+        if rest.len() > 1 && rest[0] != "Z" && rest[1].parse::<u32>().ok() == Some(parent) {
+            out.push((pid, comm));
+        }
+    }
+    out
+}
+
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            s.rfind(')')
+                .is_some_and(|i| !s[i + 1..].trim_start().starts_with('Z'))
+        })
+        .unwrap_or(false)
+}
+
+/// Waits until `lcx` has started its server, sim and 4 agents and the
+/// server has committed observations; returns the children.
+fn wait_until_running(lcx: &Child, out: &Path) -> Vec<(u32, String)> {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let kids = children(lcx.id());
+        let agents = kids
+            .iter()
+            .filter(|(_, c)| c.starts_with("lcx-agent"))
+            .count();
+        let observed = std::fs::read_to_string(out.join("server.log"))
+            .is_ok_and(|log| log.contains("lcx-server listening"))
+            && std::fs::read_to_string(out.join("agent-0.log"))
+                .is_ok_and(|log| log.contains("registered"));
+        if agents == 4 && kids.len() >= 6 && observed {
+            // let the run commit a few observations and the watch read a curve
+            std::thread::sleep(Duration::from_secs(6));
+            return kids;
+        }
+        assert!(Instant::now() < deadline, "the run did not start: {kids:?}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn a_killed_server_is_reported_and_the_outputs_are_still_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let lcx = start_up(&out);
+    let kids = wait_until_running(&lcx, &out);
+    let (server, _) = kids
+        .iter()
+        .find(|(_, c)| c.starts_with("lcx-server"))
+        .expect("a server child");
+    kill(Pid::from_raw(*server as i32), Signal::SIGKILL).unwrap();
+
+    let output = lcx.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        !output.status.success(),
+        "lcx up succeeded with a dead server"
+    );
+    assert!(
+        stderr.contains("server exited unexpectedly"),
+        "the recorded failure was not printed:\n{stderr}"
+    );
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary.json written"),
+    )
+    .unwrap();
+    let failures = summary["failures"].as_array().unwrap();
+    assert!(
+        failures
+            .iter()
+            .any(|f| f.as_str().unwrap().contains("server exited unexpectedly")),
+        "{failures:?}"
+    );
+    assert!(
+        !failures
+            .iter()
+            .any(|f| f.as_str().unwrap().contains('\u{1b}')),
+        "colour codes in summary.json: {failures:?}"
+    );
+    let curve = std::fs::read_to_string(out.join("curve.csv")).expect("curve.csv written");
+    assert!(
+        curve.starts_with("observation,c0,c1,c2,requests,bytes,b0,b1\n"),
+        "{curve}"
+    );
+    assert!(
+        curve.lines().count() > 1,
+        "the curve read during the run was not kept:\n{curve}"
+    );
+    // Nothing of the run is left behind.
+    std::thread::sleep(Duration::from_secs(1));
+    for (pid, comm) in &kids {
+        assert!(!alive(*pid), "{comm} ({pid}) still runs after lcx exited");
+    }
+}
+
+#[test]
+fn children_stop_by_themselves_when_lcx_is_killed() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut lcx = start_up(&out);
+    let kids = wait_until_running(&lcx, &out);
+    lcx.kill().unwrap(); // SIGKILL: no handler runs in lcx
+    lcx.wait().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let left: Vec<&(u32, String)> = kids.iter().filter(|(pid, _)| alive(*pid)).collect();
+        if left.is_empty() {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "orphans still running 30 s after lcx was killed: {left:?}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
