@@ -43,6 +43,62 @@ impl Skeleton {
     }
 }
 
+/// Most robots whose seeds the planner keeps. A plan's cost grows with the
+/// number of robots (one multi-source search over all of their seeds), and
+/// any client can name any robot id, so the table is bounded: the robot that
+/// asked least recently makes room. 256 is far above any team the project
+/// runs (4 to 32 robots).
+pub const MAX_PLANNED_ROBOTS: usize = 256;
+
+/// Each robot's seeds (the landmarks it saw at its last plan request), at
+/// most [`MAX_PLANNED_ROBOTS`] of them.
+#[derive(Debug, Default)]
+pub struct Seeds {
+    by_robot: HashMap<u64, (Vec<LandmarkId>, u64)>,
+    /// Plan requests so far: each entry remembers the one that last set it.
+    requests: u64,
+}
+
+impl Seeds {
+    /// Records `robot`'s seeds, evicting the least recently asking robot when full.
+    pub fn record(&mut self, robot: u64, visible: Vec<LandmarkId>) {
+        self.requests += 1;
+        if !self.by_robot.contains_key(&robot) && self.by_robot.len() >= MAX_PLANNED_ROBOTS {
+            let oldest = self
+                .by_robot
+                .iter()
+                .min_by_key(|(_, (_, asked))| *asked)
+                .map(|(&id, _)| id);
+            if let Some(id) = oldest {
+                self.by_robot.remove(&id);
+                tracing::debug!(
+                    robot = id,
+                    "LCCA seeds table full: the least recent robot dropped"
+                );
+            }
+        }
+        self.by_robot.insert(robot, (visible, self.requests));
+    }
+
+    /// Robots with seeds.
+    pub fn len(&self) -> usize {
+        self.by_robot.len()
+    }
+
+    /// True when no robot has asked yet.
+    pub fn is_empty(&self) -> bool {
+        self.by_robot.is_empty()
+    }
+
+    /// The seeds by robot, as [`plan`] takes them.
+    pub fn as_map(&self) -> HashMap<u64, Vec<LandmarkId>> {
+        self.by_robot
+            .iter()
+            .map(|(&id, (v, _))| (id, v.clone()))
+            .collect()
+    }
+}
+
 /// Computes `agent`'s plan given every robot's current seeds.
 pub fn plan(
     skeleton: &Skeleton,
@@ -103,6 +159,27 @@ pub fn plan(
         goal,
         route,
         cell_size: cell.len(),
+    }
+}
+
+#[cfg(test)]
+mod seed_tests {
+    use super::*;
+
+    #[test]
+    fn the_seeds_table_stays_bounded_and_keeps_the_recent_robots() {
+        let mut seeds = Seeds::default();
+        for robot in 0..(MAX_PLANNED_ROBOTS as u64 + 1000) {
+            seeds.record(robot, vec![1]);
+        }
+        assert_eq!(seeds.len(), MAX_PLANNED_ROBOTS);
+        // A robot that keeps asking is never the one dropped.
+        seeds.record(7, vec![2]);
+        for robot in 5000..5000 + MAX_PLANNED_ROBOTS as u64 - 1 {
+            seeds.record(robot, vec![1]);
+        }
+        assert_eq!(seeds.as_map().get(&7), Some(&vec![2]));
+        assert_eq!(seeds.len(), MAX_PLANNED_ROBOTS);
     }
 }
 

@@ -308,11 +308,14 @@ async fn lcca_plan(
     let request: lcca::PlanRequest = parse_json(&headers, &body)?;
     let visible = LandmarkComplex::validate_observation(&request.visible)
         .map_err(|e| AppError::BadRequest(e.to_string()))?;
-    // The baseline's own lock, taken before the complex's read lock (always
-    // in this order): planning never blocks ingest's writer for longer than a
-    // read, and never needs the write lock at all.
-    let mut seeds = state.lcca_seeds();
-    seeds.insert(request.agent, visible);
+    // The seeds table (bounded, see lcca::MAX_PLANNED_ROBOTS) has its own
+    // lock, released before planning; the plan itself holds only the
+    // complex's read lock, never the write lock.
+    let seeds = {
+        let mut table = state.lcca_seeds();
+        table.record(request.agent, visible);
+        table.as_map()
+    };
     let global = state.global();
     Ok(Json(lcca::plan(
         &global.skeleton,

@@ -1,10 +1,8 @@
 //! What every handler shares: the committed state, the queue to the writer
 //! thread, and the LCCA baseline's seeds behind a lock of their own.
 
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 
-use lcx_proto::LandmarkId;
 use tokio::sync::mpsc;
 
 use crate::ingest::{Global, WriteJob};
@@ -22,7 +20,7 @@ struct Inner {
     writer: mpsc::Sender<WriteJob>,
     /// The LCCA baseline's state: the landmarks each robot reported seeing at
     /// its last plan request. Its own lock, apart from the ingest path's.
-    lcca_seeds: Mutex<HashMap<u64, Vec<LandmarkId>>>,
+    lcca_seeds: Mutex<crate::lcca::Seeds>,
 }
 
 impl AppState {
@@ -46,7 +44,7 @@ impl AppState {
 
     /// The LCCA baseline's per-robot seeds (see [`crate::lcca`]). Take it before
     /// [`AppState::global`] when both are needed.
-    pub(crate) fn lcca_seeds(&self) -> MutexGuard<'_, HashMap<u64, Vec<LandmarkId>>> {
+    pub(crate) fn lcca_seeds(&self) -> MutexGuard<'_, crate::lcca::Seeds> {
         self.inner
             .lcca_seeds
             .lock()
