@@ -299,6 +299,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
                 bin_dir: args.bin_dir.clone(),
                 cpus: slot_cpus[slot].clone(),
                 quiet: true,
+                viewer: false,
                 embedded: true,
             };
             let name = format!(

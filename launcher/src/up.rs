@@ -76,6 +76,10 @@ pub struct UpArgs {
     /// No progress bar (logs a line every few seconds instead).
     #[arg(long)]
     pub quiet: bool,
+    /// Print the URL of the live viewer (the server's `/viewer` page, drawing
+    /// the sim's world) and keep it live while the run goes on.
+    #[arg(long)]
+    pub viewer: bool,
     /// Set by `lcx bench`: no bar, no progress lines, no table.
     #[arg(skip = false)]
     pub embedded: bool,
@@ -120,6 +124,12 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     let policy = resolve_policy(&args)?;
     let started = Instant::now();
     let mut run = Run::start(&args, &out, &policy).await?;
+    if args.viewer {
+        println!(
+            "live viewer: {}/viewer?sim={} (until the run ends)",
+            run.server_url, run.sim_url
+        );
+    }
     let watched = watch(&args, &mut run, started).await;
     let mut failures = watched.failures;
     let stopped = run.stop(&mut failures, watched.interrupted).await;

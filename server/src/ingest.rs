@@ -108,6 +108,7 @@ pub fn writer_loop(
     mut store: Store,
     mut jobs: mpsc::Receiver<WriteJob>,
     global: Arc<RwLock<Global>>,
+    versions: tokio::sync::watch::Sender<u64>,
 ) -> Result<(), StoreError> {
     let mut group: Vec<WriteJob> = Vec::new();
     let mut rows: Vec<StoredObservation> = Vec::new();
@@ -140,6 +141,10 @@ pub fn writer_loop(
         metrics::histogram!("lcx_commit_duration_seconds").record(started.elapsed().as_secs_f64());
         metrics::histogram!("lcx_commit_group_jobs").record(group.len() as f64);
         let outcomes = merge_group(&global, &group, &fresh, &rows, totals);
+        if let Some(last) = outcomes.last() {
+            // wakes the live streams (/complex/stream); no receiver is fine
+            versions.send_replace(last.version);
+        }
         answer_group(&mut group, outcomes);
     }
     tracing::info!("writer stopping: closing the database");

@@ -7,7 +7,9 @@
 //! - [`app`] builds the [`axum::Router`] from an [`AppState`], so tests drive
 //!   it with `oneshot` or through a real socket.
 //! - [`ingest`] holds the writer thread (group commit), [`store`] the SQLite
-//!   schema, [`error`] the one `AppError`, [`state`] what handlers share.
+//!   schema, [`error`] the one `AppError`, [`state`] what handlers share,
+//!   [`stream`] the live stream of changes (`/complex/stream`, SSE) and
+//!   the viewer page that reads it.
 
 pub mod error;
 pub mod ingest;
@@ -15,6 +17,7 @@ pub mod lcca;
 pub mod routes;
 pub mod state;
 pub mod store;
+pub mod stream;
 pub mod telemetry;
 
 use std::future::Future;
@@ -88,14 +91,15 @@ impl Server {
             elapsed_ms = started.elapsed().as_millis() as u64,
             "complex rebuilt from the store"
         );
+        let (versions, versions_rx) = tokio::sync::watch::channel(global.complex.version());
         let global = Arc::new(RwLock::new(global));
         let (tx, rx) = mpsc::channel(4096);
         let writer_global = Arc::clone(&global);
         let writer = std::thread::Builder::new()
             .name("lcx-writer".into())
-            .spawn(move || ingest::writer_loop(store, rx, writer_global))?;
+            .spawn(move || ingest::writer_loop(store, rx, writer_global, versions))?;
         Ok(Self {
-            state: AppState::new(global, tx),
+            state: AppState::new(global, tx, versions_rx),
             writer,
         })
     }
@@ -113,7 +117,14 @@ impl Server {
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> Result<(), ServerError> {
         let Server { state, writer } = self;
+        let streams = state.clone();
         let router = app(state);
+        let shutdown = async move {
+            shutdown.await;
+            // live streams never end by themselves: end them, or the
+            // graceful shutdown would wait for their clients forever
+            streams.stop_streams();
+        };
         axum::serve(listener, router)
             .with_graceful_shutdown(shutdown)
             .await?;

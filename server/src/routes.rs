@@ -30,6 +30,8 @@ pub fn app(state: AppState) -> Router {
         .route("/complex", get(get_complex))
         .route("/complex/curve", get(get_curve))
         .route("/complex/homology", get(get_homology))
+        .route("/complex/stream", get(crate::stream::stream_complex))
+        .route("/viewer", get(crate::stream::viewer))
         .route("/v1/lcca/plan", post(lcca_plan))
         .route("/healthz", get(healthz))
         .route("/metrics", get(metrics_page))

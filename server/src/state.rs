@@ -3,7 +3,7 @@
 
 use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 
 use crate::ingest::{Global, WriteJob};
 
@@ -21,17 +21,50 @@ struct Inner {
     /// The LCCA baseline's state: the landmarks each robot reported seeing at
     /// its last plan request. Its own lock, apart from the ingest path's.
     lcca_seeds: Mutex<crate::lcca::Seeds>,
+    /// The complex's version after each commit, for the live streams.
+    versions: watch::Receiver<u64>,
+    /// Set when the server stops: every live stream ends.
+    stopping: watch::Sender<bool>,
+    /// One permit per open live stream (bounded: see [`crate::stream::MAX_STREAMS`]).
+    streams: Arc<tokio::sync::Semaphore>,
 }
 
 impl AppState {
-    pub(crate) fn new(global: Arc<RwLock<Global>>, writer: mpsc::Sender<WriteJob>) -> Self {
+    pub(crate) fn new(
+        global: Arc<RwLock<Global>>,
+        writer: mpsc::Sender<WriteJob>,
+        versions: watch::Receiver<u64>,
+    ) -> Self {
         Self {
             inner: Arc::new(Inner {
                 global,
                 writer,
                 lcca_seeds: Mutex::default(),
+                versions,
+                stopping: watch::channel(false).0,
+                streams: Arc::new(tokio::sync::Semaphore::new(crate::stream::MAX_STREAMS)),
             }),
         }
+    }
+
+    /// The version channel the writer publishes on.
+    pub(crate) fn versions(&self) -> watch::Receiver<u64> {
+        self.inner.versions.clone()
+    }
+
+    /// Resolves-when-true flag of the server stopping.
+    pub(crate) fn stopping(&self) -> watch::Receiver<bool> {
+        self.inner.stopping.subscribe()
+    }
+
+    /// Ends every live stream (the server is stopping).
+    pub fn stop_streams(&self) {
+        self.inner.stopping.send_replace(true);
+    }
+
+    /// A permit for one more live stream, or `None` when all are taken.
+    pub(crate) fn stream_permit(&self) -> Option<tokio::sync::OwnedSemaphorePermit> {
+        Arc::clone(&self.inner.streams).try_acquire_owned().ok()
     }
 
     /// Read access to the committed state.

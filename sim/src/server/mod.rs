@@ -478,8 +478,13 @@ async fn send_stream_error(socket: &mut WebSocket, error: ApiError) -> Result<()
     socket.send(Message::Text(body.into())).await
 }
 
-async fn world(State(s): State<SimServer>) -> Json<WorldState> {
-    Json(s.world_state())
+/// Ground truth, readable from any origin: the live viewer is a page of the
+/// LCX server (another port), and `/world` holds nothing a client could change.
+async fn world(State(s): State<SimServer>) -> impl axum::response::IntoResponse {
+    (
+        [(axum::http::header::ACCESS_CONTROL_ALLOW_ORIGIN, "*")],
+        Json(s.world_state()),
+    )
 }
 
 async fn healthz(State(s): State<SimServer>) -> Json<Health> {
