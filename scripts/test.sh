@@ -5,7 +5,8 @@
 # of the workspace (unit, property, HTTP, cross-process), then the Python
 # suite (bindings, MA-POCA trainer, ONNX export; ruff first) with torch from
 # PyPI; then, where a Docker engine answers, the docker compose deployment
-# end to end (deploy/test-compose.sh).
+# end to end (deploy/test-compose.sh). Debian's chromium is installed first
+# (as root, with apt-get) for the live viewer's browser test.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -14,6 +15,19 @@ echo "== set-up: Python venv with onnxruntime"
 ORT_DYLIB_PATH="$(scripts/setup-python.sh | tail -n 1)"
 export ORT_DYLIB_PATH
 echo "ORT_DYLIB_PATH=$ORT_DYLIB_PATH"
+
+echo "== set-up: Chromium for the viewer's browser test (tests/tests/viewer_browser.rs)"
+if command -v chromium >/dev/null 2>&1; then
+    echo "chromium: $(command -v chromium)"
+elif [[ $(id -u) == 0 ]] && command -v apt-get >/dev/null 2>&1; then
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1 \
+        || { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1; } \
+        || echo "WARNING: could not install Debian's chromium: the viewer's browser test will be SKIPPED"
+    command -v chromium >/dev/null 2>&1 && echo "chromium installed: $(command -v chromium)"
+else
+    echo "WARNING: no chromium and no root apt-get to install it: the viewer's browser test will be SKIPPED"
+fi
 
 echo "== cargo fmt --check (the workspace and the bindings)"
 cargo fmt --all --check

@@ -27,6 +27,9 @@ struct Inner {
     stopping: watch::Sender<bool>,
     /// One permit per open live stream (bounded: see [`crate::stream::MAX_STREAMS`]).
     streams: Arc<tokio::sync::Semaphore>,
+    /// The last stream page built, `(from, version, JSON)`: viewers that are
+    /// caught up all want the same one, so it is made once per commit.
+    last_page: Mutex<Option<(u64, u64, Arc<str>)>>,
 }
 
 impl AppState {
@@ -43,6 +46,7 @@ impl AppState {
                 versions,
                 stopping: watch::channel(false).0,
                 streams: Arc::new(tokio::sync::Semaphore::new(crate::stream::MAX_STREAMS)),
+                last_page: Mutex::new(None),
             }),
         }
     }
@@ -60,6 +64,28 @@ impl AppState {
     /// Ends every live stream (the server is stopping).
     pub fn stop_streams(&self) {
         self.inner.stopping.send_replace(true);
+    }
+
+    /// The cached stream page from `from` at `version`, if it is the last one built.
+    pub(crate) fn cached_page(&self, from: u64, version: u64) -> Option<Arc<str>> {
+        let cache = self
+            .inner
+            .last_page
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        cache
+            .as_ref()
+            .filter(|(f, v, _)| *f == from && *v == version)
+            .map(|(_, _, data)| Arc::clone(data))
+    }
+
+    /// Remembers the stream page just built.
+    pub(crate) fn cache_page(&self, from: u64, version: u64, data: Arc<str>) {
+        *self
+            .inner
+            .last_page
+            .lock()
+            .unwrap_or_else(|p| p.into_inner()) = Some((from, version, data));
     }
 
     /// A permit for one more live stream, or `None` when all are taken.

@@ -3,8 +3,8 @@
 //!
 //! A stream starts at the client's version (`?since=V`, or the
 //! `Last-Event-ID` a reconnecting browser sends, which wins) and sends the
-//! log from there in pages of at most [`PAGE_SIMPLICES`], then one event per
-//! commit. Each client has a feeder task and a queue of [`QUEUE_EVENTS`]
+//! log from there in pages of at most [`PAGE_SIMPLICES`], then, once caught
+//! up, an event at most every [`FOLLOW_INTERVAL`] with every commit since. Each client has a feeder task and a queue of [`QUEUE_EVENTS`]
 //! events: a client that leaves its queue full for [`SLOW_CLIENT`] is
 //! dropped, so a slow viewer costs at most a few pages of memory and never
 //! holds anything the agents need. At most [`MAX_STREAMS`] streams are open
@@ -12,6 +12,7 @@
 
 use std::collections::BTreeMap;
 use std::convert::Infallible;
+use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::rejection::QueryRejection;
@@ -34,6 +35,10 @@ pub const PAGE_SIMPLICES: u64 = 2048;
 pub const QUEUE_EVENTS: usize = 4;
 /// How long a client may leave its queue full before it is dropped.
 pub const SLOW_CLIENT: Duration = Duration::from_secs(10);
+/// Once caught up, a stream sends at most one event per this interval (each
+/// carrying every commit since the last), so the cost of a viewer does not
+/// grow with the commit rate.
+pub const FOLLOW_INTERVAL: Duration = Duration::from_millis(100);
 /// Streams open at once.
 pub const MAX_STREAMS: usize = 64;
 /// Agents listed per event.
@@ -116,6 +121,9 @@ async fn feed(state: AppState, mut from: u64, tx: mpsc::Sender<Event>) {
             _ = stopping.wait_for(|&stop| stop) => return,
             () = tx.closed() => return,
         }
+        // Commits come in bursts (thousands a second); a viewer needs a few
+        // events a second, each carrying everything since the last.
+        tokio::time::sleep(FOLLOW_INTERVAL).await;
     }
 }
 
@@ -131,6 +139,10 @@ fn page(state: &AppState, from: u64, first: bool) -> Option<(Event, u64)> {
     }
     let from = from.min(version);
     let to = version.min(from + PAGE_SIMPLICES);
+    if let Some(data) = state.cached_page(from, version) {
+        drop(global);
+        return Some((event(&data, to), to));
+    }
     let update = Delta {
         from,
         to,
@@ -155,14 +167,18 @@ fn page(state: &AppState, from: u64, first: bool) -> Option<(Event, u64)> {
         agents,
     };
     drop(global);
-    let data = serde_json::to_string(&body).expect("a stream event serialises");
-    Some((
-        Event::default()
-            .event("delta")
-            .id(to.to_string())
-            .data(data),
-        to,
-    ))
+    let data: Arc<str> = serde_json::to_string(&body)
+        .expect("a stream event serialises")
+        .into();
+    state.cache_page(from, version, Arc::clone(&data));
+    Some((event(&data, to), to))
+}
+
+fn event(data: &str, to: u64) -> Event {
+    Event::default()
+        .event("delta")
+        .id(to.to_string())
+        .data(data)
 }
 
 /// `GET /viewer`: the live page (see `viewer.html`).
