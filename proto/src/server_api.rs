@@ -140,6 +140,30 @@ pub struct Curve {
     pub b1: Vec<u64>,
 }
 
+/// One event of `GET /complex/stream` (server-sent events, `event: delta`,
+/// `id:` the version after it): the changes after the client's version, at
+/// most a page of them, with the complex's totals at the version they reach.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StreamEvent {
+    /// The changes this event carries (`update.to` is its id).
+    pub update: Delta,
+    /// The server's version when the event was made (`update.to` is less
+    /// while pages are still to come).
+    pub version: u64,
+    /// Observations stored at `version`.
+    pub observations: u64,
+    /// Simplices per dimension at `version`.
+    pub counts: DimCounts,
+    /// [b0, b1] at `version` (absent on a server without homology).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub betti: Option<[u64; 2]>,
+    /// Observation requests and request bytes received so far.
+    pub requests: u64,
+    pub bytes: u64,
+    /// Observations stored per agent id (at most 64 agents, lowest ids).
+    pub agents: std::collections::BTreeMap<u64, u64>,
+}
+
 /// `GET /complex/homology`: the global complex's Betti numbers over Z/2 at
 /// one version (kept current on every commit; see [`crate::homology`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
