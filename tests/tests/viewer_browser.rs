@@ -7,6 +7,9 @@
 //! - a screenshot is saved (`target/viewer-screenshot.png`, or
 //!   `$LCX_VIEWER_SCREENSHOT`).
 //!
+//! `LCX_VIEWER_URL=http://localhost:7700/viewer?sim=http://localhost:7100`
+//! checks a running viewer instead (a `docker compose` run's).
+//!
 //! The README's screenshot comes from this test on a real run of the shipped
 //! policy: `LCX_VIEWER_POLICY=models/policy.onnx LCX_VIEWER_BIN_DIR=target/release
 //! LCX_VIEWER_WAIT_S=5 LCX_VIEWER_SCREENSHOT=docs/viewer.png cargo test -p lcx-tests
@@ -195,15 +198,9 @@ fn base64_decode(text: &str) -> Vec<u8> {
     out
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() {
-    let Some(chrome) = chromium() else {
-        eprintln!(
-            "SKIPPED: no Chromium found (install Debian's `chromium`, or set LCX_CHROMIUM); the viewer was not tested in a browser"
-        );
-        return;
-    };
-    let dir = tempfile::tempdir().unwrap();
+/// `lcx up --viewer` (LCCA agents by default, `LCX_VIEWER_POLICY` and
+/// `LCX_VIEWER_BIN_DIR` to change) and the URL it prints.
+fn start_lcx_up(dir: &std::path::Path) -> (String, Guard) {
     let bins = std::env::var("LCX_VIEWER_BIN_DIR")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|_| bin_dir());
@@ -220,7 +217,7 @@ async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() 
         ])
         .args(["--policy", &policy])
         .arg("--out")
-        .arg(dir.path().join("run"))
+        .arg(dir.join("run"))
         .arg("--bin-dir")
         .arg(&bins)
         .current_dir(lcx_tests::repo_root())
@@ -229,7 +226,7 @@ async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() 
         .spawn()
         .expect("lcx starts");
     let stdout = lcx.stdout.take().unwrap();
-    let _lcx = Guard(lcx);
+    let guard = Guard(lcx);
     let url = BufReader::new(stdout)
         .lines()
         .map_while(Result::ok)
@@ -238,6 +235,27 @@ async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() 
                 .map(|u| u.split_whitespace().next().unwrap().to_owned())
         })
         .expect("lcx up --viewer printed the viewer's URL");
+    (url, guard)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() {
+    let Some(chrome) = chromium() else {
+        eprintln!(
+            "SKIPPED: no Chromium found (install Debian's `chromium`, or set LCX_CHROMIUM); the viewer was not tested in a browser"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    // LCX_VIEWER_URL: check a viewer that is already running (e.g. a
+    // `docker compose` run's) instead of starting `lcx up --viewer`.
+    let (url, _lcx) = match std::env::var("LCX_VIEWER_URL") {
+        Ok(url) => (url, None),
+        Err(_) => {
+            let (url, guard) = start_lcx_up(dir.path());
+            (url, Some(guard))
+        }
+    };
     let server = url.split("/viewer").next().unwrap().to_owned();
 
     let port = free_port();
