@@ -7,6 +7,9 @@ use tokio::sync::{mpsc, watch};
 
 use crate::ingest::{Global, WriteJob};
 
+/// Live streams (`/complex/stream`) open at once; more are answered 503.
+pub const MAX_STREAMS: usize = 64;
+
 /// What every handler shares. Cheap to clone.
 #[derive(Clone)]
 pub struct AppState {
@@ -25,7 +28,7 @@ struct Inner {
     versions: watch::Receiver<u64>,
     /// Set when the server stops: every live stream ends.
     stopping: watch::Sender<bool>,
-    /// One permit per open live stream (bounded: see [`crate::stream::MAX_STREAMS`]).
+    /// One permit per open live stream (bounded: [`MAX_STREAMS`]).
     streams: Arc<tokio::sync::Semaphore>,
     /// The last stream page built, `(from, version, JSON)`: viewers that are
     /// caught up all want the same one, so it is made once per commit.
@@ -45,7 +48,7 @@ impl AppState {
                 lcca_seeds: Mutex::default(),
                 versions,
                 stopping: watch::channel(false).0,
-                streams: Arc::new(tokio::sync::Semaphore::new(crate::stream::MAX_STREAMS)),
+                streams: Arc::new(tokio::sync::Semaphore::new(MAX_STREAMS)),
                 last_page: Mutex::new(None),
             }),
         }

@@ -27,7 +27,7 @@ use serde::Deserialize;
 use tokio::sync::mpsc;
 
 use crate::error::AppError;
-use crate::state::AppState;
+use crate::state::{AppState, MAX_STREAMS};
 
 /// Most simplices one event carries (a page is about 30 KB of JSON).
 pub const PAGE_SIMPLICES: u64 = 2048;
@@ -39,8 +39,6 @@ pub const SLOW_CLIENT: Duration = Duration::from_secs(10);
 /// carrying every commit since the last), so the cost of a viewer does not
 /// grow with the commit rate.
 pub const FOLLOW_INTERVAL: Duration = Duration::from_millis(100);
-/// Streams open at once.
-pub const MAX_STREAMS: usize = 64;
 /// Agents listed per event.
 const MAX_AGENTS_LISTED: usize = 64;
 
