@@ -27,6 +27,7 @@ use lcx_proto::sim_api::Clock;
 use plotters::prelude::*;
 
 use crate::bench_topology;
+use crate::plot::{COLOURS, draw_band, draw_legend, legend_line};
 use crate::stats::mean_ci;
 use crate::up::{RunReport, Transport, UpArgs, up};
 
@@ -551,14 +552,6 @@ fn topology_sections(
     Ok(())
 }
 
-const COLOURS: [RGBColor; 5] = [
-    RGBColor(214, 39, 40),
-    RGBColor(31, 119, 180),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-];
-
 /// Counts at N per condition, one panel per dimension, CI bars per policy.
 fn plot_at(
     path: &Path,
@@ -619,19 +612,12 @@ fn plot_at(
                     colour.stroke_width(2),
                 ))?
                 .label(p.label.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
+                .legend(legend_line(colour));
             chart.draw_series(pts.iter().map(|&(x, m, h)| {
                 ErrorBar::new_vertical(x + offset, m - h, m, m + h, colour.filled(), 8)
             }))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
     }
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
@@ -672,29 +658,9 @@ fn plot_curves(
             .build_cartesian_2d(0.0..n_obs as f64, 0.0..y_max * 1.05)?;
         chart.configure_mesh().x_desc("observations").draw()?;
         for (pi, p, band) in bands {
-            let colour = COLOURS[pi % COLOURS.len()];
-            let mut poly: Vec<(f64, f64)> = band.iter().map(|&(x, m, h)| (x, m + h)).collect();
-            poly.extend(band.iter().rev().map(|&(x, m, h)| (x, (m - h).max(0.0))));
-            chart.draw_series(std::iter::once(Polygon::new(
-                poly,
-                colour.mix(0.2).filled(),
-            )))?;
-            chart
-                .draw_series(LineSeries::new(
-                    band.iter().map(|&(x, m, _)| (x, m)),
-                    colour.stroke_width(2),
-                ))?
-                .label(p.label.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
+            draw_band(&mut chart, &band, COLOURS[pi % COLOURS.len()], &p.label)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
     }
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;

@@ -11,6 +11,7 @@ use std::path::Path;
 use anyhow::Context;
 use plotters::prelude::*;
 
+use crate::plot::{COLOURS, draw_band, draw_legend, legend_line};
 use crate::stats::mean_ci;
 use crate::topology::RunTopology;
 
@@ -25,14 +26,6 @@ pub struct PolicyRuns<'a> {
     pub policy: &'a str,
     pub runs: Vec<TopologyRun>,
 }
-
-const COLOURS: [RGBColor; 5] = [
-    RGBColor(214, 39, 40),
-    RGBColor(31, 119, 180),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-];
 
 fn median(mut xs: Vec<f64>) -> Option<f64> {
     if xs.is_empty() {
@@ -165,22 +158,7 @@ fn plot_b1(
         .y_desc("b1")
         .draw()?;
     for (pi, (policy, band)) in bands.into_iter().enumerate() {
-        let colour = COLOURS[pi % COLOURS.len()];
-        let mut poly: Vec<(f64, f64)> = band.iter().map(|&(x, m, h)| (x, m + h)).collect();
-        poly.extend(band.iter().rev().map(|&(x, m, h)| (x, (m - h).max(0.0))));
-        chart.draw_series(std::iter::once(Polygon::new(
-            poly,
-            colour.mix(0.2).filled(),
-        )))?;
-        chart
-            .draw_series(LineSeries::new(
-                band.iter().map(|&(x, m, _)| (x, m)),
-                colour.stroke_width(2),
-            ))?
-            .label(policy.to_owned())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+        draw_band(&mut chart, &band, COLOURS[pi % COLOURS.len()], policy)?;
     }
     chart
         .draw_series(DashedLineSeries::new(
@@ -190,13 +168,8 @@ fn plot_b1(
             BLACK.stroke_width(2),
         ))?
         .label(format!("holes in the worlds (mean {holes_mean:.1})"))
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
+        .legend(legend_line(BLACK));
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())

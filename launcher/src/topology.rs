@@ -8,6 +8,8 @@ use anyhow::Context;
 use lcx_proto::holes::ObstacleTopology;
 use lcx_proto::server_api::Curve;
 use plotters::prelude::*;
+
+use crate::plot::{draw_legend, legend_line};
 use serde::{Deserialize, Serialize};
 
 /// One run's topology figures (in `summary.json`).
@@ -92,9 +94,7 @@ pub fn topology_png(curve: &Curve, holes: u64, title: &str, path: &Path) -> anyh
                 colour.stroke_width(2),
             ))?
             .label(label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+            .legend(legend_line(colour));
     }
     chart
         .draw_series(DashedLineSeries::new(
@@ -104,13 +104,8 @@ pub fn topology_png(curve: &Curve, holes: u64, title: &str, path: &Path) -> anyh
             BLACK.stroke_width(2),
         ))?
         .label(format!("holes in the world ({holes})"))
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
+        .legend(legend_line(BLACK));
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
