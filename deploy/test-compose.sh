@@ -122,23 +122,25 @@ PY
 curl -sf --max-time 10 "http://127.0.0.1:$SIM_PORT/world" >/dev/null || fail "the sim's /world is not published"
 
 # --- 4. server restart, then SIGKILL -----------------------------------------
-n_before=$(observations); simplices "$TMP/before"
-"${COMPOSE[@]}" -f "$FILE" -p "$P" restart server >/dev/null 2>&1
-wait_healthy
-simplices "$TMP/after"
-kept "$TMP/before" "$TMP/after" || fail "simplices acknowledged before the restart are missing"
-[[ $(observations) -ge $n_before ]] || fail "observations went down across the restart"
-wait_for $(( n_before + 50 )) 180
-figure "restart: $n_before observations before, all there after; agents went on to $(observations)"
-n_before=$(observations); simplices "$TMP/before"
-docker kill -s KILL "$(container "$P" server)" >/dev/null
-"${COMPOSE[@]}" -f "$FILE" -p "$P" start server >/dev/null 2>&1
-wait_healthy
-simplices "$TMP/after"
-kept "$TMP/before" "$TMP/after" || fail "simplices acknowledged before the SIGKILL are missing"
-[[ $(observations) -ge $n_before ]] || fail "observations went down across the SIGKILL"
-wait_for $(( n_before + 50 )) 180
-figure "SIGKILL: $n_before observations before, all there after; agents went on to $(observations)"
+# survives WHAT CMD...: runs CMD against the server, then checks that every
+# simplex acknowledged before is still there and that the agents go on
+survives() {
+    local what="$1"; shift
+    local n_before; n_before=$(observations); simplices "$TMP/before"
+    "$@" >/dev/null 2>&1
+    wait_healthy
+    simplices "$TMP/after"
+    kept "$TMP/before" "$TMP/after" || fail "simplices acknowledged before the $what are missing"
+    [[ $(observations) -ge $n_before ]] || fail "observations went down across the $what"
+    wait_for $(( n_before + 50 )) 180
+    figure "$what: $n_before observations before, all there after; agents went on to $(observations)"
+}
+kill_and_start() {
+    docker kill -s KILL "$(container "$P" server)"
+    "${COMPOSE[@]}" -f "$FILE" -p "$P" start server
+}
+survives restart "${COMPOSE[@]}" -f "$FILE" -p "$P" restart server
+survives SIGKILL kill_and_start
 
 # --- 5. one agent off the network ---------------------------------------------
 net="${P}_default"

@@ -186,6 +186,14 @@ struct RunSpec {
     dir: PathBuf,
 }
 
+/// `out/runs/<condition>/<policy>/seed-<s>`: where one run of a sweep lives.
+fn run_dir(out: &Path, condition: &str, policy: &str, seed: u64) -> PathBuf {
+    out.join("runs")
+        .join(condition)
+        .join(policy)
+        .join(format!("seed-{seed}"))
+}
+
 fn finished(dir: &Path) -> bool {
     let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else {
         return false;
@@ -248,12 +256,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
     for c in &conds {
         for p in &pols {
             for seed in 1..=seeds {
-                let dir = args
-                    .out
-                    .join("runs")
-                    .join(&c.label)
-                    .join(&p.label)
-                    .join(format!("seed-{seed}"));
+                let dir = run_dir(&args.out, &c.label, &p.label, seed);
                 specs.push(RunSpec {
                     condition: c.clone(),
                     policy: p.clone(),
@@ -366,12 +369,7 @@ fn aggregate(
         for p in pols {
             let mut runs = Vec::new();
             for seed in 1..=seeds {
-                let dir = args
-                    .out
-                    .join("runs")
-                    .join(&c.label)
-                    .join(&p.label)
-                    .join(format!("seed-{seed}"));
+                let dir = run_dir(&args.out, &c.label, &p.label, seed);
                 if finished(&dir) {
                     runs.push(read_curve(&dir)?);
                 }
@@ -514,12 +512,7 @@ fn topology_sections(
         for p in pols {
             let mut runs = Vec::new();
             for seed in 1..=seeds {
-                let dir = args
-                    .out
-                    .join("runs")
-                    .join(&c.label)
-                    .join(&p.label)
-                    .join(format!("seed-{seed}"));
+                let dir = run_dir(&args.out, &c.label, &p.label, seed);
                 if !finished(&dir) {
                     continue;
                 }
