@@ -236,7 +236,9 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Err(e) => {
-            if let runner::RunError::SimLost { summary, .. } = &e {
+            if let runner::RunError::SimLost { summary, .. }
+            | runner::RunError::ServerRefused { summary, .. } = &e
+            {
                 print_summary_line(&serde_json::to_string(summary)?);
             }
             Err(e.into())

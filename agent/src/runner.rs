@@ -104,6 +104,12 @@ pub enum RunError {
         /// What the run did until then (printed before the error).
         summary: Box<RunSummary>,
     },
+    #[error("the server refused this agent's observations: {message}")]
+    ServerRefused {
+        message: String,
+        /// What the run did until then (printed before the error).
+        summary: Box<RunSummary>,
+    },
     #[error("the policy failed")]
     Policy(#[source] PolicyError),
     #[error("cannot write {}", path.display())]
@@ -136,6 +142,10 @@ pub async fn run(
     let stop_reason = loop {
         if let Some(reason) = robot.stop_before_deciding(&stop) {
             break reason;
+        }
+        if let Some(message) = robot.uplink.refused() {
+            let summary = Box::new(robot.finish(StopReason::ServerRefused).await?);
+            return Err(RunError::ServerRefused { message, summary });
         }
         let action = robot.decide().await?;
         let resp = match robot.act(&action, &mut stop).await? {

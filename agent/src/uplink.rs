@@ -15,7 +15,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use lcx_proto::complex::{ComplexError, LandmarkId};
-use lcx_proto::server_api::{ComplexSnapshot, ObservationAck};
+use lcx_proto::server_api::{CODE_SEQ_CONFLICT, ComplexSnapshot, ErrorBody, ObservationAck};
 use tokio::sync::{Notify, watch};
 
 use crate::backoff::Backoff;
@@ -57,12 +57,18 @@ pub enum UplinkError {
     NoUpdate,
     #[error("cannot rebuild the replica")]
     Replica(#[from] ComplexError),
+    /// A 409 `seq_conflict`: resending cannot help.
+    #[error("the server refused the observations: {0}")]
+    Refused(String),
 }
 
 struct Shared {
     outbox: Mutex<Outbox>,
     notify: Notify,
     metrics: Arc<AgentMetrics>,
+    /// Set when the server refused the observations for good; the task
+    /// has stopped and the run must end as an error.
+    refused: Mutex<Option<String>>,
 }
 
 /// The background task that flushes the outbox, and the handle to it.
@@ -79,6 +85,7 @@ impl Uplink {
             outbox: Mutex::new(outbox),
             notify: Notify::new(),
             metrics,
+            refused: Mutex::new(None),
         });
         let (stop, stop_rx) = watch::channel(false);
         let client = reqwest::Client::builder()
@@ -87,6 +94,15 @@ impl Uplink {
             .unwrap_or_else(|_| reqwest::Client::new());
         let task = tokio::spawn(run_uplink(shared.clone(), config, client, stop_rx));
         Self { shared, stop, task }
+    }
+
+    /// Why the server refused the observations for good, once it has.
+    pub fn refused(&self) -> Option<String> {
+        self.shared
+            .refused
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
     /// Runs `f` on the outbox (briefly; never across an await).
@@ -201,6 +217,14 @@ async fn run_uplink(
                 backoff.reset();
                 retry_at = None;
             }
+            Err(UplinkError::Refused(message)) => {
+                tracing::error!(
+                    error = %message,
+                    "the server refused this agent's observations; they are not acknowledged, and the run ends"
+                );
+                *shared.refused.lock().unwrap_or_else(|e| e.into_inner()) = Some(message);
+                return;
+            }
             Err(e) => {
                 AgentMetrics::add(&shared.metrics.retries, 1);
                 let wait = backoff.fail();
@@ -260,6 +284,11 @@ async fn flush_once(
     let bytes = resp.bytes().await?;
     AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
     if status == reqwest::StatusCode::CONFLICT {
+        let body: Option<ErrorBody> = serde_json::from_slice(&bytes).ok();
+        if let Some(body) = body.filter(|b| b.code.as_deref() == Some(CODE_SEQ_CONFLICT)) {
+            // Another observation is stored under one of our seqs.
+            return Err(UplinkError::Refused(body.error));
+        }
         // Our `since` is ahead of the server: rebuild the replica, then resend.
         shared
             .outbox

@@ -436,3 +436,70 @@ fn a_sim_lost_mid_run_exits_non_zero_after_flushing_and_printing_the_summary() {
     );
     drop(rt);
 }
+
+/// Someone else holds this agent's seqs with other landmarks (issue 14, D4):
+/// the agent must fail, not count its refused observations as acknowledged.
+#[test]
+fn pre_claimed_seqs_end_the_run_as_an_error_with_nothing_counted_as_acknowledged() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (sim, server, stop_server) = rt.block_on(async {
+        let (sim, _) = fake_sim(u64::MAX, 40).await;
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let server = format!("http://{}", listener.local_addr().unwrap());
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let config = lcx_server::Config {
+            db_path: dir.path().join("lcx.db"),
+            ..Default::default()
+        };
+        tokio::spawn(lcx_server::run(listener, config, async move {
+            let _ = stop_rx.await;
+        }));
+        // A hostile client claims agent 7's first 50 seqs.
+        let client = reqwest::Client::new();
+        for seq in 1..=50u64 {
+            let body = serde_json::json!({"agent": 7, "observations": [{"seq": seq, "landmarks": [900_000 + seq]}]});
+            let resp = client.post(format!("{server}/v1/observations")).json(&body).send().await.unwrap();
+            assert_eq!(resp.status(), 200);
+        }
+        (sim, server, stop)
+    });
+    let mut child = Command::new(BIN)
+        .args([
+            "--policy",
+            "greedy",
+            "--sim",
+            &sim,
+            "--server",
+            &server,
+            "--agent-id",
+            "7",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("the agent did not end its run after the server refused its observations");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success(), "the agent exited 0");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let last = stderr.lines().last().unwrap_or_default();
+    assert!(last.contains("refused") && last.contains("seq"), "{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(v["stop"], "server_refused");
+    assert_eq!(
+        v["observations_acked"], 0,
+        "refused observations counted as acknowledged: {v}"
+    );
+    assert!(v["unacked_at_exit"].as_u64().unwrap() > 0, "{v}");
+    let _ = stop_server.send(());
+    drop(rt);
+}

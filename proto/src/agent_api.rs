@@ -80,6 +80,9 @@ pub enum StopReason {
     Shutdown,
     /// The sim failed for `--sim-give-up` in a row (the run is an error).
     SimLost,
+    /// The server refused this agent's observations for good (a seq it
+    /// holds with other landmarks): the run is an error.
+    ServerRefused,
 }
 
 /// The `event` tag of the summary line: always `"agent_summary"`.

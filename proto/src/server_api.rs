@@ -186,11 +186,20 @@ pub struct HomologyReport {
     pub elapsed_ms: f64,
 }
 
-/// Every error answer: `{"error": "..."}`.
+/// Every error answer: `{"error": "..."}`, plus a `code` where a client
+/// must tell two answers with the same status apart (the two 409s).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ErrorBody {
     pub error: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub code: Option<String>,
 }
+
+/// `code` of the 409 for a `since` ahead of the server: resync from 0.
+pub const CODE_AHEAD_OF_SERVER: &str = "ahead_of_server";
+/// `code` of the 409 for a resend of `(agent, seq)` with other landmarks:
+/// nothing of the request was stored, and resending will not help.
+pub const CODE_SEQ_CONFLICT: &str = "seq_conflict";
 
 /// `POST /v1/lcca/plan`: a robot running the LCCA baseline asks for its next
 /// route, reporting the landmarks it sees now.

@@ -5,7 +5,7 @@ use axum::Json;
 use axum::extract::rejection::{JsonRejection, QueryRejection};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use lcx_proto::server_api::ErrorBody;
+use lcx_proto::server_api::{CODE_AHEAD_OF_SERVER, CODE_SEQ_CONFLICT, ErrorBody};
 
 /// Errors a handler can answer with.
 #[derive(Debug, thiserror::Error)]
@@ -21,6 +21,17 @@ pub enum AppError {
     /// different database. It should resync from version 0.
     #[error("since = {since} is ahead of the server's version {version}; resync from 0")]
     AheadOfServer { since: u64, version: u64 },
+    /// A resend of a stored `(agent, seq)` with other landmarks; nothing of
+    /// the request was stored.
+    #[error(
+        "agent {agent} seq {seq} was stored with landmarks {stored:?}; this request sends {sent:?} under the same seq: a seq names one observation, nothing of this request was stored"
+    )]
+    SeqConflict {
+        agent: u64,
+        seq: u64,
+        stored: Vec<u32>,
+        sent: Vec<u32>,
+    },
     /// The store could not commit; nothing of the request was acknowledged.
     #[error("storage failure, nothing was acknowledged")]
     Storage(#[source] std::sync::Arc<crate::store::StoreError>),
@@ -41,7 +52,7 @@ impl AppError {
         match self {
             AppError::BadRequest(_) => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::Rejected { status, .. } => *status,
-            AppError::AheadOfServer { .. } => StatusCode::CONFLICT,
+            AppError::AheadOfServer { .. } | AppError::SeqConflict { .. } => StatusCode::CONFLICT,
             AppError::Storage(_) | AppError::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
             AppError::NotFound(_) | AppError::HomologyOff => StatusCode::NOT_FOUND,
             AppError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
@@ -59,7 +70,19 @@ impl IntoResponse for AppError {
         } else {
             tracing::debug!(error = %message, %status, "request refused");
         }
-        (status, Json(ErrorBody { error: message })).into_response()
+        let code = match self {
+            AppError::AheadOfServer { .. } => Some(CODE_AHEAD_OF_SERVER.to_owned()),
+            AppError::SeqConflict { .. } => Some(CODE_SEQ_CONFLICT.to_owned()),
+            _ => None,
+        };
+        (
+            status,
+            Json(ErrorBody {
+                error: message,
+                code,
+            }),
+        )
+            .into_response()
     }
 }
 

@@ -15,7 +15,7 @@ use lcx_proto::{LandmarkComplex, LandmarkId, Simplex};
 use tokio::sync::{mpsc, oneshot};
 
 use crate::lcca::Skeleton;
-use crate::store::{Store, StoreError, StoredObservation};
+use crate::store::{SeqConflict, Store, StoreError, StoredObservation};
 
 /// Most jobs one group commit takes; bounds the latency of the first job.
 pub const MAX_GROUP_JOBS: usize = 512;
@@ -88,9 +88,18 @@ pub struct WriteJob {
     pub observations: Vec<StoredObservation>,
     /// Size of the request body, for the communication curve.
     pub bytes: u64,
-    /// The commit's outcome, or why nothing of the job was stored (one
-    /// store error answers every job of the failed group, hence the `Arc`).
-    pub reply: oneshot::Sender<Result<WriteOutcome, Arc<StoreError>>>,
+    /// The commit's outcome, or why nothing of the job was stored.
+    pub reply: oneshot::Sender<Result<WriteOutcome, WriteFailure>>,
+}
+
+/// Why nothing of a job was stored.
+#[derive(Debug)]
+pub enum WriteFailure {
+    /// The group's commit failed (one store error answers every job of the
+    /// group, hence the `Arc`).
+    Storage(Arc<StoreError>),
+    /// The job resent a stored `(agent, seq)` with other landmarks.
+    Conflict(SeqConflict),
 }
 
 /// What a job's observations did, once committed.
@@ -126,14 +135,15 @@ pub fn writer_loop(
         let before = totals;
         stamp_rows(&group, &mut totals, &mut rows);
         let started = std::time::Instant::now();
-        let fresh = match store.insert_group(&rows) {
-            Ok(fresh) => fresh,
+        let sizes: Vec<usize> = group.iter().map(|j| j.observations.len()).collect();
+        let (fresh, conflicts) = match store.insert_group(&rows, &sizes) {
+            Ok(answer) => answer,
             Err(e) => {
                 let e = Arc::new(e);
                 tracing::error!(error = %e, jobs = group.len(), "group commit failed; nothing acknowledged");
                 totals = before;
                 for job in group.drain(..) {
-                    let _ = job.reply.send(Err(Arc::clone(&e)));
+                    let _ = job.reply.send(Err(WriteFailure::Storage(Arc::clone(&e))));
                 }
                 continue;
             }
@@ -141,7 +151,15 @@ pub fn writer_loop(
         metrics::histogram!("lcx_commit_duration_seconds").record(started.elapsed().as_secs_f64());
         metrics::histogram!("lcx_commit_group_jobs").record(group.len() as f64);
         let outcomes = merge_group(&global, &group, &fresh, &rows, totals);
-        if let Some(last) = outcomes.last() {
+        let outcomes: Vec<Result<WriteOutcome, WriteFailure>> = outcomes
+            .into_iter()
+            .zip(conflicts)
+            .map(|(outcome, conflict)| match conflict {
+                None => Ok(outcome),
+                Some(c) => Err(WriteFailure::Conflict(c)),
+            })
+            .collect();
+        if let Some(Ok(last)) = outcomes.iter().rev().find(|o| o.is_ok()) {
             // wakes the live streams (/complex/stream); no receiver is fine
             versions.send_replace(last.version);
         }
@@ -225,14 +243,27 @@ fn merge_group(
 }
 
 /// Counts the outcomes and answers each job.
-fn answer_group(group: &mut Vec<WriteJob>, outcomes: Vec<WriteOutcome>) {
-    let accepted: u64 = outcomes.iter().map(|o| o.accepted).sum();
-    let duplicates: u64 = outcomes.iter().map(|o| o.duplicates).sum();
+fn answer_group(group: &mut Vec<WriteJob>, outcomes: Vec<Result<WriteOutcome, WriteFailure>>) {
+    let ok = || outcomes.iter().filter_map(|o| o.as_ref().ok());
+    let accepted: u64 = ok().map(|o| o.accepted).sum();
+    let duplicates: u64 = ok().map(|o| o.duplicates).sum();
     metrics::counter!("lcx_observations_accepted_total").increment(accepted);
     metrics::counter!("lcx_observations_duplicate_total").increment(duplicates);
+    for outcome in &outcomes {
+        if let Err(WriteFailure::Conflict(c)) = outcome {
+            metrics::counter!("lcx_observations_conflict_total").increment(1);
+            tracing::warn!(
+                agent = c.agent,
+                seq = c.seq,
+                stored = ?c.stored,
+                sent = ?c.sent,
+                "refused a resend of (agent, seq) with other landmarks; nothing of its request stored"
+            );
+        }
+    }
     for (job, outcome) in group.drain(..).zip(outcomes) {
         // A client that gave up waiting is fine: its observations are
         // committed and a resend will be answered as duplicates.
-        let _ = job.reply.send(Ok(outcome));
+        let _ = job.reply.send(outcome);
     }
 }

@@ -24,6 +24,16 @@ pub enum StoreError {
     Corrupt { row: i64, len: usize },
 }
 
+/// A resend of `(agent, seq)` with other landmarks than the ones stored
+/// under it: a seq names one observation, so the request is refused.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SeqConflict {
+    pub agent: u64,
+    pub seq: u64,
+    pub stored: Vec<LandmarkId>,
+    pub sent: Vec<LandmarkId>,
+}
+
 /// One stored observation.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct StoredObservation {
@@ -122,33 +132,77 @@ impl Store {
         Ok(out)
     }
 
-    /// Inserts a group of observations in one transaction. Returns, for each,
-    /// whether it was new (a resent `(agent, seq)` is ignored). Nothing is
-    /// stored when it fails.
-    pub fn insert_group(&mut self, group: &[StoredObservation]) -> Result<Vec<bool>, StoreError> {
-        let tx = self.conn.transaction()?;
+    /// Inserts a group of requests' observations (`jobs[i]` rows each, in
+    /// order) in one transaction. Returns, for each row, whether it was new
+    /// (a resent `(agent, seq)` with the same landmarks is ignored), and for
+    /// each job the conflict that refused it, if any: a job that resends a
+    /// stored `(agent, seq)` with other landmarks stores nothing (its
+    /// savepoint is rolled back) and all its rows read as not new. Nothing
+    /// is stored when it fails.
+    pub fn insert_group(
+        &mut self,
+        group: &[StoredObservation],
+        jobs: &[usize],
+    ) -> Result<(Vec<bool>, Vec<Option<SeqConflict>>), StoreError> {
+        let mut tx = self.conn.transaction()?;
         let mut fresh = Vec::with_capacity(group.len());
-        {
-            let mut stmt =
-                tx.prepare_cached("INSERT OR IGNORE INTO observations (agent, seq, landmarks, requests, bytes) VALUES (?1, ?2, ?3, ?4, ?5)")?;
-            let mut blob = Vec::new();
-            for obs in group {
-                blob.clear();
-                for id in &obs.landmarks {
-                    blob.extend_from_slice(&id.to_le_bytes());
+        let mut conflicts = Vec::with_capacity(jobs.len());
+        let mut rows = group.iter();
+        let mut blob = Vec::new();
+        for &n in jobs {
+            let job: Vec<&StoredObservation> = rows.by_ref().take(n).collect();
+            let mut sp = tx.savepoint()?;
+            let mut flags = Vec::with_capacity(n);
+            let mut conflict = None;
+            {
+                let mut insert = sp.prepare_cached("INSERT OR IGNORE INTO observations (agent, seq, landmarks, requests, bytes) VALUES (?1, ?2, ?3, ?4, ?5)")?;
+                let mut stored = sp.prepare_cached(
+                    "SELECT landmarks FROM observations WHERE agent = ?1 AND seq = ?2",
+                )?;
+                for obs in &job {
+                    blob.clear();
+                    for id in &obs.landmarks {
+                        blob.extend_from_slice(&id.to_le_bytes());
+                    }
+                    let changed = insert.execute(params![
+                        obs.agent as i64,
+                        obs.seq as i64,
+                        &blob,
+                        obs.requests as i64,
+                        obs.bytes as i64
+                    ])?;
+                    if changed == 0 {
+                        // Resent: the same observation, or another one under its seq?
+                        let have: Vec<u8> = stored
+                            .query_row(params![obs.agent as i64, obs.seq as i64], |r| r.get(0))?;
+                        if have != blob {
+                            conflict = Some(SeqConflict {
+                                agent: obs.agent,
+                                seq: obs.seq,
+                                stored: have
+                                    .chunks_exact(4)
+                                    .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                                    .collect(),
+                                sent: obs.landmarks.clone(),
+                            });
+                            break;
+                        }
+                    }
+                    flags.push(changed == 1);
                 }
-                let changed = stmt.execute(params![
-                    obs.agent as i64,
-                    obs.seq as i64,
-                    &blob,
-                    obs.requests as i64,
-                    obs.bytes as i64
-                ])?;
-                fresh.push(changed == 1);
             }
+            if conflict.is_some() {
+                sp.rollback()?;
+                drop(sp);
+                fresh.extend(std::iter::repeat_n(false, n));
+            } else {
+                sp.commit()?;
+                fresh.extend(flags);
+            }
+            conflicts.push(conflict);
         }
         tx.commit()?;
-        Ok(fresh)
+        Ok((fresh, conflicts))
     }
 
     /// Checkpoints the WAL into the main file and closes the connection.
@@ -184,16 +238,47 @@ mod tests {
         {
             let mut store = Store::open(&path).unwrap();
             assert_eq!(
-                store.insert_group(&[a.clone(), b.clone()]).unwrap(),
-                vec![true, true]
+                store.insert_group(&[a.clone(), b.clone()], &[2]).unwrap(),
+                (vec![true, true], vec![None])
             );
             assert_eq!(
-                store.insert_group(std::slice::from_ref(&a)).unwrap(),
-                vec![false]
+                store.insert_group(std::slice::from_ref(&a), &[1]).unwrap(),
+                (vec![false], vec![None])
             );
+            // The same (agent, seq) with other landmarks: that job stores
+            // nothing, the next job of the group is stored.
+            let other = StoredObservation {
+                landmarks: vec![9],
+                ..a.clone()
+            };
+            let c = StoredObservation {
+                agent: 3,
+                ..b.clone()
+            };
+            let d = StoredObservation {
+                agent: 4,
+                ..b.clone()
+            };
+            let (fresh, conflicts) = store
+                .insert_group(&[c.clone(), other, d.clone()], &[2, 1])
+                .unwrap();
+            assert_eq!(fresh, vec![false, false, true]);
+            assert_eq!(
+                conflicts[0]
+                    .as_ref()
+                    .map(|c| (c.seq, c.stored.clone(), c.sent.clone())),
+                Some((a.seq, a.landmarks.clone(), vec![9]))
+            );
+            assert_eq!(conflicts[1], None);
             store.close().unwrap();
         }
         let store = Store::open(&path).unwrap();
-        assert_eq!(store.load_all().unwrap(), vec![a, b]);
+        let stored = store.load_all().unwrap();
+        assert_eq!(stored[..2], [a, b]);
+        assert_eq!(
+            stored.len(),
+            3,
+            "the conflicting job's other row was rolled back"
+        );
     }
 }

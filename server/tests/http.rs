@@ -133,6 +133,42 @@ async fn resending_an_observation_counts_it_once() {
 }
 
 #[tokio::test]
+async fn a_resend_with_other_landmarks_is_a_409_naming_both_and_stores_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    let first = json!({"agent": 5, "observations": [{"seq": 7, "landmarks": [1, 2]}]});
+    let (status, _) = send(&server, post(first.clone())).await;
+    assert_eq!(status, StatusCode::OK);
+    // Another observation under the same seq, in a batch with a new one.
+    let forged = json!({"agent": 5, "observations": [
+        {"seq": 8, "landmarks": [40, 41]},
+        {"seq": 7, "landmarks": [1, 3]}
+    ]});
+    let (status, body) = send(&server, post(forged)).await;
+    assert_eq!(status, StatusCode::CONFLICT, "{body}");
+    let error = body["error"].as_str().unwrap();
+    assert!(
+        error.contains("seq 7") && error.contains("[1, 2]") && error.contains("[1, 3]"),
+        "{error}"
+    );
+    // Nothing of that request was stored, seq 8 included.
+    let (_, complex) = send(&server, get("/complex")).await;
+    assert_eq!(complex["observations"], 1);
+    assert_eq!(complex["counts"]["0"], 2);
+    // An honest resend is still a duplicate, not a conflict.
+    let (status, body) = send(&server, post(first)).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(body["duplicates"], 1);
+    let (_, metrics) = send(&server, get("/metrics")).await;
+    assert!(
+        metrics
+            .as_str()
+            .unwrap()
+            .contains("lcx_observations_conflict_total")
+    );
+}
+
+#[tokio::test]
 async fn delta_since_a_version_holds_only_later_changes() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
