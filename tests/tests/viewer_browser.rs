@@ -349,14 +349,22 @@ async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() 
         tokio::time::sleep(Duration::from_millis(300)).await;
     };
     assert_consistent(&server, &shown).await;
-    // The world is drawn too: the sim's ground truth reached the page.
-    let world = page
-        .eval("JSON.stringify(document.getElementById('tick').textContent)")
-        .await;
-    assert!(
-        world.as_str().is_some_and(|t| t.parse::<u64>().is_ok()),
-        "no sim tick on the page: {world}"
-    );
+    // The world is drawn too: the sim's ground truth reaches the page (it
+    // polls /world four times a second; the reloaded page may not have yet).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let world = page
+            .eval("JSON.stringify(document.getElementById('tick').textContent)")
+            .await;
+        if world.as_str().is_some_and(|t| t.parse::<u64>().is_ok()) {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no sim tick on the page: {world}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
 
     // A screenshot of the live page.
     let wait: u64 = std::env::var("LCX_VIEWER_WAIT_S")
