@@ -121,6 +121,13 @@ impl Page {
     }
 }
 
+/// The page has every page of the log it asked for: its counts describe the
+/// version it shows.
+fn caught_up(shown: &Value) -> bool {
+    let state = &shown["state"];
+    state["version"].as_u64().is_some() && state["version"] == state["countsAt"]
+}
+
 /// Counts per dimension among the first `version` simplices of the server's log.
 async fn server_counts_at(server: &str, version: u64) -> [u64; 3] {
     let delta: Value = reqwest::get(format!("{server}/complex?since=0"))
@@ -318,7 +325,9 @@ async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() 
     let shown = loop {
         let shown = page.shown().await;
         let c0 = shown["state"]["counts"][0].as_u64().unwrap_or(0);
-        if first == 0 && c0 > 0 {
+        if !caught_up(&shown) {
+            // still paging through the log: the counts describe an earlier version
+        } else if first == 0 && c0 > 0 {
             first = c0;
         } else if first > 0 && c0 > first {
             break shown;
@@ -339,7 +348,10 @@ async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() 
     let shown = loop {
         let shown = page.shown().await;
         let v = shown["state"]["version"].as_u64().unwrap_or(0);
-        if shown["state"]["events"].as_u64().unwrap_or(0) > 0 && v > before_reload {
+        if shown["state"]["events"].as_u64().unwrap_or(0) > 0
+            && v > before_reload
+            && caught_up(&shown)
+        {
             break shown;
         }
         assert!(
