@@ -340,14 +340,11 @@ impl LandmarkComplex {
             for i in 0..k {
                 for j in i + 1..k {
                     for l in j + 1..k {
-                        let triangle = Simplex::Triangle(ids[i], ids[j], ids[l]);
-                        if i == 0 {
-                            self.add(triangle, &mut added);
-                        } else {
-                            // The triangles over ids[0] were added above: this
-                            // one's boundary is their sum (see Homology::add_coned_triangle).
-                            self.add_coned(triangle, &mut added);
-                        }
+                        // The triangles over ids[0] come first: every later
+                        // one's boundary is a sum of theirs (see
+                        // Homology::add_coned_triangle).
+                        let coned = i > 0;
+                        self.insert(Simplex::Triangle(ids[i], ids[j], ids[l]), coned, &mut added);
                     }
                 }
             }
@@ -359,24 +356,20 @@ impl LandmarkComplex {
         Ok(added)
     }
 
-    /// Adds a triangle whose three cone triangles over one vertex are stored.
-    fn add_coned(&mut self, triangle: Simplex, added: &mut Added) {
-        if self.members.insert(triangle) {
-            if let (Some(h), Simplex::Triangle(a, b, c)) = (&mut self.homology, triangle) {
-                h.add_coned_triangle(a, b, c);
-            }
-            self.log.push(triangle);
-            self.counts[2] += 1;
-            added.new[2] += 1;
-        }
+    fn add(&mut self, simplex: Simplex, added: &mut Added) {
+        self.insert(simplex, false, added);
     }
 
-    fn add(&mut self, simplex: Simplex, added: &mut Added) {
+    /// Stores `simplex` if it is new. `coned`: a triangle whose three cone
+    /// triangles over one vertex are stored already, so the homology counts
+    /// it without a reduction.
+    fn insert(&mut self, simplex: Simplex, coned: bool, added: &mut Added) {
         if self.members.insert(simplex) {
             if let Some(h) = &mut self.homology {
                 match simplex {
                     Simplex::Vertex(a) => h.add_vertex(a),
                     Simplex::Edge(a, b) => h.add_edge(a, b),
+                    Simplex::Triangle(a, b, c) if coned => h.add_coned_triangle(a, b, c),
                     Simplex::Triangle(a, b, c) => h.add_triangle(a, b, c),
                 }
             }

@@ -432,17 +432,19 @@ fn betti<'py>(py: Python<'py>, simplices: Vec<Vec<u32>>) -> PyResult<Bound<'py, 
             f.ids()
         )));
     }
-    // Faces first: vertices, then edges, then triangles, each in the given order.
+    // Faces first (vertices, then edges, then triangles, each in the given
+    // order), fed as a replica is: the server's own complex code.
     parsed.sort_by_key(Simplex::dim);
-    let mut h = lcx_proto::homology::Homology::new();
-    for s in &parsed {
-        match *s {
-            Simplex::Vertex(a) => h.add_vertex(a),
-            Simplex::Edge(a, b) => h.add_edge(a, b),
-            Simplex::Triangle(a, b, c) => h.add_triangle(a, b, c),
-        }
-    }
-    let b = h.betti();
+    let mut complex = lcx_proto::LandmarkComplex::new();
+    let delta = lcx_proto::Delta {
+        from: 0,
+        to: parsed.len() as u64,
+        simplices: parsed,
+    };
+    complex
+        .apply_delta(&delta)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let b = complex.betti().expect("a new complex keeps its homology");
     let d = PyDict::new(py);
     d.set_item("b0", b.b0)?;
     d.set_item("b1", b.b1)?;
