@@ -24,14 +24,10 @@ pub enum AppError {
     /// A resend of a stored `(agent, seq)` with other landmarks; nothing of
     /// the request was stored.
     #[error(
-        "agent {agent} seq {seq} was stored with landmarks {stored:?}; this request sends {sent:?} under the same seq: a seq names one observation, nothing of this request was stored"
+        "agent {} seq {} was stored with landmarks {:?}; this request sends {:?} under the same seq: a seq names one observation, nothing of this request was stored",
+        .0.agent, .0.seq, .0.stored, .0.sent
     )]
-    SeqConflict {
-        agent: u64,
-        seq: u64,
-        stored: Vec<u32>,
-        sent: Vec<u32>,
-    },
+    SeqConflict(crate::store::SeqConflict),
     /// The store could not commit; nothing of the request was acknowledged.
     #[error("storage failure, nothing was acknowledged")]
     Storage(#[source] std::sync::Arc<crate::store::StoreError>),
@@ -52,7 +48,7 @@ impl AppError {
         match self {
             AppError::BadRequest(_) => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::Rejected { status, .. } => *status,
-            AppError::AheadOfServer { .. } | AppError::SeqConflict { .. } => StatusCode::CONFLICT,
+            AppError::AheadOfServer { .. } | AppError::SeqConflict(_) => StatusCode::CONFLICT,
             AppError::Storage(_) | AppError::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
             AppError::NotFound(_) | AppError::HomologyOff => StatusCode::NOT_FOUND,
             AppError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
@@ -72,7 +68,7 @@ impl IntoResponse for AppError {
         }
         let code = match self {
             AppError::AheadOfServer { .. } => Some(CODE_AHEAD_OF_SERVER.to_owned()),
-            AppError::SeqConflict { .. } => Some(CODE_SEQ_CONFLICT.to_owned()),
+            AppError::SeqConflict(_) => Some(CODE_SEQ_CONFLICT.to_owned()),
             _ => None,
         };
         (
@@ -83,6 +79,15 @@ impl IntoResponse for AppError {
             }),
         )
             .into_response()
+    }
+}
+
+impl From<crate::ingest::WriteFailure> for AppError {
+    fn from(failure: crate::ingest::WriteFailure) -> Self {
+        match failure {
+            crate::ingest::WriteFailure::Storage(e) => AppError::Storage(e),
+            crate::ingest::WriteFailure::Conflict(c) => AppError::SeqConflict(c),
+        }
     }
 }
 

@@ -17,7 +17,7 @@ use serde::Deserialize;
 use tokio::sync::oneshot;
 
 use crate::error::AppError;
-use crate::ingest::{WriteFailure, WriteJob};
+use crate::ingest::WriteJob;
 use crate::lcca;
 use crate::state::AppState;
 use crate::store::StoredObservation;
@@ -165,19 +165,7 @@ async fn post_observations(
         })
         .await
         .map_err(|_| AppError::ShuttingDown)?;
-    let outcome =
-        answer
-            .await
-            .map_err(|_| AppError::ShuttingDown)?
-            .map_err(|failure| match failure {
-                WriteFailure::Storage(e) => AppError::Storage(e),
-                WriteFailure::Conflict(c) => AppError::SeqConflict {
-                    agent: c.agent,
-                    seq: c.seq,
-                    stored: c.stored,
-                    sent: c.sent,
-                },
-            })?;
+    let outcome = answer.await.map_err(|_| AppError::ShuttingDown)??;
     let update = state.global().complex.delta_since(since);
     Ok(Json(ObservationAck {
         version: update.to.max(outcome.version),

@@ -117,10 +117,7 @@ impl Store {
                     len: blob.len(),
                 });
             }
-            let landmarks = blob
-                .chunks_exact(4)
-                .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect();
+            let landmarks = decode_landmarks(&blob);
             out.push(StoredObservation {
                 agent: agent as u64,
                 seq: seq as u64,
@@ -160,10 +157,7 @@ impl Store {
                     "SELECT landmarks FROM observations WHERE agent = ?1 AND seq = ?2",
                 )?;
                 for obs in &job {
-                    blob.clear();
-                    for id in &obs.landmarks {
-                        blob.extend_from_slice(&id.to_le_bytes());
-                    }
+                    encode_landmarks(&obs.landmarks, &mut blob);
                     let changed = insert.execute(params![
                         obs.agent as i64,
                         obs.seq as i64,
@@ -179,10 +173,7 @@ impl Store {
                             conflict = Some(SeqConflict {
                                 agent: obs.agent,
                                 seq: obs.seq,
-                                stored: have
-                                    .chunks_exact(4)
-                                    .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                                    .collect(),
+                                stored: decode_landmarks(&have),
                                 sent: obs.landmarks.clone(),
                             });
                             break;
@@ -193,7 +184,6 @@ impl Store {
             }
             if conflict.is_some() {
                 sp.rollback()?;
-                drop(sp);
                 fresh.extend(std::iter::repeat_n(false, n));
             } else {
                 sp.commit()?;
@@ -211,6 +201,21 @@ impl Store {
             .pragma_update(None, "wal_checkpoint", "TRUNCATE")?;
         self.conn.close().map_err(|(_, e)| StoreError::Sqlite(e))
     }
+}
+
+/// The `landmarks` column: sorted ids, little-endian u32 each.
+fn encode_landmarks(landmarks: &[LandmarkId], blob: &mut Vec<u8>) {
+    blob.clear();
+    for id in landmarks {
+        blob.extend_from_slice(&id.to_le_bytes());
+    }
+}
+
+/// The ids of a `landmarks` column (its length checked by the caller).
+fn decode_landmarks(blob: &[u8]) -> Vec<LandmarkId> {
+    blob.chunks_exact(4)
+        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 #[cfg(test)]

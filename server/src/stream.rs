@@ -92,8 +92,9 @@ fn events(rx: mpsc::Receiver<Event>) -> impl Stream<Item = Result<Event, Infalli
     })
 }
 
-/// Sends the log after `from` page by page, then a page per commit, until the
-/// client goes, is too slow, or the server stops.
+/// Sends the log after `from` page by page, then, at most every
+/// [`FOLLOW_INTERVAL`], everything committed since, until the client goes,
+/// is too slow, or the server stops.
 async fn feed(state: AppState, mut from: u64, tx: mpsc::Sender<Event>) {
     let mut versions = state.versions();
     let mut stopping = state.stopping();
