@@ -194,12 +194,16 @@ fn run_dir(out: &Path, condition: &str, policy: &str, seed: u64) -> PathBuf {
         .join(format!("seed-{seed}"))
 }
 
+/// A finished run's report: its summary.json parses, records no failure,
+/// and a curve.csv lies beside it.
+fn finished_report(dir: &Path) -> Option<RunReport> {
+    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
+    let report: RunReport = serde_json::from_str(&text).ok()?;
+    (report.failures.is_empty() && dir.join("curve.csv").exists()).then_some(report)
+}
+
 fn finished(dir: &Path) -> bool {
-    let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else {
-        return false;
-    };
-    serde_json::from_str::<RunReport>(&text)
-        .is_ok_and(|report| report.failures.is_empty() && dir.join("curve.csv").exists())
+    finished_report(dir).is_some()
 }
 
 /// Reads a run's `curve.csv` as rows of `[c0, c1, c2, requests, bytes, b0,
@@ -481,7 +485,7 @@ fn aggregate(
             n_obs,
         )?;
     }
-    topology_sections(args, conds, pols, seeds, &mut md)?;
+    topology_sections(args, conds, pols, seeds, &curves, &mut md)?;
     std::fs::write(args.out.join("aggregate.csv"), csv)?;
     std::fs::write(args.out.join("summary.md"), md)?;
     let command: Vec<String> = std::env::args().collect();
@@ -490,12 +494,14 @@ fn aggregate(
 }
 
 /// The topology section of summary.md (b1 against the world's holes),
-/// `topology.csv` and a `<condition>-topology.png` per condition.
+/// `topology.csv` and a `<condition>-topology.png` per condition. `curves`
+/// are the finished runs' curves as [`aggregate`] read them, in seed order.
 fn topology_sections(
     args: &BenchArgs,
     conds: &[Condition],
     pols: &[PolicyChoice],
     seeds: u64,
+    curves: &Curves,
     md: &mut String,
 ) -> anyhow::Result<()> {
     let mut csv = String::from(bench_topology::CSV_HEADER);
@@ -511,18 +517,18 @@ fn topology_sections(
         let mut per_policy = Vec::new();
         for p in pols {
             let mut runs = Vec::new();
+            let mut finished_curves = curves[&(c.label.clone(), p.label.clone())].iter();
             for seed in 1..=seeds {
                 let dir = run_dir(&args.out, &c.label, &p.label, seed);
-                if !finished(&dir) {
+                let Some(report) = finished_report(&dir) else {
                     continue;
-                }
-                let report: RunReport =
-                    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json"))?)
-                        .with_context(|| format!("cannot read {}/summary.json", dir.display()))?;
+                };
+                let curve = finished_curves
+                    .next()
+                    .context("a run finished after its curve was read")?;
                 let Some(topology) = report.topology else {
                     continue;
                 };
-                let curve = read_curve(&dir)?;
                 runs.push(bench_topology::TopologyRun {
                     topology,
                     b1: curve.iter().map(|row| row[6]).collect(),

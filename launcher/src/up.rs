@@ -138,7 +138,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     let curve = match stopped.curve {
         Some(curve) => curve,
         None => {
-            let last = watched.last_curve.unwrap_or_else(empty_curve);
+            let last = watched.last_curve.unwrap_or_default();
             failures.push(format!(
                 "could not read the curve from the server at the end; curve.csv holds the last one read during the run ({} observations)",
                 last.observations
@@ -378,17 +378,6 @@ fn sim_socket_path() -> PathBuf {
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     std::env::temp_dir().join(format!("lcx-sim-{}-{n}.sock", std::process::id()))
-}
-
-fn empty_curve() -> Curve {
-    Curve {
-        observations: 0,
-        counts: Vec::new(),
-        requests: Vec::new(),
-        bytes: Vec::new(),
-        b0: Vec::new(),
-        b1: Vec::new(),
-    }
 }
 
 /// How often the watch reads the whole curve, so that a server that dies

@@ -119,7 +119,7 @@ pub struct SimplicesByDim {
 }
 
 /// `GET /complex/curve`: counts after each observation.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Curve {
     /// Number of observations (the x-axis runs 1..=observations).
     pub observations: u64,
