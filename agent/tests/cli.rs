@@ -7,7 +7,7 @@ use std::process::Command;
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::{Faults, fake_server, fake_sim, models_dir};
+use common::{Faults, fake_server, fake_sim, models_dir, start_server};
 use lcx_agent::metrics::AgentMetrics;
 use lcx_agent::policy::greedy::GreedyPolicy;
 use lcx_agent::policy::onnx::{OnnxOptions, OnnxPolicy};
@@ -445,16 +445,8 @@ fn pre_claimed_seqs_end_the_run_as_an_error_with_nothing_counted_as_acknowledged
     let dir = tempfile::tempdir().unwrap();
     let (sim, server, stop_server) = rt.block_on(async {
         let (sim, _) = fake_sim(u64::MAX, 40).await;
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let server = format!("http://{}", listener.local_addr().unwrap());
-        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
-        let config = lcx_server::Config {
-            db_path: dir.path().join("lcx.db"),
-            ..Default::default()
-        };
-        tokio::spawn(lcx_server::run(listener, config, async move {
-            let _ = stop_rx.await;
-        }));
+        let (addr, stop, _task) = start_server(dir.path().join("lcx.db")).await;
+        let server = format!("http://{addr}");
         // A hostile client claims agent 7's first 50 seqs.
         let client = reqwest::Client::new();
         for seq in 1..=50u64 {

@@ -10,40 +10,12 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
-use common::proxy;
+use common::{proxy, start_server};
 use lcx_agent::metrics::AgentMetrics;
 use lcx_agent::outbox::{Outbox, PushOutcome};
 use lcx_agent::uplink::{Uplink, UplinkConfig};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::ComplexSnapshot;
-use tokio::net::TcpListener;
-
-async fn start_server(
-    db: std::path::PathBuf,
-) -> (
-    String,
-    tokio::sync::oneshot::Sender<()>,
-    tokio::task::JoinHandle<()>,
-) {
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let h = tokio::spawn(async move {
-        lcx_server::run(
-            listener,
-            lcx_server::Config {
-                db_path: db,
-                ..Default::default()
-            },
-            async move {
-                let _ = rx.await;
-            },
-        )
-        .await
-        .unwrap();
-    });
-    (addr, tx, h)
-}
 
 async fn wait_drained(uplink: &Uplink, limit: Duration) -> bool {
     let t = Instant::now();

@@ -370,3 +370,32 @@ async fn pump(
         }
     }
 }
+
+/// The real `lcx-server` (library) on port 0 over the database `db`: its
+/// address (`host:port`), the sender that stops it, and its task.
+pub async fn start_server(
+    db: std::path::PathBuf,
+) -> (
+    String,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<()>,
+) {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let h = tokio::spawn(async move {
+        lcx_server::run(
+            listener,
+            lcx_server::Config {
+                db_path: db,
+                ..Default::default()
+            },
+            async move {
+                let _ = rx.await;
+            },
+        )
+        .await
+        .unwrap();
+    });
+    (addr, tx, h)
+}
