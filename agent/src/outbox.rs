@@ -17,7 +17,7 @@
 //!   gap makes the replica resync from version 0 (`GET /complex?since=0`).
 //!
 //! Bounded memory: at most [`OUTBOX_CAP`] (= `MAX_BATCH_OBSERVATIONS`, 1024)
-//! observations of at most 64 landmarks each are pending, so one request
+//! observations of at most 24 landmarks each are pending, so one request
 //! always carries the whole outbox. When the outbox is full, a new
 //! observation is
 //! - dropped as redundant when its landmark set equals a pending
@@ -84,6 +84,9 @@ pub struct Outbox {
     /// How much of the replica log `replica_vertex_bits` covers.
     replica_vertex_bits_upto: usize,
     needs_resync: bool,
+    /// The server said it holds changes past the last page it sent (an
+    /// answer carries at most `MAX_DELTA_SIMPLICES`): pull the rest.
+    behind: bool,
     acked_total: u64,
     /// Highest sequence number ever put in a request.
     highest_sent: u64,
@@ -108,6 +111,7 @@ impl Outbox {
             replica_vertex_bits: Vec::new(),
             replica_vertex_bits_upto: 0,
             needs_resync: false,
+            behind: false,
             acked_total: 0,
             highest_sent: 0,
         }
@@ -130,6 +134,11 @@ impl Outbox {
     }
     pub fn replica(&self) -> &LandmarkComplex {
         &self.replica
+    }
+    /// The replica is a prefix of the server's complex and the server has
+    /// said so: the uplink pulls the rest with `GET /complex?since=V`.
+    pub fn is_behind(&self) -> bool {
+        self.behind && !self.needs_resync
     }
     pub fn needs_resync(&self) -> bool {
         self.needs_resync
@@ -264,7 +273,10 @@ impl Outbox {
             self.needs_resync = true;
         } else {
             match self.replica.apply_delta(&ack.update) {
-                Ok(a) => replica_added = a.new,
+                Ok(a) => {
+                    replica_added = a.new;
+                    self.behind = ack.more;
+                }
                 Err(e) => {
                     tracing::warn!(
                         error = &e as &dyn std::error::Error,
@@ -286,15 +298,36 @@ impl Outbox {
         self.needs_resync = true;
     }
 
-    /// Replaces the replica with the one built from `delta` (which must start at 0).
-    pub fn reset_replica(&mut self, delta: &Delta) -> Result<(), ComplexError> {
+    /// Replaces the replica with the one built from `delta` (which must
+    /// start at 0); `more` says the server has changes after it.
+    pub fn reset_replica(&mut self, delta: &Delta, more: bool) -> Result<(), ComplexError> {
         let mut fresh = LandmarkComplex::new();
         fresh.apply_delta(delta)?;
         self.replica = fresh;
         self.replica_vertex_bits.clear();
         self.replica_vertex_bits_upto = 0;
         self.needs_resync = false;
+        self.behind = more;
         Ok(())
+    }
+
+    /// Applies one page pulled with `GET /complex?since=V`; a page that
+    /// does not fit the replica marks it for a rebuild from version 0.
+    pub fn apply_page(&mut self, delta: &Delta, more: bool) -> [u64; 3] {
+        match self.replica.apply_delta(delta) {
+            Ok(added) => {
+                self.behind = more;
+                added.new
+            }
+            Err(e) => {
+                tracing::warn!(
+                    error = &e as &dyn std::error::Error,
+                    "cannot apply the server's page; resyncing from version 0"
+                );
+                self.needs_resync = true;
+                [0; 3]
+            }
+        }
     }
 }
 
@@ -309,7 +342,7 @@ mod tests {
         let mut ob = Outbox::new(1);
         let mut server = LandmarkComplex::new();
         server.insert_observation(&[1, 2]).unwrap();
-        ob.reset_replica(&server.delta_since(0)).unwrap();
+        ob.reset_replica(&server.delta_since(0), false).unwrap();
         ob.push(&[40, 41]);
         let bits = ob.detected_bitset();
         for id in [1, 2, 40, 41] {
@@ -318,7 +351,7 @@ mod tests {
         assert!(!bitset_contains(&bits, 3));
         // the replica grows: the cached part is extended, not rebuilt wrong
         server.insert_observation(&[3, 70]).unwrap();
-        ob.reset_replica(&server.delta_since(0)).unwrap();
+        ob.reset_replica(&server.delta_since(0), false).unwrap();
         let bits = ob.detected_bitset();
         assert!(
             [1, 2, 3, 70, 40]
@@ -328,7 +361,7 @@ mod tests {
         // a replica replaced by a smaller one forgets what it no longer holds
         let mut other = LandmarkComplex::new();
         other.insert_observation(&[9]).unwrap();
-        ob.reset_replica(&other.delta_since(0)).unwrap();
+        ob.reset_replica(&other.delta_since(0), false).unwrap();
         let bits = ob.detected_bitset();
         assert!(bitset_contains(&bits, 9) && bitset_contains(&bits, 40));
         assert!(![1, 2, 3, 70].iter().any(|id| bitset_contains(&bits, *id)));
@@ -348,6 +381,7 @@ mod tests {
             duplicates: 0,
             added: DimCounts::from(added),
             update: server.delta_since(batch.since),
+            more: false,
         }
     }
 
@@ -424,7 +458,7 @@ mod tests {
         let out = ob.acknowledge(2, b.since, &ack);
         assert!(out.needs_resync);
         assert_eq!(ob.pending_len(), 0);
-        ob.reset_replica(&fresh.delta_since(0)).unwrap();
+        ob.reset_replica(&fresh.delta_since(0), false).unwrap();
         assert_eq!(ob.replica(), &fresh);
         assert!(!ob.needs_resync());
     }

@@ -8,6 +8,9 @@
 //!   jitter ([`Backoff`]) and are retried, and the driving loop never waits
 //!   for the network (it only takes the outbox lock to encode and to push).
 //! - A replica marked stale is rebuilt from `GET /complex?since=0`.
+//! - An answer carries at most `MAX_DELTA_SIMPLICES` simplices; when the
+//!   server says `more`, the rest is pulled page by page with
+//!   `GET /complex?since=V`.
 
 use std::error::Error;
 use std::sync::atomic::Ordering::Relaxed;
@@ -89,7 +92,9 @@ impl Uplink {
         });
         let (stop, stop_rx) = watch::channel(false);
         let client = reqwest::Client::builder()
-            .pool_idle_timeout(Duration::from_secs(30))
+            // below the server's idle timeout (10 s by default), so the
+            // agent never reuses a connection the server is closing
+            .pool_idle_timeout(Duration::from_secs(5))
             .build()
             .unwrap_or_else(|_| reqwest::Client::new());
         let task = tokio::spawn(run_uplink(shared.clone(), config, client, stop_rx));
@@ -174,11 +179,11 @@ async fn run_uplink(
     let mut batch_no = 0u64;
     loop {
         let stopping = *stop.borrow();
-        let (has_pending, resync) = {
+        let (has_pending, resync, behind) = {
             let ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
-            (ob.pending_len() > 0, ob.needs_resync())
+            (ob.pending_len() > 0, ob.needs_resync(), ob.is_behind())
         };
-        if !has_pending && !resync {
+        if !has_pending && !resync && !behind {
             if stopping {
                 return;
             }
@@ -207,10 +212,12 @@ async fn run_uplink(
             }
         }
         let result = if resync {
-            resync_replica(&shared, &config, &client).await
-        } else {
+            pull_page(&shared, &config, &client, true).await
+        } else if has_pending {
             batch_no += 1;
             flush_once(&shared, &config, &client, batch_no).await
+        } else {
+            pull_page(&shared, &config, &client, false).await
         };
         match result {
             Ok(()) => {
@@ -331,16 +338,28 @@ async fn flush_once(
     Ok(())
 }
 
-/// `GET /complex?since=0` and rebuild the replica.
-async fn resync_replica(
+/// One page of `GET /complex?since=V`: from version 0 into a fresh replica
+/// when `from_zero` (a resync), else after the replica's version.
+async fn pull_page(
     shared: &Shared,
     config: &UplinkConfig,
     client: &reqwest::Client,
+    from_zero: bool,
 ) -> Result<(), UplinkError> {
     let m = &shared.metrics;
+    let since = if from_zero {
+        0
+    } else {
+        shared
+            .outbox
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .replica()
+            .version()
+    };
     AgentMetrics::add(&m.requests, 1);
     let resp = client
-        .get(format!("{}/complex?since=0", config.server))
+        .get(format!("{}/complex?since={since}", config.server))
         .timeout(config.request_timeout.max(Duration::from_secs(5)))
         .send()
         .await?;
@@ -348,6 +367,14 @@ async fn resync_replica(
     let bytes = resp.bytes().await?;
     AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
     if !status.is_success() {
+        if status == reqwest::StatusCode::CONFLICT {
+            // our version is ahead of the server's: another database
+            shared
+                .outbox
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .mark_resync();
+        }
         return Err(UplinkError::Status {
             status: status.as_u16(),
             body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
@@ -356,12 +383,22 @@ async fn resync_replica(
     let snap: ComplexSnapshot = serde_json::from_slice(&bytes)?;
     let delta = snap.update.ok_or(UplinkError::NoUpdate)?;
     let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
-    ob.reset_replica(&delta)?;
+    if from_zero {
+        ob.reset_replica(&delta, snap.more)?;
+        AgentMetrics::add(&m.resyncs, 1);
+        tracing::info!(
+            version = ob.replica().version(),
+            more = snap.more,
+            "replica resynced from version 0"
+        );
+    } else {
+        ob.apply_page(&delta, snap.more);
+        tracing::debug!(
+            version = ob.replica().version(),
+            more = snap.more,
+            "replica page pulled"
+        );
+    }
     m.set_replica(ob.replica());
-    AgentMetrics::add(&m.resyncs, 1);
-    tracing::info!(
-        version = ob.replica().version(),
-        "replica resynced from version 0"
-    );
     Ok(())
 }

@@ -105,3 +105,60 @@ async fn real_server_behind_a_lossy_proxy_gets_every_observation_once() {
     stop2.send(()).unwrap();
     handle2.await.unwrap();
 }
+
+/// The whole complex from a server, page by page.
+async fn pull_all(addr: &str) -> LandmarkComplex {
+    let mut complex = LandmarkComplex::new();
+    loop {
+        let url = format!("http://{addr}/complex?since={}", complex.version());
+        let snap: ComplexSnapshot = reqwest::get(url).await.unwrap().json().await.unwrap();
+        complex.apply_delta(snap.update.as_ref().unwrap()).unwrap();
+        if !snap.more {
+            return complex;
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agent_joining_a_large_complex_pulls_every_page() {
+    let dir = tempfile::tempdir().unwrap();
+    let (addr, stop, handle) = start_server(dir.path().join("big.db")).await;
+    // another agent's 10 observations of 24 new landmarks: 23,240 simplices,
+    // more than one answer carries
+    let client = reqwest::Client::new();
+    for k in 0..10u32 {
+        let ids: Vec<u32> = (k * 24..k * 24 + 24).collect();
+        let body = serde_json::json!({"agent": 1, "observations": [{"seq": k, "landmarks": ids}]});
+        let resp = client
+            .post(format!("http://{addr}/v1/observations"))
+            .json(&body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), 200);
+    }
+    let uplink = Uplink::start(
+        Outbox::new(2),
+        UplinkConfig::new(format!("http://{addr}")),
+        Arc::new(AgentMetrics::new()),
+    );
+    uplink.push(&[1000, 1001]);
+    // 23,240 + the agent's own 3 simplices
+    let total = 23_243;
+    let t = Instant::now();
+    while uplink.with_outbox(|ob| ob.replica().version()) < total {
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "replica stuck at version {} of {total}",
+            uplink.with_outbox(|ob| ob.replica().version()),
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert_eq!(
+        uplink.with_outbox(|ob| ob.replica().clone()),
+        pull_all(&addr).await
+    );
+    assert_eq!(uplink.shutdown(Duration::from_secs(2)).await, 0);
+    stop.send(()).unwrap();
+    handle.await.unwrap();
+}

@@ -22,10 +22,13 @@ pub type LandmarkId = u32;
 /// so other tools and SQLite see the same number).
 pub const MAX_LANDMARK_ID: LandmarkId = i32::MAX as LandmarkId;
 
-/// Most landmarks one observation may hold. A 15 m sensor over the densest
-/// default map sees about 6; 64 leaves room for denser maps while bounding an
-/// insertion to C(64, 3) = 41,664 triangles.
-pub const MAX_OBSERVATION_LANDMARKS: usize = 64;
+/// Most landmarks one observation may hold: twice the densest 15 m disk of
+/// the default maps (11 landmarks, grid-union, measured by
+/// `sim/tests/landmark_cap.rs`; 6.3 on average). It bounds what one
+/// observation can add to 24 + C(24, 2) + C(24, 3) = 2,324 simplices
+/// (64 landmarks would add 43,744). A robot that sees more reports the
+/// nearest 24 ([`crate::sensor::Scan::visible_ids`]).
+pub const MAX_OBSERVATION_LANDMARKS: usize = 24;
 
 /// Highest simplex dimension the complex stores explicitly.
 pub const MAX_DIM: usize = 2;
@@ -387,6 +390,19 @@ impl LandmarkComplex {
             from,
             to,
             simplices: self.log[from as usize..].to_vec(),
+        }
+    }
+
+    /// At most `limit` of the changes after `since`: the first page of
+    /// [`LandmarkComplex::delta_since`]. The page reaches version `to`; the
+    /// rest follows from there.
+    pub fn delta_page(&self, since: u64, limit: usize) -> Delta {
+        let from = since.min(self.version());
+        let to = (from as usize).saturating_add(limit).min(self.log.len());
+        Delta {
+            from,
+            to: to as u64,
+            simplices: self.log[from as usize..to].to_vec(),
         }
     }
 

@@ -37,6 +37,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::complex::MAX_OBSERVATION_LANDMARKS;
+
 /// Cells per side of the grid.
 pub const GRID: usize = 30;
 /// Channels of the grid.
@@ -154,13 +156,26 @@ pub struct Scan {
 }
 
 impl Scan {
-    /// Ids of the landmarks in line of sight: one observation.
+    /// Ids of the landmarks in line of sight: one observation. When more
+    /// than [`MAX_OBSERVATION_LANDMARKS`] are in sight (never on the default
+    /// maps), the nearest ones, ties broken by id.
     pub fn visible_ids(&self) -> Vec<u32> {
-        self.landmarks
-            .iter()
-            .filter(|l| l.in_sight)
-            .map(|l| l.id)
-            .collect()
+        let mut ids = Vec::new();
+        self.visible_ids_into(&mut ids);
+        ids
+    }
+
+    /// [`Scan::visible_ids`] into a reused buffer (cleared first).
+    pub fn visible_ids_into(&self, ids: &mut Vec<u32>) {
+        ids.clear();
+        let in_sight = self.landmarks.iter().filter(|l| l.in_sight);
+        if in_sight.clone().count() <= MAX_OBSERVATION_LANDMARKS {
+            ids.extend(in_sight.map(|l| l.id));
+            return;
+        }
+        let mut near: Vec<(f32, u32)> = in_sight.map(|l| (l.x * l.x + l.y * l.y, l.id)).collect();
+        near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        ids.extend(near[..MAX_OBSERVATION_LANDMARKS].iter().map(|&(_, id)| id));
     }
 }
 
@@ -435,6 +450,26 @@ mod tests {
             y,
             in_sight: true,
         }
+    }
+
+    #[test]
+    fn an_observation_keeps_the_nearest_landmarks_in_sight_up_to_the_cap() {
+        let mut scan = Scan::default();
+        // 40 in sight on a line ahead (id 100 + k at k + 1 m), one blocked at 0.5 m
+        for k in 0..40u32 {
+            scan.landmarks.push(lm(100 + k, 1.0 + k as f32 * 0.3, 0.0));
+        }
+        scan.landmarks.push(ScanLandmark {
+            in_sight: false,
+            ..lm(7, 0.5, 0.0)
+        });
+        let ids = scan.visible_ids();
+        assert_eq!(ids.len(), MAX_OBSERVATION_LANDMARKS);
+        let expected: Vec<u32> = (100..100 + MAX_OBSERVATION_LANDMARKS as u32).collect();
+        assert_eq!(ids, expected);
+        // below the cap: every landmark in sight, in scan order
+        scan.landmarks.truncate(5);
+        assert_eq!(scan.visible_ids(), vec![100, 101, 102, 103, 104]);
     }
 
     fn aabb(x0: f32, y0: f32, x1: f32, y1: f32) -> ScanBox {

@@ -12,6 +12,13 @@ use crate::complex::{Delta, LandmarkId};
 /// much an agent may hold back (see the agent's outbox bound).
 pub const MAX_BATCH_OBSERVATIONS: usize = 1024;
 
+/// Most simplices one answer carries (an acknowledgement's `update`, a page
+/// of `GET /complex?since=V`); the rest follows with `more: true`. One
+/// observation of [`crate::complex::MAX_OBSERVATION_LANDMARKS`] new
+/// landmarks adds 2,324 simplices, so a page holds the work of at least
+/// seven such; as JSON it is about 300 KB.
+pub const MAX_DELTA_SIMPLICES: usize = 16_384;
+
 /// Largest request body the server reads, in bytes (a full batch of full
 /// observations is about 700 KB of JSON).
 pub const MAX_BODY_BYTES: usize = 1 << 20;
@@ -89,8 +96,13 @@ pub struct ObservationAck {
     pub duplicates: u64,
     /// Simplices this batch newly added to the global complex, per dimension.
     pub added: DimCounts,
-    /// Every change after the batch's `since`.
+    /// The changes after the batch's `since`, at most
+    /// [`MAX_DELTA_SIMPLICES`] of them.
     pub update: Delta,
+    /// True when the server holds changes after `update.to`: fetch them
+    /// with `GET /complex?since={update.to}`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub more: bool,
 }
 
 /// `GET /complex` and `GET /complex?since=V`.
@@ -102,9 +114,13 @@ pub struct ComplexSnapshot {
     /// Present for the whole complex (no `since`): sorted simplices per dimension.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub simplices: Option<SimplicesByDim>,
-    /// Present with `since`: the changes after that version.
+    /// Present with `since`: the changes after that version, at most
+    /// `limit` (and at most [`MAX_DELTA_SIMPLICES`]) of them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub update: Option<Delta>,
+    /// With `since`: true when there are changes after `update.to`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub more: bool,
 }
 
 /// Sorted simplices, one list per dimension (each simplex a sorted id tuple).

@@ -156,6 +156,8 @@ impl RunningServer {
         let config = lcx_server::Config {
             db_path: dir.path().join("load.db"),
             homology,
+            // 64 load clients and more: well below the connection limit
+            ..lcx_server::Config::default()
         };
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)

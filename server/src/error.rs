@@ -38,6 +38,9 @@ pub enum AppError {
     NotFound(String),
     #[error("{path} does not answer {method}")]
     MethodNotAllowed { method: String, path: String },
+    /// Too many requests of this kind at once; retry later.
+    #[error("{0}")]
+    Busy(String),
     /// `/complex/homology` on a server started with `--no-homology`.
     #[error("this server keeps no Betti numbers (started with --no-homology)")]
     HomologyOff,
@@ -49,7 +52,9 @@ impl AppError {
             AppError::BadRequest(_) => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::Rejected { status, .. } => *status,
             AppError::AheadOfServer { .. } | AppError::SeqConflict(_) => StatusCode::CONFLICT,
-            AppError::Storage(_) | AppError::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
+            AppError::Storage(_) | AppError::ShuttingDown | AppError::Busy(_) => {
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             AppError::NotFound(_) | AppError::HomologyOff => StatusCode::NOT_FOUND,
             AppError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
         }
@@ -69,6 +74,7 @@ impl IntoResponse for AppError {
         let code = match self {
             AppError::AheadOfServer { .. } => Some(CODE_AHEAD_OF_SERVER.to_owned()),
             AppError::SeqConflict(_) => Some(CODE_SEQ_CONFLICT.to_owned()),
+            AppError::Busy(_) => Some("busy".to_owned()),
             _ => None,
         };
         (

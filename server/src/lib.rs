@@ -9,12 +9,16 @@
 //! - [`ingest`] holds the writer thread (group commit), [`store`] the SQLite
 //!   schema, [`error`] the one `AppError`, [`state`] what handlers share,
 //!   [`stream`] the live stream of changes (`/complex/stream`, SSE) and
-//!   the viewer page that reads it.
+//!   the viewer page that reads it, [`snapshot`] `GET /complex` (paged or
+//!   whole), [`serve`] the accept loop with its timeouts and connection
+//!   limit.
 
 pub mod error;
 pub mod ingest;
 pub mod lcca;
 pub mod routes;
+pub mod serve;
+pub mod snapshot;
 pub mod state;
 pub mod store;
 pub mod stream;
@@ -43,6 +47,8 @@ pub struct Config {
     /// `/complex/homology` and in the curve). On by default; off only to
     /// measure what it costs, or to save its memory on huge complexes.
     pub homology: bool,
+    /// Timeouts and the connection limit of the accept loop.
+    pub limits: serve::Limits,
 }
 
 impl Default for Config {
@@ -50,6 +56,7 @@ impl Default for Config {
         Self {
             db_path: PathBuf::from("data/lcx-server.db"),
             homology: true,
+            limits: serve::Limits::default(),
         }
     }
 }
@@ -69,6 +76,8 @@ pub enum ServerError {
 pub struct Server {
     state: AppState,
     writer: std::thread::JoinHandle<Result<(), StoreError>>,
+    /// The accept loop's limits (the body timeout is also in the state).
+    limits: serve::Limits,
 }
 
 impl Server {
@@ -99,8 +108,9 @@ impl Server {
             .name("lcx-writer".into())
             .spawn(move || ingest::writer_loop(store, rx, writer_global, versions))?;
         Ok(Self {
-            state: AppState::new(global, tx, versions_rx),
+            state: AppState::new(global, tx, versions_rx, config.limits.body_timeout),
             writer,
+            limits: config.limits,
         })
     }
 
@@ -116,7 +126,11 @@ impl Server {
         listener: TcpListener,
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> Result<(), ServerError> {
-        let Server { state, writer } = self;
+        let Server {
+            state,
+            writer,
+            limits,
+        } = self;
         let streams = state.clone();
         let router = app(state);
         let shutdown = async move {
@@ -125,15 +139,13 @@ impl Server {
             // graceful shutdown would wait for their clients forever
             streams.stop_streams();
         };
-        axum::serve(listener, router)
-            .with_graceful_shutdown(shutdown)
-            .await?;
+        serve::serve(listener, router, limits, shutdown).await?;
         Self::join_writer(writer).await
     }
 
     /// Stops without serving: waits for the writer after every state clone is gone.
     pub async fn close(self) -> Result<(), ServerError> {
-        let Server { state, writer } = self;
+        let Server { state, writer, .. } = self;
         drop(state);
         Self::join_writer(writer).await
     }

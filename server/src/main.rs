@@ -20,6 +20,17 @@ struct Args {
     /// 404, the curve has no b0/b1 values); only to measure their cost.
     #[arg(long, env = "LCX_NO_HOMOLOGY")]
     no_homology: bool,
+    /// Connections served at once; more are answered 503 and closed at
+    /// once. Keep it below `ulimit -n`.
+    #[arg(long, default_value_t = 512, env = "LCX_MAX_CONNECTIONS")]
+    max_connections: usize,
+    /// Seconds a request head may take to arrive; also how long a
+    /// kept-alive connection may stay idle.
+    #[arg(long, default_value_t = 10.0, env = "LCX_HEAD_TIMEOUT_S")]
+    head_timeout_s: f64,
+    /// Seconds a request body may take to arrive (then 408).
+    #[arg(long, default_value_t = 10.0, env = "LCX_BODY_TIMEOUT_S")]
+    body_timeout_s: f64,
     /// Only probe `GET /healthz` of a server listening on `--listen` and exit
     /// 0 when it answers 200, 1 otherwise (a container's health check; the
     /// image has no curl).
@@ -44,6 +55,11 @@ async fn main() -> anyhow::Result<()> {
     let config = lcx_server::Config {
         db_path: args.db,
         homology: !args.no_homology,
+        limits: lcx_server::serve::Limits {
+            max_connections: args.max_connections.max(1),
+            head_timeout: seconds(args.head_timeout_s, "--head-timeout-s")?,
+            body_timeout: seconds(args.body_timeout_s, "--body-timeout-s")?,
+        },
     };
     let shutdown = async {
         lcx_common::shutdown::signal().await;
@@ -53,4 +69,13 @@ async fn main() -> anyhow::Result<()> {
         .await
         .context("lcx-server failed")?;
     Ok(())
+}
+
+/// A positive, finite number of seconds as a duration.
+fn seconds(value: f64, flag: &str) -> anyhow::Result<std::time::Duration> {
+    anyhow::ensure!(
+        value.is_finite() && value > 0.0 && value < 1e6,
+        "{flag} must be a positive number of seconds, got {value}"
+    );
+    Ok(std::time::Duration::from_secs_f64(value))
 }

@@ -1,8 +1,8 @@
 //! The HTTP routes. Every handler answers JSON; every failure is an
 //! [`AppError`] with a `{"error": ...}` body.
 
-use axum::body::Bytes;
-use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::body::Body;
+use axum::extract::rejection::QueryRejection;
 use axum::extract::{DefaultBodyLimit, Query, State};
 use axum::http::{HeaderMap, StatusCode, Uri, header};
 use axum::response::IntoResponse;
@@ -10,8 +10,8 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{
-    ComplexSnapshot, Curve, Health, HomologyReport, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS,
-    MAX_BODY_BYTES, MAX_SEQ, ObservationAck, ObservationBatch, SimplicesByDim,
+    Curve, Health, HomologyReport, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES,
+    MAX_DELTA_SIMPLICES, MAX_SEQ, ObservationAck, ObservationBatch,
 };
 use serde::Deserialize;
 use tokio::sync::oneshot;
@@ -27,7 +27,7 @@ use crate::telemetry;
 pub fn app(state: AppState) -> Router {
     Router::new()
         .route("/v1/observations", post(post_observations))
-        .route("/complex", get(get_complex))
+        .route("/complex", get(crate::snapshot::get_complex))
         .route("/complex/curve", get(get_curve))
         .route("/complex/homology", get(get_homology))
         .route("/complex/stream", get(crate::stream::stream_complex))
@@ -56,6 +56,59 @@ async fn method_not_allowed(method: axum::http::Method, uri: Uri) -> AppError {
         method: method.to_string(),
         path: uri.path().to_owned(),
     }
+}
+
+/// Reads a request body of at most [`MAX_BODY_BYTES`] within `timeout`,
+/// copying each chunk as it arrives: a body trickling in a byte at a time
+/// then costs its own length, not a read buffer per byte (issue 14, D1).
+async fn read_body(
+    headers: &HeaderMap,
+    body: Body,
+    timeout: std::time::Duration,
+) -> Result<Vec<u8>, AppError> {
+    use http_body_util::BodyExt;
+    let too_large = || AppError::Rejected {
+        status: StatusCode::PAYLOAD_TOO_LARGE,
+        message: format!("a request body holds at most {MAX_BODY_BYTES} bytes"),
+    };
+    let announced = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<usize>().ok());
+    if announced.is_some_and(|n| n > MAX_BODY_BYTES) {
+        return Err(too_large());
+    }
+    let mut out = Vec::with_capacity(announced.unwrap_or(0));
+    let mut body = body;
+    let read = async {
+        while let Some(frame) = body.frame().await {
+            let frame = frame.map_err(|e| AppError::Rejected {
+                status: StatusCode::BAD_REQUEST,
+                message: format!("cannot read the request body: {e}"),
+            })?;
+            if let Some(data) = frame.data_ref() {
+                if out.len() + data.len() > MAX_BODY_BYTES {
+                    return Err(too_large());
+                }
+                out.extend_from_slice(data);
+            }
+        }
+        Ok(())
+    };
+    match tokio::time::timeout(timeout, read).await {
+        Ok(result) => result?,
+        Err(_) => {
+            metrics::counter!("lcx_request_body_timeouts_total").increment(1);
+            return Err(AppError::Rejected {
+                status: StatusCode::REQUEST_TIMEOUT,
+                message: format!(
+                    "the request body did not arrive within {} s",
+                    timeout.as_secs_f64()
+                ),
+            });
+        }
+    }
+    Ok(out)
 }
 
 /// Parses a JSON body the way axum's `Json` does (415 without a JSON content
@@ -142,12 +195,9 @@ fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), Ap
 async fn post_observations(
     State(state): State<AppState>,
     headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    body: Body,
 ) -> Result<Json<ObservationAck>, AppError> {
-    let body = body.map_err(|r| AppError::Rejected {
-        status: r.status(),
-        message: r.body_text(),
-    })?;
+    let body = read_body(&headers, body, state.body_timeout()).await?;
     let batch = parse_json::<ObservationBatch>(&headers, &body)?;
     let bytes = body.len() as u64;
     let (since, observations) = validate(batch)?;
@@ -166,58 +216,22 @@ async fn post_observations(
         .await
         .map_err(|_| AppError::ShuttingDown)?;
     let outcome = answer.await.map_err(|_| AppError::ShuttingDown)??;
-    let update = state.global().complex.delta_since(since);
+    let (update, version) = {
+        let global = state.global();
+        let complex = &global.complex;
+        (
+            complex.delta_page(since, MAX_DELTA_SIMPLICES),
+            complex.version(),
+        )
+    };
     Ok(Json(ObservationAck {
-        version: update.to.max(outcome.version),
+        version: version.max(outcome.version),
         accepted: outcome.accepted,
         duplicates: outcome.duplicates,
         added: outcome.added.new.into(),
+        more: update.to < version,
         update,
     }))
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ComplexQuery {
-    /// When given, answer with the delta after this version instead of the
-    /// whole complex.
-    since: Option<u64>,
-}
-
-async fn get_complex(
-    State(state): State<AppState>,
-    query: Result<Query<ComplexQuery>, QueryRejection>,
-) -> Result<Json<ComplexSnapshot>, AppError> {
-    let Query(query) = query?;
-    let global = state.global();
-    let complex = &global.complex;
-    let version = complex.version();
-    let mut snapshot = ComplexSnapshot {
-        version,
-        observations: complex.observations(),
-        counts: complex.counts().into(),
-        simplices: None,
-        update: None,
-    };
-    match query.since {
-        Some(since) if since > version => return Err(AppError::AheadOfServer { since, version }),
-        Some(since) => snapshot.update = Some(complex.delta_since(since)),
-        None => {
-            let ids = |dim| {
-                complex
-                    .simplices_of_dim(dim)
-                    .iter()
-                    .map(|s| s.ids())
-                    .collect()
-            };
-            snapshot.simplices = Some(SimplicesByDim {
-                d0: ids(0),
-                d1: ids(1),
-                d2: ids(2),
-            });
-        }
-    }
-    Ok(Json(snapshot))
 }
 
 #[derive(Debug, Deserialize)]
@@ -297,12 +311,9 @@ async fn get_homology(State(state): State<AppState>) -> Result<Json<HomologyRepo
 async fn lcca_plan(
     State(state): State<AppState>,
     headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    body: Body,
 ) -> Result<Json<lcca::Plan>, AppError> {
-    let body = body.map_err(|r| AppError::Rejected {
-        status: r.status(),
-        message: r.body_text(),
-    })?;
+    let body = read_body(&headers, body, state.body_timeout()).await?;
     // The same body rules as every JSON route (content type, syntax, fields).
     let request: lcca::PlanRequest = parse_json(&headers, &body)?;
     let visible = LandmarkComplex::validate_observation(&request.visible)

@@ -10,6 +10,11 @@ use crate::ingest::{Global, WriteJob};
 /// Live streams (`/complex/stream`) open at once; more are answered 503.
 pub const MAX_STREAMS: usize = 64;
 
+/// Whole-complex answers (`GET /complex` without `since`) built at once;
+/// others wait up to [`WHOLE_COMPLEX_WAIT`], then get a 503.
+pub const MAX_WHOLE_COMPLEX: usize = 2;
+pub const WHOLE_COMPLEX_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// What every handler shares. Cheap to clone.
 #[derive(Clone)]
 pub struct AppState {
@@ -33,6 +38,10 @@ struct Inner {
     /// The last stream page built, `(from, version, JSON)`: viewers that are
     /// caught up all want the same one, so it is made once per commit.
     last_page: Mutex<Option<(u64, u64, Arc<str>)>>,
+    /// How long a request body may take to arrive (see `routes::read_body`).
+    body_timeout: std::time::Duration,
+    /// One permit per whole-complex answer being built ([`MAX_WHOLE_COMPLEX`]).
+    whole_complex: Arc<tokio::sync::Semaphore>,
 }
 
 impl AppState {
@@ -40,6 +49,7 @@ impl AppState {
         global: Arc<RwLock<Global>>,
         writer: mpsc::Sender<WriteJob>,
         versions: watch::Receiver<u64>,
+        body_timeout: std::time::Duration,
     ) -> Self {
         Self {
             inner: Arc::new(Inner {
@@ -50,8 +60,29 @@ impl AppState {
                 stopping: watch::channel(false).0,
                 streams: Arc::new(tokio::sync::Semaphore::new(MAX_STREAMS)),
                 last_page: Mutex::new(None),
+                body_timeout,
+                whole_complex: Arc::new(tokio::sync::Semaphore::new(MAX_WHOLE_COMPLEX)),
             }),
         }
+    }
+
+    /// A place to build one whole-complex answer, waiting for one at most
+    /// [`WHOLE_COMPLEX_WAIT`].
+    pub(crate) async fn whole_complex_permit(
+        &self,
+    ) -> Result<tokio::sync::OwnedSemaphorePermit, crate::AppError> {
+        let places = Arc::clone(&self.inner.whole_complex);
+        match tokio::time::timeout(WHOLE_COMPLEX_WAIT, places.acquire_owned()).await {
+            Ok(Ok(permit)) => Ok(permit),
+            _ => Err(crate::AppError::Busy(format!(
+                "{MAX_WHOLE_COMPLEX} whole-complex answers are being built; retry, or page with ?since=V"
+            ))),
+        }
+    }
+
+    /// How long a request body may take to arrive.
+    pub(crate) fn body_timeout(&self) -> std::time::Duration {
+        self.inner.body_timeout
     }
 
     /// The version channel the writer publishes on.

@@ -293,14 +293,79 @@ async fn a_body_over_the_size_limit_is_a_413() {
 async fn too_many_landmarks_in_one_observation_is_a_422() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    let ids: Vec<u32> = (0..65).collect();
+    let ids: Vec<u32> = (0..25).collect();
     expect_refused(
         &server,
         post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": ids}]})),
         StatusCode::UNPROCESSABLE_ENTITY,
-        "at most 64",
+        "at most 24",
     )
     .await;
+}
+
+/// Observations of 24 new landmarks each (2,324 simplices apiece), `n` of them.
+async fn fill(server: &Server, n: u32) {
+    for k in 0..n {
+        let ids: Vec<u32> = (k * 24..k * 24 + 24).collect();
+        let (status, body) = send(
+            server,
+            post(json!({"agent": 1, "observations": [{"seq": k, "landmarks": ids}]})),
+        )
+        .await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+    }
+}
+
+#[tokio::test]
+async fn an_answer_carries_at_most_a_page_of_changes_and_says_there_is_more() {
+    use lcx_proto::server_api::MAX_DELTA_SIMPLICES;
+    let dir = tempfile::tempdir().unwrap();
+    let server = open(&dir);
+    fill(&server, 8).await; // 18,592 simplices
+    let total = 8 * 2324;
+    // an agent at version 0 posting now gets one page and `more`
+    let (status, ack) = send(
+        &server,
+        post(json!({"agent": 2, "since": 0, "observations": [{"seq": 0, "landmarks": [1]}]})),
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK);
+    let ack: ObservationAck = serde_json::from_value(ack).unwrap();
+    assert_eq!(ack.update.simplices.len(), MAX_DELTA_SIMPLICES);
+    assert!(ack.more);
+    assert_eq!(ack.version, total);
+    // and pulls the rest page by page
+    let mut replica = LandmarkComplex::new();
+    replica.apply_delta(&ack.update).unwrap();
+    let mut pages = 1;
+    loop {
+        let (_, snap) = send(
+            &server,
+            get(&format!("/complex?since={}", replica.version())),
+        )
+        .await;
+        let snap: ComplexSnapshot = serde_json::from_value(snap).unwrap();
+        replica.apply_delta(&snap.update.unwrap()).unwrap();
+        pages += 1;
+        if !snap.more {
+            break;
+        }
+    }
+    assert_eq!((pages, replica.version()), (2, total));
+    // `limit` makes pages smaller; out of range or without `since` it is refused
+    let (_, snap) = send(&server, get("/complex?since=10&limit=100")).await;
+    let snap: ComplexSnapshot = serde_json::from_value(snap).unwrap();
+    let page = snap.update.unwrap();
+    assert_eq!((page.from, page.to, snap.more), (10, 110, true));
+    for bad in [
+        "/complex?since=0&limit=0",
+        "/complex?since=0&limit=16385",
+        "/complex?limit=5",
+    ] {
+        let (status, body) = send(&server, get(bad)).await;
+        assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{bad}: {body}");
+        assert!(body["error"].as_str().unwrap().contains("limit"), "{body}");
+    }
 }
 
 #[tokio::test]
@@ -570,6 +635,7 @@ async fn a_server_without_homology_says_so() {
     let server = Server::open(&Config {
         db_path: dir.path().join("lcx.db"),
         homology: false,
+        ..Config::default()
     })
     .unwrap();
     observe(&server, 0, &[&[1, 2, 3]]).await;

@@ -128,10 +128,13 @@ impl Sse {
 #[tokio::test]
 async fn a_stream_pages_the_log_then_follows_commits_and_resumes_by_last_event_id() {
     let server = start().await;
-    // 40 landmarks in one view: 40 + 780 + 9,880 simplices, several pages.
-    observe(server.addr, 0, (0..40).collect()).await;
-    observe(server.addr, 1, vec![100, 101]).await;
-    let version = 40 + 780 + 9880 + 3;
+    // Five views of 24 landmarks, each sharing 4 with the next (one piece,
+    // no hole): 2,324 + 4 x 2,310 simplices, several pages.
+    for k in 0..5u32 {
+        observe(server.addr, u64::from(k), (k * 20..k * 20 + 24).collect()).await;
+    }
+    observe(server.addr, 5, vec![1000, 1001]).await;
+    let version = 2324 + 4 * 2310 + 3;
     let mut sse = Sse::open(server.addr, "/complex/stream?since=0", None).await;
     assert!(sse.status.contains("200"), "{}", sse.status);
     let mut at = 0;
@@ -142,17 +145,17 @@ async fn a_stream_pages_the_log_then_follows_commits_and_resumes_by_last_event_i
         assert_eq!(id, event.update.to);
         assert!(event.update.simplices.len() as u64 <= lcx_server::stream::PAGE_SIMPLICES);
         assert_eq!(event.version, version);
-        assert_eq!(event.observations, 2);
-        assert_eq!(event.agents.get(&3), Some(&2));
+        assert_eq!(event.observations, 6);
+        assert_eq!(event.agents.get(&3), Some(&6));
         at = id;
         pages += 1;
     }
     assert!(
         pages >= 5,
-        "10,703 simplices in pages of 2,048 take 6 events, got {pages}"
+        "11,567 simplices in pages of 2,048 take 6 events, got {pages}"
     );
     // A commit arrives as its own event.
-    observe(server.addr, 2, vec![100, 102]).await;
+    observe(server.addr, 6, vec![1000, 1002]).await;
     let (id, event) = sse.next().await;
     assert_eq!((event.update.from, id), (version, version + 2));
     assert_eq!(event.betti, Some([2, 0]));

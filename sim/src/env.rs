@@ -493,14 +493,7 @@ fn step_slot(
     let mut ids = Vec::new();
     for (a, act) in acts.iter().enumerate() {
         if act.observe {
-            ids.clear();
-            ids.extend(
-                slot.scans[a]
-                    .landmarks
-                    .iter()
-                    .filter(|l| l.in_sight)
-                    .map(|l| l.id),
-            );
+            slot.scans[a].visible_ids_into(&mut ids);
             let before = slot.complex.observations();
             let new_vertices: Vec<u32> = ids
                 .iter()

@@ -124,6 +124,7 @@ async fn post_obs(State(st): State<Shared>, Json(batch): Json<ObservationBatch>)
         duplicates,
         added: DimCounts::from(added),
         update,
+        more: false,
     })
     .into_response()
 }
@@ -141,6 +142,7 @@ async fn get_complex(State(st): State<Shared>, Query(q): Query<SinceQuery>) -> R
         counts: c.counts().into(),
         simplices: None,
         update: Some(c.delta_since(since)),
+        more: false,
     })
     .into_response()
 }

@@ -1,0 +1,191 @@
+//! What slow, idle and too many clients get, over a real socket (issue 14,
+//! D1/D2): heads and bodies that do not arrive in time, idle kept-alive
+//! connections, the connection limit, and oversized bodies.
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use lcx_server::serve::Limits;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+
+struct Running {
+    addr: SocketAddr,
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<Result<(), lcx_server::ServerError>>,
+    _dir: tempfile::TempDir,
+}
+
+impl Running {
+    async fn stop(self) {
+        let _ = self.stop.send(());
+        self.task.await.unwrap().unwrap();
+    }
+}
+
+const SHORT: Duration = Duration::from_millis(400);
+
+async fn start(limits: Limits) -> Running {
+    let dir = tempfile::tempdir().unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let config = lcx_server::Config {
+        db_path: dir.path().join("lcx.db"),
+        limits,
+        ..Default::default()
+    };
+    let task = tokio::spawn(lcx_server::run(listener, config, async {
+        let _ = stop_rx.await;
+    }));
+    Running {
+        addr,
+        stop,
+        task,
+        _dir: dir,
+    }
+}
+
+fn short_limits() -> Limits {
+    Limits {
+        max_connections: 64,
+        head_timeout: SHORT,
+        body_timeout: SHORT,
+    }
+}
+
+/// Reads until the server closes the connection (or 5 s pass); returns
+/// what it sent and how long it took.
+async fn read_to_close(stream: &mut TcpStream) -> (String, Duration) {
+    let t0 = Instant::now();
+    let mut out = Vec::new();
+    let read = tokio::time::timeout(Duration::from_secs(5), stream.read_to_end(&mut out)).await;
+    assert!(read.is_ok(), "the server kept the connection open for 5 s");
+    (String::from_utf8_lossy(&out).into_owned(), t0.elapsed())
+}
+
+#[tokio::test]
+async fn a_connection_that_sends_nothing_is_closed_after_the_head_timeout() {
+    let server = start(short_limits()).await;
+    let mut idle = TcpStream::connect(server.addr).await.unwrap();
+    let (_, waited) = read_to_close(&mut idle).await;
+    assert!(waited >= SHORT - Duration::from_millis(50), "{waited:?}");
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn a_kept_alive_connection_is_closed_when_idle() {
+    let server = start(short_limits()).await;
+    let mut conn = TcpStream::connect(server.addr).await.unwrap();
+    conn.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await
+        .unwrap();
+    let (answer, _) = read_to_close(&mut conn).await;
+    assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn a_request_head_sent_a_byte_at_a_time_is_cut_off() {
+    let server = start(short_limits()).await;
+    let mut slow = TcpStream::connect(server.addr).await.unwrap();
+    let head = b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Padding: aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa\r\n\r\n";
+    let t0 = Instant::now();
+    let mut cut_off = false;
+    for byte in head {
+        if slow.write_all(&[*byte]).await.is_err() {
+            cut_off = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(30)).await;
+        let mut probe = [0u8; 1];
+        if let Ok(Ok(0)) =
+            tokio::time::timeout(Duration::from_millis(1), slow.read(&mut probe)).await
+        {
+            cut_off = true;
+            break;
+        }
+    }
+    assert!(
+        cut_off,
+        "a head trickling in over {:?} was served",
+        t0.elapsed()
+    );
+    assert!(t0.elapsed() < SHORT * 3, "{:?}", t0.elapsed());
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn a_slow_body_gets_a_json_408() {
+    let server = start(short_limits()).await;
+    let mut slow = TcpStream::connect(server.addr).await.unwrap();
+    slow.write_all(
+        b"POST /v1/observations HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 5000\r\n\r\n{",
+    )
+    .await
+    .unwrap();
+    let (answer, waited) = read_to_close(&mut slow).await;
+    assert!(answer.starts_with("HTTP/1.1 408"), "{answer}");
+    assert!(
+        answer.contains(r#""error":"the request body did not arrive"#),
+        "{answer}"
+    );
+    assert!(waited < SHORT * 3, "{waited:?}");
+    // nothing of it was stored, and the server still answers
+    let health: serde_json::Value = reqwest::get(format!("http://{}/healthz", server.addr))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(health["observations"], 0);
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn an_announced_oversized_body_is_refused_before_it_is_read() {
+    let server = start(short_limits()).await;
+    let mut big = TcpStream::connect(server.addr).await.unwrap();
+    big.write_all(
+        b"POST /v1/observations HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 900000000\r\n\r\n",
+    )
+    .await
+    .unwrap();
+    let (answer, _) = read_to_close(&mut big).await;
+    assert!(answer.starts_with("HTTP/1.1 413"), "{answer}");
+    assert!(answer.contains(r#""error":"#), "{answer}");
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn past_the_connection_limit_a_client_gets_a_json_503_and_later_a_place() {
+    let server = start(Limits {
+        max_connections: 4,
+        head_timeout: Duration::from_secs(1),
+        body_timeout: SHORT,
+    })
+    .await;
+    let mut held = Vec::new();
+    for _ in 0..4 {
+        held.push(TcpStream::connect(server.addr).await.unwrap());
+    }
+    // let the accept loop take all four
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut extra = TcpStream::connect(server.addr).await.unwrap();
+    extra
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await
+        .unwrap();
+    let (answer, _) = read_to_close(&mut extra).await;
+    assert!(answer.starts_with("HTTP/1.1 503"), "{answer}");
+    assert!(answer.contains(r#""code":"busy""#), "{answer}");
+    // the idle holders time out, and a client gets in again
+    drop(held);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let status = reqwest::get(format!("http://{}/healthz", server.addr))
+        .await
+        .unwrap()
+        .status();
+    assert_eq!(status, 200);
+    server.stop().await;
+}
