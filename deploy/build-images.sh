@@ -13,7 +13,7 @@
 #    dynamic loader, libonnxruntime.so.1.31.1 from the project's .venv (the
 #    PyPI wheel, installed by scripts/setup-python.sh), the shipped models,
 #    CA certificates, /etc/passwd and /etc/group with the user lcx (10001),
-#    and /data and /logs owned by it;
+#    and /data, /logs and /tokens owned by it;
 # 3. `docker import`s it as lcx-base:local (skipped when the tarball's
 #    checksum equals the one the existing image carries), then builds
 #    the image on it with deploy/Dockerfile (user, environment, labels).
@@ -44,7 +44,7 @@ ORT_LIB="$(scripts/setup-python.sh | tail -n 1)"
 
 ROOTFS="$(mktemp -d)"
 trap 'rm -rf "$ROOTFS"' EXIT
-mkdir -p "$ROOTFS"/{usr/local/bin,usr/lib,usr/lib64,opt/lcx/lib,opt/lcx/models,etc/ssl/certs,data,logs,tmp}
+mkdir -p "$ROOTFS"/{usr/local/bin,usr/lib,usr/lib64,opt/lcx/lib,opt/lcx/models,etc/ssl/certs,data,logs,tokens,tmp}
 # Debian's usr-merged layout: /lib and /lib64 are links into /usr, so the
 # paths ldd prints (and the loader path baked into each binary) resolve.
 for d in lib lib64; do
@@ -73,7 +73,7 @@ copy_libs "$ORT_LIB"
 printf 'root:x:0:0:root:/root:/sbin/nologin\nlcx:x:10001:10001:lcx:/data:/sbin/nologin\n' > "$ROOTFS/etc/passwd"
 printf 'root:x:0:\nlcx:x:10001:\n' > "$ROOTFS/etc/group"
 chmod 1777 "$ROOTFS/tmp"
-chown 10001:10001 "$ROOTFS/data" "$ROOTFS/logs"
+chown 10001:10001 "$ROOTFS/data" "$ROOTFS/logs" "$ROOTFS/tokens"
 
 TAR="$(mktemp --suffix=.tar)"
 trap 'rm -rf "$ROOTFS" "$TAR"' EXIT

@@ -8,9 +8,11 @@
 # LCX_OBSERVATIONS=300. The agents stop by themselves once the server holds
 # LCX_OBSERVATIONS observations (outboxes flushed, summary line in
 # `docker compose logs`); the server and the sim keep serving so that the map
-# can be read from the host: curl localhost:7700/complex. The ports are
-# published on the host's loopback only (the server has no authentication);
-# LCX_SERVER_PORT=0.0.0.0:7700 publishes it on every interface.
+# can be read from the host: curl localhost:7700/complex. Writes need the
+# posting agent's token: the server creates one per agent on first start
+# (the `tokens` volume, owner-only), and each agent reads its own line. Reads
+# are open; the ports are published on the host's loopback only, and
+# LCX_SERVER_PORT=0.0.0.0:7700 publishes the server on every interface.
 
 x-agent: &agent
   image: ${LCX_IMAGE:-lcx:local}
@@ -26,11 +28,13 @@ x-agent: &agent
       condition: service_started
   volumes:
     - agent-logs:/logs
+    - tokens:/tokens:ro
   tmpfs:
     - /tmp
   environment: &agent-env
     LCX_SIM: http://sim:7100
     LCX_SERVER: http://server:7700
+    LCX_TOKENS_FILE: /tokens/tokens
     LCX_OBSERVATIONS: ${LCX_OBSERVATIONS:-1500}
     RUST_LOG: ${RUST_LOG:-info}
 
@@ -40,11 +44,12 @@ services:
     build:
       context: ..
       dockerfile: deploy/Dockerfile.online
-    command: ["lcx-server", "--listen", "0.0.0.0:7700", "--db", "/data/lcx-server.db"]
+    command: ["lcx-server", "--listen", "0.0.0.0:7700", "--db", "/data/lcx-server.db", "--tokens", "/tokens/tokens", "--create-tokens", "4"]
     user: "10001:10001"
     read_only: true
     volumes:
       - server-data:/data
+      - tokens:/tokens
     tmpfs:
       - /tmp
     environment:
@@ -107,3 +112,4 @@ services:
 volumes:
   server-data:
   agent-logs:
+  tokens:

@@ -120,6 +120,11 @@ assert [len(c["simplices"][d]) for d in "012"] == counts
 print(f"figure: /complex at {n} observations: counts {counts} == the curve's point {n}")
 PY
 curl -sf --max-time 10 "http://127.0.0.1:$SIM_PORT/world" >/dev/null || fail "the sim's /world is not published"
+# writes need the agent's token: a client on the host posting as agent 0 is refused
+code=$(curl -s -o /dev/null -w '%{http_code}' --max-time 10 -X POST -H 'Content-Type: application/json' \
+    -d '{"agent":0,"observations":[{"seq":999999,"landmarks":[1]}]}' "http://127.0.0.1:$SERVER_PORT/v1/observations")
+[[ "$code" == 401 ]] || fail "a post without a token got $code, not 401"
+figure "a post as agent 0 without its token: 401"
 
 # --- 4. server restart, then SIGKILL -----------------------------------------
 # survives WHAT CMD...: runs CMD against the server, then checks that every

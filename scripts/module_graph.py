@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-CRATES = ["common", "proto", "server", "sim", "agent", "launcher", "tests", "train/lcx_env"]
+CRATES = ["common", "proto", "server", "sim", "agent", "launcher", "faults", "tests", "train/lcx_env"]
 
 
 def strip(text: str) -> str:

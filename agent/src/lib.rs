@@ -18,6 +18,7 @@
 //! convention: each `Display` describes its own layer, the cause is its
 //! `#[source]`, and `main.rs` prints the chain once.
 
+pub mod auth;
 pub mod backoff;
 pub mod metrics;
 pub mod outbox;

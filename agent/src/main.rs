@@ -51,6 +51,14 @@ struct Cli {
     /// distinct ids (or a fresh database).
     #[arg(long)]
     agent_id: Option<u64>,
+    /// This agent's token, for a server started with `--tokens` (better
+    /// given by the environment than on the command line, where `ps` shows it).
+    #[arg(long, env = "LCX_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// A tokens file (`<agent id> <token>` lines): this agent's token is
+    /// the line of its id, read once the id is known.
+    #[arg(long, env = "LCX_TOKENS_FILE", conflicts_with = "token")]
+    tokens_file: Option<std::path::PathBuf>,
     /// Seed of the baselines' randomness.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -179,9 +187,15 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
         intra_threads: cli.threads,
         prune_graph: !cli.full_graph,
     };
+    let token = lcx_agent::auth::SharedToken::default();
+    if let Some(t) = &cli.token {
+        lcx_common::tokens::check_token(t)
+            .map_err(|problem| anyhow::anyhow!("--token / LCX_TOKEN: {problem}"))?;
+        let _ = token.set(t.clone());
+    }
     let policy = cli
         .policy
-        .build(&options, cli.seed, Some(&cli.server))
+        .build_with_token(&options, cli.seed, Some(&cli.server), &token)
         .context("cannot load the policy")?;
     let policy_name = policy.name().to_string();
 
@@ -218,6 +232,8 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     let mut config = RunConfig::new(cli.sim, cli.server);
     config.name = cli.name;
     config.agent_id = cli.agent_id;
+    config.token = token;
+    config.tokens_file = cli.tokens_file;
     config.max_decisions = cli.max_decisions;
     config.register_attempts = cli.register_attempts;
     config.sim_timeout = secs(cli.sim_timeout);

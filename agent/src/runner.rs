@@ -60,6 +60,11 @@ pub struct RunConfig {
     /// How acts travel to the sim: one kept-open WebSocket (the default) or
     /// one HTTP request each.
     pub sim_transport: SimTransport,
+    /// The token for a server that checks them (set directly, or from
+    /// `tokens_file` after registration).
+    pub token: crate::auth::SharedToken,
+    /// The tokens file to take this agent's token from, by its id.
+    pub tokens_file: Option<PathBuf>,
     /// Open the act stream on this Unix socket of the sim (`lcx-sim serve
     /// --socket`) instead of its TCP port: same messages, less kernel time
     /// per tick. Registration and HTTP acts still use `sim`.
@@ -73,6 +78,8 @@ impl RunConfig {
             server: server.into().trim_end_matches('/').to_string(),
             name: None,
             agent_id: None,
+            token: crate::auth::SharedToken::default(),
+            tokens_file: None,
             max_decisions: None,
             register_attempts: 10,
             sim_timeout: Duration::from_secs(10),
@@ -112,6 +119,8 @@ pub enum RunError {
     },
     #[error("the policy failed")]
     Policy(#[source] PolicyError),
+    #[error("no token for this agent")]
+    Token(#[from] lcx_common::tokens::TokensError),
     #[error("cannot write {}", path.display())]
     Output {
         path: PathBuf,
@@ -135,6 +144,7 @@ pub async fn run(
         }
     };
     let agent = config.agent_id.unwrap_or(u64::from(reg.agent));
+    crate::auth::resolve(&config.token, config.tokens_file.as_deref(), agent)?;
     metrics.agent.store(agent, Relaxed);
     policy.on_registered(agent, reg.decision_steps as f32 * reg.dt);
     tracing::info!(agent, sim_agent = reg.agent, tick = reg.tick, clock = %reg.clock, start = ?reg.start, policy = policy.name(), "registered with the sim");
@@ -201,6 +211,7 @@ impl<'a> Robot<'a> {
         };
         let mut uplink_cfg = UplinkConfig::new(config.server.clone());
         uplink_cfg.request_timeout = config.server_timeout;
+        uplink_cfg.token = config.token.clone();
         let uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
         Ok(Self {
             config,

@@ -21,6 +21,7 @@ use lcx_proto::complex::{ComplexError, LandmarkId};
 use lcx_proto::server_api::{CODE_SEQ_CONFLICT, ComplexSnapshot, ErrorBody, ObservationAck};
 use tokio::sync::{Notify, watch};
 
+use crate::auth::{SharedToken, with_token};
 use crate::backoff::Backoff;
 use crate::metrics::AgentMetrics;
 use crate::outbox::{Outbox, PushOutcome};
@@ -30,6 +31,8 @@ use crate::outbox::{Outbox, PushOutcome};
 pub struct UplinkConfig {
     /// Server base URL, e.g. `http://127.0.0.1:7700`.
     pub server: String,
+    /// Sent with every request when set.
+    pub token: SharedToken,
     /// Timeout of each request.
     pub request_timeout: Duration,
     pub backoff_base: Duration,
@@ -40,6 +43,7 @@ impl UplinkConfig {
     pub fn new(server: impl Into<String>) -> Self {
         Self {
             server: server.into().trim_end_matches('/').to_string(),
+            token: SharedToken::default(),
             request_timeout: Duration::from_secs(2),
             backoff_base: Duration::from_millis(50),
             backoff_max: Duration::from_secs(5),
@@ -60,7 +64,7 @@ pub enum UplinkError {
     NoUpdate,
     #[error("cannot rebuild the replica")]
     Replica(#[from] ComplexError),
-    /// A 409 `seq_conflict`: resending cannot help.
+    /// A 409 `seq_conflict`, or a 401/403 for the token: resending cannot help.
     #[error("the server refused the observations: {0}")]
     Refused(String),
 }
@@ -280,16 +284,26 @@ async fn flush_once(
     let m = &shared.metrics;
     AgentMetrics::add(&m.requests, 1);
     AgentMetrics::add(&m.bytes_up, body.len() as u64);
-    let resp = client
-        .post(format!("{}/v1/observations", config.server))
-        .timeout(config.request_timeout)
-        .header(reqwest::header::CONTENT_TYPE, "application/json")
-        .body(body)
-        .send()
-        .await?;
+    let resp = with_token(
+        client.post(format!("{}/v1/observations", config.server)),
+        &config.token,
+    )
+    .timeout(config.request_timeout)
+    .header(reqwest::header::CONTENT_TYPE, "application/json")
+    .body(body)
+    .send()
+    .await?;
     let status = resp.status();
     let bytes = resp.bytes().await?;
     AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
+    if status == reqwest::StatusCode::UNAUTHORIZED || status == reqwest::StatusCode::FORBIDDEN {
+        // The server checks tokens and this agent's is missing or another's.
+        let body: Option<ErrorBody> = serde_json::from_slice(&bytes).ok();
+        return Err(UplinkError::Refused(body.map_or_else(
+            || format!("{status}"),
+            |b| format!("{status}: {}", b.error),
+        )));
+    }
     if status == reqwest::StatusCode::CONFLICT {
         let body: Option<ErrorBody> = serde_json::from_slice(&bytes).ok();
         if let Some(body) = body.filter(|b| b.code.as_deref() == Some(CODE_SEQ_CONFLICT)) {
@@ -358,11 +372,13 @@ async fn pull_page(
             .version()
     };
     AgentMetrics::add(&m.requests, 1);
-    let resp = client
-        .get(format!("{}/complex?since={since}", config.server))
-        .timeout(config.request_timeout.max(Duration::from_secs(5)))
-        .send()
-        .await?;
+    let resp = with_token(
+        client.get(format!("{}/complex?since={since}", config.server)),
+        &config.token,
+    )
+    .timeout(config.request_timeout.max(Duration::from_secs(5)))
+    .send()
+    .await?;
     let status = resp.status();
     let bytes = resp.bytes().await?;
     AgentMetrics::add(&m.bytes_down, bytes.len() as u64);

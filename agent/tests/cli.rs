@@ -7,7 +7,7 @@ use std::process::Command;
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::{Faults, fake_server, fake_sim, models_dir, start_server};
+use common::{Faults, fake_server, fake_sim, models_dir, start_server, start_server_with_tokens};
 use lcx_agent::metrics::AgentMetrics;
 use lcx_agent::policy::greedy::GreedyPolicy;
 use lcx_agent::policy::onnx::{OnnxOptions, OnnxPolicy};
@@ -492,6 +492,88 @@ fn pre_claimed_seqs_end_the_run_as_an_error_with_nothing_counted_as_acknowledged
         "refused observations counted as acknowledged: {v}"
     );
     assert!(v["unacked_at_exit"].as_u64().unwrap() > 0, "{v}");
+    let _ = stop_server.send(());
+    drop(rt);
+}
+
+/// Runs the agent binary with `args` and `envs` until it exits (at most 60 s).
+fn run_agent(args: &[&str], envs: &[(&str, &str)]) -> std::process::Output {
+    let mut child = Command::new(BIN)
+        .args(args)
+        .envs(envs.iter().copied())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("the agent did not end its run");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn against_a_server_with_tokens_an_agent_posts_with_its_own_and_only_with_it() {
+    use lcx_common::tokens::Tokens;
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let tokens = Tokens::generate([7, 8]).unwrap();
+    let file = dir.path().join("tokens");
+    tokens.write(&file).unwrap();
+    let (sim, server, stop_server) = rt.block_on(async {
+        let (sim, _) = fake_sim(u64::MAX, 40).await;
+        let (addr, stop, _task) =
+            start_server_with_tokens(dir.path().join("lcx.db"), Some(tokens.clone())).await;
+        (sim, format!("http://{addr}"), stop)
+    });
+    let base = ["--policy", "greedy", "--sim", &sim, "--server", &server];
+    let with = |extra: &[&'static str]| -> Vec<&str> {
+        base.iter().copied().chain(extra.iter().copied()).collect()
+    };
+    // no token: refused, nothing counted as acknowledged, non-zero exit
+    let out = run_agent(&with(&["--agent-id", "7"]), &[]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("401"), "{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(
+        (v["stop"].as_str(), v["observations_acked"].as_u64()),
+        (Some("server_refused"), Some(0)),
+        "{v}"
+    );
+    // agent 8 with agent 7's token: refused as posting as another agent
+    let out = run_agent(
+        &with(&["--agent-id", "8"]),
+        &[("LCX_TOKEN", tokens.get(7).unwrap())],
+    );
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("403") && stderr.contains("belongs to agent 7"),
+        "{stderr}"
+    );
+    // its own token, from the file by its id: observations acknowledged
+    let file_arg = file.display().to_string();
+    let mut args = with(&["--agent-id", "7", "--max-decisions", "300"]);
+    args.extend(["--tokens-file", &file_arg]);
+    let out = run_agent(&args, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert!(v["observations_acked"].as_u64().unwrap() > 0, "{v}");
+    // an id the file does not hold: a clear error before any request
+    let mut args = with(&["--agent-id", "9"]);
+    args.extend(["--tokens-file", &file_arg]);
+    let out = run_agent(&args, &[]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("no token for agent 9"), "{stderr}");
     let _ = stop_server.send(());
     drop(rt);
 }

@@ -9,9 +9,12 @@
 //!   checks).
 //! - [`child`]: start a binary (optionally pinned to CPUs), learn its address,
 //!   stop it with SIGTERM then SIGKILL; CPU lists.
+//! - [`tokens`]: the per-agent tokens file the server checks and the agents
+//!   read their own token from.
 
 pub mod address;
 pub mod child;
 pub mod health;
 pub mod logging;
 pub mod shutdown;
+pub mod tokens;

@@ -308,6 +308,8 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
                 cpus: slot_cpus[slot].clone(),
                 quiet: true,
                 viewer: false,
+                faults: None,
+                restart_server: false,
                 embedded: true,
             };
             let name = format!(

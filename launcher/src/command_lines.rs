@@ -7,13 +7,33 @@ use std::path::{Path, PathBuf};
 use lcx_proto::agent_api::SimTransport;
 use lcx_proto::sim_api::Clock;
 
-/// `lcx-server` on an ephemeral loopback port with its database at `db`.
-pub fn server(db: &Path) -> Vec<String> {
+/// `lcx-server` on `listen` (`127.0.0.1:0` for an ephemeral port) with its
+/// database at `db`, taking writes only with the agents' `tokens`.
+pub fn server(db: &Path, listen: &str, tokens: &Path) -> Vec<String> {
+    vec![
+        "--listen".into(),
+        listen.into(),
+        "--db".into(),
+        db.display().to_string(),
+        "--tokens".into(),
+        tokens.display().to_string(),
+    ]
+}
+
+/// `lcx-faults` on an ephemeral loopback port in front of `upstream`
+/// (`host:port`), its control API on another.
+pub fn faults(upstream: &str, spec: &str, seed: u64) -> Vec<String> {
     vec![
         "--listen".into(),
         "127.0.0.1:0".into(),
-        "--db".into(),
-        db.display().to_string(),
+        "--upstream".into(),
+        upstream.into(),
+        "--faults".into(),
+        spec.into(),
+        "--control".into(),
+        "127.0.0.1:0".into(),
+        "--seed".into(),
+        seed.to_string(),
     ]
 }
 
@@ -76,9 +96,19 @@ impl SimPlan {
         argv
     }
 
-    /// `lcx-agent ...` for agent `i`: its own seed and name.
-    pub fn agent_args(&self, i: u32, sim_url: &str, server_url: &str, policy: &str) -> Vec<String> {
+    /// `lcx-agent ...` for agent `i`: its own seed and name, its token
+    /// from `tokens` by the id the sim gives it.
+    pub fn agent_args(
+        &self,
+        i: u32,
+        sim_url: &str,
+        server_url: &str,
+        policy: &str,
+        tokens: &Path,
+    ) -> Vec<String> {
         let mut argv: Vec<String> = vec![
+            "--tokens-file".into(),
+            tokens.display().to_string(),
             "--sim".into(),
             sim_url.into(),
             "--server".into(),

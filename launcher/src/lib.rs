@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod bench_topology;
 pub mod command_lines;
+pub mod fault_proxy;
 pub mod plot;
 pub mod stats;
 pub mod topology;

@@ -13,8 +13,11 @@ use lcx_proto::sim_api::{Clock, Health as SimHealth, WorldState};
 
 pub use crate::command_lines::Transport;
 use crate::command_lines::{self, SimPlan};
+use crate::fault_proxy::FaultProxy;
 use crate::plot;
 use crate::topology::{self, RunTopology};
+use lcx_common::tokens::Tokens;
+use lcx_faults::FaultConfig;
 
 /// Everything `lcx up` can be told.
 #[derive(Debug, Clone, clap::Args)]
@@ -80,6 +83,16 @@ pub struct UpArgs {
     /// the sim's world) and keep it live while the run goes on.
     #[arg(long)]
     pub viewer: bool,
+    /// Put a fault-injecting proxy (`lcx-faults`) between the agents and the
+    /// server, e.g. `drop-req=0.3,drop-resp=0.3,delay=20ms,reset=0.05`
+    /// (keys: drop-req, drop-resp, delay, jitter, reset, dup). It is turned
+    /// off before the agents' final flush; its counters go in summary.json.
+    #[arg(long)]
+    pub faults: Option<lcx_faults::FaultConfig>,
+    /// When the server dies mid-run, start it again on the same database and
+    /// address (the agents carry on by themselves) instead of failing the run.
+    #[arg(long)]
+    pub restart_server: bool,
     /// Set by `lcx bench`: no bar, no progress lines, no table.
     #[arg(skip = false)]
     pub embedded: bool,
@@ -106,6 +119,12 @@ pub struct RunReport {
     /// keeps no Betti numbers or the sim's ground truth could not be read).
     #[serde(default)]
     pub topology: Option<RunTopology>,
+    /// Times the server was started again after dying (`--restart-server`).
+    #[serde(default)]
+    pub server_restarts: u32,
+    /// The fault proxy's setting and counters at the end (`--faults`).
+    #[serde(default)]
+    pub faults: Option<lcx_faults::FaultsStatus>,
     pub failures: Vec<String>,
 }
 
@@ -132,6 +151,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     }
     let watched = watch(&args, &mut run, started).await;
     let mut failures = watched.failures;
+    let server_restarts = run.server_restarts;
     let stopped = run.stop(&mut failures, watched.interrupted).await;
     // A server that died takes its curve along: keep the last one read
     // during the run, say so, and still write every output.
@@ -163,6 +183,8 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
         failures,
     );
     report.topology = run_topology;
+    report.server_restarts = server_restarts;
+    report.faults = stopped.faults;
     write_outputs(&args, &out, &curve, &report)?;
     if !args.embedded {
         print_summary(&report, args.observations, &out);
@@ -206,6 +228,14 @@ struct Run {
     server: Proc,
     sim: Proc,
     agents: Vec<Proc>,
+    /// Between the agents and the server, with `--faults`.
+    faults: Option<FaultProxy>,
+    /// The server's program and command line (fixed to the address it
+    /// bound), to start it again with `--restart-server`.
+    server_program: PathBuf,
+    server_argv: Vec<String>,
+    cpus: Option<Vec<usize>>,
+    server_restarts: u32,
     server_url: String,
     sim_url: String,
     /// The sim's Unix socket, removed after the sim (a killed sim leaves it).
@@ -229,13 +259,34 @@ impl Run {
         for suffix in ["", "-wal", "-shm"] {
             let _ = std::fs::remove_file(format!("{}{suffix}", db.display()));
         }
+        // Each agent posts only as itself: a token per agent id the sim gives out.
+        let tokens = out.join("tokens");
+        Tokens::generate(0..u64::from(args.agents))?.write(&tokens)?;
         let mut server = spawn(
             "server",
             "lcx-server",
-            &command_lines::server(&db),
+            &command_lines::server(&db, "127.0.0.1:0", &tokens),
             "server.log",
         )?;
         let server_url = server.address(Duration::from_secs(30)).await?;
+        let server_addr = server_url.trim_start_matches("http://").to_owned();
+        let faults = match &args.faults {
+            Some(spec) => Some(
+                FaultProxy::start(
+                    &bin("lcx-faults"),
+                    spec,
+                    &server_addr,
+                    args.seed,
+                    out.join("faults.log"),
+                    cpus,
+                )
+                .await?,
+            ),
+            None => None,
+        };
+        let agents_server_url = faults
+            .as_ref()
+            .map_or(server_url.clone(), |f| f.url.clone());
 
         let socket = (args.sim_transport == Transport::Unix).then(sim_socket_path);
         let plan = sim_plan(args, socket.clone());
@@ -245,7 +296,7 @@ impl Run {
 
         let mut agents = Vec::new();
         for i in 0..args.agents {
-            let argv = plan.agent_args(i, &sim_url, &server_url, policy);
+            let argv = plan.agent_args(i, &sim_url, &agents_server_url, policy, &tokens);
             let name = format!("agent-{i}");
             agents.push(spawn(&name, "lcx-agent", &argv, &format!("{name}.log"))?);
         }
@@ -256,6 +307,11 @@ impl Run {
             server,
             sim,
             agents,
+            faults,
+            server_program: bin("lcx-server"),
+            server_argv: command_lines::server(&db, &server_addr, &tokens),
+            cpus: cpus.map(<[usize]>::to_vec),
+            server_restarts: 0,
             server_url,
             sim_url,
             socket,
@@ -264,11 +320,42 @@ impl Run {
         })
     }
 
+    /// With `--restart-server`: when the server has died, starts it again
+    /// on the same database and address; a failure line if that fails.
+    async fn restart_dead_server(&mut self) -> Option<String> {
+        let status = self.server.exited()?;
+        self.server_restarts += 1;
+        tracing::warn!(%status, restarts = self.server_restarts, "the server died; starting it again");
+        let log = self
+            .out
+            .join(format!("server-{}.log", self.server_restarts));
+        let cpus = self.cpus.as_deref();
+        let restarted =
+            match Proc::spawn("server", &self.server_program, &self.server_argv, log, cpus) {
+                Ok(mut p) => p
+                    .address(Duration::from_secs(30))
+                    .await
+                    .map(|_| p)
+                    .map_err(anyhow::Error::from),
+                Err(e) => Err(e.into()),
+            };
+        match restarted {
+            Ok(p) => {
+                self.server = p;
+                None
+            }
+            Err(e) => Some(format!(
+                "the server died ({status}) and could not be started again: {e:#}"
+            )),
+        }
+    }
+
     /// A failure line for every child that has exited.
     fn exited(&mut self) -> Vec<String> {
         let mut failures = Vec::new();
         for p in std::iter::once(&mut self.server)
             .chain(std::iter::once(&mut self.sim))
+            .chain(self.faults.as_mut().map(|f| &mut f.proc))
             .chain(self.agents.iter_mut())
         {
             if let Some(status) = p.exited() {
@@ -286,6 +373,12 @@ impl Run {
     /// reads the curve, then stops the sim and the server. An unclean exit is
     /// a failure unless the run already failed or was interrupted.
     async fn stop(mut self, failures: &mut Vec<String>, interrupted: bool) -> Stopped {
+        // faults off, so that the agents' final flush goes through
+        if let Some(f) = &self.faults
+            && let Err(e) = f.set(&self.client, &FaultConfig::NONE).await
+        {
+            failures.push(format!("could not turn the fault proxy off: {e:#}"));
+        }
         for a in &self.agents {
             a.terminate();
         }
@@ -331,6 +424,11 @@ impl Run {
                 tracing::warn!(error = %e, file = name, "could not save");
             }
         }
+        let mut faults = None;
+        if let Some(f) = &mut self.faults {
+            faults = f.status(&self.client).await.ok();
+            let _ = f.proc.stop(Duration::from_secs(5)).await;
+        }
         let _ = self.sim.stop(Duration::from_secs(5)).await;
         if let Some(path) = &self.socket {
             let _ = std::fs::remove_file(path);
@@ -343,6 +441,7 @@ impl Run {
             summaries,
             curve,
             world,
+            faults,
         }
     }
 }
@@ -355,6 +454,8 @@ struct Stopped {
     curve: Option<Curve>,
     /// The sim's ground truth at the end, read before it was stopped.
     world: Option<WorldState>,
+    /// The fault proxy's counters, read before it was stopped.
+    faults: Option<lcx_faults::FaultsStatus>,
 }
 
 fn sim_plan(args: &UpArgs, socket: Option<PathBuf>) -> SimPlan {
@@ -411,6 +512,9 @@ async fn watch(args: &UpArgs, run: &mut Run, started: Instant) -> Watched {
         tokio::select! {
             _ = &mut shutdown => break true,
             _ = tokio::time::sleep(Duration::from_millis(250)) => {}
+        }
+        if args.restart_server {
+            failures.extend(run.restart_dead_server().await);
         }
         failures.extend(run.exited());
         if !failures.is_empty() {
@@ -507,6 +611,8 @@ fn report(
         bytes_down: sum(|s| s.metrics.bytes_down),
         agent_summaries: summaries.to_vec(),
         topology: None,
+        server_restarts: 0,
+        faults: None,
         failures,
     }
 }
@@ -595,6 +701,16 @@ fn print_summary(r: &RunReport, target: u64, out: &Path) {
         "| bytes up / down                | {} / {} |",
         r.bytes_up, r.bytes_down
     );
+    if let Some(f) = &r.faults {
+        let c = &f.counters;
+        println!(
+            "| faults: requests, dropped (req / resp), resets, dups | {}, {} / {}, {}, {} |",
+            c.requests, c.dropped_requests, c.dropped_responses, c.resets, c.duplicates
+        );
+    }
+    if r.server_restarts > 0 {
+        println!("| server restarts                | {} |", r.server_restarts);
+    }
     if let Some(t) = &r.topology {
         let from =
             |o: Option<u64>| o.map_or_else(|| "not by the end".to_owned(), |n| n.to_string());

@@ -216,6 +216,11 @@ pub const CODE_AHEAD_OF_SERVER: &str = "ahead_of_server";
 /// `code` of the 409 for a resend of `(agent, seq)` with other landmarks:
 /// nothing of the request was stored, and resending will not help.
 pub const CODE_SEQ_CONFLICT: &str = "seq_conflict";
+/// `code` of the 401 of a server started with `--tokens` for a request
+/// without `Authorization: Bearer <token>` or with a token it does not know.
+pub const CODE_UNAUTHORIZED: &str = "unauthorized";
+/// `code` of the 403 for a valid token used to post as another agent.
+pub const CODE_WRONG_AGENT: &str = "wrong_agent";
 
 /// `POST /v1/lcca/plan`: a robot running the LCCA baseline asks for its next
 /// route, reporting the landmarks it sees now.

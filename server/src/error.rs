@@ -5,7 +5,9 @@ use axum::Json;
 use axum::extract::rejection::{JsonRejection, QueryRejection};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use lcx_proto::server_api::{CODE_AHEAD_OF_SERVER, CODE_SEQ_CONFLICT, ErrorBody};
+use lcx_proto::server_api::{
+    CODE_AHEAD_OF_SERVER, CODE_SEQ_CONFLICT, CODE_UNAUTHORIZED, CODE_WRONG_AGENT, ErrorBody,
+};
 
 /// Errors a handler can answer with.
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +40,14 @@ pub enum AppError {
     NotFound(String),
     #[error("{path} does not answer {method}")]
     MethodNotAllowed { method: String, path: String },
+    /// The server checks tokens and the request has none it knows.
+    #[error("{0}")]
+    Unauthorized(String),
+    /// The token is valid but belongs to another agent.
+    #[error(
+        "this token belongs to agent {token_agent}, not to agent {agent}: an agent posts only as itself"
+    )]
+    WrongAgent { token_agent: u64, agent: u64 },
     /// Too many requests of this kind at once; retry later.
     #[error("{0}")]
     Busy(String),
@@ -57,6 +67,8 @@ impl AppError {
             }
             AppError::NotFound(_) | AppError::HomologyOff => StatusCode::NOT_FOUND,
             AppError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
+            AppError::Unauthorized(_) => StatusCode::UNAUTHORIZED,
+            AppError::WrongAgent { .. } => StatusCode::FORBIDDEN,
         }
     }
 }
@@ -75,6 +87,8 @@ impl IntoResponse for AppError {
             AppError::AheadOfServer { .. } => Some(CODE_AHEAD_OF_SERVER.to_owned()),
             AppError::SeqConflict(_) => Some(CODE_SEQ_CONFLICT.to_owned()),
             AppError::Busy(_) => Some("busy".to_owned()),
+            AppError::Unauthorized(_) => Some(CODE_UNAUTHORIZED.to_owned()),
+            AppError::WrongAgent { .. } => Some(CODE_WRONG_AGENT.to_owned()),
             _ => None,
         };
         (

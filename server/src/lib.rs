@@ -49,6 +49,11 @@ pub struct Config {
     pub homology: bool,
     /// Timeouts and the connection limit of the accept loop.
     pub limits: serve::Limits,
+    /// When set, a write (`POST /v1/observations`, `POST /v1/lcca/plan`)
+    /// needs `Authorization: Bearer <token>` with the token of the agent it
+    /// names; reads stay open. `None` accepts anyone as any agent (the
+    /// server warns at start-up).
+    pub tokens: Option<lcx_common::tokens::Tokens>,
 }
 
 impl Default for Config {
@@ -57,6 +62,7 @@ impl Default for Config {
             db_path: PathBuf::from("data/lcx-server.db"),
             homology: true,
             limits: serve::Limits::default(),
+            tokens: None,
         }
     }
 }
@@ -108,7 +114,13 @@ impl Server {
             .name("lcx-writer".into())
             .spawn(move || ingest::writer_loop(store, rx, writer_global, versions))?;
         Ok(Self {
-            state: AppState::new(global, tx, versions_rx, config.limits.body_timeout),
+            state: AppState::new(
+                global,
+                tx,
+                versions_rx,
+                config.limits.body_timeout,
+                config.tokens.clone(),
+            ),
             writer,
             limits: config.limits,
         })
@@ -169,6 +181,16 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServerError> {
     let server = Server::open(&config)?;
+    match &config.tokens {
+        Some(tokens) => tracing::info!(
+            agents = tokens.len(),
+            "writes need the token of the agent they name"
+        ),
+        None => tracing::warn!(
+            "no --tokens: any client can post observations as any agent; \
+             start with --tokens FILE (e.g. --create-tokens 4) on a shared network"
+        ),
+    }
     tracing::info!(addr = %listener.local_addr()?, "lcx-server listening");
     server.serve(listener, shutdown).await
 }

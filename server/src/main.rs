@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
+use lcx_common::tokens::Tokens;
 
 /// The LCX server: the global landmark complex, durable on SQLite.
 #[derive(Debug, Parser)]
@@ -31,6 +32,15 @@ struct Args {
     /// Seconds a request body may take to arrive (then 408).
     #[arg(long, default_value_t = 10.0, env = "LCX_BODY_TIMEOUT_S")]
     body_timeout_s: f64,
+    /// Per-agent tokens, one `<agent id> <token>` line each: writes then
+    /// need `Authorization: Bearer <token>` with the token of the agent they
+    /// name. Without it any client can post as any agent (a warning says so).
+    #[arg(long, env = "LCX_TOKENS")]
+    tokens: Option<PathBuf>,
+    /// With --tokens: when the file does not exist, create it with random
+    /// tokens for agents 0..N (owner-only permissions) and use it.
+    #[arg(long, requires = "tokens", env = "LCX_CREATE_TOKENS")]
+    create_tokens: Option<u64>,
     /// Only probe `GET /healthz` of a server listening on `--listen` and exit
     /// 0 when it answers 200, 1 otherwise (a container's health check; the
     /// image has no curl).
@@ -52,7 +62,12 @@ async fn main() -> anyhow::Result<()> {
         .with_context(|| format!("cannot listen on {}", args.listen))?;
     // Scripts and tests that pass port 0 find the server by this line.
     lcx_common::address::announce("lcx-server", listener.local_addr()?);
+    let tokens = match &args.tokens {
+        Some(path) => Some(load_tokens(path, args.create_tokens)?),
+        None => None,
+    };
     let config = lcx_server::Config {
+        tokens,
         db_path: args.db,
         homology: !args.no_homology,
         limits: lcx_server::serve::Limits {
@@ -78,4 +93,15 @@ fn seconds(value: f64, flag: &str) -> anyhow::Result<std::time::Duration> {
         "{flag} must be a positive number of seconds, got {value}"
     );
     Ok(std::time::Duration::from_secs_f64(value))
+}
+
+/// The tokens file, created first when asked and missing.
+fn load_tokens(path: &std::path::Path, create: Option<u64>) -> anyhow::Result<Tokens> {
+    if let Some(n) = create
+        && !path.exists()
+    {
+        Tokens::generate(0..n)?.write(path)?;
+        tracing::info!(path = %path.display(), agents = n, "tokens created");
+    }
+    Ok(Tokens::load(path)?)
 }

@@ -199,6 +199,7 @@ async fn post_observations(
 ) -> Result<Json<ObservationAck>, AppError> {
     let body = read_body(&headers, body, state.body_timeout()).await?;
     let batch = parse_json::<ObservationBatch>(&headers, &body)?;
+    state.authorize(&headers, batch.agent)?;
     let bytes = body.len() as u64;
     let (since, observations) = validate(batch)?;
     let version = state.global().complex.version();
@@ -316,6 +317,7 @@ async fn lcca_plan(
     let body = read_body(&headers, body, state.body_timeout()).await?;
     // The same body rules as every JSON route (content type, syntax, fields).
     let request: lcca::PlanRequest = parse_json(&headers, &body)?;
+    state.authorize(&headers, request.agent)?;
     let visible = LandmarkComplex::validate_observation(&request.visible)
         .map_err(|e| AppError::BadRequest(e.to_string()))?;
     // The seeds table (bounded, see lcca::MAX_PLANNED_ROBOTS) has its own

@@ -40,6 +40,8 @@ struct Inner {
     last_page: Mutex<Option<(u64, u64, Arc<str>)>>,
     /// How long a request body may take to arrive (see `routes::read_body`).
     body_timeout: std::time::Duration,
+    /// The agents' tokens, when writes are authenticated.
+    tokens: Option<lcx_common::tokens::Tokens>,
     /// One permit per whole-complex answer being built ([`MAX_WHOLE_COMPLEX`]).
     whole_complex: Arc<tokio::sync::Semaphore>,
 }
@@ -50,6 +52,7 @@ impl AppState {
         writer: mpsc::Sender<WriteJob>,
         versions: watch::Receiver<u64>,
         body_timeout: std::time::Duration,
+        tokens: Option<lcx_common::tokens::Tokens>,
     ) -> Self {
         Self {
             inner: Arc::new(Inner {
@@ -61,6 +64,7 @@ impl AppState {
                 streams: Arc::new(tokio::sync::Semaphore::new(MAX_STREAMS)),
                 last_page: Mutex::new(None),
                 body_timeout,
+                tokens,
                 whole_complex: Arc::new(tokio::sync::Semaphore::new(MAX_WHOLE_COMPLEX)),
             }),
         }
@@ -77,6 +81,48 @@ impl AppState {
             _ => Err(crate::AppError::Busy(format!(
                 "{MAX_WHOLE_COMPLEX} whole-complex answers are being built; retry, or page with ?since=V"
             ))),
+        }
+    }
+
+    /// Checks that a write naming `agent` carries that agent's token (when
+    /// the server has tokens).
+    pub(crate) fn authorize(
+        &self,
+        headers: &axum::http::HeaderMap,
+        agent: u64,
+    ) -> Result<(), crate::AppError> {
+        let Some(tokens) = &self.inner.tokens else {
+            return Ok(());
+        };
+        let refuse = |why: &str| {
+            metrics::counter!("lcx_requests_unauthorized_total").increment(1);
+            crate::AppError::Unauthorized(format!(
+                "{why}: this server takes writes only with `Authorization: Bearer <token>`, the token of the agent named"
+            ))
+        };
+        let presented = headers
+            .get(axum::http::header::AUTHORIZATION)
+            .ok_or_else(|| refuse("no token"))?
+            .to_str()
+            .ok()
+            .and_then(|v| {
+                v.strip_prefix("Bearer ")
+                    .or_else(|| v.strip_prefix("bearer "))
+            })
+            .map(str::trim)
+            .ok_or_else(|| refuse("the Authorization header is not `Bearer <token>`"))?;
+        match tokens.agent_of(presented) {
+            None => Err(refuse("unknown token")),
+            Some(token_agent) if token_agent != agent => {
+                metrics::counter!("lcx_requests_unauthorized_total").increment(1);
+                tracing::warn!(
+                    token_agent,
+                    agent,
+                    "a token was used to post as another agent"
+                );
+                Err(crate::AppError::WrongAgent { token_agent, agent })
+            }
+            Some(_) => Ok(()),
         }
     }
 

@@ -793,3 +793,81 @@ async fn lcca_plans_route_each_robot_to_the_least_observed_landmark_of_its_cell(
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
     assert!(err["error"].as_str().unwrap().contains("out of range"));
 }
+
+#[tokio::test]
+async fn with_tokens_an_agent_posts_only_as_itself() {
+    use lcx_common::tokens::Tokens;
+    let dir = tempfile::tempdir().unwrap();
+    let tokens = Tokens::generate([1, 2]).unwrap();
+    let server = Server::open(&Config {
+        db_path: dir.path().join("lcx.db"),
+        tokens: Some(tokens.clone()),
+        ..Config::default()
+    })
+    .unwrap();
+    let batch =
+        |agent: u64| json!({"agent": agent, "observations": [{"seq": 1, "landmarks": [4, 5]}]});
+    let with = |body: Value, token: Option<&str>| {
+        let mut req =
+            Request::post("/v1/observations").header(header::CONTENT_TYPE, "application/json");
+        if let Some(t) = token {
+            req = req.header(header::AUTHORIZATION, t);
+        }
+        req.body(Body::from(body.to_string())).unwrap()
+    };
+    let t1 = format!("Bearer {}", tokens.get(1).unwrap());
+    let refusals = [
+        (
+            with(batch(1), None),
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+        ),
+        (
+            with(batch(1), Some("Bearer 0000000000000000")),
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+        ),
+        (
+            with(batch(1), Some(tokens.get(1).unwrap())),
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+        ),
+        (
+            with(batch(2), Some(&t1)),
+            StatusCode::FORBIDDEN,
+            "wrong_agent",
+        ),
+        (
+            with(batch(7), Some(&t1)),
+            StatusCode::FORBIDDEN,
+            "wrong_agent",
+        ),
+    ];
+    for (req, status, code) in refusals {
+        let (got, body) = send(&server, req).await;
+        assert_eq!((got, body["code"].as_str()), (status, Some(code)), "{body}");
+        assert!(body["error"].as_str().unwrap().contains("agent"), "{body}");
+    }
+    let (_, health) = send(&server, get("/healthz")).await;
+    assert_eq!(health["observations"], 0, "nothing refused was stored");
+    let (got, body) = send(&server, with(batch(1), Some(&t1))).await;
+    assert_eq!(got, StatusCode::OK, "{body}");
+    // LCCA plans are writes too (they change the plan state)
+    let plan = |token: Option<&str>| {
+        let mut req =
+            Request::post("/v1/lcca/plan").header(header::CONTENT_TYPE, "application/json");
+        if let Some(t) = token {
+            req = req.header(header::AUTHORIZATION, t);
+        }
+        req.body(Body::from(json!({"agent": 1, "visible": [4]}).to_string()))
+            .unwrap()
+    };
+    assert_eq!(send(&server, plan(None)).await.0, StatusCode::UNAUTHORIZED);
+    assert_eq!(send(&server, plan(Some(&t1))).await.0, StatusCode::OK);
+    // reads stay open
+    let (got, complex) = send(&server, get("/complex")).await;
+    assert_eq!(
+        (got, complex["observations"].as_u64()),
+        (StatusCode::OK, Some(1))
+    );
+}

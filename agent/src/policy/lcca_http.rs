@@ -5,6 +5,7 @@ use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::Duration;
 
 use super::lcca::{PLAN_TIMEOUT, Plan, PlanError, PlanRequest, Planner};
+use crate::auth::{SharedToken, with_token};
 
 /// Plans from the server over HTTP, blocking the calling decision.
 ///
@@ -22,12 +23,13 @@ type PlanJob = (PlanRequest, mpsc::SyncSender<Result<Plan, PlanError>>);
 const PLAN_WAIT: Duration = PLAN_TIMEOUT.saturating_add(Duration::from_secs(1));
 
 impl HttpPlanner {
-    pub fn new(server: &str) -> Self {
+    /// Plans from `server`, sending `token` once it is set.
+    pub fn new(server: &str, token: SharedToken) -> Self {
         let url = format!("{}/v1/lcca/plan", server.trim_end_matches('/'));
         let (tx, rx) = mpsc::channel::<PlanJob>();
         let spawned = std::thread::Builder::new()
             .name("lcca-planner".into())
-            .spawn(move || serve_plans(&url, rx));
+            .spawn(move || serve_plans(&url, &token, rx));
         if let Err(e) = spawned {
             tracing::error!(
                 error = &e as &dyn std::error::Error,
@@ -39,7 +41,7 @@ impl HttpPlanner {
 }
 
 /// The planner thread: answers each job with one request to `url`.
-fn serve_plans(url: &str, jobs: mpsc::Receiver<PlanJob>) {
+fn serve_plans(url: &str, token: &SharedToken, jobs: mpsc::Receiver<PlanJob>) {
     let rt = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -55,17 +57,17 @@ fn serve_plans(url: &str, jobs: mpsc::Receiver<PlanJob>) {
     };
     let client = reqwest::Client::new();
     for (req, reply) in jobs {
-        let _ = reply.send(rt.block_on(request_plan(&client, url, &req)));
+        let _ = reply.send(rt.block_on(request_plan(&client, url, token, &req)));
     }
 }
 
 async fn request_plan(
     client: &reqwest::Client,
     url: &str,
+    token: &SharedToken,
     req: &PlanRequest,
 ) -> Result<Plan, PlanError> {
-    let resp = client
-        .post(url)
+    let resp = with_token(client.post(url), token)
         .timeout(PLAN_TIMEOUT)
         .json(req)
         .send()

@@ -8,6 +8,7 @@ use super::lcca::LccaPolicy;
 use super::lcca_http::HttpPlanner;
 use super::onnx::{OnnxOptions, OnnxPolicy};
 use super::onnx_layout::ModelError;
+use crate::auth::SharedToken;
 
 /// Which policy to run, as given on the command line.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -50,12 +51,27 @@ impl PolicySpec {
         seed: u64,
         server: Option<&str>,
     ) -> Result<Box<dyn Policy>, BuildError> {
+        self.build_with_token(options, seed, server, &SharedToken::default())
+    }
+
+    /// [`PolicySpec::build`] for a server that checks tokens: LCCA's plan
+    /// requests carry `token` once it is set.
+    pub fn build_with_token(
+        &self,
+        options: &OnnxOptions,
+        seed: u64,
+        server: Option<&str>,
+        token: &SharedToken,
+    ) -> Result<Box<dyn Policy>, BuildError> {
         Ok(match self {
             PolicySpec::Onnx(path) => Box::new(OnnxPolicy::load(path, options)?),
             PolicySpec::Greedy => Box::new(GreedyPolicy::new(seed)),
             PolicySpec::Lcca => {
                 let server = server.ok_or(BuildError::LccaNeedsServer)?;
-                Box::new(LccaPolicy::new(Box::new(HttpPlanner::new(server)), seed))
+                Box::new(LccaPolicy::new(
+                    Box::new(HttpPlanner::new(server, token.clone())),
+                    seed,
+                ))
             }
         })
     }

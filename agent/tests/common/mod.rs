@@ -382,6 +382,18 @@ pub async fn start_server(
     tokio::sync::oneshot::Sender<()>,
     tokio::task::JoinHandle<()>,
 ) {
+    start_server_with_tokens(db, None).await
+}
+
+/// [`start_server`] checking `tokens` on writes.
+pub async fn start_server_with_tokens(
+    db: std::path::PathBuf,
+    tokens: Option<lcx_common::tokens::Tokens>,
+) -> (
+    String,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<()>,
+) {
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap().to_string();
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -390,6 +402,7 @@ pub async fn start_server(
             listener,
             lcx_server::Config {
                 db_path: db,
+                tokens,
                 ..Default::default()
             },
             async move {
