@@ -438,9 +438,14 @@ impl<'a> Robot<'a> {
 }
 
 /// The `--observations-log` file: one JSON line per queued observation.
+///
+/// Each line is one `write` of its own, made right after the observation is
+/// queued and before the uplink can send it (the agent's runtime has one
+/// thread, and nothing awaits in between): a log of an agent killed by
+/// SIGKILL still holds everything it ever sent.
 struct ObservationsLog {
     path: PathBuf,
-    w: std::io::BufWriter<std::fs::File>,
+    w: std::fs::File,
 }
 
 impl ObservationsLog {
@@ -455,7 +460,7 @@ impl ObservationsLog {
             })?;
         Ok(Self {
             path: path.to_path_buf(),
-            w: std::io::BufWriter::new(file),
+            w: file,
         })
     }
 
@@ -467,9 +472,12 @@ impl ObservationsLog {
             landmarks: landmarks.to_vec(),
             seq,
         };
-        let written = serde_json::to_writer(&mut self.w, &record)
+        let written = serde_json::to_vec(&record)
             .map_err(std::io::Error::from)
-            .and_then(|()| writeln!(self.w));
+            .and_then(|mut line| {
+                line.push(b'\n');
+                self.w.write_all(&line)
+            });
         match written {
             Ok(()) => true,
             Err(e) => {

@@ -52,6 +52,8 @@ pub enum Transport {
 pub struct SimPlan {
     pub clock: Clock,
     pub agents: u32,
+    /// Registrations allowed beyond `agents` (robots replacing dead ones).
+    pub spare_slots: u32,
     pub seed: u64,
     pub destroy: f64,
     /// A target occupancy, else an obstacle count.
@@ -76,7 +78,7 @@ impl SimPlan {
             "--clock".into(),
             self.clock.to_string(),
             "--agents".into(),
-            agents.clone(),
+            (self.agents + self.spare_slots).to_string(),
             "--wait-for".into(),
             agents.clone(),
             "--seed".into(),

@@ -18,6 +18,9 @@ enum Command {
     Up(lcx::up::UpArgs),
     /// Sweep conditions x policies x seeds through real runs; aggregate with CIs and plots.
     Bench(lcx::bench::BenchArgs),
+    /// The system under dropped requests, delays, resets and kills until
+    /// --observations; then checks that nothing acknowledged was lost.
+    Soak(lcx::soak::SoakArgs),
 }
 
 #[tokio::main]
@@ -26,6 +29,9 @@ async fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Up(args) => {
             lcx::up::up(args).await?;
+        }
+        Command::Soak(args) => {
+            lcx::soak::soak(args).await?;
         }
         Command::Bench(args) => {
             let out = lcx::bench::bench(args).await?;

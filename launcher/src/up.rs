@@ -462,6 +462,7 @@ fn sim_plan(args: &UpArgs, socket: Option<PathBuf>) -> SimPlan {
     SimPlan {
         clock: args.clock,
         agents: args.agents,
+        spare_slots: 0,
         seed: args.seed,
         destroy: args.destroy,
         occupancy: args.occupancy,
