@@ -52,6 +52,16 @@ pub enum ComplexError {
     BadDelta { from: u64, to: u64, carried: usize },
     #[error("a simplex must hold 1 to 3 distinct landmark ids, got {0:?}")]
     BadSimplex(Vec<u64>),
+    #[error("delta simplex {0:?} does not list its ids in ascending order")]
+    UnsortedSimplex(Simplex),
+    #[error("delta brings {0:?}, which is already stored or earlier in the delta")]
+    RepeatedSimplex(Simplex),
+    #[error("delta brings {simplex:?} before its face {face:?}")]
+    MissingFace { simplex: Simplex, face: Simplex },
+    #[error(
+        "delta disagrees with this replica's log at version {0}: it comes from another history"
+    )]
+    Diverged(u64),
 }
 
 /// A simplex of dimension 0, 1 or 2 with its vertex ids sorted ascending.
@@ -99,6 +109,16 @@ impl Simplex {
             Simplex::Vertex(a) => vec![a],
             Simplex::Edge(a, b) => vec![a, b],
             Simplex::Triangle(a, b, c) => vec![a, b, c],
+        }
+    }
+
+    /// True when the ids are strictly ascending (how every simplex is
+    /// stored; [`Simplex::from_ids`] makes them so).
+    pub fn is_canonical(&self) -> bool {
+        match *self {
+            Simplex::Vertex(_) => true,
+            Simplex::Edge(a, b) => a < b,
+            Simplex::Triangle(a, b, c) => a < b && b < c,
         }
     }
 
@@ -428,8 +448,38 @@ impl LandmarkComplex {
             });
         }
         let skip = (have - delta.from) as usize;
+        // What the replica has already must be what the delta says it is.
+        let overlap = skip.min(delta.simplices.len());
+        let from = delta.from as usize;
+        if let Some(i) = (0..overlap).find(|&i| self.log[from + i] != delta.simplices[i]) {
+            return Err(ComplexError::Diverged((from + i) as u64));
+        }
+        // The rest is checked whole before anything changes: canonical ids,
+        // nothing repeated, every face before the simplex (a delta made by
+        // `delta_since` always passes).
+        let fresh = &delta.simplices[overlap..];
+        let mut earlier: IdSet<Simplex> = IdSet::default();
+        for simplex in fresh {
+            if !simplex.is_canonical() {
+                return Err(ComplexError::UnsortedSimplex(*simplex));
+            }
+            if self.contains(simplex) || !earlier.insert(*simplex) {
+                return Err(ComplexError::RepeatedSimplex(*simplex));
+            }
+            if simplex.dim() <= self.max_dim
+                && let Some(face) = simplex
+                    .facets()
+                    .into_iter()
+                    .find(|f| !self.contains(f) && !earlier.contains(f))
+            {
+                return Err(ComplexError::MissingFace {
+                    simplex: *simplex,
+                    face,
+                });
+            }
+        }
         let mut added = Added::default();
-        for simplex in delta.simplices.iter().skip(skip) {
+        for simplex in fresh {
             if simplex.dim() <= self.max_dim {
                 self.add(*simplex, &mut added);
             }
@@ -492,10 +542,10 @@ mod tests {
     #[test]
     fn bad_observations_are_refused_and_change_nothing() {
         let mut c = LandmarkComplex::new();
-        let too_many: Vec<u32> = (0..65).collect();
+        let too_many: Vec<u32> = (0..25).collect();
         assert_eq!(
             c.insert_observation(&too_many).unwrap_err(),
-            ComplexError::TooManyLandmarks { got: 65, max: 64 }
+            ComplexError::TooManyLandmarks { got: 25, max: 24 }
         );
         assert_eq!(
             c.insert_observation(&[1, u32::MAX]).unwrap_err(),

@@ -22,11 +22,11 @@
 //!   computation on small complexes), and a replica fed the deltas equals
 //!   its source.
 //!
-//! Inputs that are well typed but malformed in ways `apply_delta` does not
-//! check (a simplex before its faces, a simplex twice, unsorted ids) are
-//! findings of this fuzzing (see `docs/results/fuzz-2026-12-17.md`); the
-//! tests that assert they are refused are `#[ignore]`d until `apply_delta`
-//! checks them, and the non-ignored tests count them instead of applying them.
+//! Inputs that are well typed but malformed (a simplex before its faces, a
+//! simplex twice, unsorted ids) were findings F1-F3 of this fuzzing (see
+//! `docs/results/fuzz-2026-12-17.md`); `apply_delta` now refuses them, and
+//! the `finding_*` tests and `apply_delta_refuses_well_typed_but_malformed_deltas`
+//! pin that. The other tests still count such inputs apart from the rest.
 
 use std::collections::BTreeSet;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -593,15 +593,25 @@ fn make_bad(bad: &BadDelta, source: &LandmarkComplex, have: u64) -> Delta {
 }
 
 /// Which error a malformed delta must get: the length is checked before the gap.
-fn expected_refusal(d: &Delta, have: u64) -> ComplexError {
+/// The refusal a malformed or misplaced delta must get from a replica
+/// whose log is `log`.
+fn expected_refusal(d: &Delta, log: &[Simplex]) -> ComplexError {
+    let have = log.len() as u64;
     if d.to < d.from || d.to - d.from != d.simplices.len() as u64 {
         ComplexError::BadDelta {
             from: d.from,
             to: d.to,
             carried: d.simplices.len(),
         }
-    } else {
+    } else if d.from > have {
         ComplexError::Gap { from: d.from, have }
+    } else {
+        // the part the replica has already differs from its log
+        let from = d.from as usize;
+        let i = (0..d.simplices.len().min(log.len() - from))
+            .find(|&i| log[from + i] != d.simplices[i])
+            .expect("a delta that fits the log is not refused for its place");
+        ComplexError::Diverged((from + i) as u64)
     }
 }
 
@@ -644,7 +654,12 @@ fn run_deltas(ops: &[DeltaOp], tally: &Tally) -> Result<(), TestCaseError> {
                     let d = make_bad(bad, &source, have);
                     let got = replica.apply_delta(&d);
                     tally.outcome(&got);
-                    prop_assert_eq!(got, Err(expected_refusal(&d, have)), "{:?}", d);
+                    prop_assert_eq!(
+                        got,
+                        Err(expected_refusal(&d, replica.simplices())),
+                        "{:?}",
+                        d
+                    );
                     prop_assert_eq!(observable(replica), before, "a refused delta changed it");
                 }
             }
@@ -798,11 +813,12 @@ fn delta_json_decoder_never_panics_and_decoded_deltas_apply_cleanly() {
                 return Ok(());
             }
             let before = observable(&replica);
+            let log = replica.simplices().to_vec();
             let got = replica.apply_delta(&d);
             tally.outcome(&got);
             match got {
                 Err(e) => {
-                    prop_assert_eq!(e, expected_refusal(&d, before.version));
+                    prop_assert_eq!(e, expected_refusal(&d, &log));
                     prop_assert_eq!(observable(&replica), before);
                 }
                 Ok(_) => {
@@ -851,7 +867,7 @@ fn unchecked() -> impl Strategy<Value = Unchecked> {
 }
 
 #[test]
-#[ignore = "finding F1/F2/F3 (docs/results/fuzz-2026-12-17.md): apply_delta panics on a simplex before its faces and accepts repeated or unsorted simplices; un-ignore when apply_delta checks them"]
+
 fn apply_delta_refuses_well_typed_but_malformed_deltas() {
     let tally = Tally::default();
     fuzz(
@@ -910,7 +926,7 @@ fn apply_delta_refuses_well_typed_but_malformed_deltas() {
 }
 
 #[test]
-#[ignore = "finding F1 (docs/results/fuzz-2026-12-17.md): an edge whose vertices are missing panics in Homology::add_edge"]
+
 fn finding_f1_an_edge_before_its_vertices_is_refused_not_a_panic() {
     let mut replica = LandmarkComplex::new();
     let d: Delta = serde_json::from_str(r#"{"from":0,"to":1,"simplices":[[1,2]]}"#).unwrap();
@@ -919,7 +935,7 @@ fn finding_f1_an_edge_before_its_vertices_is_refused_not_a_panic() {
 }
 
 #[test]
-#[ignore = "finding F2 (docs/results/fuzz-2026-12-17.md): a delta repeating a simplex is accepted and the replica's version falls behind the delta's to"]
+
 fn finding_f2_a_repeated_simplex_is_refused() {
     let mut replica = LandmarkComplex::new();
     let d: Delta = serde_json::from_str(r#"{"from":0,"to":2,"simplices":[[1],[1]]}"#).unwrap();
@@ -932,7 +948,7 @@ fn finding_f2_a_repeated_simplex_is_refused() {
 }
 
 #[test]
-#[ignore = "finding F1 (docs/results/fuzz-2026-12-17.md): a triangle whose edges are missing panics in Homology::add_triangle"]
+
 fn finding_f1_a_triangle_before_its_edges_is_refused_not_a_panic() {
     let mut replica = LandmarkComplex::new();
     let d: Delta =
@@ -942,7 +958,7 @@ fn finding_f1_a_triangle_before_its_edges_is_refused_not_a_panic() {
 }
 
 #[test]
-#[ignore = "finding F3 (docs/results/fuzz-2026-12-17.md): a Simplex built with unsorted ids (Rust only) is stored as another simplex than its sorted twin"]
+
 fn finding_f3_an_unsorted_simplex_is_refused_or_normalised() {
     let mut replica = LandmarkComplex::new();
     let d = Delta {
