@@ -456,8 +456,8 @@ fn pre_claimed_seqs_end_the_run_as_an_error_with_nothing_counted_as_acknowledged
         }
         (sim, server, stop)
     });
-    let mut child = Command::new(BIN)
-        .args([
+    let out = run_agent(
+        &[
             "--policy",
             "greedy",
             "--sim",
@@ -466,20 +466,9 @@ fn pre_claimed_seqs_end_the_run_as_an_error_with_nothing_counted_as_acknowledged
             &server,
             "--agent-id",
             "7",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    while child.try_wait().unwrap().is_none() {
-        if std::time::Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the agent did not end its run after the server refused its observations");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let out = child.wait_with_output().unwrap();
+        ],
+        &[],
+    );
     assert!(!out.status.success(), "the agent exited 0");
     let stderr = String::from_utf8_lossy(&out.stderr);
     let last = stderr.lines().last().unwrap_or_default();

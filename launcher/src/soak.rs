@@ -53,7 +53,7 @@ pub struct SoakArgs {
     /// The faults between the agents and the server (see `lcx up --faults`).
     #[arg(
         long,
-        default_value = "drop-req=0.3,drop-resp=0.3,delay=2ms,jitter=3ms,reset=0.05"
+        default_value = "drop-req=0.3,drop-resp=0.3,delay=2ms,jitter=3ms,reset=0.05,dup=0.05"
     )]
     pub faults: FaultConfig,
     /// Times the server is SIGKILLed and started again.
@@ -299,9 +299,6 @@ pub async fn soak(args: SoakArgs) -> anyhow::Result<SoakReport> {
             );
             last_log = Instant::now();
         }
-        if observations >= args.observations {
-            break;
-        }
         if started.elapsed() > Duration::from_secs(args.max_seconds) {
             failures.push(format!(
                 "only {observations} of {} observations after {} s",
@@ -309,8 +306,13 @@ pub async fn soak(args: SoakArgs) -> anyhow::Result<SoakReport> {
             ));
             break;
         }
-        if let Some(&(at, is_server)) = events.peek()
-            && observations >= at
+        // every kill that is due happens, even past the target
+        let due = events.peek().is_some_and(|&(at, _)| observations >= at);
+        if !due && observations >= args.observations {
+            break;
+        }
+        if let Some(&(_, is_server)) = events.peek()
+            && due
         {
             events.next();
             if is_server {

@@ -2,48 +2,23 @@
 //! D1/D2): heads and bodies that do not arrive in time, idle kept-alive
 //! connections, the connection limit, and oversized bodies.
 
-use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
+mod common;
+
+use common::{Running, start_with};
 use lcx_server::serve::Limits;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 
-struct Running {
-    addr: SocketAddr,
-    stop: tokio::sync::oneshot::Sender<()>,
-    task: tokio::task::JoinHandle<Result<(), lcx_server::ServerError>>,
-    _dir: tempfile::TempDir,
-}
-
-impl Running {
-    async fn stop(self) {
-        let _ = self.stop.send(());
-        self.task.await.unwrap().unwrap();
-    }
-}
-
 const SHORT: Duration = Duration::from_millis(400);
 
 async fn start(limits: Limits) -> Running {
-    let dir = tempfile::tempdir().unwrap();
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let config = lcx_server::Config {
-        db_path: dir.path().join("lcx.db"),
+    start_with(lcx_server::Config {
         limits,
         ..Default::default()
-    };
-    let task = tokio::spawn(lcx_server::run(listener, config, async {
-        let _ = stop_rx.await;
-    }));
-    Running {
-        addr,
-        stop,
-        task,
-        _dir: dir,
-    }
+    })
+    .await
 }
 
 fn short_limits() -> Limits {

@@ -2,40 +2,16 @@
 //! page, over a real socket: pages that add up to the log, resumption by
 //! `Last-Event-ID`, refusals, and a shutdown that does not wait for viewers.
 
+mod common;
+
 use std::time::Duration;
+
+use common::start;
 
 use lcx_proto::server_api::StreamEvent;
 use serde_json::json;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
-
-/// A running server on port 0 and the means to stop it.
-struct Running {
-    addr: std::net::SocketAddr,
-    stop: tokio::sync::oneshot::Sender<()>,
-    task: tokio::task::JoinHandle<Result<(), lcx_server::ServerError>>,
-    _dir: tempfile::TempDir,
-}
-
-async fn start() -> Running {
-    let dir = tempfile::tempdir().unwrap();
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let config = lcx_server::Config {
-        db_path: dir.path().join("lcx.db"),
-        ..Default::default()
-    };
-    let task = tokio::spawn(lcx_server::run(listener, config, async {
-        let _ = stop_rx.await;
-    }));
-    Running {
-        addr,
-        stop,
-        task,
-        _dir: dir,
-    }
-}
 
 async fn observe(addr: std::net::SocketAddr, seq: u64, landmarks: Vec<u32>) {
     let body = json!({"agent": 3, "observations": [{"seq": seq, "landmarks": landmarks}]});

@@ -13,8 +13,21 @@ use lcx_tests::{bin_dir, binary};
 fn soak(agents: u32, observations: u32) -> serde_json::Value {
     let out = tempfile::tempdir().unwrap();
     let status = Command::new(binary("lcx"))
-        .args(["soak", "--server-kills", "2", "--agent-kills", "1", "--max-seconds", "240"])
-        .args(["--agents", &agents.to_string(), "--observations", &observations.to_string()])
+        .args([
+            "soak",
+            "--server-kills",
+            "2",
+            "--agent-kills",
+            "1",
+            "--max-seconds",
+            "240",
+        ])
+        .args([
+            "--agents",
+            &agents.to_string(),
+            "--observations",
+            &observations.to_string(),
+        ])
         .arg("--out")
         .arg(out.path())
         .arg("--bin-dir")
@@ -22,7 +35,8 @@ fn soak(agents: u32, observations: u32) -> serde_json::Value {
         .status()
         .expect("lcx runs");
     let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.path().join("soak.json")).expect("soak.json")).unwrap();
+        serde_json::from_slice(&std::fs::read(out.path().join("soak.json")).expect("soak.json"))
+            .unwrap();
     assert!(status.success(), "the soak failed: {report:#}");
     report
 }
@@ -31,7 +45,13 @@ fn check(report: &serde_json::Value, observations: u64) {
     assert_eq!(report["failures"], serde_json::json!([]), "{report:#}");
     assert_eq!(report["lost"], 0, "{report:#}");
     assert_eq!(report["panics"], 0, "{report:#}");
-    assert_eq!((report["server_kills"].as_u64(), report["agent_kills"].as_u64()), (Some(2), Some(1)));
+    assert_eq!(
+        (
+            report["server_kills"].as_u64(),
+            report["agent_kills"].as_u64()
+        ),
+        (Some(2), Some(1))
+    );
     let stored = report["stored"].as_u64().unwrap();
     assert!(stored >= observations, "{report:#}");
     assert_eq!(
@@ -41,7 +61,12 @@ fn check(report: &serde_json::Value, observations: u64) {
     );
     // the faults really happened
     let c = &report["proxy"]["counters"];
-    for key in ["dropped_requests", "dropped_responses", "resets"] {
+    for key in [
+        "dropped_requests",
+        "dropped_responses",
+        "resets",
+        "duplicates",
+    ] {
         assert!(c[key].as_u64().unwrap() > 0, "no {key}: {report:#}");
     }
 }
