@@ -15,17 +15,14 @@ use nix::unistd::Pid;
 /// `lcx up` with LCCA agents (no ONNX Runtime needed) and a target it will
 /// not reach within the test, in `out`.
 fn start_up(out: &Path) -> Child {
+    start_up_with(out, &["--observations", "100000000"])
+}
+
+/// `lcx up` with LCCA agents and `extra` flags, in `out`.
+fn start_up_with(out: &Path, extra: &[&str]) -> Child {
     Command::new(binary("lcx"))
-        .args([
-            "up",
-            "--policy",
-            "lcca",
-            "--quiet",
-            "--observations",
-            "100000000",
-            "--max-seconds",
-            "120",
-        ])
+        .args(["up", "--policy", "lcca", "--quiet", "--max-seconds", "120"])
+        .args(extra)
         .arg("--out")
         .arg(out)
         .arg("--bin-dir")
@@ -90,6 +87,44 @@ fn wait_until_running(lcx: &Child, out: &Path) -> Vec<(u32, String)> {
         }
         assert!(Instant::now() < deadline, "the run did not start: {kids:?}");
         std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn with_restart_server_a_killed_server_comes_back_and_the_run_finishes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let lcx = start_up_with(&out, &["--observations", "150", "--restart-server"]);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let server = loop {
+        let kids = children(lcx.id());
+        let started = std::fs::read_to_string(out.join("agent-0.log"))
+            .is_ok_and(|log| log.contains("registered"));
+        if let Some((pid, _)) = kids.iter().find(|(_, c)| c.starts_with("lcx-server"))
+            && started
+        {
+            break *pid;
+        }
+        assert!(Instant::now() < deadline, "the run did not start: {kids:?}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    kill(Pid::from_raw(server as i32), Signal::SIGKILL).unwrap();
+    let output = lcx.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary.json written"),
+    )
+    .unwrap();
+    assert_eq!(summary["server_restarts"], 1, "{summary:#}");
+    assert_eq!(summary["failures"], serde_json::json!([]), "{summary:#}");
+    assert!(
+        summary["observations"].as_u64().unwrap() >= 150,
+        "{summary:#}"
+    );
+    // the agents' acknowledged observations all survived the kill
+    for a in summary["agent_summaries"].as_array().unwrap() {
+        assert_eq!(a["unacked_at_exit"], 0, "{a}");
     }
 }
 
