@@ -15,10 +15,14 @@
 //!   metrics snapshot) and how it reaches the sim.
 //! - [`sensor`]: what a robot's sensor returns (a scan in its body frame) and
 //!   the one encoder that turns a scan into the policy's 4 x 30 x 30 grid.
+//! - [`grid_sensor`]: the same grid in ML-Agents' GridSensor layout, and
+//!   [`grid_sensor::EncoderLayout`], which picks one of the two (today's
+//!   stays the default).
 
 pub mod agent_api;
 pub mod complex;
 pub mod drive;
+pub mod grid_sensor;
 pub mod holes;
 pub mod homology;
 mod id_hash;

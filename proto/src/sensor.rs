@@ -86,6 +86,12 @@ pub struct ScanLandmark {
 pub struct ScanBox {
     /// Corners `[x, y]`, counter-clockwise.
     pub corners: [[f32; 2]; 4],
+    /// True for one of the arena's outer walls (false, and absent from the
+    /// JSON, for an obstacle). Today's encoder draws both kinds alike; the
+    /// GridSensor layout ([`crate::grid_sensor`]) draws a wall as its inner
+    /// face only.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub wall: bool,
 }
 
 impl ScanBox {
@@ -109,7 +115,15 @@ impl ScanBox {
         for (c, w) in corners.iter_mut().zip(world.iter()) {
             *c = [cos * w[0] + sin * w[1], -sin * w[0] + cos * w[1]];
         }
-        ScanBox { corners }
+        ScanBox {
+            corners,
+            wall: false,
+        }
+    }
+
+    /// The same box, marked as an outer wall (`wall = true`) or not.
+    pub fn with_wall(self, wall: bool) -> Self {
+        ScanBox { wall, ..self }
     }
 
     /// Distance from the body-frame origin to the nearest point of the box
@@ -183,7 +197,7 @@ impl Scan {
 /// `roundss`); NaN, infinities and huge values pass through unchanged.
 #[inline]
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN takes the early return
-fn ffloor(v: f32) -> f32 {
+pub(crate) fn ffloor(v: f32) -> f32 {
     if !(v.abs() < 1.0e9) {
         return v;
     }
@@ -192,7 +206,7 @@ fn ffloor(v: f32) -> f32 {
 }
 
 #[inline]
-fn fceil(v: f32) -> f32 {
+pub(crate) fn fceil(v: f32) -> f32 {
     -ffloor(-v)
 }
 
@@ -620,6 +634,7 @@ mod tests {
                 corner(1.0, 1.0),
                 corner(-1.0, 1.0),
             ],
+            wall: false,
         };
         let out = encode(
             &Scan {
