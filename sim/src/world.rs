@@ -500,14 +500,19 @@ impl World {
                 out.agents.push([c * dx + s * dy, -s * dx + c * dy]);
             }
         }
-        for b in &self.boxes {
+        // `boxes` is the obstacles, then the four walls
+        let n_obstacles = obstacles.len();
+        for (i, b) in self.boxes.iter().enumerate() {
             if point_rect_distance(me, b) <= SENSOR_RANGE {
-                out.obstacles.push(ScanBox::from_world_aabb(
-                    [b.x_min - p.x, b.y_min - p.y],
-                    [b.x_max - p.x, b.y_max - p.y],
-                    c,
-                    s,
-                ));
+                out.obstacles.push(
+                    ScanBox::from_world_aabb(
+                        [b.x_min - p.x, b.y_min - p.y],
+                        [b.x_max - p.x, b.y_max - p.y],
+                        c,
+                        s,
+                    )
+                    .with_wall(i >= n_obstacles),
+                );
             }
         }
     }
@@ -837,6 +842,27 @@ mod tests {
         assert!((s.agents[0][0] + 10.0).abs() < 1e-5);
         // the box is within range, walls are not (arena half-size 50)
         assert_eq!(s.obstacles.len(), 1);
+        assert!(!s.obstacles[0].wall);
+    }
+
+    #[test]
+    fn scan_marks_the_outer_walls() {
+        // 5 m above the bottom wall (arena half-size 50): that wall only
+        let map = small_map(
+            vec![],
+            vec![],
+            vec![Pose {
+                x: 0.0,
+                y: -45.0,
+                theta: 0.0,
+            }],
+        );
+        let mut w = World::new(map, WorldConfig::default());
+        w.add_start_agents(1);
+        let s = w.scan(0);
+        assert_eq!(s.obstacles.len(), 1);
+        assert!(s.obstacles[0].wall);
+        assert!((s.obstacles[0].distance_to_origin() - 5.0).abs() < 1e-4);
     }
 
     #[test]
