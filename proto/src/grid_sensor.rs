@@ -50,7 +50,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::sensor::{
     self, CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN, SENSOR_RANGE, Scan,
-    ScanBox, fceil, ffloor,
+    ScanBox, fceil, ffloor, strip_extent,
 };
 
 /// Radius of a landmark's disk in the GridSensor layout, metres (the
@@ -147,25 +147,7 @@ fn fill_convex(c: &[[f32; 2]; 4], mut f: impl FnMut(usize)) {
             // the cell's y-interval meets the open extent (ya, yb)
             let bot = w as f32 - HALF;
             let top = bot + 1.0;
-            let mut ya = f32::INFINITY;
-            let mut yb = f32::NEG_INFINITY;
-            for k in 0..4 {
-                let p = c[k];
-                let q = c[(k + 1) % 4];
-                if p[0] >= bot && p[0] <= top {
-                    ya = ya.min(p[1]);
-                    yb = yb.max(p[1]);
-                }
-                if p[0] != q[0] {
-                    for xb in [bot, top] {
-                        if (xb - p[0]) * (xb - q[0]) < 0.0 {
-                            let y = p[1] + (xb - p[0]) / (q[0] - p[0]) * (q[1] - p[1]);
-                            ya = ya.min(y);
-                            yb = yb.max(y);
-                        }
-                    }
-                }
-            }
+            let (ya, yb) = strip_extent(c, bot, top);
             if !(ya < yb) {
                 continue;
             }

@@ -211,6 +211,32 @@ pub(crate) fn fceil(v: f32) -> f32 {
 }
 
 #[inline]
+/// The y-extent `(lo, hi)` of the convex quadrilateral `c` clipped to the
+/// strip `bot <= x <= top` (`lo > hi` when they do not meet). Both
+/// encoders rasterise rotated boxes with it, one strip of cells at a time.
+pub(crate) fn strip_extent(c: &[[f32; 2]; 4], bot: f32, top: f32) -> (f32, f32) {
+    let mut ya = f32::INFINITY;
+    let mut yb = f32::NEG_INFINITY;
+    for k in 0..4 {
+        let p = c[k];
+        let q = c[(k + 1) % 4];
+        if p[0] >= bot && p[0] <= top {
+            ya = ya.min(p[1]);
+            yb = yb.max(p[1]);
+        }
+        if p[0] != q[0] {
+            for xb in [bot, top] {
+                if (xb - p[0]) * (xb - q[0]) < 0.0 {
+                    let y = p[1] + (xb - p[0]) / (q[0] - p[0]) * (q[1] - p[1]);
+                    ya = ya.min(y);
+                    yb = yb.max(y);
+                }
+            }
+        }
+    }
+    (ya, yb)
+}
+
 fn cell_index(row: usize, col: usize) -> usize {
     row * GRID + col
 }
@@ -392,28 +418,9 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
             let (cs, ce) = if axis_aligned {
                 (c0, c1)
             } else {
-                // y-extent of the box clipped to this row's strip x in [bot, top]:
                 // a convex set, so a cell of the row overlaps the box's interior
                 // exactly when its y-interval overlaps that extent (strictly).
-                let mut ya = f32::INFINITY;
-                let mut yb = f32::NEG_INFINITY;
-                for k in 0..4 {
-                    let p = c[k];
-                    let q = c[(k + 1) % 4];
-                    if p[0] >= bot && p[0] <= top {
-                        ya = ya.min(p[1]);
-                        yb = yb.max(p[1]);
-                    }
-                    if p[0] != q[0] {
-                        for xb in [bot, top] {
-                            if (xb - p[0]) * (xb - q[0]) < 0.0 {
-                                let y = p[1] + (xb - p[0]) / (q[0] - p[0]) * (q[1] - p[1]);
-                                ya = ya.min(y);
-                                yb = yb.max(y);
-                            }
-                        }
-                    }
-                }
+                let (ya, yb) = strip_extent(c, bot, top);
                 if !(ya < yb) {
                     continue;
                 }
