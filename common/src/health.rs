@@ -49,7 +49,9 @@ pub fn probe(addr: SocketAddr, path: &str, timeout: Duration) -> Result<(), Prob
         })?;
     stream.set_read_timeout(Some(timeout)).map_err(exchange)?;
     stream.set_write_timeout(Some(timeout)).map_err(exchange)?;
-    write!(stream, "GET {path} HTTP/1.0\r\nHost: {target}\r\n\r\n").map_err(exchange)?;
+    // one write: `write!` on a socket would send the request in pieces
+    let request = format!("GET {path} HTTP/1.0\r\nHost: {target}\r\n\r\n");
+    stream.write_all(request.as_bytes()).map_err(exchange)?;
     // The status line is all that matters; 256 bytes hold it.
     let mut head = [0u8; 256];
     let mut read = 0;
@@ -83,9 +85,19 @@ mod tests {
         let addr = listener.local_addr().unwrap();
         std::thread::spawn(move || {
             let (mut s, _) = listener.accept().unwrap();
+            // the whole request head first: closing with unread bytes would
+            // reset the connection before the probe reads the answer
+            let mut head = Vec::new();
             let mut buf = [0u8; 512];
-            let _ = s.read(&mut buf);
+            while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+                match s.read(&mut buf) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => head.extend_from_slice(&buf[..n]),
+                }
+            }
             let _ = s.write_all(reply);
+            let _ = s.shutdown(std::net::Shutdown::Write);
+            let _ = s.read(&mut buf);
         });
         addr
     }
