@@ -50,7 +50,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::sensor::{
     self, CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN, SENSOR_RANGE, Scan,
-    ScanBox, fceil, ffloor, strip_extent,
+    ScanBox, fceil, ffloor, quad_axis_aligned, quad_bounds, strip_extent,
 };
 
 /// Radius of a landmark's disk in the GridSensor layout, metres (the
@@ -116,28 +116,13 @@ fn closed_span(lo: f32, hi: f32) -> (usize, usize) {
 /// quadrilateral `c` (counter-clockwise or clockwise) in an open set.
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN-safe comparisons
 fn fill_convex(c: &[[f32; 2]; 4], mut f: impl FnMut(usize)) {
-    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (
-        f32::INFINITY,
-        f32::NEG_INFINITY,
-        f32::INFINITY,
-        f32::NEG_INFINITY,
-    );
-    for p in c {
-        x_lo = x_lo.min(p[0]);
-        x_hi = x_hi.max(p[0]);
-        y_lo = y_lo.min(p[1]);
-        y_hi = y_hi.max(p[1]);
-    }
+    let (x_lo, x_hi, y_lo, y_hi) = quad_bounds(c);
     let (w0, w1) = open_span(x_lo, x_hi);
     let (h0, h1) = open_span(y_lo, y_hi);
     if w0 >= w1 || h0 >= h1 {
         return;
     }
-    let axis_aligned = (0..4).all(|k| {
-        let p = c[k];
-        let q = c[(k + 1) % 4];
-        p[0] == q[0] || p[1] == q[1]
-    });
+    let axis_aligned = quad_axis_aligned(c);
     for w in w0..w1 {
         let (hs, he) = if axis_aligned {
             (h0, h1)

@@ -211,6 +211,33 @@ pub(crate) fn fceil(v: f32) -> f32 {
 }
 
 #[inline]
+/// The bounding box `(x_lo, x_hi, y_lo, y_hi)` of a quadrilateral.
+pub(crate) fn quad_bounds(c: &[[f32; 2]; 4]) -> (f32, f32, f32, f32) {
+    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+    );
+    for p in c {
+        x_lo = x_lo.min(p[0]);
+        x_hi = x_hi.max(p[0]);
+        y_lo = y_lo.min(p[1]);
+        y_hi = y_hi.max(p[1]);
+    }
+    (x_lo, x_hi, y_lo, y_hi)
+}
+
+/// True when every edge of the quadrilateral runs along an axis (its
+/// bounding box is the quadrilateral itself).
+pub(crate) fn quad_axis_aligned(c: &[[f32; 2]; 4]) -> bool {
+    (0..4).all(|k| {
+        let p = c[k];
+        let q = c[(k + 1) % 4];
+        p[0] == q[0] || p[1] == q[1]
+    })
+}
+
 /// The y-extent `(lo, hi)` of the convex quadrilateral `c` clipped to the
 /// strip `bot <= x <= top` (`lo > hi` when they do not meet). Both
 /// encoders rasterise rotated boxes with it, one strip of cells at a time.
@@ -390,28 +417,13 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
         if !c.iter().all(|p| p[0].is_finite() && p[1].is_finite()) {
             continue;
         }
-        let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-        );
-        for p in c {
-            x_lo = x_lo.min(p[0]);
-            x_hi = x_hi.max(p[0]);
-            y_lo = y_lo.min(p[1]);
-            y_hi = y_hi.max(p[1]);
-        }
+        let (x_lo, x_hi, y_lo, y_hi) = quad_bounds(c);
         let (r0, r1, c0, c1) = cell_span(x_lo, x_hi, y_lo, y_hi);
         if r0 >= r1 || c0 >= c1 {
             continue;
         }
         let d = b.distance_to_origin();
-        let axis_aligned = (0..4).all(|k| {
-            let p = c[k];
-            let q = c[(k + 1) % 4];
-            p[0] == q[0] || p[1] == q[1]
-        });
+        let axis_aligned = quad_axis_aligned(c);
         for row in r0..r1 {
             let top = HALF - row as f32;
             let bot = top - 1.0;
