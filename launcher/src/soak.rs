@@ -187,7 +187,7 @@ pub async fn soak(args: SoakArgs) -> anyhow::Result<SoakReport> {
     let server_url = server.address(Duration::from_secs(30)).await?;
     let server_addr = server_url.trim_start_matches("http://").to_owned();
     let server_argv = command_lines::server(&db, &server_addr, &tokens);
-    let proxy = FaultProxy::start(
+    let mut proxy = FaultProxy::start(
         &bin("lcx-faults"),
         &args.faults,
         &server_addr,
@@ -266,9 +266,9 @@ pub async fn soak(args: SoakArgs) -> anyhow::Result<SoakReport> {
         for a in agents.iter().filter(|a| !a.killed) {
             note_peak(&mut peaks, "agent", &a.proc);
         }
-        for (name, p) in [("sim", &mut sim)] {
+        for p in [&mut sim, &mut proxy.proc] {
             if let Some(status) = p.exited() {
-                failures.push(format!("{name} exited ({status}):\n{}", tail(&p.log)));
+                failures.push(format!("{} exited ({status}):\n{}", p.name, tail(&p.log)));
             }
         }
         for a in agents.iter_mut().filter(|a| !a.killed) {
@@ -372,7 +372,6 @@ pub async fn soak(args: SoakArgs) -> anyhow::Result<SoakReport> {
     note_peak(&mut peaks, "faults", &proxy.proc);
     note_peak(&mut peaks, "sim", &sim);
     note_peak(&mut peaks, "server", &server);
-    let mut proxy = proxy;
     let _ = proxy.proc.stop(Duration::from_secs(5)).await;
     let _ = sim.stop(Duration::from_secs(5)).await;
     let (server_status, _) = server.stop(Duration::from_secs(20)).await;
