@@ -219,6 +219,9 @@ pub const CODE_SEQ_CONFLICT: &str = "seq_conflict";
 /// `code` of the 401 of a server started with `--tokens` for a request
 /// without `Authorization: Bearer <token>` or with a token it does not know.
 pub const CODE_UNAUTHORIZED: &str = "unauthorized";
+/// `code` of a 503 for too many connections or whole-complex answers at
+/// once: retry later.
+pub const CODE_BUSY: &str = "busy";
 /// `code` of the 403 for a valid token used to post as another agent.
 pub const CODE_WRONG_AGENT: &str = "wrong_agent";
 

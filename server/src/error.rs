@@ -6,7 +6,8 @@ use axum::extract::rejection::{JsonRejection, QueryRejection};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use lcx_proto::server_api::{
-    CODE_AHEAD_OF_SERVER, CODE_SEQ_CONFLICT, CODE_UNAUTHORIZED, CODE_WRONG_AGENT, ErrorBody,
+    CODE_AHEAD_OF_SERVER, CODE_BUSY, CODE_SEQ_CONFLICT, CODE_UNAUTHORIZED, CODE_WRONG_AGENT,
+    ErrorBody,
 };
 
 /// Errors a handler can answer with.
@@ -86,7 +87,7 @@ impl IntoResponse for AppError {
         let code = match self {
             AppError::AheadOfServer { .. } => Some(CODE_AHEAD_OF_SERVER.to_owned()),
             AppError::SeqConflict(_) => Some(CODE_SEQ_CONFLICT.to_owned()),
-            AppError::Busy(_) => Some("busy".to_owned()),
+            AppError::Busy(_) => Some(CODE_BUSY.to_owned()),
             AppError::Unauthorized(_) => Some(CODE_UNAUTHORIZED.to_owned()),
             AppError::WrongAgent { .. } => Some(CODE_WRONG_AGENT.to_owned()),
             _ => None,

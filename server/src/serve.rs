@@ -26,6 +26,7 @@ use hyper::body::Incoming;
 use hyper_util::rt::{TokioIo, TokioTimer};
 use hyper_util::server::graceful::GracefulShutdown;
 use hyper_util::service::TowerToHyperService;
+use lcx_proto::server_api::{CODE_BUSY, ErrorBody};
 use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::Semaphore;
@@ -59,9 +60,6 @@ impl Default for Limits {
 /// default is ~400 KB). Request heads are far smaller (16 KiB of headers
 /// at most, see [`crate::telemetry::MAX_HEADER_BYTES`]).
 pub const READ_BUFFER_BYTES: usize = 8192;
-
-/// The body a connection past the limit gets before it is closed.
-const BUSY_BODY: &str = r#"{"error":"too many open connections; retry later","code":"busy"}"#;
 
 /// Serves `router` on `listener` with `limits` until `shutdown` resolves.
 pub async fn serve(
@@ -120,10 +118,16 @@ pub async fn serve(
 /// Answers a connection past the limit with a 503 and closes it.
 async fn refuse(mut stream: TcpStream) {
     let answer = async {
+        // the project's one error body, as every other refusal has
+        let body = serde_json::to_string(&ErrorBody {
+            error: "too many open connections; retry later".into(),
+            code: Some(CODE_BUSY.into()),
+        })
+        .map_err(std::io::Error::other)?;
         let answer = format!(
             "HTTP/1.1 503 Service Unavailable\r\ncontent-type: application/json\r\n\
-             connection: close\r\nretry-after: 1\r\ncontent-length: {}\r\n\r\n{BUSY_BODY}",
-            BUSY_BODY.len()
+             connection: close\r\nretry-after: 1\r\ncontent-length: {}\r\n\r\n{body}",
+            body.len()
         );
         stream.write_all(answer.as_bytes()).await?;
         stream.shutdown().await
