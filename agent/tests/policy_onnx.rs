@@ -254,6 +254,7 @@ fn a_repeated_grid_gets_the_same_decision_without_a_model_run() {
     let scan = Scan {
         landmarks: vec![],
         agents: vec![],
+        agent_headings: vec![],
         obstacles: vec![],
     };
     let repeats = |p: &OnnxPolicy| p.stats()["repeated_grids"].as_u64().unwrap();

@@ -54,6 +54,7 @@ fn scan(range: f32) -> Scan {
     Scan {
         landmarks,
         agents: vec![body(108.0, 41.0)],
+        agent_headings: vec![],
         obstacles,
     }
 }

@@ -20,8 +20,7 @@
 //!   when its centre is closer than the radius to the cell box (touching does
 //!   not count: a landmark centred on a cell corner fills exactly 4 cells);
 //! - an obstacle box, or another agent's 1 x 1 m square (rotated by its
-//!   heading relative to this agent when known, see
-//!   [`encode_gridsensor_with_headings_into`]), overlaps a cell when their
+//!   heading relative to this agent, `Scan::agent_headings`), overlaps a cell when their
 //!   interiors meet (touching does not count);
 //! - an outer wall (a [`ScanBox`] with `wall = true`) is drawn as its inner
 //!   face only: the edge of its box nearest the agent, cut where it passes
@@ -387,14 +386,15 @@ impl Canvas {
 
 /// Encode a scan in the GridSensor layout into `out` (length [`OBS_LEN`],
 /// `obs_0[c, h, w]`), overwriting it; other agents are drawn as squares
-/// aligned with this agent (the scan carries no headings). `detected(id)`
+/// turned by `scan.agent_headings` (aligned with this agent where a heading
+/// is missing). `detected(id)`
 /// says whether landmark `id` is in the agent's complex (channel 3) or not
 /// (channel 0). Objects with a non-finite coordinate are ignored.
 ///
 /// # Panics
 /// If `out.len() != OBS_LEN`.
 pub fn encode_gridsensor_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32]) {
-    encode_gridsensor_with_headings_into(scan, &[], detected, out)
+    encode_gridsensor_with_headings_into(scan, &scan.agent_headings, detected, out)
 }
 
 /// [`encode_gridsensor_into`] with the other agents' headings:
@@ -499,8 +499,7 @@ pub enum EncoderLayout {
     /// ahead, column 0 left, point landmarks, a 15 m disk.
     #[default]
     Lcx,
-    /// ML-Agents' GridSensor ([`encode_gridsensor_into`]); not yet the
-    /// default (the shipped policy was trained on [`EncoderLayout::Lcx`]).
+    /// ML-Agents' GridSensor ([`encode_gridsensor_into`]), the paper's.
     GridSensor,
 }
 

@@ -157,7 +157,12 @@ impl ScanBox {
     }
 }
 
-/// What the sensor returns, body frame, range [`SENSOR_RANGE`].
+/// What the sensor returns, body frame. Landmarks, agents and boxes reach
+/// as far as the world's encoder layout needs
+/// ([`crate::grid_sensor::EncoderLayout::scan_range`]: [`SENSOR_RANGE`] for
+/// `lcx`, about 22.2 m for `gridsensor`); only landmarks within
+/// [`SENSOR_RANGE`] and in line of sight are marked `in_sight`, so only
+/// they can be observed.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scan {
@@ -165,6 +170,12 @@ pub struct Scan {
     pub landmarks: Vec<ScanLandmark>,
     /// Centres `[x, y]` of other agents whose disk reaches into range.
     pub agents: Vec<[f32; 2]>,
+    /// `agent_headings[k]`: the heading of `agents[k]` relative to this
+    /// agent, radians, counter-clockwise (the GridSensor layout draws other
+    /// agents as squares turned with them). Missing entries count as 0, so
+    /// an older sim that sends none still decodes.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub agent_headings: Vec<f32>,
     /// Obstacle and wall boxes whose nearest point is within range.
     pub obstacles: Vec<ScanBox>,
 }
@@ -846,6 +857,7 @@ mod tests {
         let scan = Scan {
             landmarks: vec![lm(1, f32::NAN, 0.0)],
             agents: vec![[f32::NAN, 1.0]],
+            agent_headings: vec![],
             obstacles: vec![bad],
         };
         assert!(encode(&scan, |_| false).iter().all(|v| *v == 0.0));
@@ -868,6 +880,7 @@ mod tests {
                 in_sight: false,
             }],
             agents: vec![[0.1, 0.2]],
+            agent_headings: vec![],
             obstacles: vec![aabb(1.0, 2.0, 3.0, 4.0)],
         };
         let s = serde_json::to_string(&scan).unwrap();

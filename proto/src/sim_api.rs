@@ -13,6 +13,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::drive::Drive;
+use crate::grid_sensor::EncoderLayout;
 use crate::sensor::Scan;
 
 /// A planar pose: position in metres, heading in radians (counter-clockwise
@@ -89,6 +91,14 @@ pub struct RegisterResponse {
     pub dt: f32,
     /// `"lockstep"` or `"realtime"`.
     pub clock: String,
+    /// How actions move robots in this world (an LCCA robot plans its
+    /// segments at this drive's speed). Absent from an older sim: `bounded`.
+    #[serde(default)]
+    pub drive: Drive,
+    /// The grid layout the policy's observation must use in this world
+    /// (the scan reaches as far as it needs). Absent: `lcx`.
+    #[serde(default)]
+    pub encoder: EncoderLayout,
 }
 
 /// Longest hold one `act` may ask for, in decision ticks (1000 s of world time).
@@ -237,6 +247,11 @@ pub struct WorldState {
     /// The world reached its tick limit.
     pub done: bool,
     pub clock: String,
+    /// The world's drive and encoder layout (see [`RegisterResponse`]).
+    #[serde(default)]
+    pub drive: Drive,
+    #[serde(default)]
+    pub encoder: EncoderLayout,
     pub arena: Rect,
     pub seed: u64,
     pub agents: Vec<AgentState>,

@@ -342,6 +342,7 @@ fn busy_scan() -> Scan {
     Scan {
         landmarks,
         agents: vec![[6.0, -4.0], [-3.3, 8.7], [0.2, -0.4]],
+        agent_headings: vec![],
         obstacles: vec![
             ScanBox::from_world_aabb([4.0, 3.0], [30.0, 20.0], 0.8, 0.6),
             ScanBox::from_world_aabb([-20.0, -16.0], [20.0, -12.0], 1.0, 0.0),

@@ -1,6 +1,7 @@
 //! The batched training environment: M independent worlds x N agents,
 //! stepped one decision (5 physics steps) at a time, observations encoded
-//! with the shared [`lcx_proto::sensor`] encoder, rewards of docs/design.md#7-reward
+//! with the shared encoder of the world's layout
+//! ([`lcx_proto::grid_sensor::EncoderLayout`]), rewards of docs/design.md#7-reward
 //! computed with the shared [`LandmarkComplex`].
 //!
 //! Per agent and decision the action is `[forward, right, rotate]` plus a
@@ -20,7 +21,7 @@
 //! `info.reset` is true), Gymnasium's "next-step" autoreset.
 
 use lcx_proto::LandmarkComplex;
-use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
+use lcx_proto::sensor::{OBS_LEN, Scan};
 use rayon::prelude::*;
 
 use crate::SimError;
@@ -475,7 +476,8 @@ fn is_detected(s: &Slot, a: usize, id: u32) -> bool {
 
 fn encode_slot(slot: &Slot, obs: &mut [f32]) {
     for (a, out) in obs.chunks_exact_mut(OBS_LEN).enumerate() {
-        encode_into(&slot.scans[a], |id| is_detected(slot, a, id), out);
+        let layout = slot.world.config().encoder;
+        layout.encode_into(&slot.scans[a], |id| is_detected(slot, a, id), out);
     }
 }
 

@@ -5,6 +5,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
+use lcx_proto::drive::Drive;
+use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sim_api::Pose;
 use lcx_sim::server::{Clock, ServerConfig, SimServer};
 use lcx_sim::{LandmarkMode, MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
@@ -52,6 +54,8 @@ enum Cmd {
         /// Pixels per cell.
         #[arg(long, default_value_t = 16)]
         cell_px: u32,
+        #[command(flatten)]
+        preset: PresetArgs,
     },
     /// Serve one shared world over HTTP.
     Serve(ServeArgs),
@@ -89,6 +93,32 @@ struct ServeArgs {
     /// most 30 s), so nobody gets a head start. 0 = no wait.
     #[arg(long, default_value_t = 0)]
     wait_for: usize,
+    #[command(flatten)]
+    preset: PresetArgs,
+}
+
+/// The world's preset: how actions move robots and which grid layout the
+/// agents encode (the sim tells each agent both when it registers).
+#[derive(Args, Clone, Copy)]
+struct PresetArgs {
+    /// `unity` (the authors' Unity rigid body, about 33 m/s) or `bounded`
+    /// (a 2 m/s velocity command, realistic robots).
+    #[arg(long, default_value_t = Drive::default())]
+    drive: Drive,
+    /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (the
+    /// layout of LCX before issue 12: row 0 ahead, a 15 m disk).
+    #[arg(long, default_value_t = EncoderLayout::default())]
+    encoder: EncoderLayout,
+}
+
+impl PresetArgs {
+    fn world(self) -> WorldConfig {
+        WorldConfig {
+            drive: self.drive,
+            encoder: self.encoder,
+            ..Default::default()
+        }
+    }
 }
 
 #[derive(Args, Clone)]
@@ -150,7 +180,8 @@ fn main() -> anyhow::Result<()> {
             heading,
             png,
             cell_px,
-        } => grid(&scen, map, [x, y, heading], &png, cell_px),
+            preset,
+        } => grid(&scen, map, [x, y, heading], &png, cell_px, preset),
         Cmd::Serve(args) => serve(args),
     }
 }
@@ -185,6 +216,7 @@ fn grid(
     [x, y, heading]: [f32; 3],
     png: &Path,
     cell_px: u32,
+    preset: PresetArgs,
 ) -> anyhow::Result<()> {
     let map = match map {
         Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
@@ -192,7 +224,7 @@ fn grid(
     };
     println!("{}", map.summary());
     let n = map.starts.len();
-    let mut w = lcx_sim::World::new(map, WorldConfig::default());
+    let mut w = lcx_sim::World::new(map, preset.world());
     w.add_agent(Pose {
         x,
         y,
@@ -211,8 +243,9 @@ fn grid(
         scan.agents.len(),
         scan.obstacles.len()
     );
-    let obs = lcx_proto::sensor::encode(&scan, |_| false);
-    lcx_sim::render::render_observation_png(&obs, png, cell_px)?;
+    let mut obs = vec![0.0; lcx_proto::sensor::OBS_LEN];
+    preset.encoder.encode_into(&scan, |_| false, &mut obs);
+    lcx_sim::render::render_observation_png(&obs, preset.encoder, png, cell_px)?;
     Ok(())
 }
 
@@ -254,7 +287,7 @@ fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
         start_grace: Duration::from_secs(30),
         world: WorldConfig {
             solver_iterations: args.solver_iterations,
-            ..Default::default()
+            ..args.preset.world()
         },
     })
 }

@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use lcx_proto::grid_sensor::{EncoderLayout, gs_cell_index};
 use lcx_proto::sensor::{
     CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, OBS_LEN, cell_in_range,
 };
@@ -77,11 +78,18 @@ impl MapFile {
     }
 }
 
-/// Render one `[4, 30, 30]` observation as a bird's-eye picture, heading up:
-/// undetected landmark blue, agent green, obstacle/wall grey, detected
-/// landmark orange, empty in-range cells white, out-of-range cells light
-/// grey; the agent itself is the black dot in the centre.
-pub fn render_observation_png(obs: &[f32], path: &Path, cell_px: u32) -> Result<(), SimError> {
+/// Render one `[4, 30, 30]` observation encoded in `layout` as a bird's-eye
+/// picture, heading up and left on the left, whatever the layout's index
+/// order: undetected landmark blue, agent green, obstacle/wall grey,
+/// detected landmark orange, empty in-range cells white, out-of-range cells
+/// (the `lcx` layout's corners) light grey; the agent itself is the black
+/// dot in the centre.
+pub fn render_observation_png(
+    obs: &[f32],
+    layout: EncoderLayout,
+    path: &Path,
+    cell_px: u32,
+) -> Result<(), SimError> {
     use plotters::prelude::*;
     if obs.len() != OBS_LEN {
         return Err(SimError::Render(format!(
@@ -102,8 +110,12 @@ pub fn render_observation_png(obs: &[f32], path: &Path, cell_px: u32) -> Result<
     let cells = GRID * GRID;
     for row in 0..GRID {
         for col in 0..GRID {
-            let i = row * GRID + col;
-            let mut colour = if cell_in_range(row, col) {
+            // picture row 0 is the farthest ahead, column 0 the farthest left
+            let (i, in_range) = match layout {
+                EncoderLayout::Lcx => (row * GRID + col, cell_in_range(row, col)),
+                EncoderLayout::GridSensor => (gs_cell_index(GRID - 1 - col, GRID - 1 - row), true),
+            };
+            let mut colour = if in_range {
                 WHITE
             } else {
                 RGBColor(225, 225, 225)

@@ -1,9 +1,11 @@
 //! One physical world: rapier2d bodies for agents, walls and obstacles;
-//! body-frame velocity control through bounded forces; contact events; the
-//! sensor scan.
+//! the drive (a bounded-force velocity command, or the authors' Unity law);
+//! contact events; the sensor scan, as far as the encoder layout needs.
 
 use std::sync::Mutex;
 
+use lcx_proto::drive::{Drive, unity_velocity_step};
+use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sensor::{AGENT_RADIUS, SENSOR_RANGE, Scan, ScanBox, ScanLandmark};
 use lcx_proto::sim_api::{CollisionEvent, ContactWith, Pose, Rect};
 use rapier2d::prelude::*;
@@ -40,6 +42,11 @@ pub struct WorldConfig {
     /// bodies back. Contacts cannot start in such a decision, so events are
     /// unchanged; trajectories agree with rapier's to float rounding.
     pub free_space_shortcut: bool,
+    /// How actions move the agents.
+    pub drive: Drive,
+    /// The grid layout the agents' observations use; it sets how far a scan
+    /// reaches ([`EncoderLayout::scan_range`]).
+    pub encoder: EncoderLayout,
 }
 
 impl Default for WorldConfig {
@@ -51,6 +58,8 @@ impl Default for WorldConfig {
             max_ang_accel: 100.0,
             solver_iterations: 4,
             free_space_shortcut: true,
+            drive: Drive::default(),
+            encoder: EncoderLayout::default(),
         }
     }
 }
@@ -100,7 +109,7 @@ struct AgentBody {
 pub struct World {
     cfg: WorldConfig,
     map: MapFile,
-    /// Live landmarks bucketed by a grid of SENSOR_RANGE cells.
+    /// Live landmarks bucketed by a grid of scan-range cells.
     lm_grid: LandmarkGrid,
     /// Obstacles then the four walls, for scans.
     boxes: Vec<Rect>,
@@ -168,7 +177,7 @@ impl World {
         }
         let mut boxes = map.obstacles.clone();
         boxes.extend_from_slice(&walls);
-        let lm_grid = LandmarkGrid::new(&map);
+        let lm_grid = LandmarkGrid::new(&map, cfg.encoder.scan_range().max(SENSOR_RANGE));
         let density = 1.0;
         let mass = density * std::f32::consts::PI * AGENT_RADIUS * AGENT_RADIUS;
         let inertia = 0.5 * mass * AGENT_RADIUS * AGENT_RADIUS;
@@ -290,13 +299,21 @@ impl World {
         n
     }
 
-    /// One physics step: the drive forces, then rapier.
+    /// One physics step: the drive, then rapier.
     pub fn physics_step(&mut self) {
         let dt = self.cfg.dt;
         let max_dv = self.cfg.max_accel * dt;
         let max_dw = self.cfg.max_ang_accel * dt;
         for a in &self.agents {
             let rb = &mut self.phys.bodies[a.body];
+            if self.cfg.drive == Drive::Unity {
+                // the velocity law written into the body, rotation kinematic
+                let v =
+                    unity_velocity_step(rb.linvel().into(), unity_dv(*rb.rotation(), a.action), dt);
+                rb.set_linvel(Vector::new(v[0], v[1]), false);
+                rb.set_angvel(a.action[2] * MAX_YAW_RATE, false);
+                continue;
+            }
             let rot = *rb.rotation();
             let (s, c) = (rot.sin(), rot.cos());
             // body command: forward along heading, right = -left
@@ -376,6 +393,11 @@ impl World {
     /// Whether no agent can touch anything during the next decision.
     fn all_clear(&self) -> bool {
         let horizon = self.cfg.dt * self.cfg.decision_steps as f32;
+        let gain = self
+            .cfg
+            .drive
+            .max_speed_gain_per_step(self.cfg.max_accel, self.cfg.dt)
+            * self.cfg.decision_steps as f32;
         let top = MAX_SPEED * std::f32::consts::SQRT_2;
         let mut reach = [0.0f32; 64];
         let mut pos = [[0.0f32; 2]; 64];
@@ -384,7 +406,10 @@ impl World {
         }
         for (i, a) in self.agents.iter().enumerate() {
             let rb = &self.phys.bodies[a.body];
-            let v = rb.linvel().length().max(top);
+            let v = match self.cfg.drive {
+                Drive::Bounded => rb.linvel().length().max(top),
+                Drive::Unity => rb.linvel().length() + gain,
+            };
             reach[i] = v * horizon + 0.25;
             let t = rb.translation();
             pos[i] = [t.x, t.y];
@@ -416,6 +441,14 @@ impl World {
             let mut v = rb.linvel();
             let mut w = rb.angvel();
             for _ in 0..n {
+                if self.cfg.drive == Drive::Unity {
+                    let nv = unity_velocity_step(v.into(), unity_dv(rot, a.action), dt);
+                    v = Vector::new(nv[0], nv[1]);
+                    w = a.action[2] * MAX_YAW_RATE;
+                    p += v * dt;
+                    rot = Rotation::new(w * dt) * rot;
+                    continue;
+                }
                 let (s, c) = (rot.sin(), rot.cos());
                 let vf = a.action[0] * MAX_SPEED;
                 let vl = -a.action[1] * MAX_SPEED;
@@ -451,10 +484,12 @@ impl World {
         out.landmarks.clear();
         out.agents.clear();
         out.obstacles.clear();
+        out.agent_headings.clear();
         let p = self.pose(agent);
         let (s, c) = p.theta.sin_cos();
         let me = [p.x, p.y];
-        let r2 = SENSOR_RANGE * SENSOR_RANGE;
+        let range = self.cfg.encoder.scan_range().max(SENSOR_RANGE);
+        let (r2, sight2) = (range * range, SENSOR_RANGE * SENSOR_RANGE);
         // obstacles near the segment tests: only boxes within range can block
         let obstacles = &self.map.obstacles;
         let mut near = [0usize; 64];
@@ -473,8 +508,11 @@ impl World {
         self.lm_grid.for_each_near(me, |id, q| {
             let dx = q[0] - p.x;
             let dy = q[1] - p.y;
-            if dx * dx + dy * dy <= r2 {
-                let in_sight = if overflow {
+            let d2 = dx * dx + dy * dy;
+            if d2 <= r2 {
+                let in_sight = if d2 > sight2 {
+                    false
+                } else if overflow {
                     !obstacles.iter().any(|o| segment_hits_rect(me, q, o))
                 } else {
                     !near[..nn]
@@ -493,17 +531,20 @@ impl World {
             if j == agent {
                 continue;
             }
-            let t = self.phys.bodies[a.body].translation();
+            let rb = &self.phys.bodies[a.body];
+            let t = rb.translation();
             let dx = t.x - p.x;
             let dy = t.y - p.y;
-            if (dx * dx + dy * dy).sqrt() - AGENT_RADIUS <= SENSOR_RANGE {
+            if (dx * dx + dy * dy).sqrt() - AGENT_RADIUS <= range {
                 out.agents.push([c * dx + s * dy, -s * dx + c * dy]);
+                out.agent_headings
+                    .push(wrap_angle(rb.rotation().angle() - p.theta));
             }
         }
         // `boxes` is the obstacles, then the four walls
         let n_obstacles = obstacles.len();
         for (i, b) in self.boxes.iter().enumerate() {
-            if point_rect_distance(me, b) <= SENSOR_RANGE {
+            if point_rect_distance(me, b) <= range {
                 out.obstacles.push(
                     ScanBox::from_world_aabb(
                         [b.x_min - p.x, b.y_min - p.y],
@@ -560,8 +601,26 @@ impl World {
     }
 }
 
-/// Live landmarks bucketed on a SENSOR_RANGE grid for range queries.
+/// The Unity drive's velocity change for one step at `action`, world frame:
+/// [`lcx_proto::drive::UNITY_DV_PER_STEP`] x (forward, right) turned by `rot`.
+fn unity_dv(rot: Rotation, action: [f32; 3]) -> [f32; 2] {
+    let (s, c) = (rot.sin(), rot.cos());
+    let f = action[0] * lcx_proto::drive::UNITY_DV_PER_STEP;
+    let l = -action[1] * lcx_proto::drive::UNITY_DV_PER_STEP;
+    [c * f - s * l, s * f + c * l]
+}
+
+/// `a` in (-pi, pi].
+fn wrap_angle(a: f32) -> f32 {
+    let t = std::f32::consts::TAU;
+    let r = a.rem_euclid(t);
+    if r > std::f32::consts::PI { r - t } else { r }
+}
+
+/// Live landmarks bucketed on a grid of cells at least as wide as the
+/// widest query (the scan range), so a query reads 3 x 3 cells.
 struct LandmarkGrid {
+    cell: f32,
     x0: f32,
     y0: f32,
     nx: usize,
@@ -570,12 +629,12 @@ struct LandmarkGrid {
 }
 
 impl LandmarkGrid {
-    fn new(map: &MapFile) -> Self {
+    fn new(map: &MapFile, cell: f32) -> Self {
         let a = map.arena;
-        let cell = SENSOR_RANGE;
         let nx = ((a.width() + 2.0 * WALL_THICKNESS) / cell).ceil() as usize + 1;
         let ny = ((a.height() + 2.0 * WALL_THICKNESS) / cell).ceil() as usize + 1;
         let mut g = LandmarkGrid {
+            cell,
             x0: a.x_min - WALL_THICKNESS,
             y0: a.y_min - WALL_THICKNESS,
             nx,
@@ -589,10 +648,10 @@ impl LandmarkGrid {
         g
     }
     fn key(&self, p: [f32; 2]) -> (usize, usize) {
-        let ix = ((p[0] - self.x0) / SENSOR_RANGE)
+        let ix = ((p[0] - self.x0) / self.cell)
             .floor()
             .clamp(0.0, (self.nx - 1) as f32) as usize;
-        let iy = ((p[1] - self.y0) / SENSOR_RANGE)
+        let iy = ((p[1] - self.y0) / self.cell)
             .floor()
             .clamp(0.0, (self.ny - 1) as f32) as usize;
         (ix, iy)
@@ -885,10 +944,12 @@ mod tests {
         w.add_start_agents(1);
         let obs = lcx_proto::sensor::encode(&w.scan(0), |_| false);
         let p = std::env::temp_dir().join(format!("lcx-grid-{}.png", std::process::id()));
-        crate::render::render_observation_png(&obs, &p, 4).unwrap();
+        crate::render::render_observation_png(&obs, EncoderLayout::Lcx, &p, 4).unwrap();
         assert_eq!(&std::fs::read(&p).unwrap()[..4], b"\x89PNG");
         std::fs::remove_file(&p).ok();
-        assert!(crate::render::render_observation_png(&obs[..10], &p, 4).is_err());
+        assert!(
+            crate::render::render_observation_png(&obs[..10], EncoderLayout::Lcx, &p, 4).is_err()
+        );
     }
 
     #[test]

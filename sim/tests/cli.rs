@@ -91,3 +91,55 @@ fn scenario_writes_map_and_png_then_serve_loads_it() {
     std::fs::remove_dir_all(&dir).ok();
     res.unwrap();
 }
+
+#[test]
+fn grid_draws_either_layout_and_refuses_an_unknown_preset() {
+    let dir = std::env::temp_dir().join(format!("lcx-sim-grid-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let grid = |extra: &[&str], png: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_lcx-sim"))
+            .args([
+                "grid",
+                "--seed",
+                "7",
+                "--obstacles",
+                "10",
+                "--destroy",
+                "0.2",
+            ])
+            .args(["--x", "-104"])
+            .args(["--y", "-82", "--heading", "150", "--png"])
+            .arg(png)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let (wide, narrow) = (dir.join("gs.png"), dir.join("lcx.png"));
+    let out = grid(&["--drive", "unity", "--encoder", "gridsensor"], &wide);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let gs_line = String::from_utf8_lossy(&out.stdout).to_string();
+    let out = grid(&["--encoder", "lcx"], &narrow);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lcx_line = String::from_utf8_lossy(&out.stdout).to_string();
+    // the GridSensor scan reaches past 15 m: a landmark more than the lcx one
+    assert!(gs_line.contains("4 landmarks (3 in sight"), "{gs_line}");
+    assert!(lcx_line.contains("3 landmarks (3 in sight"), "{lcx_line}");
+    for png in [&wide, &narrow] {
+        assert_eq!(&std::fs::read(png).unwrap()[..4], b"\x89PNG");
+    }
+    for bad in [["--drive", "warp"], ["--encoder", "hex"]] {
+        let out = grid(&bad, &wide);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(bad[1]) && err.contains("expected"), "{err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

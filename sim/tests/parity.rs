@@ -1,18 +1,33 @@
 //! Parity: the same world state encoded (a) through the sim server's JSON
-//! scan plus the agent-side `lcx_proto::sensor::encode`, and (b) by the
-//! batched environment, gives identical tensors.
+//! scan plus the agent-side encoder of the layout the sim announces, and
+//! (b) by the batched environment, gives identical tensors; for both
+//! presets (the paper's Unity drive with the GridSensor layout, and the
+//! bounded drive with the `lcx` layout).
 #![allow(clippy::needless_range_loop)]
 
 use std::time::Duration;
 
-use lcx_proto::sensor::{OBS_LEN, Scan, encode};
+use lcx_proto::drive::Drive;
+use lcx_proto::grid_sensor::EncoderLayout;
+use lcx_proto::sensor::{OBS_LEN, Scan};
 use lcx_proto::sim_api::{ActRequest, ActResponse, RegisterRequest, RegisterResponse};
 use lcx_sim::server::{Clock, ServerConfig, SimServer};
-use lcx_sim::{AgentAction, BatchedEnv, EnvConfig, MapFile, ObstacleSpec, ScenarioConfig};
+use lcx_sim::{
+    AgentAction, BatchedEnv, EnvConfig, MapFile, ObstacleSpec, ScenarioConfig, WorldConfig,
+};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn server_scan_plus_agent_encoder_equals_batched_env() {
-    for seed in [3u64, 17] {
+    let presets = [
+        (Drive::Unity, EncoderLayout::GridSensor),
+        (Drive::Bounded, EncoderLayout::Lcx),
+    ];
+    for ((drive, encoder), seed) in presets.into_iter().flat_map(|p| [(p, 3u64), (p, 17)]) {
+        let world = WorldConfig {
+            drive,
+            encoder,
+            ..Default::default()
+        };
         let map = MapFile::generate(&ScenarioConfig {
             seed,
             obstacles: ObstacleSpec::Count(10),
@@ -24,6 +39,7 @@ async fn server_scan_plus_agent_encoder_equals_batched_env() {
         let mut env = BatchedEnv::new(EnvConfig {
             worlds: 1,
             agents: n,
+            world: world.clone(),
             ..Default::default()
         })
         .unwrap();
@@ -35,6 +51,7 @@ async fn server_scan_plus_agent_encoder_equals_batched_env() {
                 clock: Clock::Lockstep,
                 timeout: Duration::from_secs(10),
                 max_agents: n,
+                world,
                 ..Default::default()
             },
         );
@@ -57,22 +74,24 @@ async fn server_scan_plus_agent_encoder_equals_batched_env() {
                 .await
                 .unwrap();
             let r: RegisterResponse = serde_json::from_str(&text).unwrap();
+            assert_eq!((r.drive, r.encoder), (drive, encoder));
             scans.push(r.scan);
         }
         let mut compared = 0;
         for step in 0..60usize {
             // compare: agent-side encoding of the server's scan vs the env's tensor
             for a in 0..n {
-                let agent_side = encode(&scans[a], |id| env.detected(0, a, id));
+                let mut agent_side = vec![0.0; OBS_LEN];
+                encoder.encode_into(&scans[a], |id| env.detected(0, a, id), &mut agent_side);
                 let env_side = &env.observations()[a * OBS_LEN..(a + 1) * OBS_LEN];
                 assert_eq!(
                     &scans[a],
                     env.scan(0, a),
-                    "seed {seed} step {step} agent {a}: scans differ"
+                    "{drive} {encoder} seed {seed} step {step} agent {a}: scans differ"
                 );
                 assert!(
                     agent_side.as_slice() == env_side,
-                    "seed {seed} step {step} agent {a}: tensors differ"
+                    "{drive} {encoder} seed {seed} step {step} agent {a}: tensors differ"
                 );
                 compared += 1;
             }

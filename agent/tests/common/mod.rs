@@ -223,6 +223,7 @@ fn scan_at(tick: u64, n: u32) -> Scan {
     Scan {
         landmarks,
         agents: vec![],
+        agent_headings: vec![],
         obstacles: vec![],
     }
 }
@@ -245,6 +246,8 @@ async fn sim_register(
         decision_steps: 5,
         dt: 0.02,
         clock: "lockstep".into(),
+        drive: Default::default(),
+        encoder: Default::default(),
     })
 }
 

@@ -167,6 +167,8 @@ impl SimServer {
             step: g.world.steps(),
             done: g.done,
             clock: self.cfg.clock.as_str().into(),
+            drive: self.cfg.world.drive,
+            encoder: self.cfg.world.encoder,
             arena: map.arena,
             seed: map.seed,
             agents: g
@@ -330,6 +332,8 @@ impl SimServer {
             decision_steps: self.cfg.world.decision_steps,
             dt: self.cfg.world.dt,
             clock: self.cfg.clock.as_str().into(),
+            drive: self.cfg.world.drive,
+            encoder: self.cfg.world.encoder,
         })
     }
 
