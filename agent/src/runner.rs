@@ -13,13 +13,14 @@ use lcx_proto::LandmarkId;
 use lcx_proto::agent_api::{
     ObservationRecord, ReplicaFile, RunSummary, SimTransport, StopReason, SummaryEvent,
 };
-use lcx_proto::sensor::{OBS_LEN, Scan, encode_into};
+use lcx_proto::grid_sensor::EncoderLayout;
+use lcx_proto::sensor::{OBS_LEN, Scan};
 use lcx_proto::sim_api::{ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterResponse};
 use tokio::sync::watch;
 
 use crate::metrics::AgentMetrics;
 use crate::outbox::{Outbox, PushOutcome};
-use crate::policy::{Action, ActionMask, Policy, PolicyError, Sensed};
+use crate::policy::{Action, ActionMask, Policy, PolicyError, Registration, Sensed};
 use crate::sim_link::{ActOutcome, RegisterError, SimCallError, SimLink};
 use crate::uplink::{Uplink, UplinkConfig};
 
@@ -146,8 +147,12 @@ pub async fn run(
     let agent = config.agent_id.unwrap_or(u64::from(reg.agent));
     crate::auth::resolve(&config.token, config.tokens_file.as_deref(), agent)?;
     metrics.agent.store(agent, Relaxed);
-    policy.on_registered(agent, reg.decision_steps as f32 * reg.dt);
-    tracing::info!(agent, sim_agent = reg.agent, tick = reg.tick, clock = %reg.clock, start = ?reg.start, policy = policy.name(), "registered with the sim");
+    policy.on_registered(&Registration {
+        agent,
+        decision_period_s: reg.decision_steps as f32 * reg.dt,
+        drive: reg.drive,
+    });
+    tracing::info!(agent, sim_agent = reg.agent, tick = reg.tick, clock = %reg.clock, drive = %reg.drive, encoder = %reg.encoder, start = ?reg.start, policy = policy.name(), "registered with the sim");
     let mut robot = Robot::start(&config, policy, metrics, link, reg, agent)?;
     let stop_reason = loop {
         if let Some(reason) = robot.stop_before_deciding(&stop) {
@@ -185,6 +190,8 @@ struct Robot<'a> {
     /// Seconds of world time per decision tick.
     period_s: f32,
     scan: Scan,
+    /// The layout `obs` is encoded in (the world's, or the policy's own).
+    encoder: EncoderLayout,
     /// The sim tick of `scan`.
     tick: u64,
     /// Ticks since the previous decision (0 before the first).
@@ -213,6 +220,7 @@ impl<'a> Robot<'a> {
         uplink_cfg.request_timeout = config.server_timeout;
         uplink_cfg.token = config.token.clone();
         let uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
+        let encoder = policy.encoder(reg.encoder);
         Ok(Self {
             config,
             policy,
@@ -223,6 +231,7 @@ impl<'a> Robot<'a> {
             agent,
             sim_agent: reg.agent,
             period_s: reg.decision_steps as f32 * reg.dt,
+            encoder,
             scan: reg.scan,
             tick: reg.tick,
             elapsed: 0,
@@ -253,7 +262,8 @@ impl<'a> Robot<'a> {
     async fn decide(&mut self) -> Result<Action, RunError> {
         let t0 = Instant::now();
         let (undetected_in_sight, full) = self.uplink.with_outbox(|ob| {
-            encode_into(&self.scan, |id| ob.is_detected(id), &mut self.obs[..]);
+            self.encoder
+                .encode_into(&self.scan, |id| ob.is_detected(id), &mut self.obs[..]);
             let n = self
                 .scan
                 .landmarks

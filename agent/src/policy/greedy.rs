@@ -4,6 +4,7 @@ use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, GRID};
 use rand::{Rng, SeedableRng};
 
 use super::{Action, ActionMask, Policy, PolicyError, Sensed, WakeOn};
+use lcx_proto::grid_sensor::EncoderLayout;
 
 /// Greedy baseline (docs/design.md#9-baselines): drive toward the nearest undetected landmark on
 /// the grid (channel 0), observe only when an undetected landmark is in line
@@ -259,6 +260,12 @@ impl Policy for GreedyPolicy {
 
     fn stats(&self) -> serde_json::Value {
         serde_json::json!({ "chases_given_up": self.chases_given_up })
+    }
+
+    /// Greedy reads the grid by hand in the `lcx` layout (row 0 ahead, a
+    /// 15 m disk), whatever layout the world's learned policies use.
+    fn encoder(&self, _world: EncoderLayout) -> EncoderLayout {
+        EncoderLayout::Lcx
     }
 
     fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError> {

@@ -29,7 +29,7 @@ use std::time::Duration;
 
 use rand::{Rng, SeedableRng};
 
-use super::{Action, ActionMask, Policy, PolicyError, Sensed};
+use super::{Action, ActionMask, Policy, PolicyError, Registration, Sensed};
 
 pub const WARMUP_SEGMENTS: u32 = 10;
 pub const RANDOM_BURST: u32 = 10;
@@ -39,9 +39,9 @@ pub const STRAIGHT_SECTOR_DEG: f32 = 30.0;
 pub const NAV_ARC_M: f32 = 10.0;
 pub const NAV_RADIUS_M: f32 = 10.0;
 pub const PLAN_TIMEOUT: Duration = Duration::from_secs(2);
-/// Full forward speed, m/s, and the turn rate at rotate = 1, rad/s: the
-/// drive's limits (docs/design.md#3-world).
-use lcx_proto::drive::{MAX_SPEED as SPEED, MAX_YAW_RATE};
+/// The turn rate at rotate = 1, rad/s, and the world's drive, whose cruise
+/// speed the segments are planned at (docs/design.md#3-world).
+use lcx_proto::drive::{Drive, MAX_YAW_RATE};
 
 /// `POST /v1/lcca/plan` body and answer (`docs/server-api.md`).
 pub use lcx_proto::server_api::{Plan, PlanRequest};
@@ -65,9 +65,10 @@ pub struct Segment {
 }
 
 impl Segment {
-    /// The rotate command that gives yaw rate `v / radius`.
-    pub fn rotate(&self) -> f32 {
-        let yaw = SPEED / self.radius_m.max(1e-3);
+    /// The rotate command that gives yaw rate `speed / radius` (`speed`
+    /// in m/s, the drive's cruise speed).
+    pub fn rotate(&self, speed: f32) -> f32 {
+        let yaw = speed / self.radius_m.max(1e-3);
         let r = (yaw / MAX_YAW_RATE).min(1.0);
         match self.turn {
             Turn::Left => r,
@@ -75,9 +76,12 @@ impl Segment {
             Turn::Straight => 0.0,
         }
     }
-    /// Decisions the segment lasts with decision period `period_s`.
-    pub fn decisions(&self, period_s: f32) -> u32 {
-        ((self.arc_m / SPEED) / period_s.max(1e-3)).round().max(1.0) as u32
+    /// Decisions the segment lasts with decision period `period_s` at
+    /// `speed` m/s.
+    pub fn decisions(&self, period_s: f32, speed: f32) -> u32 {
+        ((self.arc_m / speed.max(1e-3)) / period_s.max(1e-3))
+            .round()
+            .max(1.0) as u32
     }
 }
 
@@ -119,6 +123,8 @@ pub struct LccaPolicy {
     rng: rand::rngs::StdRng,
     agent: u64,
     period_s: f32,
+    /// The speed segments are driven at: the world's drive's cruise speed.
+    speed: f32,
     current: Option<(Segment, u32)>,
     segments: u64,
     random_left: u32,
@@ -138,6 +144,7 @@ impl LccaPolicy {
             rng: rand::rngs::StdRng::seed_from_u64(seed),
             agent: 0,
             period_s: lcx_proto::drive::DECISION_PERIOD_S,
+            speed: Drive::default().cruise_speed(),
             current: None,
             segments: 0,
             random_left: WARMUP_SEGMENTS,
@@ -239,11 +246,12 @@ impl Policy for LccaPolicy {
         "lcca"
     }
 
-    fn on_registered(&mut self, agent: u64, decision_period_s: f32) {
-        self.agent = agent;
-        if decision_period_s > 0.0 {
-            self.period_s = decision_period_s;
+    fn on_registered(&mut self, reg: &Registration) {
+        self.agent = reg.agent;
+        if reg.decision_period_s > 0.0 {
+            self.period_s = reg.decision_period_s;
         }
+        self.speed = reg.drive.cruise_speed();
     }
 
     fn stats(&self) -> serde_json::Value {
@@ -268,13 +276,13 @@ impl Policy for LccaPolicy {
                 let seg = self.next_segment(sensed);
                 self.segments += 1;
                 self.last = Some(seg);
-                let left = seg.decisions(self.period_s).max(1);
+                let left = seg.decisions(self.period_s, self.speed).max(1);
                 self.current = Some((seg, left));
                 // the whole segment is one open-loop command: one hold
                 return Ok(Action {
                     forward: 1.0,
                     right: 0.0,
-                    rotate: seg.rotate(),
+                    rotate: seg.rotate(self.speed),
                     observe,
                     hold: left,
                     ..Action::default()
@@ -285,7 +293,7 @@ impl Policy for LccaPolicy {
         Ok(Action {
             forward: 1.0,
             right: 0.0,
-            rotate: seg.rotate(),
+            rotate: seg.rotate(self.speed),
             observe: false,
             hold: left,
             ..Action::default()
@@ -360,15 +368,17 @@ mod tests {
             turn: Turn::Left,
             navigating: true,
         };
-        assert!((s.rotate() - 0.2 / MAX_YAW_RATE).abs() < 1e-6);
-        assert_eq!(s.decisions(0.1), 50);
+        assert!((s.rotate(2.0) - 0.2 / MAX_YAW_RATE).abs() < 1e-6);
+        assert_eq!(s.decisions(0.1, 2.0), 50);
+        // at the Unity drive's ~33 m/s the same 10 m arc lasts 3 decisions
+        assert_eq!(s.decisions(0.1, Drive::Unity.cruise_speed()), 3);
         assert_eq!(
             Segment {
                 turn: Turn::Right,
                 ..s
             }
-            .rotate(),
-            -s.rotate()
+            .rotate(2.0),
+            -s.rotate(2.0)
         );
         assert_eq!(sector(10.0, 1.0), Turn::Straight);
         assert_eq!(sector(1.0, 8.0), Turn::Left);
@@ -383,7 +393,7 @@ mod tests {
             cell_size: 20,
         };
         let mut p = LccaPolicy::new(Box::new(Fixed(Some(plan), vec![])), 1);
-        p.on_registered(3, 0.1);
+        p.on_registered(&Registration::bounded(3, 0.1));
         let actions = drive(&mut p, 20_000);
         let observations = actions.iter().filter(|a| a.observe).count() as u64;
         assert!(actions.iter().all(|a| a.forward == 1.0));
@@ -405,7 +415,7 @@ mod tests {
             vec![],
         );
         let mut p = LccaPolicy::new(Box::new(planner), 1);
-        p.on_registered(0, 0.1);
+        p.on_registered(&Registration::bounded(0, 0.1));
         p.random_left = 0;
         drive(&mut p, 1);
         let s = p.last_segment().unwrap();

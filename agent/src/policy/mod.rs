@@ -26,6 +26,8 @@ pub mod onnx_layout;
 pub mod onnx_prune;
 pub mod spec;
 
+use lcx_proto::drive::Drive;
+use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sensor::{OBS_LEN, Scan};
 pub use lcx_proto::sim_api::WakeOn;
 
@@ -116,15 +118,42 @@ pub enum PolicyError {
     },
 }
 
+/// What a policy learns when its robot registers with the sim.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Registration {
+    /// The agent id used with the server.
+    pub agent: u64,
+    /// Seconds of world time per decision.
+    pub decision_period_s: f32,
+    /// How the world moves robots (LCCA plans at its cruise speed).
+    pub drive: Drive,
+}
+
+impl Registration {
+    /// A registration in a `bounded`-drive world (tests).
+    pub fn bounded(agent: u64, decision_period_s: f32) -> Self {
+        Registration {
+            agent,
+            decision_period_s,
+            drive: Drive::Bounded,
+        }
+    }
+}
+
 /// A policy: one decision per call.
 pub trait Policy: Send {
     /// Short name for logs and metrics.
     fn name(&self) -> &str;
     /// Decide. With `mask.observe_allowed == false` the answer must not observe.
     fn decide(&mut self, sensed: &Sensed<'_>, mask: ActionMask) -> Result<Action, PolicyError>;
-    /// Called once after registration with the sim: the agent id used with
-    /// the server and the decision period in seconds.
-    fn on_registered(&mut self, _agent: u64, _decision_period_s: f32) {}
+    /// Called once after registration with the sim.
+    fn on_registered(&mut self, _reg: &Registration) {}
+    /// The grid layout this policy reads, given the world's: a learned
+    /// policy reads the world's (the default); a hand-written one may read
+    /// the one it was written for.
+    fn encoder(&self, world: EncoderLayout) -> EncoderLayout {
+        world
+    }
     /// Policy-specific counters for the exit summary (`policy_stats`).
     fn stats(&self) -> serde_json::Value {
         serde_json::Value::Null
