@@ -26,7 +26,7 @@ def main():
         complex_ = json.loads((run / "complex.json").read_text())
         summary = json.loads((run / "summary.json").read_text())
         with open(run / "curve.csv") as f:
-            last = list(csv.DictReader(f))[-1]
+            last = list(csv.DictReader(line for line in f if not line.startswith("#")))[-1]
         world = (summary.get("topology") or {}).get("world", {})
         policy = pathlib.Path(summary["policy"]).stem
         name = f"{policy}-seed{summary['seed']}-obstacles{world.get('obstacles', 'x')}-{summary['observations']}obs.json.gz"

@@ -27,6 +27,7 @@ use lcx_proto::sim_api::Clock;
 use plotters::prelude::*;
 
 use crate::bench_topology;
+use crate::command_lines::WorldPreset;
 use crate::plot::{COLOURS, draw_band, draw_legend, legend_line};
 use crate::stats::mean_ci;
 use crate::up::{RunReport, Transport, UpArgs, up};
@@ -78,6 +79,8 @@ pub struct BenchArgs {
     /// observations; 120,000 ticks are 12,000 s (3.3 h) of robot time.
     #[arg(long, default_value_t = 120_000)]
     pub max_ticks: u64,
+    #[command(flatten)]
+    pub preset: WorldPreset,
 }
 
 /// One world setting of a sweep.
@@ -212,7 +215,7 @@ fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 7]>> {
     let text = std::fs::read_to_string(dir.join("curve.csv"))
         .with_context(|| format!("no curve in {}", dir.display()))?;
     let mut rows = Vec::new();
-    for line in text.lines().skip(1) {
+    for line in text.lines().filter(|l| !l.starts_with('#')).skip(1) {
         let v: Vec<f64> = line
             .split(',')
             .skip(1)
@@ -310,6 +313,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
                 viewer: false,
                 faults: None,
                 restart_server: false,
+                preset: args.preset,
                 embedded: true,
             };
             let name = format!(
@@ -398,8 +402,11 @@ fn aggregate(
     );
     let mut md = format!(
         "# Sweep results\n\nSimplices in the server's complex at {} observations, mean ± 95% CI over seeds \
-         (Student's t), 4 agents, lockstep. Produced by `lcx bench{}` (command line in `command.txt`).\n",
+         (Student's t), 4 agents, lockstep, drive `{}`, encoder `{}`. Produced by `lcx bench{}` \
+         (command line in `command.txt`).\n",
         args.observations,
+        args.preset.drive,
+        args.preset.encoder,
         if args.quick { " --quick" } else { "" }
     );
     for sweep in ["occupancy", "destruction"] {

@@ -5,7 +5,38 @@
 use std::path::{Path, PathBuf};
 
 use lcx_proto::agent_api::SimTransport;
+use lcx_proto::drive::Drive;
+use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sim_api::Clock;
+
+/// The world's preset, given to the sim (which tells the agents): how
+/// actions move robots and the grid layout policies read. The defaults are
+/// the paper's (docs/design.md#3-world).
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, clap::Args, serde::Serialize, serde::Deserialize,
+)]
+pub struct WorldPreset {
+    /// `unity` (the authors' Unity rigid body, about 33 m/s) or `bounded`
+    /// (a 2 m/s velocity command: realistic robots).
+    #[arg(long, default_value_t = Drive::default())]
+    pub drive: Drive,
+    /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (the
+    /// layout before issue 12).
+    #[arg(long, default_value_t = EncoderLayout::default())]
+    pub encoder: EncoderLayout,
+}
+
+impl WorldPreset {
+    /// `--drive D --encoder E` for `lcx-sim serve`.
+    pub fn sim_args(&self) -> [String; 4] {
+        [
+            "--drive".into(),
+            self.drive.to_string(),
+            "--encoder".into(),
+            self.encoder.to_string(),
+        ]
+    }
+}
 
 /// `lcx-server` on `listen` (`127.0.0.1:0` for an ephemeral port) with its
 /// database at `db`, taking writes only with the agents' `tokens`.
@@ -64,6 +95,7 @@ pub struct SimPlan {
     pub transport: Transport,
     pub stochastic: bool,
     pub no_hold: bool,
+    pub preset: WorldPreset,
 }
 
 impl SimPlan {
@@ -95,6 +127,7 @@ impl SimPlan {
         if let Some(path) = &self.socket {
             argv.extend(["--socket".into(), path.display().to_string()]);
         }
+        argv.extend(self.preset.sim_args());
         argv
     }
 

@@ -6,15 +6,21 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Context;
+
+use crate::command_lines::WorldPreset;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 /// `observation,c0,c1,c2,requests,bytes,b0,b1` rows (requests and bytes are
 /// the server's cumulative observation requests and request bytes when that
 /// observation was committed; b0 and b1 the complex's Betti numbers then,
-/// empty when the server keeps none).
-pub fn curve_csv(curve: &lcx_proto::server_api::Curve) -> String {
-    let mut out = String::from("observation,c0,c1,c2,requests,bytes,b0,b1\n");
+/// empty when the server keeps none), after one `#` line naming the world's
+/// drive and encoder layout.
+pub fn curve_csv(curve: &lcx_proto::server_api::Curve, preset: &WorldPreset) -> String {
+    let mut out = format!(
+        "# lcx curve: drive={} encoder={}\nobservation,c0,c1,c2,requests,bytes,b0,b1\n",
+        preset.drive, preset.encoder
+    );
     let cell = |v: Option<&u64>| v.map(u64::to_string).unwrap_or_default();
     for (i, c) in curve.counts.iter().enumerate() {
         let requests = curve.requests.get(i).copied().unwrap_or(0);

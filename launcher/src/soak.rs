@@ -38,7 +38,7 @@ use lcx_proto::complex::Delta;
 use lcx_proto::server_api::{ComplexSnapshot, Health};
 use lcx_proto::sim_api::Clock;
 
-use crate::command_lines::{self, SimPlan, Transport};
+use crate::command_lines::{self, SimPlan, Transport, WorldPreset};
 use crate::fault_proxy::FaultProxy;
 
 /// Everything `lcx soak` can be told.
@@ -208,6 +208,7 @@ pub async fn soak(args: SoakArgs) -> anyhow::Result<SoakReport> {
         transport: Transport::Ws,
         stochastic: false,
         no_hold: false,
+        preset: WorldPreset::default(),
     };
     let mut sim = Proc::spawn(
         "sim",

@@ -12,7 +12,7 @@ use lcx_proto::server_api::{Curve, Health};
 use lcx_proto::sim_api::{Clock, Health as SimHealth, WorldState};
 
 pub use crate::command_lines::Transport;
-use crate::command_lines::{self, SimPlan};
+use crate::command_lines::{self, SimPlan, WorldPreset};
 use crate::fault_proxy::FaultProxy;
 use crate::plot;
 use crate::topology::{self, RunTopology};
@@ -93,6 +93,8 @@ pub struct UpArgs {
     /// address (the agents carry on by themselves) instead of failing the run.
     #[arg(long)]
     pub restart_server: bool,
+    #[command(flatten)]
+    pub preset: WorldPreset,
     /// Set by `lcx bench`: no bar, no progress lines, no table.
     #[arg(skip = false)]
     pub embedded: bool,
@@ -104,6 +106,10 @@ pub struct RunReport {
     pub policy: String,
     pub seed: u64,
     pub agents: u32,
+    /// The world's drive and encoder layout (absent in older summaries:
+    /// `bounded` and `lcx`).
+    #[serde(default)]
+    pub preset: WorldPreset,
     pub observations: u64,
     /// Counts at the target observation (or at the end if fewer arrived).
     pub counts_at_target: [u64; 3],
@@ -471,6 +477,7 @@ fn sim_plan(args: &UpArgs, socket: Option<PathBuf>) -> SimPlan {
         transport: args.sim_transport,
         stochastic: args.stochastic,
         no_hold: args.no_hold,
+        preset: args.preset,
     }
 }
 
@@ -601,6 +608,7 @@ fn report(
         policy,
         seed: args.seed,
         agents: args.agents,
+        preset: args.preset,
         observations: curve.observations,
         counts_at_target: at,
         counts_final: curve.counts.last().copied().unwrap_or([0; 3]),
@@ -626,7 +634,7 @@ fn write_outputs(
     curve: &Curve,
     report: &RunReport,
 ) -> anyhow::Result<()> {
-    std::fs::write(out.join("curve.csv"), plot::curve_csv(curve))?;
+    std::fs::write(out.join("curve.csv"), plot::curve_csv(curve, &args.preset))?;
     let title = format!(
         "{} agents, policy {}, seed {}",
         args.agents,
