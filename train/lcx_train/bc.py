@@ -67,7 +67,7 @@ def collect(cfg, n_samples, seed, actor=None, generator=None, log=None):
     rng = np.random.default_rng(seed)
     lo, hi = b.obstacles
     env = lcx_env.BatchedEnv(m, n, seed, int(rng.integers(lo, hi + 1)), 0.0, max_steps=5 * int(b.episode_decisions),
-                             threads=e.threads)
+                             threads=e.threads, drive=e.drive, encoder=e.encoder)
     obs = env.reset(seed)
     steps = -(-n_samples // (m * n))
     out_o = np.zeros((steps * m * n, *OBS_SHAPE), np.uint8)
@@ -75,7 +75,7 @@ def collect(cfg, n_samples, seed, actor=None, generator=None, log=None):
     out_d = np.zeros(steps * m * n, np.uint8)
     t0 = time.time()
     for t in range(steps):
-        cont, observe = teacher_actions(obs, b.teacher)
+        cont, observe = teacher_actions(obs, b.teacher, encoder=e.encoder, speed=b.teacher_speed)
         s = slice(t * m * n, (t + 1) * m * n)
         out_o[s], out_c[s], out_d[s] = obs, cont, observe
         if actor is not None:  # DAgger: the student drives
@@ -171,14 +171,16 @@ def pretrain(trainer, log=None):
     return summary
 
 
-def env_eval(policy, worlds=4, agents=4, seed=1, obstacles=10, target=1500, max_decisions=100_000, threads=1, log=None):
+def env_eval(policy, worlds=4, agents=4, seed=1, obstacles=10, target=1500, max_decisions=100_000, threads=1, log=None,
+             drive="bounded", encoder="lcx"):
     """A quick in-process stand-in for the real evaluation: every world runs until its complex has ``target``
     observations (or ``max_decisions``); returns per-world counts at the target, decisions and observations.
 
     ``policy(obs) -> (cont [K, 3] in [-1, 1], observe [K])``. This is the training env, not ``lcx up``: the
     figures are for comparing teachers and students, not for reporting against LCCA.
     """
-    env = lcx_env.BatchedEnv(worlds, agents, seed, obstacles, 0.0, max_steps=5 * (max_decisions + 10), threads=threads)
+    env = lcx_env.BatchedEnv(worlds, agents, seed, obstacles, 0.0, max_steps=5 * (max_decisions + 10), threads=threads,
+                             drive=drive, encoder=encoder)
     obs = env.reset(seed)
     done = np.zeros(worlds, bool)
     res = [None] * worlds

@@ -47,6 +47,8 @@ class Env:
     reward: Reward = field(default_factory=Reward)
     arena: list[float] | None = None  # [x_min, y_min, x_max, y_max] or None for the default
     footprints: list[float] | None = None
+    drive: str = "bounded"  # unity (the authors' Unity rigid body, the paper's) | bounded (2 m/s velocity command)
+    encoder: str = "lcx"  # gridsensor (ML-Agents' GridSensor, the paper's) | lcx (the layout before issue 12)
 
 
 @dataclass
@@ -87,6 +89,9 @@ class BC:
 
     enabled: bool = False
     teacher: str = "greedy_plus"  # greedy | greedy_plus (lcx_train/teacher.py)
+    # the teacher's motion command is scaled by this: with the unity drive a command is an acceleration, and
+    # 0.1 keeps the robot near the drive's 5 m/s soft cap where 1 would reach ~33 m/s
+    teacher_speed: float = 1.0
     samples: int = 200_000  # teacher-labelled agent decisions
     worlds: int = 8
     episode_decisions: int = 1000

@@ -143,11 +143,26 @@ def _heading(x, y):
     return np.clip(np.arctan2(y, x) / np.pi * 2.0, -1.0, 1.0)
 
 
-def teacher_actions(obs, kind="greedy", observe_allowed=None):
-    """Teacher decisions for a batch: (cont [K, 3] float32 in [-1, 1], observe [K] bool)."""
+def lcx_view(obs, encoder):
+    """``obs`` [K, 4, 30, 30] seen in the ``lcx`` index order (row 0 ahead, column 0 left), whichever layout
+    encoded it. A GridSensor cell (h, w) has its centre at (forward, left) = (w - 14.5, h - 14.5) and an lcx
+    cell (row, col) at (14.5 - row, 14.5 - col): the same centres with w = 29 - row, h = 29 - col, so
+    lcx[c, row, col] = gridsensor[c, 29 - col, 29 - row]. The shapes differ (a GridSensor landmark is a disk of
+    several cells, walls are their inner face, nothing is cut at 15 m); the teacher's rules read both."""
+    obs = np.asarray(obs, dtype=np.float32)
+    if encoder == "lcx":
+        return obs
+    if encoder != "gridsensor":
+        raise ValueError(f"unknown encoder {encoder!r} (lcx or gridsensor)")
+    return np.ascontiguousarray(obs[:, :, ::-1, ::-1].transpose(0, 1, 3, 2))
+
+
+def teacher_actions(obs, kind="greedy", observe_allowed=None, encoder="lcx", speed=1.0):
+    """Teacher decisions for a batch: (cont [K, 3] float32 in [-1, 1], observe [K] bool). ``encoder`` names
+    the layout of ``obs``; ``speed`` scales the forward and sideways command (``bc.teacher_speed``)."""
     if kind not in TEACHERS:
         raise ValueError(f"unknown teacher {kind!r} (one of {TEACHERS})")
-    obs = np.asarray(obs, dtype=np.float32)
+    obs = lcx_view(obs, encoder)
     k = obs.shape[0]
     sight = in_sight(obs)
     und = obs[:, CH_UNDETECTED].reshape(k, -1) > 0.5
@@ -170,7 +185,7 @@ def teacher_actions(obs, kind="greedy", observe_allowed=None):
     left = left + 2.0 * ry
     n = np.sqrt(fwd * fwd + left * left)
     scale = np.where(n > 1.0, 1.0 / np.maximum(n, 1e-9), 1.0)
-    fwd, left = fwd * scale, left * scale
+    fwd, left = fwd * scale * speed, left * scale * speed
     cont = np.stack([fwd, -left, rot], 1).astype(np.float32)
     observe = sight.any(1)
     if kind == "greedy_plus":

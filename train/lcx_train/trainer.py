@@ -63,7 +63,12 @@ def make_env(cfg, seed):
         kw["arena"] = tuple(e.arena)
     if e.footprints:
         kw["footprints"] = list(e.footprints)
-    return lcx_env.BatchedEnv(e.worlds, e.agents, seed, cfg.obstacles, cfg.destroy, **kw)
+    return lcx_env.BatchedEnv(e.worlds, e.agents, seed, cfg.obstacles, cfg.destroy, **kw, **preset_kwargs(cfg))
+
+
+def preset_kwargs(cfg):
+    """The world preset of ``cfg.env`` as BatchedEnv keyword arguments (drive, encoder)."""
+    return {"drive": cfg.env.drive, "encoder": cfg.env.encoder}
 
 
 class Trainer:
@@ -272,7 +277,8 @@ class Trainer:
 
         m, n = self.m, self.n
         t_len = roll["rew"].shape[0]
-        tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, *OBS_SHAPE), self.cfg.bc.teacher)
+        tc, to = teacher_actions(roll["obs"][:t_len].reshape(-1, *OBS_SHAPE), self.cfg.bc.teacher,
+                                 encoder=self.cfg.env.encoder, speed=self.cfg.bc.teacher_speed)
         return {
             "t_cont": torch.from_numpy(tc).view(t_len * m, n, N_CONT),
             "t_obs": torch.from_numpy(to.astype(np.int64)).view(t_len * m, n),

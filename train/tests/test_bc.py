@@ -144,3 +144,25 @@ def test_trainer_runs_bc_once_then_poca(tmp_path):
     tr2.run()
     assert tr2.steps > res["steps"]
     assert any((w[k] != v).any() for k, v in tr2.actor.state_dict().items())
+
+
+@BOTH
+def test_the_teacher_reads_a_gridsensor_grid_in_the_same_places(kind):
+    # a landmark 10 m ahead and 6 m to the right, as each layout draws it
+    lcx = grid()
+    lcx[0, CH_UNDETECTED, 4, 20] = 1  # lcx cell centre (14.5 - row, 14.5 - col) = (10.5, -5.5)
+    gs = grid()
+    for h in (8, 9):  # a GridSensor disk of radius 1 m around (forward 10, left -6): 4 cells
+        for w in (24, 25):
+            gs[0, CH_UNDETECTED, h, w] = 1  # centre (w - 14.5, h - 14.5)
+    a_lcx, o_lcx = teacher_actions(lcx, kind)
+    a_gs, o_gs = teacher_actions(gs, kind, encoder="gridsensor")
+    assert o_lcx[0] and o_gs[0]
+    assert a_gs[0, 0] > 0.5 and a_gs[0, 1] > 0.3 and a_gs[0, 2] < 0, a_gs
+    np.testing.assert_allclose(a_gs[0], a_lcx[0], atol=0.1)
+    # the speed scale shrinks the motion command, not the turn
+    slow, _ = teacher_actions(gs, kind, encoder="gridsensor", speed=0.1)
+    np.testing.assert_allclose(slow[0, :2], 0.1 * a_gs[0, :2], rtol=1e-5)
+    assert slow[0, 2] == a_gs[0, 2]
+    with pytest.raises(ValueError, match="encoder"):
+        teacher_actions(gs, kind, encoder="hex")

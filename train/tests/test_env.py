@@ -137,3 +137,24 @@ def test_pettingzoo_rewards_and_end():
     assert steps == 3 and all(trunc.values())
     with pytest.raises(RuntimeError):
         env.step({})
+
+
+def test_the_world_preset_reaches_the_env():
+    # the paper's preset: agents move much faster, and the GridSensor layout draws landmarks as disks
+    fast = lcx_env.BatchedEnv(1, 4, 3, 0, 0.0, drive="unity", encoder="gridsensor")
+    slow = lcx_env.BatchedEnv(1, 4, 3, 0, 0.0)
+    ahead = np.tile(np.array([[1.0, 0.0, 0.0]], np.float32), (4, 1))
+    for env in (fast, slow):
+        env.reset(3)
+        for _ in range(20):
+            env.step(ahead, np.zeros(4, np.int64))
+    start = lcx_env.BatchedEnv(1, 4, 3, 0, 0.0)
+    start.reset(3)
+    moved = [np.linalg.norm(env.poses()[:, :2] - start.poses()[:, :2], axis=1) for env in (fast, slow)]
+    # 2 s of full forward: the bounded drive goes ~4 m; the unity drive tens of metres (or into a wall)
+    assert (moved[1] < 4.5).all(), moved
+    assert (moved[0] > 15.0).all(), moved
+    with pytest.raises(ValueError, match="drive"):
+        lcx_env.BatchedEnv(1, 4, 3, 0, 0.0, drive="warp")
+    with pytest.raises(ValueError, match="encoder"):
+        lcx_env.BatchedEnv(1, 4, 3, 0, 0.0, encoder="hex")

@@ -4,6 +4,8 @@
 //! Arrays cross the boundary as numpy arrays in one copy each way; the GIL
 //! is released while the worlds are stepped (`Python::detach`).
 
+use lcx_proto::drive::Drive;
+use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sensor::{
     AGENT_RADIUS, CELL_SIZE_M, CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, CHANNELS, GRID,
     OBS_LEN, SENSOR_RANGE, cell_centre,
@@ -184,7 +186,7 @@ impl PyBatchedEnv {
     #[new]
     #[pyo3(signature = (worlds=1, agents=4, seed=0, obstacles=0, destroy=0.0, *, max_steps=20_000, threads=1,
         curriculum=None, simplex_weights=(1.0, 1.5, 2.0), comm=-2.0, collision=-5.0, completion=5000.0,
-        per_step=-0.2, completion_fraction=0.95, arena=None, footprints=None))]
+        per_step=-0.2, completion_fraction=0.95, arena=None, footprints=None, drive="bounded", encoder="lcx"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         worlds: usize,
@@ -203,7 +205,18 @@ impl PyBatchedEnv {
         completion_fraction: f32,
         arena: Option<(f32, f32, f32, f32)>,
         footprints: Option<Vec<f32>>,
+        drive: &str,
+        encoder: &str,
     ) -> PyResult<Self> {
+        let drive: Drive = drive
+            .parse()
+            .map_err(|e: lcx_proto::drive::UnknownDrive| PyValueError::new_err(e.to_string()))?;
+        let encoder: EncoderLayout =
+            encoder
+                .parse()
+                .map_err(|e: lcx_proto::grid_sensor::UnknownLayout| {
+                    PyValueError::new_err(e.to_string())
+                })?;
         let mut scenario = ScenarioConfig {
             obstacles: ObstacleSpec::Count(obstacles),
             destroy,
@@ -225,7 +238,11 @@ impl PyBatchedEnv {
             worlds,
             agents,
             scenario,
-            world: WorldConfig::default(),
+            world: WorldConfig {
+                drive,
+                encoder,
+                ..Default::default()
+            },
             reward: RewardConfig {
                 simplex: [simplex_weights.0, simplex_weights.1, simplex_weights.2],
                 comm,
@@ -283,6 +300,19 @@ impl PyBatchedEnv {
     #[getter]
     fn total_decisions(&self) -> u64 {
         self.env.total_decisions()
+    }
+    /// Ground-truth poses, float32 [worlds * agents, 3]: x, y (metres,
+    /// world frame) and heading (radians). For tests and plots: a policy
+    /// sees only its grid.
+    fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (m, n) = (self.env.num_worlds(), self.env.num_agents());
+        let xy: Vec<f32> = (0..m * n)
+            .flat_map(|i| {
+                let p = self.env.world(i / n).pose(i % n);
+                [p.x, p.y, p.theta]
+            })
+            .collect();
+        PyArray1::from_vec(py, xy).reshape([m * n, 3])
     }
 
     /// Reset every world with maps derived from `seed`; returns obs [M*N, 4, 30, 30].
