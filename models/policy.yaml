@@ -1,17 +1,69 @@
 model: policy.onnx
+preset:
+  drive: unity
+  encoder: gridsensor
 format: ML-Agents 2.0 ONNX layout (docs/design.md#6-policy-file-format), opset 9
-algorithm: MA-POCA (lcx_train, PyTorch)
-date: 2026-12-15T00:07Z
+algorithm: 'behaviour cloning of the scripted teacher `frugal` (train/lcx_train/teacher.py, bc.py; PyTorch): 200,000
+  teacher-labelled decisions (30% DAgger) on the paper preset, 0-15 obstacles; no MA-POCA steps (the fine-tune of
+  greedy_plus''s clone, 0.77 M steps, changed the budget curve by under 4% at every budget and was stopped)'
+made_by: python -m lcx_train train --config train/config/paper-bc.yaml --run-dir runs/train-frugal (stopped once
+  checkpoint-bc.pt was written, 298 s of BC on this 2-core machine); python -m lcx_train export --checkpoint runs/train-frugal/checkpoint-bc.pt
+  --out models/policy.onnx --yaml models/policy.yaml
+date: 2026-12-18T02:33Z
 seed: 11
-steps: 2328320
-updates: 569
-episodes: 576
-wall_s: 4501.2
-steps_per_s: 517.3
+bc_wall_s: 298.4
+shipping:
+  bar: 'issue 12: at least as good against LCCA, at every budget of 100-1500 observations, as the previous shipped
+    policy (models/policy-bounded.onnx) was against LCCA on its world'
+  command: lcx bench --drive unity --encoder gridsensor --conditions occ-0.227,pl-0 --policies runs/frugal-bc.onnx,lcca
+    --seeds 10 --jobs 2 --out runs/bench-paper-bc; python3 scripts/budget_table.py runs/bench-paper-bc (2026-12-18,
+    this machine; deterministic outputs, 4 agents, lockstep)
+  this_policy_over_lcca:
+    occ-0.227:
+      c0_at:
+        100: 0.48
+        250: 0.62
+        500: 0.82
+        1000: 1.02
+        1500: 1.06
+      c1_at_1500: 1.45
+      c2_at_1500: 1.8
+      ticks: 2.62
+      counts: c0 122 / 278 / 504 / 780 / 898 vs LCCA 254 / 452 / 614 / 762 / 846; 1 of 10 runs short of 1500 observations
+        at the 120,000-tick cap
+    pl-0 (10 obstacles):
+      c0_at:
+        100: 0.5
+        250: 0.65
+        500: 0.81
+        1000: 1.02
+        1500: 1.05
+      c1_at_1500: 1.45
+      c2_at_1500: 1.79
+      ticks: 0.32
+      counts: c0 123 / 282 / 504 / 808 / 927 vs LCCA 247 / 435 / 623 / 794 / 881
+  previous_policy_over_lcca_on_its_world:
+    occ-0.227:
+      c0_at:
+        100: 0.42
+        250: 0.58
+        500: 0.74
+        1000: 0.99
+        1500: 1.02
+    pl-0 (10 obstacles):
+      c0_at:
+        100: 0.43
+        250: 0.57
+        500: 0.75
+        1000: 1.02
+        1500: 1.04
+    source: docs/results/sweep-2026-12-15-pinned (bounded preset), as issue 13 tabulates it
+  verdict: 'passes at every budget in both conditions (at 1000 with 10 obstacles equal, 1.02). Below LCCA at 100-500
+    observations: issue 13''s targets are not met'
 config:
   seed: 11
-  max_steps: 2500000
-  checkpoint_minutes: 5
+  max_steps: 1500000
+  checkpoint_minutes: 5.0
   log_every_updates: 1
   torch_threads: 1
   env:
@@ -31,6 +83,8 @@ config:
       completion_fraction: 0.95
     arena: null
     footprints: null
+    drive: unity
+    encoder: gridsensor
   curriculum:
     stage_steps: 200000
     n_o: 12
@@ -58,7 +112,8 @@ config:
     max_grad_norm: null
   bc:
     enabled: true
-    teacher: greedy_plus
+    teacher: frugal
+    teacher_speed: 1.0
     samples: 200000
     worlds: 8
     episode_decisions: 1000
@@ -75,17 +130,5 @@ config:
     log_sigma: -1.0
     critic_warmup_updates: 5
     keep_weight: 1.0
-    keep_steps: 2500000
+    keep_steps: 1500000
     log_every: 200
-evaluation: 'lcx up via train/eval_lcx_up.py, lockstep, seeds 1-10, 10 obstacles,
-  p_l 0, counts at 1500 observations, deterministic outputs: 914.5 +- 25.1 / 5526.1
-  +- 148.5 / 12575.7 +- 337.5 (0/1/2-simplices) vs LCCA 879.3 +- 16.0 / 3912.7 +-
-  122.0 / 6968.0 +- 290.2 measured in the same session = 1.04 / 1.41 / 1.80x LCCA;
-  stochastic 0.98 / 1.36 / 1.79x. The acceptance figure (1.2x LCCA''s 0-simplices,
-  docs/design.md#12-source-facts-and-paper-figures) is not met and cannot be on
-  these maps: they hold 939-1016 landmarks (mean 978), 1.2 x 879.3 = 1055. Details:
-  docs/training.md section 7.'
-final_curriculum:
-  stage: 3
-  obstacles: 15
-  destroy: 0.5

@@ -10,19 +10,21 @@ use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sim_api::Clock;
 
 /// The world's preset, given to the sim (which tells the agents): how
-/// actions move robots and the grid layout policies read. The defaults are
-/// the paper's (docs/design.md#3-world).
+/// actions move robots and the grid layout policies read. On the command
+/// line the defaults are the paper's (docs/design.md#3-world); `Default`
+/// is what a summary without the field means, the `bounded` preset that
+/// runs had before there was a choice.
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Eq, clap::Args, serde::Serialize, serde::Deserialize,
 )]
 pub struct WorldPreset {
     /// `unity` (the authors' Unity rigid body, about 33 m/s) or `bounded`
     /// (a 2 m/s velocity command: realistic robots).
-    #[arg(long, default_value_t = Drive::default())]
+    #[arg(long, default_value_t = Drive::Unity)]
     pub drive: Drive,
     /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (the
     /// layout before issue 12).
-    #[arg(long, default_value_t = EncoderLayout::default())]
+    #[arg(long, default_value_t = EncoderLayout::GridSensor)]
     pub encoder: EncoderLayout,
 }
 

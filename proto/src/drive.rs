@@ -37,6 +37,8 @@ pub const UNITY_SPEED_CUT: f32 = 0.95;
 pub enum Drive {
     /// A velocity command, forward/right x [`MAX_SPEED`] and rotate x
     /// [`MAX_YAW_RATE`], tracked by bounded forces: a realistic slow robot.
+    /// `Default`, because an absent field (an older sim or summary) means
+    /// it; the command lines default to [`Drive::Unity`].
     #[default]
     Bounded,
     /// What the authors' Unity rigid body does: each physics step adds a

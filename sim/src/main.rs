@@ -98,16 +98,17 @@ struct ServeArgs {
 }
 
 /// The world's preset: how actions move robots and which grid layout the
-/// agents encode (the sim tells each agent both when it registers).
+/// agents encode (the sim tells each agent both when it registers). The
+/// defaults are the paper's.
 #[derive(Args, Clone, Copy)]
 struct PresetArgs {
     /// `unity` (the authors' Unity rigid body, about 33 m/s) or `bounded`
     /// (a 2 m/s velocity command, realistic robots).
-    #[arg(long, default_value_t = Drive::default())]
+    #[arg(long, default_value_t = Drive::Unity)]
     drive: Drive,
     /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (the
     /// layout of LCX before issue 12: row 0 ahead, a 15 m disk).
-    #[arg(long, default_value_t = EncoderLayout::default())]
+    #[arg(long, default_value_t = EncoderLayout::GridSensor)]
     encoder: EncoderLayout,
 }
 

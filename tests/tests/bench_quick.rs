@@ -56,7 +56,12 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
                 out.join(format!("runs/{condition}/{policy}/seed-{seed}/curve.csv")),
             )
             .unwrap();
-            let lines: Vec<&str> = curve.lines().collect();
+            let mut lines: Vec<&str> = curve.lines().collect();
+            // the first line names the world's preset (the bench's default, the paper's)
+            assert_eq!(
+                lines.remove(0),
+                "# lcx curve: drive=unity encoder=gridsensor"
+            );
             assert_eq!(lines[0], "observation,c0,c1,c2,requests,bytes,b0,b1");
             assert!(
                 lines.len() > OBS,

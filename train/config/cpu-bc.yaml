@@ -16,6 +16,9 @@ env:
   agents: 4
   max_steps: 5000
   threads: 1
+  # the world this config's runs were made on (before issue 12; the default is now the paper's)
+  drive: bounded
+  encoder: lcx
 curriculum:
   stage_steps: 200000
   n_o: 12

@@ -47,8 +47,8 @@ class Env:
     reward: Reward = field(default_factory=Reward)
     arena: list[float] | None = None  # [x_min, y_min, x_max, y_max] or None for the default
     footprints: list[float] | None = None
-    drive: str = "bounded"  # unity (the authors' Unity rigid body, the paper's) | bounded (2 m/s velocity command)
-    encoder: str = "lcx"  # gridsensor (ML-Agents' GridSensor, the paper's) | lcx (the layout before issue 12)
+    drive: str = "unity"  # unity (the authors' Unity rigid body, the paper's) | bounded (2 m/s velocity command)
+    encoder: str = "gridsensor"  # gridsensor (ML-Agents' GridSensor, the paper's) | lcx (the layout before issue 12)
 
 
 @dataclass

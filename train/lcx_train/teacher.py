@@ -33,6 +33,15 @@ actor can fit them):
   observations (docs/results.md: 925 after 2.5 M ticks); these extra
   observations of known landmarks from new places keep the count going
   (about one per 200 decisions per agent) and add 1- and 2-simplices.
+- ``frugal`` (for the GridSensor layout, the paper preset): greedy_plus's motion, a thriftier observe rule. Every
+  observation counts against the budget, and on the paper preset a robot moves ~3 m per decision, so
+  greedy_plus's "an undetected landmark is on the grid" fires almost every decision (and for landmarks up to
+  21 m away, which cannot be observed) and spends the budget a landmark at a time. frugal observes when at least
+  ``FRUGAL_MIN_CELLS`` (6) undetected-landmark cells within 15 m are in sight (a GridSensor landmark fills 4-9
+  cells: about one landmark, more often two), or when a landmark, known or not, is in sight 14-15 m ahead within
+  +-10 degrees (which keeps the count going once little is new). Chosen in the training env on 4 maps with 10
+  obstacles (docs/training.md section 8): 123 / 297 / 550 / 851 0-simplices at 100 / 250 / 500 / 1000
+  observations against greedy_plus's 91 / 223 / 429 / 797.
 """
 
 from __future__ import annotations
@@ -41,12 +50,13 @@ import numpy as np
 
 from lcx_env import CELL_SIZE_M, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, cell_centres
 
-TEACHERS = ("greedy", "greedy_plus")
+TEACHERS = ("greedy", "greedy_plus", "frugal")
 
 _CENTRES = cell_centres()  # [GRID * GRID, 2] float32, row-major
 CELL_X = np.ascontiguousarray(_CENTRES[:, 0])  # forward, m
 CELL_Y = np.ascontiguousarray(_CENTRES[:, 1])  # left, m
 CELL_D2 = CELL_X**2 + CELL_Y**2
+SENSOR_RANGE_M = 15.0  # landmarks farther than this are on a GridSensor grid but cannot be observed
 
 
 def _cell_of(x, y):
@@ -139,6 +149,32 @@ def padding_trigger(obs):
     return out
 
 
+# frugal's rules: observe when at least FRUGAL_MIN_CELLS undetected-landmark cells within the 15 m observation
+# range are in sight, or when a landmark (detected or not) is in sight on the ring FRUGAL_RING ahead
+FRUGAL_MIN_CELLS = 6
+FRUGAL_RING = (14.0, 15.0, 10.0)  # inner radius m, outer radius m, half angle deg
+
+
+def _frugal_cells():
+    d = np.sqrt(CELL_D2)
+    ang = np.degrees(np.abs(np.arctan2(CELL_Y, CELL_X)))
+    lo, hi, half = FRUGAL_RING
+    return d <= SENSOR_RANGE_M, (d >= lo) & (d <= hi) & (ang <= half)
+
+
+def frugal_observe(obs):
+    """[K] bool: frugal's observe rule on an lcx-ordered grid (see the module doc)."""
+    obs = np.asarray(obs)
+    k = obs.shape[0]
+    near, ring = _frugal_cells()
+    n = (in_sight(obs) & near[None, :]).sum(1)
+    lm = ((obs[:, CH_UNDETECTED] > 0.5) | (obs[:, CH_DETECTED] > 0.5)).reshape(k, -1)
+    obst = np.zeros((k, GRID * GRID + 1), bool)
+    obst[:, :-1] = obs[:, CH_OBSTACLE].reshape(k, -1) > 0.5
+    blocked = obst[:, segments()].any(-1)
+    return (n >= FRUGAL_MIN_CELLS) | (lm & ~blocked & ring[None, :]).any(1)
+
+
 def _heading(x, y):
     return np.clip(np.arctan2(y, x) / np.pi * 2.0, -1.0, 1.0)
 
@@ -190,6 +226,8 @@ def teacher_actions(obs, kind="greedy", observe_allowed=None, encoder="lcx", spe
     observe = sight.any(1)
     if kind == "greedy_plus":
         observe |= padding_trigger(obs)
+    elif kind == "frugal":
+        observe = frugal_observe(obs)
     if observe_allowed is not None:
         observe &= np.asarray(observe_allowed, bool)
     return np.clip(cont, -1.0, 1.0), observe

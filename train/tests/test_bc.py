@@ -9,9 +9,9 @@ import torch
 import lcx_env
 
 from lcx_train import config
-from lcx_train.teacher import CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, TEACHERS, in_sight, teacher_actions
+from lcx_train.teacher import CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, in_sight, teacher_actions
 
-BOTH = pytest.mark.parametrize("kind", TEACHERS)
+BOTH = pytest.mark.parametrize("kind", ("greedy", "greedy_plus"))  # frugal has its own observe rule
 
 
 def grid():
@@ -166,3 +166,21 @@ def test_the_teacher_reads_a_gridsensor_grid_in_the_same_places(kind):
     assert slow[0, 2] == a_gs[0, 2]
     with pytest.raises(ValueError, match="encoder"):
         teacher_actions(gs, kind, encoder="hex")
+
+
+def test_frugal_observes_only_when_enough_is_new_or_the_ring_ahead_holds_a_landmark():
+    o = grid()
+    o[0, CH_UNDETECTED, 10, 20:25] = 1  # 5 cells about 5-8 m to the right, in sight: not enough
+    assert not teacher_actions(o, "frugal")[1][0]
+    o[0, CH_UNDETECTED, 11, 20] = 1  # the sixth
+    assert teacher_actions(o, "frugal")[1][0]
+    # 6 cells beyond 15 m are on the (GridSensor) grid but cannot be observed
+    far = grid()
+    far[0, CH_UNDETECTED, 28:30, 0:3] = 1  # about 19-20 m away behind-left
+    assert not teacher_actions(far, "frugal")[1][0]
+    # a detected landmark 14.5 m straight ahead (row 0, cell centre (14.5, 0.5)): observe
+    ring = grid()
+    ring[0, CH_DETECTED, 0, 14] = 1
+    assert teacher_actions(ring, "frugal")[1][0]
+    ring[0, CH_OBSTACLE, 5, 14] = 1  # unless something blocks the line of sight
+    assert not teacher_actions(ring, "frugal")[1][0]
