@@ -169,11 +169,13 @@ fn a_killed_server_is_reported_and_the_outputs_are_still_written() {
     );
     let curve = std::fs::read_to_string(out.join("curve.csv")).expect("curve.csv written");
     assert!(
-        curve.starts_with("observation,c0,c1,c2,requests,bytes,b0,b1\n"),
+        curve.starts_with(
+            "# lcx curve: drive=unity encoder=gridsensor\nobservation,c0,c1,c2,requests,bytes,b0,b1\n"
+        ),
         "{curve}"
     );
     assert!(
-        curve.lines().count() > 1,
+        curve.lines().count() > 2,
         "the curve read during the run was not kept:\n{curve}"
     );
     // Nothing of the run is left behind.
