@@ -111,7 +111,8 @@ def test_a_tiny_bc_fit_reduces_the_loss():
     from lcx_train.networks import Actor
 
     torch.manual_seed(0)
-    cfg = _smoke_cfg(samples=320, epochs=5, batch_size=32)
+    # the fit's mechanics, on the bounded world whose tiny sample this threshold was set on
+    cfg = config.merge(_smoke_cfg(samples=320, epochs=5, batch_size=32), {"env": {"drive": "bounded", "encoder": "lcx"}})
     data = bc.collect(cfg, 320, seed=3)
     assert data[0].shape == (320, *lcx_env.OBS_SHAPE) and data[0].dtype == np.uint8
     assert 0 < data[2].mean() < 1  # both classes present
