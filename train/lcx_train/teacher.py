@@ -95,15 +95,20 @@ def segments():
     return _SEGMENTS
 
 
-def in_sight(obs):
-    """[K, GRID^2] bool: undetected-landmark cells with no obstacle cell between them and the agent."""
+def occluded(obs):
+    """[K, GRID^2] bool: cells with an obstacle cell on the segment from the agent to their centre."""
     obs = np.asarray(obs)
     k = obs.shape[0]
-    und = obs[:, CH_UNDETECTED].reshape(k, -1) > 0.5
     obst = np.zeros((k, GRID * GRID + 1), bool)  # one extra, always free, cell for the padding
     obst[:, :-1] = obs[:, CH_OBSTACLE].reshape(k, -1) > 0.5
-    blocked = obst[:, segments()].any(-1)  # [K, GRID^2 targets]
-    return und & ~blocked
+    return obst[:, segments()].any(-1)  # [K, GRID^2 targets]
+
+
+def in_sight(obs, blocked_cells=None):
+    """[K, GRID^2] bool: undetected-landmark cells with no obstacle cell between them and the agent."""
+    obs = np.asarray(obs)
+    und = obs[:, CH_UNDETECTED].reshape(obs.shape[0], -1) > 0.5
+    return und & ~(occluded(obs) if blocked_cells is None else blocked_cells)
 
 
 def _nearest(mask):
@@ -138,14 +143,11 @@ def padding_trigger(obs):
     nothing new is in sight, and never reaches the evaluation's 1500 observations; these observations of known
     landmarks from new places add 1- and 2-simplices and keep the count going)."""
     obs = np.asarray(obs)
-    k = obs.shape[0]
     lm = (obs[:, CH_UNDETECTED] > 0.5) | (obs[:, CH_DETECTED] > 0.5)
-    obst = np.zeros((k, GRID * GRID + 1), bool)
-    obst[:, :-1] = obs[:, CH_OBSTACLE].reshape(k, -1) > 0.5
-    out = np.zeros(k, bool)
-    seg = segments()
+    free = ~occluded(obs)
+    out = np.zeros(obs.shape[0], bool)
     for r, c in TRIGGER_CELLS:
-        out |= lm[:, r, c] & ~obst[:, seg[r * GRID + c]].any(-1)
+        out |= lm[:, r, c] & free[:, r * GRID + c]
     return out
 
 
@@ -162,17 +164,16 @@ def _frugal_cells():
     return d <= SENSOR_RANGE_M, (d >= lo) & (d <= hi) & (ang <= half)
 
 
-def frugal_observe(obs):
+def frugal_observe(obs, blocked_cells=None):
     """[K] bool: frugal's observe rule on an lcx-ordered grid (see the module doc)."""
     obs = np.asarray(obs)
     k = obs.shape[0]
     near, ring = _frugal_cells()
-    n = (in_sight(obs) & near[None, :]).sum(1)
-    lm = ((obs[:, CH_UNDETECTED] > 0.5) | (obs[:, CH_DETECTED] > 0.5)).reshape(k, -1)
-    obst = np.zeros((k, GRID * GRID + 1), bool)
-    obst[:, :-1] = obs[:, CH_OBSTACLE].reshape(k, -1) > 0.5
-    blocked = obst[:, segments()].any(-1)
-    return (n >= FRUGAL_MIN_CELLS) | (lm & ~blocked & ring[None, :]).any(1)
+    free = ~(occluded(obs) if blocked_cells is None else blocked_cells)
+    und = obs[:, CH_UNDETECTED].reshape(k, -1) > 0.5
+    n = (und & free & near[None, :]).sum(1)
+    lm = und | (obs[:, CH_DETECTED].reshape(k, -1) > 0.5)
+    return (n >= FRUGAL_MIN_CELLS) | (lm & free & ring[None, :]).any(1)
 
 
 def _heading(x, y):
@@ -200,7 +201,8 @@ def teacher_actions(obs, kind="greedy", observe_allowed=None, encoder="lcx", spe
         raise ValueError(f"unknown teacher {kind!r} (one of {TEACHERS})")
     obs = lcx_view(obs, encoder)
     k = obs.shape[0]
-    sight = in_sight(obs)
+    blocked_cells = occluded(obs)  # shared by the in-sight test and frugal's rule
+    sight = in_sight(obs, blocked_cells)
     und = obs[:, CH_UNDETECTED].reshape(k, -1) > 0.5
     rx, ry, blocked, turn = _repulsion(obs, k)
     fwd = np.ones(k, np.float32)
@@ -227,7 +229,7 @@ def teacher_actions(obs, kind="greedy", observe_allowed=None, encoder="lcx", spe
     if kind == "greedy_plus":
         observe |= padding_trigger(obs)
     elif kind == "frugal":
-        observe = frugal_observe(obs)
+        observe = frugal_observe(obs, blocked_cells)
     if observe_allowed is not None:
         observe &= np.asarray(observe_allowed, bool)
     return np.clip(cont, -1.0, 1.0), observe
