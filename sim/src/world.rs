@@ -109,6 +109,9 @@ struct AgentBody {
 pub struct World {
     cfg: WorldConfig,
     map: MapFile,
+    /// How far a scan reaches: the encoder layout's range (at least the
+    /// 15 m observation range).
+    scan_range: f32,
     /// Live landmarks bucketed by a grid of scan-range cells.
     lm_grid: LandmarkGrid,
     /// Obstacles then the four walls, for scans.
@@ -177,13 +180,15 @@ impl World {
         }
         let mut boxes = map.obstacles.clone();
         boxes.extend_from_slice(&walls);
-        let lm_grid = LandmarkGrid::new(&map, cfg.encoder.scan_range().max(SENSOR_RANGE));
+        let scan_range = cfg.encoder.scan_range().max(SENSOR_RANGE);
+        let lm_grid = LandmarkGrid::new(&map, scan_range);
         let density = 1.0;
         let mass = density * std::f32::consts::PI * AGENT_RADIUS * AGENT_RADIUS;
         let inertia = 0.5 * mass * AGENT_RADIUS * AGENT_RADIUS;
         World {
             cfg,
             map,
+            scan_range,
             lm_grid,
             boxes,
             phys,
@@ -488,7 +493,7 @@ impl World {
         let p = self.pose(agent);
         let (s, c) = p.theta.sin_cos();
         let me = [p.x, p.y];
-        let range = self.cfg.encoder.scan_range().max(SENSOR_RANGE);
+        let range = self.scan_range;
         let (r2, sight2) = (range * range, SENSOR_RANGE * SENSOR_RANGE);
         // obstacles near the segment tests: only boxes within range can block
         let obstacles = &self.map.obstacles;
