@@ -59,12 +59,17 @@ struct Cli {
     /// the line of its id, read once the id is known.
     #[arg(long, env = "LCX_TOKENS_FILE", conflicts_with = "token")]
     tokens_file: Option<std::path::PathBuf>,
-    /// Seed of the baselines' randomness.
+    /// Seed of the baselines' randomness: each agent draws from this plus
+    /// its agent id, so agents started alike still differ.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Registration attempts before giving up.
     #[arg(long, default_value_t = 10)]
     register_attempts: u32,
+    /// Lockstep: longest wait before each act for the server to answer
+    /// this agent's exchanges (so a run is a function of its seed), seconds.
+    #[arg(long, default_value_t = 1.0)]
+    settle_limit: f64,
     /// Timeout of one sim request, seconds.
     #[arg(long, default_value_t = 10.0)]
     sim_timeout: f64,
@@ -236,6 +241,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     config.tokens_file = cli.tokens_file;
     config.max_decisions = cli.max_decisions;
     config.register_attempts = cli.register_attempts;
+    config.settle_limit = secs(cli.settle_limit);
     config.sim_timeout = secs(cli.sim_timeout);
     config.sim_give_up = secs(cli.sim_give_up);
     config.server_timeout = secs(cli.server_timeout);

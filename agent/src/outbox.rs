@@ -197,6 +197,11 @@ impl Outbox {
 
     /// Offers one observation (landmark ids in any order).
     pub fn push(&mut self, landmarks: &[LandmarkId]) -> PushOutcome {
+        self.push_at(landmarks, None)
+    }
+
+    /// [`Outbox::push`] of an observation made at sim tick `tick`.
+    pub fn push_at(&mut self, landmarks: &[LandmarkId], tick: Option<u64>) -> PushOutcome {
         let ids = match LandmarkComplex::validate_observation(landmarks) {
             Ok(ids) => ids,
             Err(e) => return PushOutcome::Invalid(e),
@@ -216,6 +221,7 @@ impl Outbox {
         self.pending.push_back(Observation {
             seq,
             landmarks: ids,
+            tick,
         });
         PushOutcome::Queued(seq)
     }

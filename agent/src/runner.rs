@@ -15,7 +15,7 @@ use lcx_proto::agent_api::{
 };
 use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sensor::{OBS_LEN, Scan};
-use lcx_proto::sim_api::{ActRequest, ActResponse, MAX_HOLD_TICKS, RegisterResponse};
+use lcx_proto::sim_api::{ActRequest, ActResponse, Clock, MAX_HOLD_TICKS, RegisterResponse};
 use tokio::sync::watch;
 
 use crate::metrics::AgentMetrics;
@@ -39,6 +39,13 @@ pub struct RunConfig {
     pub max_decisions: Option<u64>,
     /// Registration attempts before giving up (with backoff between them).
     pub register_attempts: u32,
+    /// Lockstep: the longest wait, before each act, for the server to answer
+    /// this agent's exchanges, so that every decision sees the answers to
+    /// everything sent before it and a run is a function of its seed. Past
+    /// it the agent acts anyway (the run goes on, no longer reproducible);
+    /// below the sim's silence timeout, so a slow server never makes the
+    /// sim stop the robot.
+    pub settle_limit: Duration,
     /// Timeout of one sim request (lockstep acts wait for the other agents).
     pub sim_timeout: Duration,
     /// How long the sim may fail in a row mid-run before the agent gives up
@@ -83,6 +90,7 @@ impl RunConfig {
             tokens_file: None,
             max_decisions: None,
             register_attempts: 10,
+            settle_limit: Duration::from_secs(1),
             sim_timeout: Duration::from_secs(10),
             sim_give_up: Duration::from_secs(30),
             server_timeout: Duration::from_secs(2),
@@ -163,6 +171,7 @@ pub async fn run(
             return Err(RunError::ServerRefused { message, summary });
         }
         let action = robot.decide().await?;
+        robot.settle_in_lockstep().await;
         let resp = match robot.act(&action, &mut stop).await? {
             Some(resp) if !*stop.borrow() => resp,
             _ => break StopReason::Shutdown,
@@ -194,6 +203,10 @@ struct Robot<'a> {
     encoder: EncoderLayout,
     /// The sim tick of `scan`.
     tick: u64,
+    /// The sim runs in lockstep: settle exchanges before each act.
+    lockstep: bool,
+    /// Times the settle wait ran out (warned about once).
+    settle_timeouts: u64,
     /// Ticks since the previous decision (0 before the first).
     elapsed: u32,
     obs: Box<[f32; OBS_LEN]>,
@@ -232,6 +245,8 @@ impl<'a> Robot<'a> {
             sim_agent: reg.agent,
             period_s: reg.decision_steps as f32 * reg.dt,
             encoder,
+            lockstep: reg.clock == Clock::Lockstep.as_str(),
+            settle_timeouts: 0,
             scan: reg.scan,
             tick: reg.tick,
             elapsed: 0,
@@ -308,7 +323,7 @@ impl<'a> Robot<'a> {
     fn observe(&mut self) {
         AgentMetrics::add(&self.metrics.observe_decisions, 1);
         let ids = self.scan.visible_ids();
-        if let PushOutcome::Queued(seq) = self.uplink.push(&ids) {
+        if let PushOutcome::Queued(seq) = self.uplink.push_at(&ids, Some(self.tick)) {
             tracing::trace!(seq, "observation queued");
             if let Some(log) = &mut self.observations_log
                 && !log.append(self.agent, seq, &ids)
@@ -318,9 +333,27 @@ impl<'a> Robot<'a> {
         }
     }
 
+    /// Lockstep: waits (at most `settle_limit`) until the server has
+    /// answered everything this robot sent, so the next decision does not
+    /// depend on how fast the server or this machine is.
+    async fn settle_in_lockstep(&mut self) {
+        if !self.lockstep || self.uplink.settle(self.config.settle_limit).await {
+            return;
+        }
+        self.settle_timeouts += 1;
+        if self.settle_timeouts == 1 {
+            tracing::warn!(
+                limit_ms = self.config.settle_limit.as_millis() as u64,
+                "the server did not answer within the settle limit; acting anyway (this lockstep run is no longer a function of its seed)"
+            );
+        }
+    }
+
     /// The act for `action`: its command, and its hold when holds are on.
     fn act_request(&self, action: &Action) -> ActRequest {
         let mut req = ActRequest::new(self.sim_agent, action.command());
+        // answered in id order within a tick (lockstep; the sim ignores it in realtime)
+        req.in_turn = true;
         if self.config.holds && action.hold > 1 {
             req.hold = action.hold.min(MAX_HOLD_TICKS);
             req.wake = action.wake;

@@ -164,7 +164,11 @@ impl SimLink {
         let url = self.register_url.clone();
         let mut backoff = Backoff::new(Duration::from_millis(100), Duration::from_secs(2));
         let attempts = attempts.max(1);
-        let request = RegisterRequest { name };
+        // in turn: ignored in realtime; in lockstep the answer comes in id order
+        let request = RegisterRequest {
+            name,
+            in_turn: true,
+        };
         let mut attempt = 1;
         loop {
             AgentMetrics::add(&metrics.sim_requests, 1);

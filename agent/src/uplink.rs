@@ -76,6 +76,12 @@ struct Shared {
     /// Set when the server refused the observations for good; the task
     /// has stopped and the run must end as an error.
     refused: Mutex<Option<String>>,
+    /// Bumped after every exchange with the server (answered or failed) and
+    /// when the task ends: [`Uplink::settle`] re-checks the outbox then.
+    exchanged: watch::Sender<u64>,
+    /// The last exchange failed (the uplink is backing off): settling is
+    /// pointless until one succeeds again, so [`Uplink::settle`] does not wait.
+    failing: std::sync::atomic::AtomicBool,
 }
 
 /// The background task that flushes the outbox, and the handle to it.
@@ -93,6 +99,8 @@ impl Uplink {
             notify: Notify::new(),
             metrics,
             refused: Mutex::new(None),
+            exchanged: watch::channel(0).0,
+            failing: std::sync::atomic::AtomicBool::new(false),
         });
         let (stop, stop_rx) = watch::channel(false);
         let client = reqwest::Client::builder()
@@ -122,8 +130,13 @@ impl Uplink {
 
     /// Offers an observation and wakes the task to flush it.
     pub fn push(&self, landmarks: &[LandmarkId]) -> PushOutcome {
+        self.push_at(landmarks, None)
+    }
+
+    /// [`Uplink::push`] of an observation made at sim tick `tick`.
+    pub fn push_at(&self, landmarks: &[LandmarkId], tick: Option<u64>) -> PushOutcome {
         let out = self.with_outbox(|ob| {
-            let o = ob.push(landmarks);
+            let o = ob.push_at(landmarks, tick);
             self.shared
                 .metrics
                 .pending
@@ -143,6 +156,40 @@ impl Uplink {
             }
         }
         out
+    }
+
+    /// Waits until every queued observation is acknowledged and the replica
+    /// holds every change the answers announced, at most `limit`. True when
+    /// settled; false on the limit, at once while the server is failing (the
+    /// last exchange failed: an outage costs one `limit`, not one per
+    /// decision), or when the task stopped (refused, shut down) with
+    /// something still pending.
+    ///
+    /// A lockstep agent settles before it acts, so its next decision sees
+    /// the server's answer to everything it sent before.
+    pub async fn settle(&self, limit: Duration) -> bool {
+        let mut changed = self.shared.exchanged.subscribe();
+        let settled = || {
+            let ob = self.shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
+            ob.pending_len() == 0 && !ob.needs_resync() && !ob.is_behind()
+        };
+        let waited = tokio::time::timeout(limit, async {
+            loop {
+                changed.borrow_and_update();
+                if settled()
+                    || self.shared.failing.load(Relaxed)
+                    || self.refused().is_some()
+                    || self.task.is_finished()
+                {
+                    return;
+                }
+                if changed.changed().await.is_err() {
+                    return;
+                }
+            }
+        })
+        .await;
+        waited.is_ok() && settled()
     }
 
     /// Stops the task after a last flush attempt that gives up at `deadline`.
@@ -223,6 +270,8 @@ async fn run_uplink(
         } else {
             pull_page(&shared, &config, &client, false).await
         };
+        shared.failing.store(result.is_err(), Relaxed);
+        shared.exchanged.send_modify(|n| *n = n.wrapping_add(1));
         match result {
             Ok(()) => {
                 backoff.reset();
@@ -234,6 +283,7 @@ async fn run_uplink(
                     "the server refused this agent's observations; they are not acknowledged, and the run ends"
                 );
                 *shared.refused.lock().unwrap_or_else(|e| e.into_inner()) = Some(message);
+                shared.exchanged.send_modify(|n| *n = n.wrapping_add(1));
                 return;
             }
             Err(e) => {

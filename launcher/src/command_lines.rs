@@ -133,7 +133,7 @@ impl SimPlan {
         argv
     }
 
-    /// `lcx-agent ...` for agent `i`: its own seed and name, its token
+    /// `lcx-agent ...` for agent `i`: its name, the run's seed, its token
     /// from `tokens` by the id the sim gives it.
     pub fn agent_args(
         &self,
@@ -152,8 +152,10 @@ impl SimPlan {
             server_url.into(),
             "--policy".into(),
             policy.into(),
+            // the same for every agent: each adds its id (the sim's
+            // registration order), so no start-up race decides who draws what
             "--seed".into(),
-            (self.seed * 1000 + u64::from(i)).to_string(),
+            (self.seed * 1000).to_string(),
             "--name".into(),
             format!("agent-{i}"),
         ];

@@ -123,6 +123,7 @@ mod tests {
             bytes: vec![],
             b0: b0.to_vec(),
             b1: b1.to_vec(),
+            ticks: vec![],
         }
     }
 

@@ -115,7 +115,14 @@ pub struct RunReport {
     pub counts_at_target: [u64; 3],
     pub counts_final: [u64; 3],
     pub wall_s: f64,
+    /// The sim's last tick seen by the launcher's watch.
     pub ticks: u64,
+    /// The tick the target observation was made at (the last one's, if
+    /// fewer arrived), as its agent reported it: the run's time to the
+    /// target, exact in lockstep (absent with agents that do not report
+    /// ticks).
+    #[serde(default)]
+    pub ticks_at_target: Option<u64>,
     pub requests: u64,
     pub retries: u64,
     pub bytes_up: u64,
@@ -172,9 +179,13 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
             last
         }
     };
+    // The agents are stopped once the target is seen, so a few more
+    // observations arrive, as many as timing lets: the outputs describe the
+    // run up to the target, which a lockstep run makes the same every time.
+    let target_curve = up_to(&curve, args.observations);
     let run_topology = stopped.world.as_ref().and_then(|w| {
         topology::run_topology(
-            &curve,
+            &target_curve,
             args.observations,
             obstacle_topology(&w.arena, &w.obstacles),
         )
@@ -191,7 +202,7 @@ pub async fn up(args: UpArgs) -> anyhow::Result<RunReport> {
     report.topology = run_topology;
     report.server_restarts = server_restarts;
     report.faults = stopped.faults;
-    write_outputs(&args, &out, &curve, &report)?;
+    write_outputs(&args, &out, &target_curve, &report)?;
     if !args.embedded {
         print_summary(&report, args.observations, &out);
     }
@@ -588,6 +599,27 @@ fn progress_bar(args: &UpArgs) -> ProgressBar {
     bar
 }
 
+/// The first `n` observations of `curve` (all of it when it has fewer).
+fn up_to(curve: &Curve, n: u64) -> Curve {
+    let n = n as usize;
+    let cut = |v: &[u64]| v[..v.len().min(n)].to_vec();
+    Curve {
+        observations: curve.observations.min(n as u64),
+        counts: curve.counts[..curve.counts.len().min(n)].to_vec(),
+        requests: cut(&curve.requests),
+        bytes: cut(&curve.bytes),
+        b0: cut(&curve.b0),
+        b1: cut(&curve.b1),
+        ticks: curve.ticks[..curve.ticks.len().min(n)].to_vec(),
+    }
+}
+
+/// The tick of observation `n` (of the last one when fewer arrived).
+fn tick_at(curve: &Curve, n: u64) -> Option<u64> {
+    let i = (n as usize).min(curve.ticks.len()).checked_sub(1)?;
+    curve.ticks[i]
+}
+
 fn report(
     args: &UpArgs,
     policy: String,
@@ -612,6 +644,7 @@ fn report(
         observations: curve.observations,
         counts_at_target: at,
         counts_final: curve.counts.last().copied().unwrap_or([0; 3]),
+        ticks_at_target: tick_at(curve, args.observations),
         wall_s: started.elapsed().as_secs_f64(),
         ticks,
         requests: sum(|s| s.metrics.requests),

@@ -27,6 +27,8 @@ pub const MAX_BODY_BYTES: usize = 1 << 20;
 /// integers).
 pub const MAX_AGENT_ID: u64 = i64::MAX as u64;
 pub const MAX_SEQ: u64 = i64::MAX as u64;
+/// Largest observation tick (stored as a signed 64-bit integer too).
+pub const MAX_TICK: u64 = i64::MAX as u64;
 
 /// `POST /v1/observations`: observations from one agent plus the version of
 /// its replica, so the answer can carry what it is missing.
@@ -54,6 +56,11 @@ pub struct Observation {
     pub seq: u64,
     /// Landmark ids (any order, duplicates ignored, may be empty).
     pub landmarks: Vec<LandmarkId>,
+    /// The sim tick the robot made it at, at most [`MAX_TICK`]: kept with
+    /// the observation as the curve's time axis (ticks to reach a budget).
+    /// Absent when the sender does not know it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tick: Option<u64>,
 }
 
 /// Simplex counts per dimension, serialised as `{"0": n, "1": n, "2": n}`.
@@ -154,6 +161,10 @@ pub struct Curve {
     /// `b1[i]` = its holes (independent 1-cycles not filled by triangles).
     #[serde(default)]
     pub b1: Vec<u64>,
+    /// `ticks[i]` = the sim tick observation `i + 1` was made at, as its
+    /// sender reported it (`null` where it did not).
+    #[serde(default)]
+    pub ticks: Vec<Option<u64>>,
 }
 
 /// One event of `GET /complex/stream` (server-sent events, `event: delta`,

@@ -71,6 +71,11 @@ pub struct RegisterRequest {
     /// Free-form label for logs and `/world`.
     #[serde(default)]
     pub name: Option<String>,
+    /// Answer in id order (lockstep; see [`ActRequest::in_turn`]): the
+    /// registration answer waits until every lower-id agent due at the
+    /// current tick has acted for it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub in_turn: bool,
 }
 
 /// `POST /v1/register` answer.
@@ -133,6 +138,15 @@ pub struct ActRequest {
     /// only cares about new landmarks is not woken by every known one it passes.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub known_landmarks: Vec<u32>,
+    /// Lockstep only: answer this agent in id order within its next tick,
+    /// once every live lower-id agent due at that tick has acted for it.
+    /// An agent that also settles its server exchanges before acting then
+    /// decides on a state no timing can change, so a run is a function of
+    /// its seed. Off by default, so one client may drive several agents
+    /// with concurrent acts (an ordered answer would wait for the next act
+    /// of a lower agent, which such a client sends only after every answer).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub in_turn: bool,
 }
 
 /// Sets bit `id` of a [`ActRequest::known_landmarks`] bitset, growing it.
@@ -167,6 +181,7 @@ impl ActRequest {
             hold: 1,
             wake: WakeOn::default(),
             known_landmarks: Vec::new(),
+            in_turn: false,
         }
     }
 }

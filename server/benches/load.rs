@@ -92,6 +92,7 @@ async fn phase(
                         .map(|seq| Observation {
                             seq,
                             landmarks: observation(&mut rng),
+                            tick: None,
                         })
                         .collect(),
                 };

@@ -34,6 +34,9 @@ pub struct Global {
     /// `[requests, bytes]` received when each observation was committed,
     /// parallel to the complex's curve.
     pub communication: Vec<[u64; 2]>,
+    /// The sim tick each observation was made at (as its sender said),
+    /// parallel to the complex's curve.
+    pub ticks: Vec<Option<u64>>,
     /// Observation requests and request bytes received so far.
     pub requests_total: u64,
     pub bytes_total: u64,
@@ -53,6 +56,7 @@ impl Global {
             agent_observations: HashMap::new(),
             skeleton: Skeleton::default(),
             communication: Vec::new(),
+            ticks: Vec::new(),
             requests_total: 0,
             bytes_total: 0,
         }
@@ -70,6 +74,7 @@ impl Global {
         }
         *self.agent_observations.entry(obs.agent).or_default() += 1;
         self.communication.push([obs.requests, obs.bytes]);
+        self.ticks.push(obs.tick);
         self.requests_total = self.requests_total.max(obs.requests);
         self.bytes_total = self.bytes_total.max(obs.bytes);
         for simplex in &self.complex.simplices()[before..] {

@@ -11,7 +11,7 @@ use axum::{Json, Router};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{
     Curve, Health, HomologyReport, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES,
-    MAX_DELTA_SIMPLICES, MAX_SEQ, ObservationAck, ObservationBatch,
+    MAX_DELTA_SIMPLICES, MAX_SEQ, MAX_TICK, ObservationAck, ObservationBatch,
 };
 use serde::Deserialize;
 use tokio::sync::oneshot;
@@ -178,12 +178,19 @@ fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), Ap
                 obs.seq
             )));
         }
+        if let Some(tick) = obs.tick.filter(|&t| t > MAX_TICK) {
+            return Err(AppError::BadRequest(format!(
+                "observation {i} (seq {}): tick {tick} is out of range (0..={MAX_TICK})",
+                obs.seq
+            )));
+        }
         let landmarks = LandmarkComplex::validate_observation(&obs.landmarks)
             .map_err(|e| AppError::BadRequest(format!("observation {i} (seq {}): {e}", obs.seq)))?;
         rows.push(StoredObservation {
             agent: batch.agent,
             seq: obs.seq,
             landmarks,
+            tick: obs.tick,
             requests: 0,
             bytes: 0,
         });
@@ -257,27 +264,27 @@ async fn get_curve(
             bytes: global.communication.iter().map(|c| c[1]).collect(),
             b0: betti.iter().map(|b| b.b0).collect(),
             b1: betti.iter().map(|b| b.b1).collect(),
+            ticks: global.ticks.clone(),
         })
         .into_response()),
         Some("csv") => {
             let mut csv = String::with_capacity(32 * (counts.len() + 1));
-            csv.push_str("observation,c0,c1,c2,requests,bytes,b0,b1\n");
-            for (i, ((c, comm), b)) in counts
-                .iter()
-                .zip(&global.communication)
-                .zip(betti)
-                .enumerate()
-            {
+            csv.push_str("observation,c0,c1,c2,requests,bytes,b0,b1,tick\n");
+            // b0/b1 (no homology) and tick (not reported) may be empty cells
+            let cell = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_default();
+            for (i, (c, comm)) in counts.iter().zip(&global.communication).enumerate() {
+                let b = betti.get(i);
                 csv.push_str(&format!(
-                    "{},{},{},{},{},{},{},{}\n",
+                    "{},{},{},{},{},{},{},{},{}\n",
                     i + 1,
                     c[0],
                     c[1],
                     c[2],
                     comm[0],
                     comm[1],
-                    b.b0,
-                    b.b1
+                    cell(b.map(|b| b.b0)),
+                    cell(b.map(|b| b.b1)),
+                    cell(global.ticks.get(i).copied().flatten())
                 ));
             }
             Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response())

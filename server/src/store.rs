@@ -22,6 +22,10 @@ pub enum StoreError {
     },
     #[error("row {row} holds a corrupt landmark list ({len} bytes)")]
     Corrupt { row: i64, len: usize },
+    #[error(
+        "the database has schema {found}, newer than this server's {SCHEMA_VERSION}: use a newer lcx-server"
+    )]
+    NewerSchema { found: String },
 }
 
 /// A resend of `(agent, seq)` with other landmarks than the ones stored
@@ -40,6 +44,8 @@ pub struct StoredObservation {
     pub agent: u64,
     pub seq: u64,
     pub landmarks: Vec<LandmarkId>,
+    /// The sim tick the sender made it at, when it said.
+    pub tick: Option<u64>,
     /// Observation requests the server had received when this one was
     /// committed (this one's request included): the communication x-axis.
     pub requests: u64,
@@ -60,13 +66,15 @@ CREATE TABLE IF NOT EXISTS observations (
     landmarks BLOB    NOT NULL,     -- sorted ids, little-endian u32 each
     requests  INTEGER NOT NULL,     -- requests received so far (communication cost)
     bytes     INTEGER NOT NULL,     -- request bytes received so far
+    tick      INTEGER,              -- sim tick of the observation (NULL: not reported)
     UNIQUE (agent, seq)             -- an observation is counted once, however often resent
 );
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 ";
 
-/// Schema version written to `meta`, checked on open.
-const SCHEMA_VERSION: &str = "2";
+/// Schema version written to `meta`, checked on open. 3 added the `tick`
+/// column; a version-2 database gains it (NULL in the old rows) on open.
+const SCHEMA_VERSION: &str = "3";
 
 impl Store {
     /// Opens (creating if needed) the database at `path`.
@@ -88,9 +96,24 @@ impl Store {
                 r.get(0)
             })
             .optional()?;
-        if version.is_none() {
+        if let Some(found) = &version
+            && found.parse::<u32>().unwrap_or(u32::MAX) > 3
+        {
+            return Err(StoreError::NewerSchema {
+                found: found.clone(),
+            });
+        }
+        let has_tick: bool = conn.query_row(
+            "SELECT COUNT(*) > 0 FROM pragma_table_info('observations') WHERE name = 'tick'",
+            [],
+            |r| r.get(0),
+        )?;
+        if !has_tick {
+            conn.execute("ALTER TABLE observations ADD COLUMN tick INTEGER", [])?;
+        }
+        if version.as_deref() != Some(SCHEMA_VERSION) {
             conn.execute(
-                "INSERT INTO meta (key, value) VALUES ('schema', ?1)",
+                "INSERT OR REPLACE INTO meta (key, value) VALUES ('schema', ?1)",
                 [SCHEMA_VERSION],
             )?;
         }
@@ -100,7 +123,7 @@ impl Store {
     /// Every stored observation in commit order.
     pub fn load_all(&self) -> Result<Vec<StoredObservation>, StoreError> {
         let mut stmt = self.conn.prepare(
-            "SELECT id, agent, seq, landmarks, requests, bytes FROM observations ORDER BY id",
+            "SELECT id, agent, seq, landmarks, requests, bytes, tick FROM observations ORDER BY id",
         )?;
         let mut rows = stmt.query([])?;
         let mut out = Vec::new();
@@ -111,6 +134,7 @@ impl Store {
             let blob: Vec<u8> = row.get(3)?;
             let requests: i64 = row.get(4)?;
             let bytes: i64 = row.get(5)?;
+            let tick: Option<i64> = row.get(6)?;
             if !blob.len().is_multiple_of(4) {
                 return Err(StoreError::Corrupt {
                     row: id,
@@ -122,6 +146,7 @@ impl Store {
                 agent: agent as u64,
                 seq: seq as u64,
                 landmarks,
+                tick: tick.map(|t| t as u64),
                 requests: requests as u64,
                 bytes: bytes as u64,
             });
@@ -152,7 +177,7 @@ impl Store {
             let mut flags = Vec::with_capacity(n);
             let mut conflict = None;
             {
-                let mut insert = sp.prepare_cached("INSERT OR IGNORE INTO observations (agent, seq, landmarks, requests, bytes) VALUES (?1, ?2, ?3, ?4, ?5)")?;
+                let mut insert = sp.prepare_cached("INSERT OR IGNORE INTO observations (agent, seq, landmarks, requests, bytes, tick) VALUES (?1, ?2, ?3, ?4, ?5, ?6)")?;
                 let mut stored = sp.prepare_cached(
                     "SELECT landmarks FROM observations WHERE agent = ?1 AND seq = ?2",
                 )?;
@@ -163,7 +188,8 @@ impl Store {
                         obs.seq as i64,
                         &blob,
                         obs.requests as i64,
-                        obs.bytes as i64
+                        obs.bytes as i64,
+                        obs.tick.map(|t| t as i64)
                     ])?;
                     if changed == 0 {
                         // Resent: the same observation, or another one under its seq?
@@ -230,6 +256,7 @@ mod tests {
             agent: 1,
             seq: 0,
             landmarks: vec![3, 9],
+            tick: Some(7),
             requests: 1,
             bytes: 80,
         };
@@ -237,6 +264,7 @@ mod tests {
             agent: 2,
             seq: 0,
             landmarks: vec![],
+            tick: None,
             requests: 2,
             bytes: 150,
         };
@@ -285,5 +313,58 @@ mod tests {
             3,
             "the conflicting job's other row was rolled back"
         );
+    }
+
+    #[test]
+    fn a_version_2_database_gains_the_tick_column_and_keeps_its_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.db");
+        {
+            let conn = Connection::open(&path).unwrap();
+            conn.execute_batch(
+                "CREATE TABLE observations (id INTEGER PRIMARY KEY, agent INTEGER NOT NULL, \
+                 seq INTEGER NOT NULL, landmarks BLOB NOT NULL, requests INTEGER NOT NULL, \
+                 bytes INTEGER NOT NULL, UNIQUE (agent, seq));
+                 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+                 INSERT INTO meta VALUES ('schema', '2');
+                 INSERT INTO observations (agent, seq, landmarks, requests, bytes)
+                 VALUES (1, 0, X'0300000009000000', 1, 80);",
+            )
+            .unwrap();
+        }
+        let mut store = Store::open(&path).unwrap();
+        let new = StoredObservation {
+            agent: 1,
+            seq: 1,
+            landmarks: vec![4],
+            tick: Some(12),
+            requests: 2,
+            bytes: 160,
+        };
+        store
+            .insert_group(std::slice::from_ref(&new), &[1])
+            .unwrap();
+        store.close().unwrap();
+        let store = Store::open(&path).unwrap();
+        let rows = store.load_all().unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(
+            (rows[0].landmarks.clone(), rows[0].tick),
+            (vec![3, 9], None)
+        );
+        assert_eq!(rows[1], new);
+    }
+
+    #[test]
+    fn a_database_from_a_newer_server_is_refused_untouched() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("new.db");
+        Store::open(&path).unwrap().close().unwrap();
+        Connection::open(&path)
+            .unwrap()
+            .execute("UPDATE meta SET value = '9' WHERE key = 'schema'", [])
+            .unwrap();
+        let err = Store::open(&path).err().expect("refused");
+        assert!(err.to_string().contains("schema 9"), "{err}");
     }
 }

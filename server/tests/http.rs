@@ -198,11 +198,18 @@ async fn delta_since_a_version_holds_only_later_changes() {
 async fn curve_is_served_as_csv_too() {
     let dir = tempfile::tempdir().unwrap();
     let server = open(&dir);
-    send(
+    let first =
+        json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3], "tick": 12}]});
+    let second = json!({"agent": 1, "observations": [{"seq": 1, "landmarks": [3, 4]}]});
+    send(&server, post(first.clone())).await;
+    send(&server, post(second.clone())).await;
+    // a tick past the stored range is refused, nothing stored
+    let (status, _) = send(
         &server,
-        post(json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]})),
+        post(json!({"agent": 1, "observations": [{"seq": 2, "landmarks": [5], "tick": u64::MAX}]})),
     )
     .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
     let resp = app(server.state())
         .oneshot(get("/complex/curve?format=csv"))
         .await
@@ -212,15 +219,16 @@ async fn curve_is_served_as_csv_too() {
         "text/csv; charset=utf-8"
     );
     let text = resp.into_body().collect().await.unwrap().to_bytes();
-    let body =
-        json!({"agent": 1, "observations": [{"seq": 0, "landmarks": [1, 2, 3]}]}).to_string();
+    let (b1, b2) = (first.to_string().len(), second.to_string().len());
     assert_eq!(
         std::str::from_utf8(&text).unwrap(),
         format!(
-            "observation,c0,c1,c2,requests,bytes,b0,b1\n1,3,3,1,1,{},1,0\n",
-            body.len()
+            "observation,c0,c1,c2,requests,bytes,b0,b1,tick\n1,3,3,1,1,{b1},1,0,12\n2,4,4,1,2,{},1,0,\n",
+            b1 + b2
         )
     );
+    let (_, curve) = send(&server, get("/complex/curve")).await;
+    assert_eq!(curve["ticks"], json!([12, null]));
     let (status, _) = send(&server, get("/complex/curve?format=xml")).await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
 }

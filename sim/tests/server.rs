@@ -165,6 +165,7 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
         format!("{base}/v1/register"),
         &RegisterRequest {
             name: Some("a".into()),
+            ..Default::default()
         },
     )
     .await;
@@ -310,7 +311,7 @@ async fn max_ticks_ends_the_world() {
             ..Default::default()
         },
     );
-    s.register(RegisterRequest::default()).unwrap();
+    s.register(RegisterRequest::default()).await.unwrap();
     for t in 1..=3u64 {
         let r = s.act(ActRequest::new(0, [1.0, 0.0, 0.0])).await.unwrap();
         assert_eq!(r.tick, t);
@@ -339,7 +340,8 @@ async fn lockstep_waits_for_the_expected_agents_before_the_first_tick() {
         },
     );
     let first = s
-        .register(lcx_proto::sim_api::RegisterRequest { name: None })
+        .register(lcx_proto::sim_api::RegisterRequest::default())
+        .await
         .unwrap();
     // Agent 0 acts alone: the world must not advance while agent 1 is missing.
     let early = tokio::spawn({
@@ -358,7 +360,8 @@ async fn lockstep_waits_for_the_expected_agents_before_the_first_tick() {
         "tick 0 advanced before the second agent registered"
     );
     let second = s
-        .register(lcx_proto::sim_api::RegisterRequest { name: None })
+        .register(lcx_proto::sim_api::RegisterRequest::default())
+        .await
         .unwrap();
     let late = s
         .act(lcx_proto::sim_api::ActRequest::new(second.agent, [0.0; 3]))
@@ -385,7 +388,7 @@ fn dist_to_nearest_box(w: &WorldState, x: f32, y: f32) -> f32 {
 async fn a_hold_is_one_request_with_the_physics_of_acting_every_tick() {
     let action = [1.0, 0.2, 0.3];
     let held = SimServer::new(map(), ServerConfig::default());
-    held.register(RegisterRequest::default()).unwrap();
+    held.register(RegisterRequest::default()).await.unwrap();
     let r = held
         .act(ActRequest {
             hold: 40,
@@ -395,7 +398,7 @@ async fn a_hold_is_one_request_with_the_physics_of_acting_every_tick() {
         .unwrap();
     assert_eq!(r.tick, 40);
     let stepped = SimServer::new(map(), ServerConfig::default());
-    stepped.register(RegisterRequest::default()).unwrap();
+    stepped.register(RegisterRequest::default()).await.unwrap();
     for _ in 0..40 {
         stepped.act(ActRequest::new(0, action)).await.unwrap();
     }
@@ -414,8 +417,8 @@ async fn lockstep_runs_the_other_agents_through_a_hold() {
             ..Default::default()
         },
     );
-    s.register(RegisterRequest::default()).unwrap();
-    s.register(RegisterRequest::default()).unwrap();
+    s.register(RegisterRequest::default()).await.unwrap();
+    s.register(RegisterRequest::default()).await.unwrap();
     let holder = tokio::spawn({
         let s = s.clone();
         async move {
@@ -451,7 +454,7 @@ async fn lockstep_runs_the_other_agents_through_a_hold() {
 async fn wake_conditions_end_a_hold_early() {
     // backing into the start corner: the wall comes within reach
     let s = SimServer::new(map(), ServerConfig::default());
-    s.register(RegisterRequest::default()).unwrap();
+    s.register(RegisterRequest::default()).await.unwrap();
     let w = s.world_state();
     let p = w.agents[0].pose;
     let d0 = dist_to_nearest_box(&w, p.x, p.y);
@@ -481,7 +484,7 @@ async fn wake_conditions_end_a_hold_early() {
 
     // driving forward: a new landmark comes within range
     let s = SimServer::new(map(), ServerConfig::default());
-    let reg = s.register(RegisterRequest::default()).unwrap();
+    let reg = s.register(RegisterRequest::default()).await.unwrap();
     let before: Vec<u32> = reg.scan.landmarks.iter().map(|l| l.id).collect();
     let wake = WakeOn {
         landmark_enters_range: true,
@@ -503,7 +506,7 @@ async fn wake_conditions_end_a_hold_early() {
     );
     // the same hold with every landmark known to the agent is not woken by any
     let s3 = SimServer::new(map(), ServerConfig::default());
-    s3.register(RegisterRequest::default()).unwrap();
+    s3.register(RegisterRequest::default()).await.unwrap();
     let mut known = Vec::new();
     for l in &s3.world_state().landmarks {
         lcx_proto::sim_api::bitset_insert(&mut known, l.id);
@@ -517,7 +520,7 @@ async fn wake_conditions_end_a_hold_early() {
     assert_eq!(s3.act(all_known).await.unwrap().tick, 300);
     // one tick earlier nothing new was in range: a hold of r.tick - 1 ticks runs to its end
     let s2 = SimServer::new(map(), ServerConfig::default());
-    s2.register(RegisterRequest::default()).unwrap();
+    s2.register(RegisterRequest::default()).await.unwrap();
     if r.tick > 1 {
         let r2 = s2
             .act(ActRequest {
@@ -534,7 +537,7 @@ async fn wake_conditions_end_a_hold_early() {
 #[tokio::test]
 async fn bad_holds_are_refused() {
     let s = server(Clock::Lockstep, 2000);
-    s.register(RegisterRequest::default()).unwrap();
+    s.register(RegisterRequest::default()).await.unwrap();
     for body in [
         r#"{"agent":0,"action":[0,0,0],"hold":0}"#,
         r#"{"agent":0,"action":[0,0,0],"hold":10001}"#,
@@ -578,7 +581,10 @@ async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
     let action = [1.0, -0.3, 0.4];
     // reference: the same acts over HTTP on a second world
     let reference = server(Clock::Lockstep, 2000);
-    reference.register(RegisterRequest::default()).unwrap();
+    reference
+        .register(RegisterRequest::default())
+        .await
+        .unwrap();
     let mut want = Vec::new();
     for hold in [1, 7, 1] {
         want.push(
@@ -706,4 +712,78 @@ async fn the_unix_socket_serves_the_same_world_as_the_tcp_port() {
     let _ = stop.send(());
     unix_handle.await.unwrap().unwrap();
     handle.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_turn_answers_come_in_id_order_within_a_tick() {
+    let s = SimServer::new(
+        map(),
+        ServerConfig {
+            wait_for: 2,
+            timeout: Duration::from_secs(5),
+            ..Default::default()
+        },
+    );
+    let in_turn = RegisterRequest {
+        in_turn: true,
+        ..Default::default()
+    };
+    let act = |agent: u32| {
+        let s = s.clone();
+        tokio::spawn(async move {
+            let req = ActRequest {
+                in_turn: true,
+                ..ActRequest::new(agent, [0.5, 0.0, 0.0])
+            };
+            s.act(req).await.unwrap()
+        })
+    };
+    s.register(in_turn.clone()).await.unwrap();
+    // agent 1's registration waits until agent 0 has acted for tick 0
+    let second = tokio::spawn({
+        let s = s.clone();
+        let req = in_turn.clone();
+        async move { s.register(req).await.unwrap() }
+    });
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    assert!(
+        !second.is_finished(),
+        "agent 1 registered before agent 0 acted"
+    );
+    let zero = act(0);
+    assert_eq!(second.await.unwrap().tick, 0);
+    // agent 1 acts: tick 1; agent 0 is answered, agent 1 waits for agent 0's next act
+    let one = act(1);
+    assert_eq!(zero.await.unwrap().tick, 1);
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    assert!(
+        !one.is_finished(),
+        "agent 1 was answered at tick 1 before agent 0 acted for it"
+    );
+    let zero = act(0);
+    assert_eq!(one.await.unwrap().tick, 1);
+    // an agent on hold does not hold up the ones above it
+    let one = act(1);
+    assert_eq!(zero.await.unwrap().tick, 2);
+    let holding = tokio::spawn({
+        let s = s.clone();
+        async move {
+            let req = ActRequest {
+                in_turn: true,
+                hold: 5,
+                ..ActRequest::new(0, [0.0; 3])
+            };
+            s.act(req).await.unwrap()
+        }
+    });
+    assert_eq!(one.await.unwrap().tick, 2);
+    for t in 3..=6 {
+        assert_eq!(act(1).await.unwrap().tick, t);
+    }
+    // the hold ends at tick 7: agent 0 is due again and goes first
+    let one = act(1);
+    assert_eq!(holding.await.unwrap().tick, 7);
+    let zero = act(0);
+    assert_eq!(one.await.unwrap().tick, 7);
+    drop(zero);
 }

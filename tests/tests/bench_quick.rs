@@ -62,7 +62,7 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
                 lines.remove(0),
                 "# lcx curve: drive=unity encoder=gridsensor"
             );
-            assert_eq!(lines[0], "observation,c0,c1,c2,requests,bytes,b0,b1");
+            assert_eq!(lines[0], "observation,c0,c1,c2,requests,bytes,b0,b1,tick");
             assert!(
                 lines.len() > OBS,
                 "run {condition}/{policy}/{seed} stopped early: {} rows",

@@ -170,7 +170,7 @@ fn a_killed_server_is_reported_and_the_outputs_are_still_written() {
     let curve = std::fs::read_to_string(out.join("curve.csv")).expect("curve.csv written");
     assert!(
         curve.starts_with(
-            "# lcx curve: drive=unity encoder=gridsensor\nobservation,c0,c1,c2,requests,bytes,b0,b1\n"
+            "# lcx curve: drive=unity encoder=gridsensor\nobservation,c0,c1,c2,requests,bytes,b0,b1,tick\n"
         ),
         "{curve}"
     );

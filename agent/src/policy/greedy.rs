@@ -3,7 +3,7 @@
 use lcx_proto::sensor::{CH_OBSTACLE, CH_UNDETECTED, GRID};
 use rand::{Rng, SeedableRng};
 
-use super::{Action, ActionMask, Policy, PolicyError, Sensed, WakeOn};
+use super::{Action, ActionMask, Policy, PolicyError, Registration, Sensed, WakeOn};
 use lcx_proto::grid_sensor::EncoderLayout;
 
 /// Greedy baseline (docs/design.md#9-baselines): drive toward the nearest undetected landmark on
@@ -23,6 +23,9 @@ use lcx_proto::grid_sensor::EncoderLayout;
 /// the same command; the random turn is drawn up front with the same
 /// distribution as a per-decision coin.
 pub struct GreedyPolicy {
+    /// `--seed`; the stream is re-seeded with it plus the agent id at
+    /// registration, so a run does not depend on which robot registered first.
+    seed: u64,
     rng: rand::rngs::StdRng,
     /// Direction of the current or last turn: +1 counter-clockwise, -1 clockwise.
     turn: f32,
@@ -63,6 +66,7 @@ pub const GREEDY_GIVE_UP_TICKS: u32 = 100;
 impl GreedyPolicy {
     pub fn new(seed: u64) -> Self {
         Self {
+            seed,
             rng: rand::rngs::StdRng::seed_from_u64(seed),
             turn: 1.0,
             turning: 0,
@@ -260,6 +264,10 @@ impl Policy for GreedyPolicy {
 
     fn stats(&self) -> serde_json::Value {
         serde_json::json!({ "chases_given_up": self.chases_given_up })
+    }
+
+    fn on_registered(&mut self, reg: &Registration) {
+        self.rng = rand::rngs::StdRng::seed_from_u64(self.seed.wrapping_add(reg.agent));
     }
 
     /// Greedy reads the grid by hand in the `lcx` layout (row 0 ahead, a

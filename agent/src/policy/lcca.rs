@@ -120,6 +120,9 @@ pub enum PlanError {
 /// The LCCA baseline.
 pub struct LccaPolicy {
     planner: Box<dyn Planner>,
+    /// `--seed`; the stream is re-seeded with it plus the agent id at
+    /// registration, so a run does not depend on which robot registered first.
+    seed: u64,
     rng: rand::rngs::StdRng,
     agent: u64,
     period_s: f32,
@@ -141,6 +144,7 @@ impl LccaPolicy {
     pub fn new(planner: Box<dyn Planner>, seed: u64) -> Self {
         Self {
             planner,
+            seed,
             rng: rand::rngs::StdRng::seed_from_u64(seed),
             agent: 0,
             period_s: lcx_proto::drive::DECISION_PERIOD_S,
@@ -248,6 +252,7 @@ impl Policy for LccaPolicy {
 
     fn on_registered(&mut self, reg: &Registration) {
         self.agent = reg.agent;
+        self.rng = rand::rngs::StdRng::seed_from_u64(self.seed.wrapping_add(reg.agent));
         if reg.decision_period_s > 0.0 {
             self.period_s = reg.decision_period_s;
         }

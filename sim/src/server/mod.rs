@@ -14,7 +14,13 @@
 //!
 //! Clocks:
 //! - lockstep: the world advances one decision (`decision_steps` physics
-//!   steps) when every live agent has acted for the current tick. An agent
+//!   steps) when every live agent has acted for the current tick. Requests
+//!   marked `in_turn` are answered in id order within a tick: agent k's
+//!   answer (or registration) waits until every live agent below k that is
+//!   due at the same tick has acted for it. An agent that settles its server
+//!   exchanges before acting (the LCX agent does in lockstep) therefore
+//!   decides on a replica and a server state that no timing can change: a
+//!   run is a function of its seed, binaries and policy. An agent
 //!   that has not acted for longer than `timeout` is marked not live and
 //!   stopped (zero velocity), so it cannot stall the others; it is live again
 //!   as soon as it acts.
@@ -125,7 +131,9 @@ struct Inner {
 #[derive(Clone)]
 pub struct SimServer {
     inner: Arc<Mutex<Inner>>,
-    tick_tx: Arc<watch::Sender<u64>>,
+    /// Bumped when the tick advances and, in lockstep, when an agent acts
+    /// or is found silent: waiting answers re-check whether their turn came.
+    progress_tx: Arc<watch::Sender<u64>>,
     cfg: Arc<ServerConfig>,
 }
 
@@ -141,7 +149,7 @@ impl SimServer {
                 done: false,
                 started: Instant::now(),
             })),
-            tick_tx: Arc::new(tx),
+            progress_tx: Arc::new(tx),
             cfg: Arc::new(cfg),
         }
     }
@@ -211,8 +219,41 @@ impl SimServer {
             advanced = true;
         }
         if advanced {
-            self.tick_tx.send_replace(g.tick);
+            self.bump();
         }
+    }
+
+    /// Wakes every waiting answer to re-check its turn.
+    fn bump(&self) {
+        self.progress_tx.send_modify(|n| *n = n.wrapping_add(1));
+    }
+
+    /// True when agent `idx`, due at the current tick, may be answered:
+    /// always in realtime or when `in_turn` is off; in lockstep otherwise
+    /// once every live agent below it that is due now has acted for this tick.
+    fn turn_came(&self, g: &Inner, idx: usize, in_turn: bool) -> bool {
+        !in_turn
+            || self.cfg.clock != Clock::Lockstep
+            || g.agents[..idx].iter().all(|a| !a.live || a.due > g.tick)
+    }
+
+    /// Waits (at most `limit`) until agent `idx` is due and, with
+    /// `in_turn`, its turn came; or the world is done.
+    async fn wait_turn(&self, idx: usize, in_turn: bool, limit: Duration) {
+        let mut rx = self.progress_tx.subscribe();
+        let _ = tokio::time::timeout(limit, async {
+            loop {
+                rx.borrow_and_update();
+                let ready = {
+                    let g = self.lock();
+                    g.done || (g.tick >= g.agents[idx].due && self.turn_came(&g, idx, in_turn))
+                };
+                if ready || rx.changed().await.is_err() {
+                    return;
+                }
+            }
+        })
+        .await;
     }
 
     /// One tick passed: count it, end holds whose wake condition fired.
@@ -237,7 +278,7 @@ impl SimServer {
 
     fn finish_tick(&self, g: &mut Inner) {
         Self::next_tick(&self.cfg, g);
-        self.tick_tx.send_replace(g.tick);
+        self.bump();
     }
 
     /// Mark agents silent past the timeout as stopped; lockstep may advance.
@@ -259,6 +300,9 @@ impl SimServer {
         // Also re-checked at tick 0, where `start_grace` may just have run out.
         if changed || tick == 0 {
             self.try_advance(&mut g);
+        }
+        if changed {
+            self.bump();
         }
     }
 
@@ -297,33 +341,41 @@ impl SimServer {
         }
     }
 
-    pub fn register(&self, req: RegisterRequest) -> Result<RegisterResponse, ApiError> {
+    /// Adds an agent; with `in_turn` in lockstep its answer waits for its
+    /// turn at the current tick (see the module docs).
+    pub async fn register(&self, req: RegisterRequest) -> Result<RegisterResponse, ApiError> {
         if let Some(n) = &req.name
             && n.len() > 256
         {
             return Err(ApiError::NameTooLong);
         }
-        let mut g = self.lock();
-        if g.agents.len() >= self.cfg.max_agents {
-            return Err(ApiError::WorldFull {
-                max: self.cfg.max_agents,
+        let (idx, start) = {
+            let mut g = self.lock();
+            if g.agents.len() >= self.cfg.max_agents {
+                return Err(ApiError::WorldFull {
+                    max: self.cfg.max_agents,
+                });
+            }
+            if g.done {
+                return Err(ApiError::WorldDone);
+            }
+            let k = g.agents.len();
+            let start = g.world.start_pose(k);
+            let idx = g.world.add_agent(start);
+            let due = g.tick;
+            g.agents.push(AgentSlot {
+                name: req.name.clone(),
+                last_seen: Instant::now(),
+                live: true,
+                due,
+                wake: None,
             });
-        }
-        if g.done {
-            return Err(ApiError::WorldDone);
-        }
-        let k = g.agents.len();
-        let start = g.world.start_pose(k);
-        let idx = g.world.add_agent(start);
-        let due = g.tick;
-        g.agents.push(AgentSlot {
-            name: req.name.clone(),
-            last_seen: Instant::now(),
-            live: true,
-            due,
-            wake: None,
-        });
-        tracing::info!(agent = idx, name = ?req.name, "agent registered");
+            tracing::info!(agent = idx, name = ?req.name, "agent registered");
+            (idx, start)
+        };
+        let limit = self.cfg.timeout * 4 + Duration::from_secs(1);
+        self.wait_turn(idx, req.in_turn, limit).await;
+        let g = self.lock();
         Ok(RegisterResponse {
             agent: idx as u32,
             start,
@@ -353,7 +405,6 @@ impl SimServer {
             return Err(ApiError::TooManyKnownWords);
         }
         let idx = req.agent as usize;
-        let mut rx = self.tick_tx.subscribe();
         {
             let mut g = self.lock();
             if idx >= g.agents.len() {
@@ -381,25 +432,15 @@ impl SimServer {
             a.wake = wake;
             self.try_advance(&mut g);
         }
+        // the next agent's turn at this tick may have come
+        self.bump();
         // Answer at the agent's next decision tick; a realtime hold takes its
         // length in world time, lockstep as long as the slowest agent.
         let held = Duration::from_secs_f32(
             self.cfg.world.dt * self.cfg.world.decision_steps as f32 * req.hold as f32,
         );
         let limit = self.cfg.timeout * 4 + Duration::from_secs(1) + held;
-        let _ = tokio::time::timeout(limit, async {
-            loop {
-                rx.borrow_and_update();
-                let ready = {
-                    let g = self.lock();
-                    g.done || g.tick >= g.agents[idx].due
-                };
-                if ready || rx.changed().await.is_err() {
-                    return;
-                }
-            }
-        })
-        .await;
+        self.wait_turn(idx, req.in_turn, limit).await;
         let mut g = self.lock();
         g.agents[idx].last_seen = Instant::now();
         let collisions = g.world.drain_events(idx);
@@ -417,7 +458,7 @@ async fn register(
     body: Result<Json<RegisterRequest>, JsonRejection>,
 ) -> Result<Json<RegisterResponse>, ApiError> {
     let Json(req) = body?;
-    Ok(Json(s.register(req)?))
+    Ok(Json(s.register(req).await?))
 }
 
 async fn act(
