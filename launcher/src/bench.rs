@@ -6,10 +6,14 @@
 //! - `runs/<condition>/<policy>/seed-<s>/` one `lcx up` run each (curve.csv,
 //!   curve.png, summary.json, logs); a finished run is never redone, so an
 //!   interrupted sweep resumes where it stopped;
-//! - `aggregate.csv`: mean and CI per condition and policy;
+//! - `aggregate.csv`: per condition, policy and observation budget
+//!   (`--budgets`, then N): counts, ticks to the budget and mean c0 up to
+//!   it, mean and CI, and each over LCCA's (see [`crate::bench_budget`]);
 //! - `<sweep>-at-<N>.png`: counts at N observations per condition with CI bars;
-//! - `<condition>-curves.png`: counts vs observations with shaded CI bands;
-//! - `summary.md`: the tables, with the ratios to LCCA of every learned policy
+//! - `<condition>-curves.png`: counts vs observations with shaded CI bands,
+//!   and `<condition>-curves-ticks.png` the same against sim ticks;
+//! - `summary.md`: the tables at N and the budget tables, with the ratios to
+//!   LCCA of every learned policy
 //!   (`learned` = models/policy.onnx, and each ONNX file given), and the
 //!   topology section (b1 against the world's holes, see [`crate::bench_topology`]);
 //! - `topology.csv`, `<condition>-topology.png`: the topology figures per run
@@ -26,6 +30,7 @@ use lcx_common::child::{CpuList, available_cpus, job_cpus};
 use lcx_proto::sim_api::Clock;
 use plotters::prelude::*;
 
+use crate::bench_budget::{self, CurveRow};
 use crate::bench_topology;
 use crate::command_lines::WorldPreset;
 use crate::plot::{COLOURS, draw_band, draw_legend, legend_line};
@@ -79,6 +84,10 @@ pub struct BenchArgs {
     /// observations; 120,000 ticks are 12,000 s (3.3 h) of robot time.
     #[arg(long, default_value_t = 120_000)]
     pub max_ticks: u64,
+    /// Observation budgets of the budget tables (those below
+    /// `--observations`; `--observations` itself is always the last).
+    #[arg(long, value_delimiter = ',', default_value = "100,250,500,1000,1500")]
+    pub budgets: Vec<u64>,
     #[command(flatten)]
     pub preset: WorldPreset,
 }
@@ -209,9 +218,9 @@ fn finished(dir: &Path) -> bool {
     finished_report(dir).is_some()
 }
 
-/// Reads a run's `curve.csv` as rows of `[c0, c1, c2, requests, bytes, b0,
-/// b1]` (NaN where a curve has no b0/b1 columns).
-fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 7]>> {
+/// Reads a run's `curve.csv` as [`CurveRow`]s (NaN where a curve has no
+/// b0/b1 or tick columns).
+fn read_curve(dir: &Path) -> anyhow::Result<Vec<CurveRow>> {
     let text = std::fs::read_to_string(dir.join("curve.csv"))
         .with_context(|| format!("no curve in {}", dir.display()))?;
     let mut rows = Vec::new();
@@ -222,8 +231,11 @@ fn read_curve(dir: &Path) -> anyhow::Result<Vec<[f64; 7]>> {
             .map(|x| x.parse().unwrap_or(f64::NAN))
             .collect();
         if v.len() >= 5 {
-            let b = |i: usize| v.get(i).copied().unwrap_or(f64::NAN);
-            rows.push([v[0], v[1], v[2], v[3], v[4], b(5), b(6)]);
+            let mut row = [f64::NAN; 8];
+            for (cell, value) in row.iter_mut().zip(&v) {
+                *cell = *value;
+            }
+            rows.push(row);
         }
     }
     Ok(rows)
@@ -365,7 +377,7 @@ pub async fn bench(args: BenchArgs) -> anyhow::Result<PathBuf> {
 }
 
 /// Per condition and policy: the runs' curves.
-type Curves = BTreeMap<(String, String), Vec<Vec<[f64; 7]>>>;
+type Curves = BTreeMap<(String, String), Vec<Vec<CurveRow>>>;
 
 fn aggregate(
     args: &BenchArgs,
@@ -388,7 +400,7 @@ fn aggregate(
         }
     }
     // Counts at N observations (the last point if a run has fewer).
-    let at = |runs: &Vec<Vec<[f64; 7]>>, k: usize| -> Vec<f64> {
+    let at = |runs: &Vec<Vec<CurveRow>>, k: usize| -> Vec<f64> {
         runs.iter()
             .filter_map(|r| {
                 r.get(n_obs.saturating_sub(1))
@@ -397,9 +409,7 @@ fn aggregate(
             })
             .collect()
     };
-    let mut csv = String::from(
-        "sweep,condition,x,policy,runs,c0_mean,c0_ci95,c1_mean,c1_ci95,c2_mean,c2_ci95,requests_mean,requests_per_simplex,short_runs\n",
-    );
+    let mut csv = String::from(bench_budget::CSV_HEADER);
     let mut md = format!(
         "# Sweep results\n\nSimplices in the server's complex at {} observations, mean ± 95% CI over seeds \
          (Student's t), 4 agents, lockstep, drive `{}`, encoder `{}`. Produced by `lcx bench{}` \
@@ -446,21 +456,12 @@ fn aggregate(
             for p in pols {
                 let runs = &curves[&(c.label.clone(), p.label.clone())];
                 let mut m3 = [0.0; 3];
-                let mut line = format!("{sweep},{},{},{},{}", c.label, c.x, p.label, runs.len());
                 for (k, mk) in m3.iter_mut().enumerate() {
                     let (m, h) = mean_ci(&at(runs, k));
                     *mk = m;
-                    let _ = write!(line, ",{m:.1},{h:.1}");
                     let _ = write!(row, " {m:.0} ± {h:.0} |");
                 }
-                let (req, _) = mean_ci(&at(runs, 3));
-                let found: f64 = m3.iter().sum();
                 let short = runs.iter().filter(|r| r.len() < n_obs).count();
-                let _ = writeln!(
-                    csv,
-                    "{line},{req:.1},{:.4},{short}",
-                    if found > 0.0 { req / found } else { f64::NAN }
-                );
                 if short > 0 {
                     // Mark the policy's last cell: some runs ended before N observations.
                     row.truncate(row.len() - 2);
@@ -494,11 +495,76 @@ fn aggregate(
             n_obs,
         )?;
     }
+    budget_sections(args, conds, pols, &curves, &mut md, &mut csv)?;
     topology_sections(args, conds, pols, seeds, &curves, &mut md)?;
     std::fs::write(args.out.join("aggregate.csv"), csv)?;
     std::fs::write(args.out.join("summary.md"), md)?;
     let command: Vec<String> = std::env::args().collect();
     std::fs::write(args.out.join("command.txt"), command.join(" ") + "\n")?;
+    Ok(())
+}
+
+/// The budget section of summary.md (a table per condition, the plot
+/// against ticks) and the rows of `aggregate.csv`.
+fn budget_sections(
+    args: &BenchArgs,
+    conds: &[Condition],
+    pols: &[PolicyChoice],
+    curves: &Curves,
+    md: &mut String,
+    csv: &mut String,
+) -> anyhow::Result<()> {
+    let budgets = bench_budget::budgets(&args.budgets, args.observations);
+    let _ = writeln!(
+        md,
+        "\n## Budget curves\n\n\
+         Per condition and policy, at each observation budget: the simplices (c0, c1, c2), \
+         the sim tick the budget's observation was made at, and the mean c0 over observations \
+         1..N (the area under the c0 curve divided by N); mean ± 95% CI over seeds. Then each \
+         learned or baseline policy over LCCA. A run that ended before a budget counts at its \
+         last observation and at the tick cap ({} ticks, marked ≥; the number of such runs is \
+         in the policy's cell). Each condition's `-curves.png` shows the counts against \
+         observations and `-curves-ticks.png` against ticks.",
+        args.max_ticks
+    );
+    for c in conds {
+        let rows: Vec<bench_budget::PolicyRow> = pols
+            .iter()
+            .map(|p| {
+                let runs = &curves[&(c.label.clone(), p.label.clone())];
+                let requests = budgets
+                    .iter()
+                    .map(|&b| {
+                        let vals: Vec<f64> = runs
+                            .iter()
+                            .filter_map(|r| r.get(b as usize - 1).or(r.last()).map(|row| row[3]))
+                            .collect();
+                        mean_ci(&vals).0
+                    })
+                    .collect();
+                bench_budget::PolicyRow {
+                    policy: &p.label,
+                    runs: runs.len(),
+                    at: bench_budget::measure(runs, &budgets, args.max_ticks),
+                    requests,
+                }
+            })
+            .collect();
+        let lead = format!("{},{},{}", c.sweep, c.label, c.x);
+        let (table, lines) = bench_budget::condition_table(&c.label, &lead, &rows);
+        md.push_str(&table);
+        csv.push_str(&lines);
+        let png = format!("{}-curves-ticks.png", c.label);
+        let series: Vec<(&str, &[Vec<CurveRow>])> = pols
+            .iter()
+            .map(|p| {
+                let runs = &curves[&(c.label.clone(), p.label.clone())];
+                (p.label.as_str(), runs.as_slice())
+            })
+            .collect();
+        bench_budget::plot_vs_ticks(&args.out.join(&png), &c.label, &series)?;
+        let _ = writeln!(md, "\n![{} against ticks]({png})", c.label);
+    }
     Ok(())
 }
 

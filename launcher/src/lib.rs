@@ -5,6 +5,7 @@
 //! runs one under faults and kills and checks that nothing was lost.
 
 pub mod bench;
+pub mod bench_budget;
 pub mod bench_topology;
 pub mod command_lines;
 pub mod fault_proxy;

@@ -47,10 +47,13 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
         .collect();
     assert_eq!(rows.len(), 6, "3 conditions x 2 policies:\n{aggregate}");
     for row in &rows {
-        let (condition, policy, runs) = (row[1], row[3], row[4]);
+        let (condition, policy, runs, budget) = (row[1], row[3], row[4], row[5]);
         assert_eq!(runs, "2", "two seeds per condition: {row:?}");
+        // the budgets below --observations are none here: one row at OBS
+        assert_eq!(budget, OBS.to_string(), "{row:?}");
         // The aggregate's c0 mean is the mean of the runs' c0 at OBS observations.
         let mut c0 = Vec::new();
+        let mut ticks = Vec::new();
         for seed in 1..=2 {
             let curve = std::fs::read_to_string(
                 out.join(format!("runs/{condition}/{policy}/seed-{seed}/curve.csv")),
@@ -76,17 +79,29 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
             );
             assert!(at[6] >= 1.0, "the map has no piece at all (b0 = {})", at[6]);
             c0.push(at[1]);
+            ticks.push(at[8]);
         }
         let mean = (c0[0] + c0[1]) / 2.0;
-        let reported: f64 = row[5].parse().unwrap();
+        let reported: f64 = row[6].parse().unwrap();
         assert!(
             (reported - mean).abs() < 0.051,
             "aggregate c0 {reported} != mean of runs {mean} for {row:?}"
+        );
+        // the ticks to the budget are the mean of the runs' tick column there
+        let mean_ticks = (ticks[0] + ticks[1]) / 2.0;
+        let reported: f64 = row[12].parse().unwrap();
+        assert!(
+            mean_ticks > 0.0 && (reported - mean_ticks).abs() < 0.051,
+            "aggregate ticks {reported} != mean of runs {mean_ticks} for {row:?}"
         );
     }
     let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(
         summary.contains("## occupancy sweep") && summary.contains("## destruction sweep"),
+        "{summary}"
+    );
+    assert!(
+        summary.contains("## Budget curves") && summary.contains("| lcca (2 runs"),
         "{summary}"
     );
     // The topology section: one row per run, the world's holes from its
@@ -121,6 +136,7 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
         "occupancy-at-40.png",
         "destruction-at-40.png",
         "occ-0-curves.png",
+        "occ-0-curves-ticks.png",
         "occ-0.227-curves.png",
         "pl-0.2-curves.png",
     ] {
