@@ -4,6 +4,7 @@
          [--set poca.learning_rate=1e-4 ...]
   export --checkpoint runs/train-X/checkpoint.pt --out models/policy.onnx [--yaml models/policy.yaml]
   bench  [--worlds 16 --agents 4 --decisions 500]   env steps/s through the bindings, actor samples/s
+  bench  --trainer train/config/paper.yaml [--updates 3] [--set ...]   the trainer end to end: agent steps/s
   plot   --run-dir runs/train-X
   env-eval [--teacher greedy_plus | --checkpoint C [--stochastic]] [--worlds 4 --obstacles 10 --target 1500]
   make-test-model [--out models/test-policy.onnx] [--wrong-shape] [--seed 7] [--hidden 256] [--no-mask]
@@ -103,6 +104,14 @@ def cmd_export(a):
 
 
 def cmd_bench(a):
+    if a.trainer:
+        from .trainer_bench import measure
+
+        res = measure(a.trainer, a.updates, _parse_set(a.set), log=lambda s: print(s, file=sys.stderr, flush=True))
+        res["config"] = a.trainer
+        res["loadavg"] = os.getloadavg()[0]
+        print(json.dumps(res))
+        return
     import torch
 
     import lcx_env
@@ -207,6 +216,9 @@ def main(argv=None):
     b.add_argument("--threads", type=int, default=1)
     b.add_argument("--torch-threads", type=int, default=0)
     b.add_argument("--secs", type=float, default=3.0)
+    b.add_argument("--trainer", help="a training config: time the trainer end to end on it instead")
+    b.add_argument("--updates", type=int, default=3, help="with --trainer: timed updates (after one warm-up)")
+    b.add_argument("--set", action="append", help="with --trainer: override, e.g. poca.num_epoch=1")
     v = sub.add_parser("env-eval", help="a teacher or a checkpoint in the training env until 1500 observations")
     v.add_argument("--teacher", default="greedy_plus")
     v.add_argument("--checkpoint")

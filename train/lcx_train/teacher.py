@@ -11,7 +11,7 @@ forward, y left; the centre of cell (row, col) is (14.5 - row, 14.5 - col).
 Actions are [forward, right, rotate] in [-1, 1] (right > 0 moves to the
 robot's right, rotate > 0 counter-clockwise) and the observe flag.
 
-Two teachers, both memoryless (a function of the grid alone, so a feed-forward
+Four teachers, all memoryless (a function of the grid alone, so a feed-forward
 actor can fit them):
 
 - ``greedy``: ``agent/src/policy.rs`` ``GreedyPolicy`` as closely as the grid
@@ -42,6 +42,17 @@ actor can fit them):
   +-10 degrees (which keeps the count going once little is new). Chosen in the training env on 4 maps with 10
   obstacles (docs/training.md section 8): 123 / 297 / 550 / 851 0-simplices at 100 / 250 / 500 / 1000
   observations against greedy_plus's 91 / 223 / 429 / 797.
+- ``dense`` (issue 13, the paper preset): an observe rule that waits for views with much that is new, and
+  greedy_plus's motion without its chase of landmarks out of sight. It observes when at least
+  ``DENSE_MIN_CELLS`` (40) undetected-landmark cells within 15 m are in sight (5-10 landmarks), or when an
+  undetected landmark is in sight within ``DENSE_ARRIVE_M`` (3 m), so that a robot that went for a landmark does
+  observe it (without this it circles landmarks it never observes), or, with no undetected landmark in sight
+  within 15 m, on frugal's ring ahead (the count goes on in known country). It drives at the nearest undetected
+  landmark in sight; with none in sight it goes straight, turning to the freer side at obstacles, instead of
+  heading for one behind an obstacle (where a clone stayed pinned against the obstacle for the rest of the run,
+  tens of thousands of contacts, in 2 of 10 lcx bench runs). In the training env with every landmark to find
+  (8 maps, 10 obstacles, seed 2): 286 / 597 / 839 / 968 / 984 0-simplices at 100 / 250 / 500 / 1000 / 1500
+  observations, 1500 in 2,714 decisions (docs/training.md section 11).
 """
 
 from __future__ import annotations
@@ -50,7 +61,7 @@ import numpy as np
 
 from lcx_env import CELL_SIZE_M, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, GRID, cell_centres
 
-TEACHERS = ("greedy", "greedy_plus", "frugal")
+TEACHERS = ("greedy", "greedy_plus", "frugal", "dense")
 
 _CENTRES = cell_centres()  # [GRID * GRID, 2] float32, row-major
 CELL_X = np.ascontiguousarray(_CENTRES[:, 0])  # forward, m
@@ -176,6 +187,26 @@ def frugal_observe(obs, blocked_cells=None):
     return (n >= FRUGAL_MIN_CELLS) | (lm & free & ring[None, :]).any(1)
 
 
+# dense's rules (see the module doc)
+DENSE_MIN_CELLS = 40
+DENSE_ARRIVE_M = 3.0
+
+
+def dense_observe(obs, blocked_cells=None):
+    """[K] bool: dense's observe rule on an lcx-ordered grid (see the module doc)."""
+    obs = np.asarray(obs)
+    k = obs.shape[0]
+    near, ring = _frugal_cells()
+    free = ~(occluded(obs) if blocked_cells is None else blocked_cells)
+    und = obs[:, CH_UNDETECTED].reshape(k, -1) > 0.5
+    sight = und & free & near[None, :]
+    many = sight.sum(1) >= DENSE_MIN_CELLS
+    arrived = (sight & (CELL_D2 <= DENSE_ARRIVE_M**2)[None, :]).any(1)
+    lm = und | (obs[:, CH_DETECTED].reshape(k, -1) > 0.5)
+    pad = (lm & free & ring[None, :]).any(1) & ~sight.any(1)
+    return many | arrived | pad
+
+
 def _heading(x, y):
     return np.clip(np.arctan2(y, x) / np.pi * 2.0, -1.0, 1.0)
 
@@ -210,6 +241,8 @@ def teacher_actions(obs, kind="greedy", observe_allowed=None, encoder="lcx", spe
     rot = np.zeros(k, np.float32)
     if kind == "greedy":
         tgt = _nearest(und)
+    elif kind == "dense":  # the nearest one in sight, or none (go straight)
+        tgt = _nearest(sight)
     else:  # the nearest one in sight first: one behind an obstacle only when none is in sight
         tgt = np.where(sight.any(1), _nearest(sight), _nearest(und))
     has = tgt >= 0
@@ -230,6 +263,8 @@ def teacher_actions(obs, kind="greedy", observe_allowed=None, encoder="lcx", spe
         observe |= padding_trigger(obs)
     elif kind == "frugal":
         observe = frugal_observe(obs, blocked_cells)
+    elif kind == "dense":
+        observe = dense_observe(obs, blocked_cells)
     if observe_allowed is not None:
         observe &= np.asarray(observe_allowed, bool)
     return np.clip(cont, -1.0, 1.0), observe

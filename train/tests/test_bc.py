@@ -185,3 +185,38 @@ def test_frugal_observes_only_when_enough_is_new_or_the_ring_ahead_holds_a_landm
     assert teacher_actions(ring, "frugal")[1][0]
     ring[0, CH_OBSTACLE, 5, 14] = 1  # unless something blocks the line of sight
     assert not teacher_actions(ring, "frugal")[1][0]
+
+
+def test_dense_waits_for_many_new_landmarks_or_one_within_reach_and_pads_only_where_nothing_is_new():
+    o = grid()
+    o[0, CH_UNDETECTED, 6:11, 17:25] = 1  # 40 cells 5-14 m ahead-right, in sight
+    o[0, CH_UNDETECTED, 10, 24] = 0  # 39: not enough
+    assert not teacher_actions(o, "dense")[1][0]
+    o[0, CH_UNDETECTED, 10, 24] = 1  # 40
+    assert teacher_actions(o, "dense")[1][0]
+    # one undetected landmark in sight within 3 m: observe it
+    near = grid()
+    near[0, CH_UNDETECTED, 13, 13] = 1  # centre (1.5, 1.5)
+    assert teacher_actions(near, "dense")[1][0]
+    near[0, CH_UNDETECTED, 13, 13] = 0
+    near[0, CH_UNDETECTED, 8, 14] = 1  # 6.5 m ahead: drive at it, do not observe yet
+    (fwd, _, _), observe = teacher_actions(near, "dense")[0][0], teacher_actions(near, "dense")[1][0]
+    assert fwd > 0.9 and not observe
+    # a known landmark on the ring ahead: observe when nothing new is in sight ...
+    ring = grid()
+    ring[0, CH_DETECTED, 0, 14] = 1
+    assert teacher_actions(ring, "dense")[1][0]
+    # ... but not while an undetected landmark in sight waits to be reached
+    ring[0, CH_UNDETECTED, 8, 14] = 1
+    assert not teacher_actions(ring, "dense")[1][0]
+
+
+def test_dense_does_not_head_for_a_landmark_out_of_sight():
+    o = grid()
+    o[0, CH_UNDETECTED, 14, 2] = 1  # 12 m to the left ...
+    o[0, CH_OBSTACLE, 14, 8:10] = 1  # ... behind an obstacle 5-6 m to the left
+    (fwd, right, rot), _ = teacher_actions(o, "dense")[0][0], None
+    assert fwd > 0.9 and abs(rot) < 1e-6, (fwd, right, rot)
+    # greedy_plus goes for it
+    (_, right, rot), _ = teacher_actions(o, "greedy_plus")[0][0], None
+    assert right < 0 and rot > 0.5

@@ -95,3 +95,15 @@ def test_the_seed_fixes_the_run(tmp_path):
     assert all(torch.equal(v, b[k]) for k, v in a.items())
     c = weights(config.merge(cfg, {"seed": cfg.seed + 1}), "c")
     assert not all(torch.equal(v, c[k]) for k, v in a.items())
+
+
+def test_the_trainer_bench_times_whole_updates_and_accounts_for_the_time():
+    from lcx_train.trainer_bench import measure
+
+    res = measure(os.path.join(os.path.dirname(__file__), "..", "config", "smoke.yaml"), updates=2)
+    # 2 worlds x 4 agents x 16 decisions per update, less the reset steps
+    assert 0 < res["agent_steps"] <= 2 * 2 * 4 * 16
+    assert res["agent_steps_per_s"] > 0
+    parts = sum(res["seconds"].values())
+    assert abs(parts - res["wall_s"]) < 0.05 * res["wall_s"] + 0.01, res
+    assert res["seconds"]["minibatch_s"] > 0 and res["seconds"]["rollout_env_s"] > 0
