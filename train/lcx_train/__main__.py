@@ -4,7 +4,7 @@
          [--set poca.learning_rate=1e-4 ...]
   export --checkpoint runs/train-X/checkpoint.pt --out models/policy.onnx [--yaml models/policy.yaml]
   bench  [--worlds 16 --agents 4 --decisions 500]   env steps/s through the bindings, actor samples/s
-  bench  --trainer train/config/paper.yaml [--updates 3] [--set ...]   the trainer end to end: agent steps/s
+  bench  --trainer train/config/paper.yaml [--updates 3] [--compare] [--set ...]   the trainer end to end: agent steps/s
   plot   --run-dir runs/train-X
   env-eval [--teacher greedy_plus | --checkpoint C [--stochastic]] [--worlds 4 --obstacles 10 --target 1500]
   make-test-model [--out models/test-policy.onnx] [--wrong-shape] [--seed 7] [--hidden 256] [--no-mask]
@@ -105,12 +105,16 @@ def cmd_export(a):
 
 def cmd_bench(a):
     if a.trainer:
+        from .networks import PocaCritic
         from .trainer_bench import measure
 
-        res = measure(a.trainer, a.updates, _parse_set(a.set), log=lambda s: print(s, file=sys.stderr, flush=True))
-        res["config"] = a.trainer
-        res["loadavg"] = os.getloadavg()[0]
-        print(json.dumps(res))
+        log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+        # --compare: the baseline's attention over all N x N tokens first (as before), then split, in one run
+        for split in (False, True) if a.compare else (PocaCritic.split_baseline,):
+            PocaCritic.split_baseline = split
+            res = measure(a.trainer, a.updates, _parse_set(a.set), log=log)
+            res.update(config=a.trainer, split_baseline=split, loadavg=os.getloadavg()[0])
+            print(json.dumps(res), flush=True)
         return
     import torch
 
@@ -219,6 +223,8 @@ def main(argv=None):
     b.add_argument("--trainer", help="a training config: time the trainer end to end on it instead")
     b.add_argument("--updates", type=int, default=3, help="with --trainer: timed updates (after one warm-up)")
     b.add_argument("--set", action="append", help="with --trainer: override, e.g. poca.num_epoch=1")
+    b.add_argument("--compare", action="store_true",
+                   help="with --trainer: time the baseline's attention over all N x N tokens, then split (one run)")
     v = sub.add_parser("env-eval", help="a teacher or a checkpoint in the training env until 1500 observations")
     v.add_argument("--teacher", default="greedy_plus")
     v.add_argument("--checkpoint")

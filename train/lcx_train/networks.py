@@ -155,6 +155,45 @@ class ResidualSelfAttention(nn.Module):
         self.embedding_norm = LayerNorm()
         self.residual_norm = LayerNorm()
 
+    def _heads(self, x):
+        b, e, d = x.shape
+        return x.view(b, e, self.heads, d // self.heads)
+
+    def forward_baseline(self, own, pairs, absent):
+        """:meth:`forward` of every agent i's baseline tokens at once, each token's projections computed once.
+
+        own, pairs [B, N, emb]; absent [B, N]. Agent i's tokens are own[j] for j == i and pairs[j] otherwise
+        (:meth:`PocaCritic.baseline`), so the N x N tokens of a group hold only 2N distinct ones: the
+        LayerNorm, the query, key and value projections and the output projection are applied to those 2N
+        (the output projection is linear and the attention weights of a row sum to 1, so it commutes with
+        the weighted sum of values). Returns [B * N, emb], as :meth:`forward` on the [B * N, N, emb] tokens,
+        equal up to float rounding (tested)."""
+        b, n, d = own.shape
+        h, dh = self.heads, d // self.heads
+        eye = torch.eye(n, dtype=torch.bool, device=own.device).view(1, n, n, 1, 1)
+
+        def per_agent(o, p):  # [B, N, H, x] -> [B, N(i), N(j), H, x]: o at j == i, p elsewhere
+            return torch.where(eye, o.unsqueeze(1), p.unsqueeze(1))
+
+        xo, xp = self.embedding_norm(own), self.embedding_norm(pairs)
+        q = per_agent(self._heads(self.fc_q(xo)), self._heads(self.fc_q(xp)))  # [B, N, N, H, dh]
+        k = per_agent(self._heads(self.fc_k(xo)), self._heads(self.fc_k(xp)))
+        w_out = self.fc_out.weight.view(d, h, dh)  # [out, H, dh]
+        vo, vp = self._heads(self.fc_v(xo)), self._heads(self.fc_v(xp))
+        uo = torch.einsum("bnhk,dhk->bnhd", vo, w_out)  # each head's value through its block of fc_out
+        up = torch.einsum("bnhk,dhk->bnhd", vp, w_out)
+        u = per_agent(uo, up)  # [B, N(i), N(l), H, emb]
+        qk = torch.einsum("bijhk,bilhk->bihjl", q, k) / math.sqrt(dh)  # [B, N(i), H, N(j), N(l)]
+        km = absent.view(b, 1, 1, 1, n)
+        qk = qk * (1 - km) - 1e6 * km
+        att = torch.softmax(qk, -1)
+        out = torch.einsum("bihjl,bilhd->bijd", att, u) + self.fc_out.bias  # fc_out(att @ v), [B, N, N, emb]
+        x = torch.where(eye.view(1, n, n, 1), xo.unsqueeze(1), xp.unsqueeze(1))  # [B, N, N, emb]
+        out = self.residual_norm(out + x)
+        keep = (1 - absent).view(b, 1, n, 1)
+        pooled = (out * keep).sum(2) / (keep.sum(2) + EPSILON)  # [B, N(i), emb]
+        return pooled.reshape(b * n, d)
+
     def forward(self, x, absent):
         """x [B, E, emb]; absent [B, E] float (1 = padded out). Returns [B, emb]."""
         b, e, d = x.shape
@@ -190,8 +229,15 @@ class PocaCritic(nn.Module):
         self.body = LinearEncoder(hidden + 1, num_layers, hidden, g, "normal")
         self.head = _linear(hidden, 1)
 
+    # True: the baseline's attention applies its projections to each distinct token once
+    # (ResidualSelfAttention.forward_baseline); False: to all N x N tokens, as written in ML-Agents (the same
+    # numbers; kept for `python -m lcx_train bench --trainer ... --compare`)
+    split_baseline = True
+
     def _tail(self, tokens, absent):
-        pooled = self.attn(tokens, absent)
+        return self._head(self.attn(tokens, absent), absent)
+
+    def _head(self, pooled, absent):
         n = (1 - absent).sum(-1, keepdim=True) / float(self.max_agents)
         return self.head(self.body(torch.cat([pooled, n], -1))).squeeze(-1)
 
@@ -213,9 +259,12 @@ class PocaCritic(nn.Module):
         b, n, h = enc.shape
         own = self.obs_embed(enc)  # [B, N, h]
         pairs = self.obs_act_embed(torch.cat([enc, action_flat(cont, disc)], -1))  # [B, N, h]
+        absent_i = absent.unsqueeze(1).expand(b, n, n)
+        if self.split_baseline:
+            pooled = self.attn.forward_baseline(own, pairs, absent)
+            return self._head(pooled, absent_i.reshape(b * n, n)).view(b, n)
         eye = torch.eye(n, dtype=torch.bool, device=enc.device).view(1, n, n, 1)
         # tokens[b, i, j] = own[b, j] if i == j else pairs[b, j]
         tokens = torch.where(eye, own.unsqueeze(1), pairs.unsqueeze(1))  # [B, N, N, h]
-        absent_i = absent.unsqueeze(1).expand(b, n, n)
         out = self._tail(tokens.reshape(b * n, n, h), absent_i.reshape(b * n, n))
         return out.view(b, n)

@@ -137,3 +137,26 @@ def test_critic_any_group_size(n):
     critic = PocaCritic(16, 1, max_agents=n)
     enc = critic.encode(torch.stack([obs(n)]))
     assert critic.baseline(enc, torch.zeros(1, n, 3), torch.zeros(1, n, dtype=torch.long), torch.zeros(1, n)).shape == (1, n)
+
+
+def test_the_split_baseline_equals_attention_over_every_agents_tokens_with_gradients():
+    torch.manual_seed(3)
+    b, n = 5, 4
+    critic = PocaCritic(32, 2, max_agents=n)
+    enc = torch.randn(b, n, 32, requires_grad=True)
+    cont = torch.randn(b, n, 3)
+    disc = torch.randint(0, 2, (b, n))
+    absent = torch.zeros(b, n)
+    absent[1, 3] = 1.0  # an agent padded out
+    results = []
+    for split in (False, True):
+        critic.split_baseline = split
+        critic.zero_grad()
+        enc.grad = None
+        out = critic.baseline(enc, cont, disc, absent)
+        out.sum().backward()
+        results.append((out.detach(), enc.grad.clone(), critic.attn.fc_out.weight.grad.clone()))
+    (a, ga, wa), (s, gs, ws) = results
+    torch.testing.assert_close(s, a, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(gs, ga, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(ws, wa, atol=1e-5, rtol=1e-5)
