@@ -175,16 +175,22 @@ def _frugal_cells():
     return d <= SENSOR_RANGE_M, (d >= lo) & (d <= hi) & (ang <= half)
 
 
-def frugal_observe(obs, blocked_cells=None):
-    """[K] bool: frugal's observe rule on an lcx-ordered grid (see the module doc)."""
+def _observe_inputs(obs, blocked_cells):
+    """What frugal's and dense's rules read, per agent and cell [K, GRID^2]: undetected landmarks in sight
+    within 15 m, and landmarks (detected or not) in sight on the ring ahead."""
     obs = np.asarray(obs)
     k = obs.shape[0]
     near, ring = _frugal_cells()
     free = ~(occluded(obs) if blocked_cells is None else blocked_cells)
     und = obs[:, CH_UNDETECTED].reshape(k, -1) > 0.5
-    n = (und & free & near[None, :]).sum(1)
     lm = und | (obs[:, CH_DETECTED].reshape(k, -1) > 0.5)
-    return (n >= FRUGAL_MIN_CELLS) | (lm & free & ring[None, :]).any(1)
+    return und & free & near[None, :], lm & free & ring[None, :]
+
+
+def frugal_observe(obs, blocked_cells=None):
+    """[K] bool: frugal's observe rule on an lcx-ordered grid (see the module doc)."""
+    sight, ring = _observe_inputs(obs, blocked_cells)
+    return (sight.sum(1) >= FRUGAL_MIN_CELLS) | ring.any(1)
 
 
 # dense's rules (see the module doc)
@@ -194,16 +200,10 @@ DENSE_ARRIVE_M = 3.0
 
 def dense_observe(obs, blocked_cells=None):
     """[K] bool: dense's observe rule on an lcx-ordered grid (see the module doc)."""
-    obs = np.asarray(obs)
-    k = obs.shape[0]
-    near, ring = _frugal_cells()
-    free = ~(occluded(obs) if blocked_cells is None else blocked_cells)
-    und = obs[:, CH_UNDETECTED].reshape(k, -1) > 0.5
-    sight = und & free & near[None, :]
+    sight, ring = _observe_inputs(obs, blocked_cells)
     many = sight.sum(1) >= DENSE_MIN_CELLS
     arrived = (sight & (CELL_D2 <= DENSE_ARRIVE_M**2)[None, :]).any(1)
-    lm = und | (obs[:, CH_DETECTED].reshape(k, -1) > 0.5)
-    pad = (lm & free & ring[None, :]).any(1) & ~sight.any(1)
+    pad = ring.any(1) & ~sight.any(1)
     return many | arrived | pad
 
 
