@@ -149,6 +149,15 @@ pub async fn run(
     let reg = tokio::select! {
         r = link.register(config.name.clone(), config.register_attempts, config.sim_timeout, &metrics) => r?,
         _ = stop.wait_for(|s| *s) => {
+            // stopped before the sim answered (in lockstep a late robot waits
+            // for its turn): nothing observed, the replica is empty
+            if let Some(path) = &config.replica_out {
+                write_replica_file(path, &ReplicaFile {
+                    agent: config.agent_id.unwrap_or_default(),
+                    simplices: Vec::new(),
+                    version: 0,
+                })?;
+            }
             return Ok(summary(StopReason::Shutdown, 0, Instant::now(), &metrics, policy.as_ref(), [0; 3]));
         }
     };
@@ -459,13 +468,7 @@ impl<'a> Robot<'a> {
             simplices: ob.replica().simplices().to_vec(),
             version: ob.replica().version(),
         });
-        let written = serde_json::to_vec(&file)
-            .map_err(std::io::Error::from)
-            .and_then(|body| std::fs::write(path, body));
-        written.map_err(|source| RunError::Output {
-            path: path.to_path_buf(),
-            source,
-        })
+        write_replica_file(path, &file)
     }
 
     fn summary(&self, stop: StopReason, unacked: usize, replica_counts: [u64; 3]) -> RunSummary {
@@ -478,6 +481,17 @@ impl<'a> Robot<'a> {
             replica_counts,
         )
     }
+}
+
+/// Writes a `--replica-out` file.
+fn write_replica_file(path: &Path, file: &ReplicaFile) -> Result<(), RunError> {
+    let written = serde_json::to_vec(file)
+        .map_err(std::io::Error::from)
+        .and_then(|body| std::fs::write(path, body));
+    written.map_err(|source| RunError::Output {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// The `--observations-log` file: one JSON line per queued observation.

@@ -80,3 +80,39 @@ async fn a_dropped_stream_is_reopened_and_the_run_goes_on() {
     );
     assert!(sim.tick() >= 400, "tick {}", sim.tick());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_stopped_while_waiting_for_its_turn_still_writes_its_replica() {
+    let (sim_addr, sim, _stop) = start_sim().await;
+    // agent 0 registers in turn and then never acts: a later robot's
+    // registration waits for it (until the sim's 2 s silence timeout)
+    sim.register(lcx_proto::sim_api::RegisterRequest {
+        in_turn: true,
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let replica = dir.path().join("replica.json");
+    let mut cfg = RunConfig::new(format!("http://{sim_addr}"), "http://127.0.0.1:9");
+    cfg.replica_out = Some(replica.clone());
+    let (tx, rx) = watch::channel(false);
+    let robot = tokio::spawn(run(
+        cfg,
+        Box::new(GreedyPolicy::new(3)),
+        Arc::new(AgentMetrics::new()),
+        rx,
+    ));
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(!robot.is_finished(), "registration did not wait its turn");
+    tx.send(true).unwrap();
+    let summary = tokio::time::timeout(Duration::from_secs(5), robot)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert_eq!(summary.stop, StopReason::Shutdown);
+    let file: lcx_proto::agent_api::ReplicaFile =
+        serde_json::from_slice(&std::fs::read(&replica).expect("replica written")).unwrap();
+    assert_eq!((file.version, file.simplices.len()), (0, 0));
+}
