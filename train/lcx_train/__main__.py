@@ -105,15 +105,16 @@ def cmd_export(a):
 
 def cmd_bench(a):
     if a.trainer:
-        from .networks import PocaCritic
+        from .networks import LayerNorm, PocaCritic
         from .trainer_bench import measure
 
         log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
-        # --compare: the baseline's attention over all N x N tokens first (as before), then split, in one run
-        for split in (False, True) if a.compare else (PocaCritic.split_baseline,):
-            PocaCritic.split_baseline = split
+        # --compare, in one run: the networks as before issue 13 (the baseline's attention over all N x N tokens,
+        # LayerNorm written out), then the split baseline alone, then both changes (now)
+        for split, fused in ((False, False), (True, False), (True, True)) if a.compare else ((True, True),):
+            PocaCritic.split_baseline, LayerNorm.fused = split, fused
             res = measure(a.trainer, a.updates, _parse_set(a.set), log=log)
-            res.update(config=a.trainer, split_baseline=split, loadavg=os.getloadavg()[0])
+            res.update(config=a.trainer, split_baseline=split, fused_layer_norm=fused, loadavg=os.getloadavg()[0])
             print(json.dumps(res), flush=True)
         return
     import torch
@@ -224,7 +225,7 @@ def main(argv=None):
     b.add_argument("--updates", type=int, default=3, help="with --trainer: timed updates (after one warm-up)")
     b.add_argument("--set", action="append", help="with --trainer: override, e.g. poca.num_epoch=1")
     b.add_argument("--compare", action="store_true",
-                   help="with --trainer: time the baseline's attention over all N x N tokens, then split (one run)")
+                   help="with --trainer: time the networks as before issue 13, with the split baseline, and now (one run)")
     v = sub.add_parser("env-eval", help="a teacher or a checkpoint in the training env until 1500 observations")
     v.add_argument("--teacher", default="greedy_plus")
     v.add_argument("--checkpoint")

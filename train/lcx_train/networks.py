@@ -43,9 +43,17 @@ class Swish(nn.Module):
 
 
 class LayerNorm(nn.Module):
-    """ML-Agents' LayerNorm: no learned affine parameters."""
+    """ML-Agents' LayerNorm: no learned affine parameters, (x - mean) / sqrt(var + 1e-5) with the biased variance.
+
+    ``F.layer_norm`` without weight and bias computes exactly that in one fused kernel (forward and backward), 11%
+    of a minibatch step cheaper than the six elementwise ops written out (docs/training.md section 12); ``fused =
+    False`` gives the written-out form, for ``python -m lcx_train bench --trainer ... --compare``."""
+
+    fused = True
 
     def forward(self, x):
+        if self.fused:
+            return F.layer_norm(x, x.shape[-1:], eps=1e-5)
         mean = x.mean(-1, keepdim=True)
         var = ((x - mean) ** 2).mean(-1, keepdim=True)
         return (x - mean) / torch.sqrt(var + 1e-5)

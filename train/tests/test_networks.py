@@ -160,3 +160,19 @@ def test_the_split_baseline_equals_attention_over_every_agents_tokens_with_gradi
     torch.testing.assert_close(s, a, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(gs, ga, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(ws, wa, atol=1e-5, rtol=1e-5)
+
+
+def test_the_fused_layer_norm_is_the_written_out_one():
+    from lcx_train.networks import LayerNorm
+
+    x = torch.randn(6, 5, 256, requires_grad=True)
+    outs = []
+    for fused in (False, True):
+        LayerNorm.fused = fused
+        x.grad = None
+        y = LayerNorm()(x)
+        (y * torch.arange(256.0)).sum().backward()
+        outs.append((y.detach(), x.grad.clone()))
+    LayerNorm.fused = True
+    torch.testing.assert_close(outs[1][0], outs[0][0], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(outs[1][1], outs[0][1], atol=1e-4, rtol=1e-4)
