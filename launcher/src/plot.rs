@@ -2,7 +2,6 @@
 //! and the drawing pieces every plot of the launcher shares (series colours,
 //! a mean line with its CI band, the legend).
 
-use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Context;
@@ -11,36 +10,21 @@ use crate::command_lines::WorldPreset;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
-/// `observation,c0,c1,c2,requests,bytes,b0,b1,tick` rows (requests and
-/// bytes are the server's cumulative observation requests and request bytes
-/// when that observation was committed; b0 and b1 the complex's Betti
-/// numbers then, empty when the server keeps none; tick the sim tick the
-/// observation was made at, empty when its agent did not say), after one
-/// `#` line naming the world's drive and encoder layout.
+/// `curve.csv`: one `#` line naming the world's drive and encoder layout,
+/// then [`Curve::to_csv`] (requests and bytes are the server's cumulative
+/// observation requests and request bytes when that observation was
+/// committed; b0 and b1 the complex's Betti numbers then, empty when the
+/// server keeps none; tick the sim tick the observation was made at, empty
+/// when its agent did not say).
+///
+/// [`Curve::to_csv`]: lcx_proto::server_api::Curve::to_csv
 pub fn curve_csv(curve: &lcx_proto::server_api::Curve, preset: &WorldPreset) -> String {
-    let mut out = format!(
-        "# lcx curve: drive={} encoder={}\nobservation,c0,c1,c2,requests,bytes,b0,b1,tick\n",
-        preset.drive, preset.encoder
-    );
-    let cell = |v: Option<&u64>| v.map(u64::to_string).unwrap_or_default();
-    for (i, c) in curve.counts.iter().enumerate() {
-        let requests = curve.requests.get(i).copied().unwrap_or(0);
-        let bytes = curve.bytes.get(i).copied().unwrap_or(0);
-        let _ = writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{}",
-            i + 1,
-            c[0],
-            c[1],
-            c[2],
-            requests,
-            bytes,
-            cell(curve.b0.get(i)),
-            cell(curve.b1.get(i)),
-            cell(curve.ticks.get(i).and_then(Option::as_ref))
-        );
-    }
-    out
+    format!(
+        "# lcx curve: drive={} encoder={}\n{}",
+        preset.drive,
+        preset.encoder,
+        curve.to_csv()
+    )
 }
 
 /// Simplices of each dimension against observations received by the server.

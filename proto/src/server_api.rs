@@ -167,6 +167,40 @@ pub struct Curve {
     pub ticks: Vec<Option<u64>>,
 }
 
+impl Curve {
+    /// The header line of [`Curve::to_csv`].
+    pub const CSV_HEADER: &'static str = "observation,c0,c1,c2,requests,bytes,b0,b1,tick";
+
+    /// The curve as CSV: [`Curve::CSV_HEADER`], then one row per
+    /// observation. A missing requests or bytes value is 0; a missing b0,
+    /// b1 (a server without homology) or tick (not reported) is an empty
+    /// cell. The server's `?format=csv` and `lcx up`'s `curve.csv` both
+    /// write this.
+    pub fn to_csv(&self) -> String {
+        use std::fmt::Write as _;
+        let mut out = String::with_capacity(32 * (self.counts.len() + 1));
+        out.push_str(Self::CSV_HEADER);
+        out.push('\n');
+        let cell = |v: Option<&u64>| v.map(u64::to_string).unwrap_or_default();
+        for (i, c) in self.counts.iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{},{},{},{},{}",
+                i + 1,
+                c[0],
+                c[1],
+                c[2],
+                self.requests.get(i).copied().unwrap_or(0),
+                self.bytes.get(i).copied().unwrap_or(0),
+                cell(self.b0.get(i)),
+                cell(self.b1.get(i)),
+                cell(self.ticks.get(i).and_then(Option::as_ref))
+            );
+        }
+        out
+    }
+}
+
 /// One event of `GET /complex/stream` (server-sent events, `event: delta`,
 /// `id:` the version after it): the changes after the client's version, at
 /// most a page of them, with the complex's totals at the version they reach.

@@ -256,39 +256,22 @@ async fn get_curve(
     let global = state.global();
     let counts = global.complex.curve();
     let betti = global.complex.betti_curve();
+    let curve = Curve {
+        observations: counts.len() as u64,
+        counts: counts.to_vec(),
+        requests: global.communication.iter().map(|c| c[0]).collect(),
+        bytes: global.communication.iter().map(|c| c[1]).collect(),
+        b0: betti.iter().map(|b| b.b0).collect(),
+        b1: betti.iter().map(|b| b.b1).collect(),
+        ticks: global.ticks.clone(),
+    };
     match query.format.as_deref() {
-        None | Some("json") => Ok(Json(Curve {
-            observations: counts.len() as u64,
-            counts: counts.to_vec(),
-            requests: global.communication.iter().map(|c| c[0]).collect(),
-            bytes: global.communication.iter().map(|c| c[1]).collect(),
-            b0: betti.iter().map(|b| b.b0).collect(),
-            b1: betti.iter().map(|b| b.b1).collect(),
-            ticks: global.ticks.clone(),
-        })
-        .into_response()),
-        Some("csv") => {
-            let mut csv = String::with_capacity(32 * (counts.len() + 1));
-            csv.push_str("observation,c0,c1,c2,requests,bytes,b0,b1,tick\n");
-            // b0/b1 (no homology) and tick (not reported) may be empty cells
-            let cell = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_default();
-            for (i, (c, comm)) in counts.iter().zip(&global.communication).enumerate() {
-                let b = betti.get(i);
-                csv.push_str(&format!(
-                    "{},{},{},{},{},{},{},{},{}\n",
-                    i + 1,
-                    c[0],
-                    c[1],
-                    c[2],
-                    comm[0],
-                    comm[1],
-                    cell(b.map(|b| b.b0)),
-                    cell(b.map(|b| b.b1)),
-                    cell(global.ticks.get(i).copied().flatten())
-                ));
-            }
-            Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response())
-        }
+        None | Some("json") => Ok(Json(curve).into_response()),
+        Some("csv") => Ok((
+            [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
+            curve.to_csv(),
+        )
+            .into_response()),
         Some(other) => Err(AppError::BadRequest(format!(
             "unknown format {other:?}: use json or csv"
         ))),
