@@ -532,21 +532,10 @@ fn budget_sections(
             .iter()
             .map(|p| {
                 let runs = &curves[&(c.label.clone(), p.label.clone())];
-                let requests = budgets
-                    .iter()
-                    .map(|&b| {
-                        let vals: Vec<f64> = runs
-                            .iter()
-                            .filter_map(|r| r.get(b as usize - 1).or(r.last()).map(|row| row[3]))
-                            .collect();
-                        mean_ci(&vals).0
-                    })
-                    .collect();
                 bench_budget::PolicyRow {
                     policy: &p.label,
                     runs: runs.len(),
                     at: bench_budget::measure(runs, &budgets, args.max_ticks),
-                    requests,
                 }
             })
             .collect();

@@ -57,6 +57,9 @@ pub struct AtBudget {
     pub ticks: Estimate,
     /// Mean c0 over observations 1..=budget (a short run holds its last value).
     pub c0_auc: Estimate,
+    /// Observation requests the server had received by the budget's
+    /// observation (a short run: by its last one).
+    pub requests: Estimate,
     /// Runs that ended before the budget.
     pub short: usize,
 }
@@ -68,7 +71,8 @@ pub fn measure(runs: &[Vec<CurveRow>], budgets: &[u64], tick_cap: u64) -> Vec<At
         .map(|&budget| {
             let b = budget as usize;
             let mut counts = [Vec::new(), Vec::new(), Vec::new()];
-            let (mut ticks, mut auc, mut short) = (Vec::new(), Vec::new(), 0);
+            let (mut ticks, mut auc, mut requests, mut short) =
+                (Vec::new(), Vec::new(), Vec::new(), 0);
             for run in runs.iter().filter(|r| !r.is_empty()) {
                 let reached = run.len() >= b;
                 let row = if reached {
@@ -79,6 +83,7 @@ pub fn measure(runs: &[Vec<CurveRow>], budgets: &[u64], tick_cap: u64) -> Vec<At
                 for (k, c) in counts.iter_mut().enumerate() {
                     c.push(row[k]);
                 }
+                requests.push(row[3]);
                 if reached {
                     ticks.push(row[TICK]);
                 } else {
@@ -94,6 +99,7 @@ pub fn measure(runs: &[Vec<CurveRow>], budgets: &[u64], tick_cap: u64) -> Vec<At
                 counts: counts.map(|c| Estimate::of(&c)),
                 ticks: Estimate::of(&ticks),
                 c0_auc: Estimate::of(&auc),
+                requests: Estimate::of(&requests),
                 short,
             }
         })
@@ -108,8 +114,6 @@ pub struct PolicyRow<'a> {
     pub policy: &'a str,
     pub runs: usize,
     pub at: Vec<AtBudget>,
-    /// Mean observation requests at each budget.
-    pub requests: Vec<f64>,
 }
 
 /// A line of a policy's block in the table: its name and what it shows.
@@ -182,7 +186,7 @@ pub fn condition_table(label: &str, lead: &str, rows: &[PolicyRow]) -> (String, 
                     .map_or(f64::NAN, |l| ratio(f(a), f(l)))
             };
             let found: f64 = a.counts.iter().map(|c| c.mean).sum();
-            let req = r.requests.get(k).copied().unwrap_or(f64::NAN);
+            let req = a.requests.mean;
             let _ = writeln!(
                 csv,
                 "{lead},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.2},{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.1},{:.4},{}",
@@ -353,13 +357,11 @@ mod tests {
                 policy: "learned",
                 runs: 1,
                 at: measure(&[a], &[1, 2], 10),
-                requests: vec![1.0, 2.0],
             },
             PolicyRow {
                 policy: "lcca",
                 runs: 1,
                 at: measure(&[b], &[1, 2], 10),
-                requests: vec![1.0, 2.0],
             },
         ];
         let (md, csv) = condition_table("occ-0", "occupancy,occ-0,0", &rows);
