@@ -74,7 +74,7 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 
 /// Schema version written to `meta`, checked on open. 3 added the `tick`
 /// column; a version-2 database gains it (NULL in the old rows) on open.
-const SCHEMA_VERSION: &str = "3";
+const SCHEMA_VERSION: u32 = 3;
 
 impl Store {
     /// Opens (creating if needed) the database at `path`.
@@ -96,8 +96,12 @@ impl Store {
                 r.get(0)
             })
             .optional()?;
+        // an unreadable version counts as newer than any
+        let known = version
+            .as_deref()
+            .map(|v| v.parse::<u32>().unwrap_or(u32::MAX));
         if let Some(found) = &version
-            && found.parse::<u32>().unwrap_or(u32::MAX) > 3
+            && known > Some(SCHEMA_VERSION)
         {
             return Err(StoreError::NewerSchema {
                 found: found.clone(),
@@ -111,10 +115,10 @@ impl Store {
         if !has_tick {
             conn.execute("ALTER TABLE observations ADD COLUMN tick INTEGER", [])?;
         }
-        if version.as_deref() != Some(SCHEMA_VERSION) {
+        if known != Some(SCHEMA_VERSION) {
             conn.execute(
                 "INSERT OR REPLACE INTO meta (key, value) VALUES ('schema', ?1)",
-                [SCHEMA_VERSION],
+                [SCHEMA_VERSION.to_string()],
             )?;
         }
         Ok(Self { conn })
