@@ -601,16 +601,17 @@ fn progress_bar(args: &UpArgs) -> ProgressBar {
 
 /// The first `n` observations of `curve` (all of it when it has fewer).
 fn up_to(curve: &Curve, n: u64) -> Curve {
-    let n = n as usize;
-    let cut = |v: &[u64]| v[..v.len().min(n)].to_vec();
+    fn cut<T: Clone>(v: &[T], n: u64) -> Vec<T> {
+        v[..v.len().min(n as usize)].to_vec()
+    }
     Curve {
-        observations: curve.observations.min(n as u64),
-        counts: curve.counts[..curve.counts.len().min(n)].to_vec(),
-        requests: cut(&curve.requests),
-        bytes: cut(&curve.bytes),
-        b0: cut(&curve.b0),
-        b1: cut(&curve.b1),
-        ticks: curve.ticks[..curve.ticks.len().min(n)].to_vec(),
+        observations: curve.observations.min(n),
+        counts: cut(&curve.counts, n),
+        requests: cut(&curve.requests, n),
+        bytes: cut(&curve.bytes, n),
+        b0: cut(&curve.b0, n),
+        b1: cut(&curve.b1, n),
+        ticks: cut(&curve.ticks, n),
     }
 }
 
