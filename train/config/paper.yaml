@@ -16,6 +16,7 @@ curriculum:
   p_start: 0.05
   p_step: 0.05
   p_max: 0.5
+torch_threads: 2            # both cores for the update (docs/training.md section 12)
 network:
   hidden_units: 256
   num_layers: 2

@@ -105,16 +105,29 @@ def cmd_export(a):
 
 def cmd_bench(a):
     if a.trainer:
+        import torch
+
         from .networks import LayerNorm, PocaCritic
+        from .trainer import Trainer
         from .trainer_bench import measure
 
         log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
-        # --compare, in one run: the networks as before issue 13 (the baseline's attention over all N x N tokens,
-        # LayerNorm written out), then the split baseline alone, then both changes (now)
-        for split, fused in ((False, False), (True, False), (True, True)) if a.compare else ((True, True),):
-            PocaCritic.split_baseline, LayerNorm.fused = split, fused
-            res = measure(a.trainer, a.updates, _parse_set(a.set), log=log)
-            res.update(config=a.trainer, split_baseline=split, fused_layer_norm=fused, loadavg=os.getloadavg()[0])
+        # --compare, in one run: the update as before issue 13 (one torch thread, the default then), then with
+        # each speed-up added in turn, then the trainer as it is now (the config's threads; docs/training.md
+        # section 12)
+        steps = [("before", {}), ("fused_layer_norm", {"fused": True}), ("joint_critic", {"joint": True}),
+                 ("channels_last", {"channels_last": True}), ("fused_adam", {"fused_adam": True}), ("now", {})]
+        flags = {"fused": False, "joint": False, "channels_last": False, "fused_adam": False}
+        for name, change in steps if a.compare else [("now", {})]:
+            flags.update({k: True for k in flags} if name == "now" else change)
+            LayerNorm.fused, PocaCritic.joint = flags["fused"], flags["joint"]
+            Trainer.channels_last, Trainer.fused_adam = flags["channels_last"], flags["fused_adam"]
+            overrides = _parse_set(a.set)
+            if name != "now":
+                overrides["torch_threads"] = 1
+            res = measure(a.trainer, a.updates, overrides, log=log)
+            res.update(config=a.trainer, networks=name, torch_threads=torch.get_num_threads(),
+                       gomp_spincount=os.environ.get("GOMP_SPINCOUNT"), loadavg=os.getloadavg()[0], **flags)
             print(json.dumps(res), flush=True)
         return
     import torch
@@ -225,7 +238,7 @@ def main(argv=None):
     b.add_argument("--updates", type=int, default=3, help="with --trainer: timed updates (after one warm-up)")
     b.add_argument("--set", action="append", help="with --trainer: override, e.g. poca.num_epoch=1")
     b.add_argument("--compare", action="store_true",
-                   help="with --trainer: time the networks as before issue 13, with the split baseline, and now (one run)")
+                   help="with --trainer: time the update as before issue 13, then with each speed-up added in turn (one run)")
     v = sub.add_parser("env-eval", help="a teacher or a checkpoint in the training env until 1500 observations")
     v.add_argument("--teacher", default="greedy_plus")
     v.add_argument("--checkpoint")

@@ -38,8 +38,10 @@ def _linear(n_in, n_out, gain=1.0, init="kaiming"):
 
 
 class Swish(nn.Module):
+    """x * sigmoid(x), as F.silu computes it in one kernel (the export writes Sigmoid and Mul from the weights)."""
+
     def forward(self, x):
-        return x * torch.sigmoid(x)
+        return F.silu(x)
 
 
 class LayerNorm(nn.Module):
@@ -85,9 +87,20 @@ class SimpleVisualEncoder(nn.Module):
 
     def forward(self, x):
         x = F.leaky_relu(self.conv1(x), 0.01)
-        x = F.leaky_relu(self.conv2(x), 0.01)
-        x = torch.flatten(x, 1)
+        x = F.leaky_relu(self._conv2(x), 0.01)
         return F.leaky_relu(self.dense(x), 0.01)
+
+    def _conv2(self, x):
+        """conv2, flattened as torch.flatten of its [K, 32, h, w] output, as one matrix product over the h x w
+        patches of its input (oneDNN's backward of this small convolution is slower than the product's)."""
+        conv = self.conv2
+        k, s = conv.kernel_size[0], conv.stride[0]
+        rows, cols = conv_out(x.shape[2], k, s), conv_out(x.shape[3], k, s)
+        nhwc = x.permute(0, 2, 3, 1)
+        patches = torch.stack([nhwc[:, r * s:r * s + k, c * s:c * s + k] for r in range(rows) for c in range(cols)], 1)
+        w = conv.weight.permute(0, 2, 3, 1).reshape(conv.out_channels, -1)  # (out, ky, kx, in), as the patches
+        y = patches.reshape(-1, w.shape[1]) @ w.t() + conv.bias  # [K * rows * cols, out]
+        return y.view(x.shape[0], rows * cols, -1).transpose(1, 2).reshape(x.shape[0], -1)
 
 
 def masked_probs(logits, mask):
@@ -167,41 +180,6 @@ class ResidualSelfAttention(nn.Module):
         b, e, d = x.shape
         return x.view(b, e, self.heads, d // self.heads)
 
-    def forward_baseline(self, own, pairs, absent):
-        """:meth:`forward` of every agent i's baseline tokens at once, each token's projections computed once.
-
-        own, pairs [B, N, emb]; absent [B, N]. Agent i's tokens are own[j] for j == i and pairs[j] otherwise
-        (:meth:`PocaCritic.baseline`), so the N x N tokens of a group hold only 2N distinct ones: the
-        LayerNorm, the query, key and value projections and the output projection are applied to those 2N
-        (the output projection is linear and the attention weights of a row sum to 1, so it commutes with
-        the weighted sum of values). Returns [B * N, emb], as :meth:`forward` on the [B * N, N, emb] tokens,
-        equal up to float rounding (tested)."""
-        b, n, d = own.shape
-        h, dh = self.heads, d // self.heads
-        eye = torch.eye(n, dtype=torch.bool, device=own.device).view(1, n, n, 1, 1)
-
-        def per_agent(o, p):  # [B, N, H, x] -> [B, N(i), N(j), H, x]: o at j == i, p elsewhere
-            return torch.where(eye, o.unsqueeze(1), p.unsqueeze(1))
-
-        xo, xp = self.embedding_norm(own), self.embedding_norm(pairs)
-        q = per_agent(self._heads(self.fc_q(xo)), self._heads(self.fc_q(xp)))  # [B, N, N, H, dh]
-        k = per_agent(self._heads(self.fc_k(xo)), self._heads(self.fc_k(xp)))
-        w_out = self.fc_out.weight.view(d, h, dh)  # [out, H, dh]
-        vo, vp = self._heads(self.fc_v(xo)), self._heads(self.fc_v(xp))
-        uo = torch.einsum("bnhk,dhk->bnhd", vo, w_out)  # each head's value through its block of fc_out
-        up = torch.einsum("bnhk,dhk->bnhd", vp, w_out)
-        u = per_agent(uo, up)  # [B, N(i), N(l), H, emb]
-        qk = torch.einsum("bijhk,bilhk->bihjl", q, k) / math.sqrt(dh)  # [B, N(i), H, N(j), N(l)]
-        km = absent.view(b, 1, 1, 1, n)
-        qk = qk * (1 - km) - 1e6 * km
-        att = torch.softmax(qk, -1)
-        out = torch.einsum("bihjl,bilhd->bijd", att, u) + self.fc_out.bias  # fc_out(att @ v), [B, N, N, emb]
-        x = torch.where(eye.view(1, n, n, 1), xo.unsqueeze(1), xp.unsqueeze(1))  # [B, N, N, emb]
-        out = self.residual_norm(out + x)
-        keep = (1 - absent).view(b, 1, n, 1)
-        pooled = (out * keep).sum(2) / (keep.sum(2) + EPSILON)  # [B, N(i), emb]
-        return pooled.reshape(b * n, d)
-
     def forward(self, x, absent):
         """x [B, E, emb]; absent [B, E] float (1 = padded out). Returns [B, emb]."""
         b, e, d = x.shape
@@ -237,10 +215,11 @@ class PocaCritic(nn.Module):
         self.body = LinearEncoder(hidden + 1, num_layers, hidden, g, "normal")
         self.head = _linear(hidden, 1)
 
-    # True: the baseline's attention applies its projections to each distinct token once
-    # (ResidualSelfAttention.forward_baseline); False: to all N x N tokens, as written in ML-Agents (the same
-    # numbers; kept for `python -m lcx_train bench --trainer ... --compare`)
-    split_baseline = True
+    # True: value_and_baseline shares the observation tokens' projections between the value and the baselines
+    # and never builds the N x N tokens' queries, keys and values (below); False: it calls value() and
+    # baseline(), ML-Agents' form (the same numbers; kept as the reference for the tests and for
+    # `python -m lcx_train bench --trainer ... --compare`)
+    joint = True
 
     def _tail(self, tokens, absent):
         return self._head(self.attn(tokens, absent), absent)
@@ -268,11 +247,60 @@ class PocaCritic(nn.Module):
         own = self.obs_embed(enc)  # [B, N, h]
         pairs = self.obs_act_embed(torch.cat([enc, action_flat(cont, disc)], -1))  # [B, N, h]
         absent_i = absent.unsqueeze(1).expand(b, n, n)
-        if self.split_baseline:
-            pooled = self.attn.forward_baseline(own, pairs, absent)
-            return self._head(pooled, absent_i.reshape(b * n, n)).view(b, n)
         eye = torch.eye(n, dtype=torch.bool, device=enc.device).view(1, n, n, 1)
         # tokens[b, i, j] = own[b, j] if i == j else pairs[b, j]
         tokens = torch.where(eye, own.unsqueeze(1), pairs.unsqueeze(1))  # [B, N, N, h]
         out = self._tail(tokens.reshape(b * n, n, h), absent_i.reshape(b * n, n))
         return out.view(b, n)
+
+    def value_and_baseline(self, enc, cont, disc, absent):
+        """:meth:`value` [B] and :meth:`baseline` [B, N] in one pass, equal to them up to float rounding (tested).
+
+        Agent i's baseline tokens are own[j] for j == i and pairs[j] otherwise, and the value's tokens are own[j]:
+        a group has only 2N distinct tokens. Their LayerNorm and query, key and value projections are computed
+        once, shared by the value and the N baselines. Every baseline's logits are rows of the 2N x 2N logits
+        between those tokens, with the keys that are not agent i's masked out, so one matrix product gives all
+        the attention outputs. Only the output projection and the residual LayerNorm run on all N x N tokens
+        (docs/training.md section 12)."""
+        if not self.joint:
+            return self.value(enc, absent), self.baseline(enc, cont, disc, absent)
+        attn = self.attn
+        b, n, d = enc.shape
+        h, dh = attn.heads, d // attn.heads
+        own = self.obs_embed(enc)
+        pairs = self.obs_act_embed(torch.cat([enc, action_flat(cont, disc)], -1))
+        x = attn.embedding_norm(torch.stack([own, pairs], 1))  # [B, 2 (own, pair), N, d]
+        q, k, v = (fc(x).view(b, 2, n, h, dh) for fc in (attn.fc_q, attn.fc_k, attn.fc_v))
+        logits = torch.einsum("bsjhk,btlhk->bhsjtl", q, k) / math.sqrt(dh)  # [B, H, 2, N(query), 2, N(key)]
+        keep = None if not bool(absent.any()) else 1 - absent  # None: every agent present, no masking to do
+
+        def pool(out, dim):  # masked mean over the tokens of dim
+            if keep is None:
+                return out.sum(dim) / (float(n) + EPSILON)
+            k = keep.view(b, *([1] * (dim - 1)), n, 1)
+            return (out * k).sum(dim) / (k.sum(dim) + EPSILON)
+
+        # the value: the own tokens attend to each other, as ResidualSelfAttention.forward
+        km = absent.view(b, 1, 1, n)
+        att = torch.softmax(logits[:, :, 0, :, 0] * (1 - km) - 1e6 * km, -1)  # own queries, own keys: [B, H, N, N]
+        ctx = (att @ v[:, 0].transpose(1, 2)).transpose(1, 2).reshape(b, n, d)
+        out = attn.residual_norm(attn.fc_out(ctx) + x[:, 0])
+        value = self._head(pool(out, 1), absent)
+
+        # agent i's baseline, over all 2N tokens as keys with those not its own masked out: its query j is own[i]
+        # if j == i else pair[j], its keys own[i] and pair[l] for l != i (a masked logit gets -1e6 as in forward:
+        # its weight is exactly 0), so one matrix product gives every agent's attention output
+        eye = torch.eye(n, dtype=torch.bool, device=enc.device)
+        by_query = logits.reshape(b, h, 2, n, 2 * n)  # [B, H, own/pair query, N, 2N keys]
+        qk = torch.where(eye.view(1, 1, n, n, 1), by_query[:, :, :1], by_query[:, :, 1:])  # [B, H, i, j, 2N]
+        shut = torch.cat([~eye, eye], -1).view(1, 1, n, 1, 2 * n).to(qk.dtype)  # [i, key]: 1 = not i's token
+        km = torch.maximum(shut, absent.repeat(1, 2).view(b, 1, 1, 1, 2 * n))
+        att = torch.softmax(qk * (1 - km) - 1e6 * km, -1).view(b, h, n * n, 2 * n)
+        ctx = att @ v.reshape(b, 2 * n, h, dh).transpose(1, 2)  # [B, H, i * j, dh]
+        ctx = ctx.view(b, h, n, n, dh).permute(0, 2, 3, 1, 4)  # [B, i, j, H, dh]
+        # the residual: slot j of agent i holds own[i] if j == i else pair[j], picked from the 2N tokens
+        slot = torch.where(eye, torch.arange(n).view(n, 1), torch.arange(n, 2 * n).view(1, n)).view(-1)
+        out = attn.fc_out(ctx.reshape(b, n, n, d)) + x.view(b, 2 * n, d)[:, slot].view(b, n, n, d)  # [B, i, j, d]
+        pooled = pool(attn.residual_norm(out), 2).reshape(b * n, d)
+        absent_i = absent.unsqueeze(1).expand(b, n, n).reshape(b * n, n)
+        return value, self._head(pooled, absent_i).view(b, n)

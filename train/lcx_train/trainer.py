@@ -72,6 +72,11 @@ def preset_kwargs(cfg):
 
 
 class Trainer:
+    # the two speed-ups of the update that do not live in the networks (docs/training.md section 12); False gives
+    # the update as before issue 13, for `python -m lcx_train bench --trainer ... --compare`
+    channels_last = True  # the convolutions read NHWC images (oneDNN's fast layout), converted once per minibatch
+    fused_adam = True  # one fused kernel for Adam's step over all parameters
+
     def __init__(self, cfg: config.Config | dict, run_dir, resume=False, quiet=False):
         cfg = config.coerce(cfg)
         self.cfg = cfg
@@ -91,7 +96,8 @@ class Trainer:
         self.actor = Actor(net.hidden_units, net.num_layers)
         self.critic = PocaCritic(net.hidden_units, net.num_layers, max_agents=self.n)
         p = cfg.poca
-        self.opt = torch.optim.Adam(list(self.actor.parameters()) + list(self.critic.parameters()), lr=p.learning_rate)
+        self.opt = torch.optim.Adam(list(self.actor.parameters()) + list(self.critic.parameters()), lr=p.learning_rate,
+                                    fused=self.fused_adam)
         self.steps = 0  # agent steps
         self.decisions = 0  # world decisions (the curriculum's clock)
         self.updates = 0
@@ -158,8 +164,7 @@ class Trainer:
         env_time = 0.0
         for t in range(t_len):
             obs[t] = self.obs
-            o = torch.from_numpy(self.obs)
-            c, d, lp = self.actor.act(o, generator=self.gen)
+            c, d, lp = self.actor.act(self._images(torch.from_numpy(self.obs)), generator=self.gen)
             cont[t], disc[t], logp[t] = c.numpy(), d.numpy(), lp.numpy()
             t0 = time.perf_counter()
             nobs, r, te, tr, info = self.env.step(Actor.env_action(c).numpy(), d.numpy().astype(np.uint8))
@@ -201,19 +206,19 @@ class Trainer:
         t1 = obs.shape[0]
         m, n = self.m, self.n
         og = torch.from_numpy(obs).view(t1 * m, n, *OBS_SHAPE)
+        # the observations after the segment have no action: zeros, and their baselines are dropped
+        cg = torch.cat([torch.from_numpy(cont).view(-1, n, N_CONT), torch.zeros(m, n, N_CONT)])
+        dg = torch.cat([torch.from_numpy(disc).view(-1, n), torch.zeros(m, n, dtype=torch.int64)])
         vals, bases = [], []
-        cg = torch.from_numpy(cont).view(-1, n, N_CONT)
-        dg = torch.from_numpy(disc).view(-1, n)
         absent = torch.zeros(chunk, n)
         for s in range(0, t1 * m, chunk):
             e = min(s + chunk, t1 * m)
-            enc = self.critic.encode(og[s:e].float())
-            vals.append(self.critic.value(enc, absent[: e - s]))
-            if s < (t1 - 1) * m:
-                e2 = min(e, (t1 - 1) * m)
-                bases.append(self.critic.baseline(enc[: e2 - s], cg[s:e2], dg[s:e2], absent[: e2 - s]))
+            enc = self.critic.encoder(self._images(og[s:e])).view(e - s, n, -1)
+            v, b = self.critic.value_and_baseline(enc, cg[s:e], dg[s:e], absent[: e - s])
+            vals.append(v)
+            bases.append(b)
         v = torch.cat(vals).view(t1, m).numpy()
-        b = torch.cat(bases).view(t1 - 1, m, n).numpy()
+        b = torch.cat(bases)[: (t1 - 1) * m].view(t1 - 1, m, n).numpy()
         return v, b
 
     # --- update --------------------------------------------------------------------
@@ -261,7 +266,7 @@ class Trainer:
         m, n = self.m, self.n
         t_len = roll["rew"].shape[0]
         return {
-            "obs": torch.from_numpy(roll["obs"][:t_len]).view(t_len * m, n, *OBS_SHAPE),
+            "obs": self._nhwc(torch.from_numpy(roll["obs"][:t_len]).view(t_len * m, n, *OBS_SHAPE)),
             "cont": torch.from_numpy(roll["cont"]).view(t_len * m, n, N_CONT),
             "disc": torch.from_numpy(roll["disc"]).view(t_len * m, n),
             "old_lp": torch.from_numpy(roll["logp"]).view(t_len * m, n, N_CONT + 1),
@@ -284,23 +289,37 @@ class Trainer:
             "t_obs": torch.from_numpy(to.astype(np.int64)).view(t_len * m, n),
         }
 
+    def _nhwc(self, obs):
+        """The rollout's uint8 observations [..., C, H, W] as the minibatches read them: NHWC if channels_last."""
+        return obs.movedim(-3, -1).contiguous() if self.channels_last else obs
+
+    def _images(self, obs, nhwc=False):
+        """uint8 observations [..., C, H, W] (or [..., H, W, C] if nhwc) -> float32 images [K, C, H, W], NHWC in
+        memory if channels_last (oneDNN's fast layout for these convolutions; converting uint8 that is already
+        NHWC costs a quarter of converting to NHWC on the way)."""
+        if nhwc:
+            return obs.reshape(-1, *OBS_SHAPE[1:], OBS_SHAPE[0]).float().permute(0, 3, 1, 2)
+        obs = obs.reshape(-1, *OBS_SHAPE)
+        if self.channels_last:
+            return obs.to(torch.float32, memory_format=torch.channels_last)
+        return obs.float()
+
     def _minibatch_step(self, batch, mb, beta, eps, keep, stats):
         """Loss on the group steps `mb`, one optimiser step, losses appended to `stats`."""
         p = self.cfg.poca
         n = self.n
         b = len(mb)
         cont, disc = batch["cont"][mb], batch["disc"][mb]
-        o = batch["obs"][mb].float()
-        mu, ls, probs = self.actor.dist(o.view(b * n, *OBS_SHAPE))
+        images = self._images(batch["obs"][mb], nhwc=self.channels_last)  # [b * n, C, H, W], actor and critic
+        mu, ls, probs = self.actor.dist(images)
         lp, ent = Actor.log_prob_entropy(mu, ls, probs, cont.view(b * n, N_CONT), disc.view(b * n))
         ones = torch.ones(b * n)
         pl = poca.policy_loss(batch["adv"][mb].view(-1), lp, batch["old_lp"][mb].view(b * n, N_CONT + 1), ones, eps)
         absent = torch.zeros(b, n)
-        enc = self.critic.encode(o)
-        v = self.critic.value(enc, absent)
+        enc = self.critic.encoder(images).view(b, n, -1)
+        v, bl_est = self.critic.value_and_baseline(enc, cont, disc, absent)
         ret = batch["ret"][mb]
         vl = poca.value_loss(v, batch["old_v"][mb], ret, torch.ones(b), eps)
-        bl_est = self.critic.baseline(enc, cont, disc, absent)
         bl = poca.value_loss(bl_est, batch["old_b"][mb], ret.unsqueeze(-1).expand(b, n), torch.ones(b, n), eps)
         if self.freeze_actor:  # critic warm-up after BC: value and baseline only
             loss = 0.5 * (vl + 0.5 * bl)
@@ -309,7 +328,7 @@ class Trainer:
         if keep > 0 and not self.freeze_actor:
             from .bc import bc_loss
 
-            bcl, _, _ = bc_loss(self.actor, o.view(b * n, *OBS_SHAPE), batch["t_cont"][mb].view(b * n, N_CONT),
+            bcl, _, _ = bc_loss(self.actor, images, batch["t_cont"][mb].view(b * n, N_CONT),
                                 batch["t_obs"][mb].view(b * n))
             loss = loss + keep * bcl
             stats["bc_loss"].append(bcl.item())
@@ -342,6 +361,8 @@ class Trainer:
         self.actor.load_state_dict(ck["actor"])
         self.critic.load_state_dict(ck["critic"])
         self.opt.load_state_dict(ck["opt"])
+        for g in self.opt.param_groups:  # a checkpoint saved before the fused step carries fused = None
+            g["fused"] = self.fused_adam
         self.steps, self.decisions, self.updates, self.episodes = ck["steps"], ck["decisions"], ck["updates"], ck["episodes"]
         self.wall_before = ck["wall_s"]
         self.episode_ends = list(ck["episode_ends"])

@@ -139,7 +139,8 @@ def test_critic_any_group_size(n):
     assert critic.baseline(enc, torch.zeros(1, n, 3), torch.zeros(1, n, dtype=torch.long), torch.zeros(1, n)).shape == (1, n)
 
 
-def test_the_split_baseline_equals_attention_over_every_agents_tokens_with_gradients():
+@pytest.mark.parametrize("padded", [False, True])
+def test_the_joint_value_and_baseline_equal_ml_agents_form_with_gradients(padded):
     torch.manual_seed(3)
     b, n = 5, 4
     critic = PocaCritic(32, 2, max_agents=n)
@@ -147,19 +148,38 @@ def test_the_split_baseline_equals_attention_over_every_agents_tokens_with_gradi
     cont = torch.randn(b, n, 3)
     disc = torch.randint(0, 2, (b, n))
     absent = torch.zeros(b, n)
-    absent[1, 3] = 1.0  # an agent padded out
+    if padded:
+        absent[1, 3] = 1.0  # an agent padded out
     results = []
-    for split in (False, True):
-        critic.split_baseline = split
+    for joint in (False, True):  # False: value() and baseline(), attention over all N x N tokens
+        critic.joint = joint
         critic.zero_grad()
         enc.grad = None
-        out = critic.baseline(enc, cont, disc, absent)
-        out.sum().backward()
-        results.append((out.detach(), enc.grad.clone(), critic.attn.fc_out.weight.grad.clone()))
-    (a, ga, wa), (s, gs, ws) = results
-    torch.testing.assert_close(s, a, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(gs, ga, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(ws, wa, atol=1e-5, rtol=1e-5)
+        v, base = critic.value_and_baseline(enc, cont, disc, absent)
+        (0.7 * v.sum() + (base * torch.arange(1.0, n + 1)).sum()).backward()
+        grads = [p.grad.clone() for p in critic.parameters() if p.grad is not None]
+        results.append((v.detach(), base.detach(), enc.grad.clone(), grads))
+    (va, ba, ga, wa), (vj, bj, gj, wj) = results
+    torch.testing.assert_close(vj, va, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(bj, ba, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(gj, ga, atol=1e-5, rtol=1e-5)
+    assert len(wj) == len(wa) == len(list(critic.parameters())) - 6  # the encoder's parameters get no gradient
+    for x, y in zip(wj, wa, strict=True):
+        torch.testing.assert_close(x, y, atol=1e-5, rtol=1e-5)
+    # and the baseline does depend on the other agents' actions (the comparison above is not vacuous)
+    other = cont.clone()
+    other[:, 1] += 1.0
+    assert not torch.allclose(critic.value_and_baseline(enc, other, disc, absent)[1][:, 0], bj[:, 0])
+
+
+def test_the_encoders_second_convolution_is_conv2d_in_either_memory_layout():
+    torch.manual_seed(5)
+    enc = SimpleVisualEncoder(32)
+    x = torch.rand(6, *OBS_SHAPE)
+    y = torch.nn.functional.leaky_relu(enc.conv1(x), 0.01)
+    want = torch.flatten(enc.conv2(y), 1)
+    torch.testing.assert_close(enc._conv2(y), want, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(enc._conv2(y.contiguous(memory_format=torch.channels_last)), want, atol=1e-5, rtol=1e-5)
 
 
 def test_the_fused_layer_norm_is_the_written_out_one():
