@@ -107,7 +107,7 @@ def cmd_bench(a):
     if a.trainer:
         import torch
 
-        from .networks import LayerNorm, PocaCritic
+        from .networks import LayerNorm, PocaCritic, SimpleVisualEncoder, Swish
         from .trainer import Trainer
         from .trainer_bench import measure
 
@@ -115,12 +115,14 @@ def cmd_bench(a):
         # --compare, in one run: the update as before issue 13 (one torch thread, the default then), then with
         # each speed-up added in turn, then the trainer as it is now (the config's threads; docs/training.md
         # section 12)
-        steps = [("before", {}), ("fused_layer_norm", {"fused": True}), ("joint_critic", {"joint": True}),
-                 ("channels_last", {"channels_last": True}), ("fused_adam", {"fused_adam": True}), ("now", {})]
-        flags = {"fused": False, "joint": False, "channels_last": False, "fused_adam": False}
+        steps = [("before", {}), ("fused_layer_norm", {"layer_norm": True}), ("joint_critic", {"joint": True}),
+                 ("channels_last", {"channels_last": True}), ("fused_adam", {"fused_adam": True}),
+                 ("silu_and_conv2_product", {"silu": True, "conv2_product": True}), ("now", {})]
+        flags = dict.fromkeys(["layer_norm", "joint", "channels_last", "fused_adam", "silu", "conv2_product"], False)
         for name, change in steps if a.compare else [("now", {})]:
-            flags.update({k: True for k in flags} if name == "now" else change)
-            LayerNorm.fused, PocaCritic.joint = flags["fused"], flags["joint"]
+            flags.update(dict.fromkeys(flags, True) if name == "now" else change)
+            LayerNorm.fused, PocaCritic.joint, Swish.fused = flags["layer_norm"], flags["joint"], flags["silu"]
+            SimpleVisualEncoder.conv2_product = flags["conv2_product"]
             Trainer.channels_last, Trainer.fused_adam = flags["channels_last"], flags["fused_adam"]
             overrides = _parse_set(a.set)
             if name != "now":

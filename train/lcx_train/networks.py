@@ -38,10 +38,13 @@ def _linear(n_in, n_out, gain=1.0, init="kaiming"):
 
 
 class Swish(nn.Module):
-    """x * sigmoid(x), as F.silu computes it in one kernel (the export writes Sigmoid and Mul from the weights)."""
+    """x * sigmoid(x), as F.silu computes it in one kernel (the export writes Sigmoid and Mul from the weights);
+    ``fused = False`` gives the two operators, for ``python -m lcx_train bench --trainer ... --compare``."""
+
+    fused = True
 
     def forward(self, x):
-        return F.silu(x)
+        return F.silu(x) if self.fused else x * torch.sigmoid(x)
 
 
 class LayerNorm(nn.Module):
@@ -85,9 +88,13 @@ class SimpleVisualEncoder(nn.Module):
         self.flat = 32 * s2h * s2w
         self.dense = _linear(self.flat, hidden, gain=1.41)
 
+    # True: conv2 as one matrix product (_conv2); False: nn.Conv2d (the same numbers; kept for
+    # `python -m lcx_train bench --trainer ... --compare`)
+    conv2_product = True
+
     def forward(self, x):
         x = F.leaky_relu(self.conv1(x), 0.01)
-        x = F.leaky_relu(self._conv2(x), 0.01)
+        x = F.leaky_relu(self._conv2(x) if self.conv2_product else torch.flatten(self.conv2(x), 1), 0.01)
         return F.leaky_relu(self.dense(x), 0.01)
 
     def _conv2(self, x):
