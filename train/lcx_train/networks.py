@@ -236,7 +236,7 @@ class PocaCritic(nn.Module):
         return self.head(self.body(torch.cat([pooled, n], -1))).squeeze(-1)
 
     def encode(self, obs):
-        """obs [B, N, *OBS_SHAPE] -> [B, N, hidden]."""
+        """obs [B, N, *OBS_SHAPE] -> [B, N, hidden] (a channels_last layout of the images is kept)."""
         b, n = obs.shape[:2]
         return self.encoder(obs.reshape(b * n, *obs.shape[2:])).view(b, n, -1)
 
@@ -306,7 +306,8 @@ class PocaCritic(nn.Module):
         ctx = att @ v.reshape(b, 2 * n, h, dh).transpose(1, 2)  # [B, H, i * j, dh]
         ctx = ctx.view(b, h, n, n, dh).permute(0, 2, 3, 1, 4)  # [B, i, j, H, dh]
         # the residual: slot j of agent i holds own[i] if j == i else pair[j], picked from the 2N tokens
-        slot = torch.where(eye, torch.arange(n).view(n, 1), torch.arange(n, 2 * n).view(1, n)).view(-1)
+        token = torch.arange(2 * n, device=enc.device)
+        slot = torch.where(eye, token[:n].view(n, 1), token[n:].view(1, n)).view(-1)
         out = attn.fc_out(ctx.reshape(b, n, n, d)) + x.view(b, 2 * n, d)[:, slot].view(b, n, n, d)  # [B, i, j, d]
         pooled = pool(attn.residual_norm(out), 2).reshape(b * n, d)
         absent_i = absent.unsqueeze(1).expand(b, n, n).reshape(b * n, n)

@@ -202,10 +202,9 @@ class Trainer:
     # --- critic evaluation ---------------------------------------------------------
     @torch.no_grad()
     def _values_baselines(self, obs, cont, disc, chunk=256):
-        """obs [T+1, K, ...] uint8 -> values [T+1, M], baselines [T, M, N]."""
-        t1 = obs.shape[0]
+        """obs [(T+1) * M, N, ...] uint8 (:meth:`_group_obs`) -> values [T+1, M], baselines [T, M, N]."""
         m, n = self.m, self.n
-        og = torch.from_numpy(obs).view(t1 * m, n, *OBS_SHAPE)
+        t1 = obs.shape[0] // m
         # the observations after the segment have no action: zeros, and their baselines are dropped
         cg = torch.cat([torch.from_numpy(cont).view(-1, n, N_CONT), torch.zeros(m, n, N_CONT)])
         dg = torch.cat([torch.from_numpy(disc).view(-1, n), torch.zeros(m, n, dtype=torch.int64)])
@@ -213,7 +212,7 @@ class Trainer:
         absent = torch.zeros(chunk, n)
         for s in range(0, t1 * m, chunk):
             e = min(s + chunk, t1 * m)
-            enc = self.critic.encoder(self._images(og[s:e])).view(e - s, n, -1)
+            enc = self.critic.encode(self._images(obs[s:e], nhwc=self.channels_last).view(e - s, n, *OBS_SHAPE))
             v, b = self.critic.value_and_baseline(enc, cg[s:e], dg[s:e], absent[: e - s])
             vals.append(v)
             bases.append(b)
@@ -231,11 +230,12 @@ class Trainer:
     def update(self, roll):
         """One MA-POCA update over a rollout: advantages, then num_epoch passes of minibatches."""
         p = self.cfg.poca
-        values, baselines, returns, adv = self._advantages(roll)
+        obs = self._group_obs(roll)
+        values, baselines, returns, adv = self._advantages(roll, obs)
         lr, beta, eps = self.schedules()
         for g in self.opt.param_groups:
             g["lr"] = lr
-        batch = self._flat_batch(roll, values, baselines, returns, adv)
+        batch = self._flat_batch(roll, obs, values, baselines, returns, adv)
         idx = np.nonzero(roll["valid"].reshape(-1))[0]  # group steps (t * M + w)
         groups = max(1, p.batch_size // self.n)
         stats = {"policy_loss": [], "value_loss": [], "baseline_loss": [], "entropy": [], "bc_loss": []}
@@ -251,22 +251,28 @@ class Trainer:
         out.update(value_mean=float(values.mean()), lr=lr, beta=beta, epsilon=eps)
         return out
 
-    def _advantages(self, roll):
-        """Values, per-agent baselines, lambda-returns and normalised advantages of a rollout."""
+    def _advantages(self, roll, obs):
+        """Values, per-agent baselines, lambda-returns and normalised advantages of a rollout (obs: _group_obs)."""
         p = self.cfg.poca
-        values, baselines = self._values_baselines(roll["obs"], roll["cont"], roll["disc"])
+        values, baselines = self._values_baselines(obs, roll["cont"], roll["disc"])
         returns = poca.lambda_returns(roll["rew"], values, roll["term"], roll["trunc"], p.gamma, p.lambd)  # [T, M]
         adv = returns[:, :, None] - baselines  # [T, M, N]
         va = adv[roll["valid"]]
         adv = (adv - va.mean()) / (va.std() + 1e-10)
         return values, baselines, returns, adv
 
-    def _flat_batch(self, roll, values, baselines, returns, adv):
-        """The rollout as tensors indexed by group step (t * M + w)."""
+    def _group_obs(self, roll):
+        """The rollout's uint8 observations by group step (t * M + w), [(T+1) * M, N, ...], in the layout the
+        critic's pass and the minibatches read: NHWC if channels_last (one conversion per update, for both)."""
+        obs = torch.from_numpy(roll["obs"]).view(-1, self.n, *OBS_SHAPE)
+        return obs.movedim(-3, -1).contiguous() if self.channels_last else obs
+
+    def _flat_batch(self, roll, obs, values, baselines, returns, adv):
+        """The rollout as tensors indexed by group step (t * M + w); obs from :meth:`_group_obs`."""
         m, n = self.m, self.n
         t_len = roll["rew"].shape[0]
         return {
-            "obs": self._nhwc(torch.from_numpy(roll["obs"][:t_len]).view(t_len * m, n, *OBS_SHAPE)),
+            "obs": obs[: t_len * m],
             "cont": torch.from_numpy(roll["cont"]).view(t_len * m, n, N_CONT),
             "disc": torch.from_numpy(roll["disc"]).view(t_len * m, n),
             "old_lp": torch.from_numpy(roll["logp"]).view(t_len * m, n, N_CONT + 1),
@@ -288,10 +294,6 @@ class Trainer:
             "t_cont": torch.from_numpy(tc).view(t_len * m, n, N_CONT),
             "t_obs": torch.from_numpy(to.astype(np.int64)).view(t_len * m, n),
         }
-
-    def _nhwc(self, obs):
-        """The rollout's uint8 observations [..., C, H, W] as the minibatches read them: NHWC if channels_last."""
-        return obs.movedim(-3, -1).contiguous() if self.channels_last else obs
 
     def _images(self, obs, nhwc=False):
         """uint8 observations [..., C, H, W] (or [..., H, W, C] if nhwc) -> float32 images [K, C, H, W], NHWC in
@@ -316,7 +318,7 @@ class Trainer:
         ones = torch.ones(b * n)
         pl = poca.policy_loss(batch["adv"][mb].view(-1), lp, batch["old_lp"][mb].view(b * n, N_CONT + 1), ones, eps)
         absent = torch.zeros(b, n)
-        enc = self.critic.encoder(images).view(b, n, -1)
+        enc = self.critic.encode(images.view(b, n, *OBS_SHAPE))
         v, bl_est = self.critic.value_and_baseline(enc, cont, disc, absent)
         ret = batch["ret"][mb]
         vl = poca.value_loss(v, batch["old_v"][mb], ret, torch.ones(b), eps)
