@@ -17,12 +17,12 @@ pub const MAX_TOKEN_LEN: usize = 128;
 /// Why a tokens file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum TokensError {
-    #[error("cannot read the tokens file {path}: {source}")]
+    #[error("cannot read the tokens file {path}")]
     Read {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("cannot write the tokens file {path}: {source}")]
+    #[error("cannot write the tokens file {path}")]
     Write {
         path: PathBuf,
         source: std::io::Error,
@@ -37,8 +37,8 @@ pub enum TokensError {
     Empty { path: PathBuf },
     #[error("{path} holds no token for agent {agent}")]
     NoTokenFor { path: PathBuf, agent: u64 },
-    #[error("cannot read random bytes for new tokens: {0}")]
-    Random(std::io::Error),
+    #[error("cannot read random bytes for new tokens")]
+    Random(#[source] std::io::Error),
 }
 
 /// The agents' tokens, by agent id.

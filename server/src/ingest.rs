@@ -145,7 +145,11 @@ pub fn writer_loop(
             Ok(answer) => answer,
             Err(e) => {
                 let e = Arc::new(e);
-                tracing::error!(error = %e, jobs = group.len(), "group commit failed; nothing acknowledged");
+                tracing::error!(
+                    error = %lcx_proto::error_text(&*e),
+                    jobs = group.len(),
+                    "group commit failed; nothing acknowledged"
+                );
                 totals = before;
                 for job in group.drain(..) {
                     let _ = job.reply.send(Err(WriteFailure::Storage(Arc::clone(&e))));

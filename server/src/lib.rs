@@ -72,7 +72,7 @@ impl Default for Config {
 pub enum ServerError {
     #[error(transparent)]
     Store(#[from] StoreError),
-    #[error("serving failed: {0}")]
+    #[error("serving failed")]
     Io(#[from] std::io::Error),
     #[error("the writer thread panicked")]
     WriterPanicked,

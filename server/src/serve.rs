@@ -101,7 +101,7 @@ pub async fn serve(
         let connection = graceful.watch(connection);
         tokio::spawn(async move {
             if let Err(e) = connection.await {
-                tracing::debug!(error = %e, "connection ended with an error");
+                tracing::debug!(error = %lcx_proto::error_text(&e), "connection ended with an error");
             }
             drop(permit);
         });

@@ -13,9 +13,9 @@ use rusqlite::{Connection, OptionalExtension, params};
 /// Errors from the store.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("database error: {0}")]
+    #[error("the database failed")]
     Sqlite(#[from] rusqlite::Error),
-    #[error("cannot create the database folder {path}: {source}")]
+    #[error("cannot create the database folder {path}")]
     Folder {
         path: String,
         source: std::io::Error,
