@@ -1,6 +1,6 @@
 //! Batched-environment throughput: agent-decisions per second (4 agents per
-//! world, 10 obstacles, grid-union landmarks, encoding included), single
-//! thread and all cores (rayon across worlds).
+//! world, 10 obstacles, grid-union landmarks, the bounded world preset,
+//! encoding included), single thread and all cores (rayon across worlds).
 //!
 //! `cargo bench -p lcx-sim --bench env_throughput [-- --worlds 64 --secs 5 --solver-iterations 4]`
 
@@ -51,7 +51,7 @@ fn run(
         world: WorldConfig {
             solver_iterations: iters,
             free_space_shortcut: shortcut,
-            ..Default::default()
+            ..WorldConfig::bounded()
         },
         threads,
         ..Default::default()
@@ -159,7 +159,7 @@ fn main() {
         },
         world: WorldConfig {
             solver_iterations: iters,
-            ..Default::default()
+            ..WorldConfig::bounded()
         },
         ..Default::default()
     };
@@ -169,7 +169,7 @@ fn main() {
         WorldConfig {
             solver_iterations: iters,
             free_space_shortcut: false,
-            ..Default::default()
+            ..WorldConfig::bounded()
         },
     );
     w.add_start_agents(4);

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use futures_util::{SinkExt, StreamExt};
 use lcx_proto::sim_api::{ActRequest, ActResponse, RegisterRequest, RegisterResponse, STREAM_PATH};
 use lcx_sim::server::{Clock, ServerConfig, SimServer};
-use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig};
+use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
 use tokio_tungstenite::tungstenite::Message;
 
 #[derive(Clone, Copy, PartialEq)]
@@ -91,6 +91,7 @@ async fn measure(transport: Transport, secs: f64) -> (u64, f64, u64) {
             clock: Clock::Lockstep,
             timeout: Duration::from_secs(2),
             max_agents: 4,
+            world: WorldConfig::bounded(),
             ..Default::default()
         },
     );

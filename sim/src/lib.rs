@@ -48,8 +48,14 @@ pub enum SimError {
     },
     #[error("cannot encode the map as JSON")]
     MapEncode(#[source] serde_json::Error),
-    #[error("cannot access {}", path.display())]
-    Io {
+    #[error("cannot read {}", path.display())]
+    Read {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot write {}", path.display())]
+    Write {
         path: std::path::PathBuf,
         #[source]
         source: std::io::Error,
@@ -60,10 +66,16 @@ pub enum SimError {
         #[source]
         source: rayon::ThreadPoolBuildError,
     },
-    /// A plotting failure (plotters' errors are generic over the backend,
-    /// so its text is kept).
-    #[error("rendering failed: {0}")]
-    Render(String),
-    #[error("complex: {0}")]
+    /// A plotting failure (plotters' error type is generic over the
+    /// backend, so it is boxed).
+    #[error("cannot draw {}", path.display())]
+    Render {
+        path: std::path::PathBuf,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    #[error("an observation has {} floats, got {got}", lcx_proto::sensor::OBS_LEN)]
+    ObservationLength { got: usize },
+    #[error("the landmark complex refused the change")]
     Complex(#[from] lcx_proto::complex::ComplexError),
 }

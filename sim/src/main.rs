@@ -1,18 +1,24 @@
-//! `lcx-sim`: generate scenarios, serve the world, benchmark the batched env.
+//! `lcx-sim`: generate scenarios, render an agent's sensor grid, serve the
+//! world over HTTP.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use lcx_proto::drive::Drive;
 use lcx_proto::grid_sensor::EncoderLayout;
+use lcx_proto::preset::WorldPreset;
 use lcx_proto::sim_api::Pose;
 use lcx_sim::server::{Clock, ServerConfig, SimServer};
 use lcx_sim::{LandmarkMode, MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
 
 #[derive(Parser)]
-#[command(name = "lcx-sim", version, about = "LCX world: scenarios, sim server")]
+#[command(
+    name = "lcx-sim",
+    version,
+    about = "LCX world: scenarios, sensor grids, sim server"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -97,27 +103,59 @@ struct ServeArgs {
     preset: PresetArgs,
 }
 
-/// The world's preset: how actions move robots and which grid layout the
-/// agents encode (the sim tells each agent both when it registers). The
-/// defaults are the paper's.
+/// The world's preset ([`WorldPreset`]) on the command line: how actions
+/// move robots and which grid layout the agents encode (the sim tells each
+/// agent both when it registers). The defaults are [`WorldPreset::default`].
 #[derive(Args, Clone, Copy)]
 struct PresetArgs {
     /// `unity` (the authors' Unity rigid body, about 33 m/s) or `bounded`
     /// (a 2 m/s velocity command, realistic robots).
-    #[arg(long, default_value_t = Drive::Unity)]
+    #[arg(long, default_value_t = WorldPreset::default().drive)]
     drive: Drive,
-    /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (the
-    /// layout of LCX before issue 12: row 0 ahead, a 15 m disk).
-    #[arg(long, default_value_t = EncoderLayout::GridSensor)]
+    /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (row 0
+    /// ahead, column 0 left, point landmarks, a 15 m disk).
+    #[arg(long, default_value_t = WorldPreset::default().encoder)]
     encoder: EncoderLayout,
 }
 
 impl PresetArgs {
-    fn world(self) -> WorldConfig {
-        WorldConfig {
+    fn preset(self) -> WorldPreset {
+        WorldPreset {
             drive: self.drive,
             encoder: self.encoder,
-            ..Default::default()
+        }
+    }
+
+    fn world(self) -> WorldConfig {
+        WorldConfig::with_preset(self.preset())
+    }
+}
+
+/// Landmark placement on the command line ([`LandmarkMode`]).
+#[derive(ValueEnum, Clone, Copy, PartialEq, Eq, Debug)]
+enum ModeArg {
+    /// The papers' LPA: a grid point gets a landmark only when no landmark
+    /// within the footprint radius is visible from it.
+    Lpa,
+    /// A landmark on every free grid point of every footprint (what the
+    /// authors' Unity code produces).
+    GridUnion,
+}
+
+impl From<LandmarkMode> for ModeArg {
+    fn from(m: LandmarkMode) -> Self {
+        match m {
+            LandmarkMode::Lpa => ModeArg::Lpa,
+            LandmarkMode::GridUnion => ModeArg::GridUnion,
+        }
+    }
+}
+
+impl From<ModeArg> for LandmarkMode {
+    fn from(m: ModeArg) -> Self {
+        match m {
+            ModeArg::Lpa => LandmarkMode::Lpa,
+            ModeArg::GridUnion => LandmarkMode::GridUnion,
         }
     }
 }
@@ -135,9 +173,9 @@ struct GenArgs {
     /// Landmark destruction probability p_l.
     #[arg(long, default_value_t = 0.0)]
     destroy: f32,
-    /// Landmark placement: lpa | grid-union.
-    #[arg(long, default_value = "grid-union")]
-    mode: String,
+    /// Landmark placement.
+    #[arg(long, value_enum, default_value_t = ModeArg::from(LandmarkMode::default()))]
+    mode: ModeArg,
     /// Footprint radii B, comma separated.
     #[arg(long, default_value = "20,23,15", value_delimiter = ',')]
     footprints: Vec<f32>,
@@ -147,20 +185,19 @@ struct GenArgs {
 }
 
 impl GenArgs {
-    fn config(&self) -> anyhow::Result<ScenarioConfig> {
-        let landmark_mode: LandmarkMode = self.mode.parse()?;
-        Ok(ScenarioConfig {
+    fn config(&self) -> ScenarioConfig {
+        ScenarioConfig {
             seed: self.seed,
             obstacles: match self.occupancy {
                 Some(f) => ObstacleSpec::Occupancy(if f > 1.0 { f / 100.0 } else { f }),
                 None => ObstacleSpec::Count(self.obstacles),
             },
-            landmark_mode,
+            landmark_mode: self.mode.into(),
             footprints: self.footprints.clone(),
             destroy: self.destroy,
             agents: self.starts,
             ..Default::default()
-        })
+        }
     }
 }
 
@@ -194,16 +231,14 @@ fn scenario(
     png: Option<PathBuf>,
     scale: f32,
 ) -> anyhow::Result<()> {
-    let map = MapFile::generate(&scen.config()?)?;
+    let map = MapFile::generate(&scen.config())?;
     println!("{}", map.summary());
     if let Some(p) = out {
-        map.save(&p)
-            .with_context(|| format!("writing {}", p.display()))?;
+        map.save(&p)?;
         tracing::info!(path = %p.display(), "map written");
     }
     if let Some(p) = png {
-        map.render_png(&p, scale)
-            .with_context(|| format!("rendering {}", p.display()))?;
+        map.render_png(&p, scale)?;
         tracing::info!(path = %p.display(), "png written");
     }
     Ok(())
@@ -220,8 +255,8 @@ fn grid(
     preset: PresetArgs,
 ) -> anyhow::Result<()> {
     let map = match map {
-        Some(p) => MapFile::load(&p).with_context(|| format!("loading {}", p.display()))?,
-        None => MapFile::generate(&scen.config()?)?,
+        Some(p) => MapFile::load(&p)?,
+        None => MapFile::generate(&scen.config())?,
     };
     println!("{}", map.summary());
     let n = map.starts.len();
@@ -254,10 +289,10 @@ fn grid(
 /// thread until a shutdown signal.
 fn serve(mut args: ServeArgs) -> anyhow::Result<()> {
     let map = match &args.map {
-        Some(p) => MapFile::load(p).with_context(|| format!("loading {}", p.display()))?,
+        Some(p) => MapFile::load(p)?,
         None => {
             args.scen.starts = args.scen.starts.max(args.agents);
-            MapFile::generate(&args.scen.config()?)?
+            MapFile::generate(&args.scen.config())?
         }
     };
     tracing::info!("{}", map.summary());

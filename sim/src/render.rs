@@ -26,54 +26,56 @@ impl MapFile {
                 ((a.y_max - y + margin) * scale).round() as i32,
             )
         };
-        let err = |e: String| SimError::Render(e);
+        let err = |e: DrawingAreaErrorKind<_>| SimError::Render {
+            path: path.to_path_buf(),
+            source: Box::new(e),
+        };
         let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        root.fill(&WHITE).map_err(err)?;
         // walls
         root.draw(&Rectangle::new(
             [to_px(a.x_min, a.y_max), to_px(a.x_max, a.y_min)],
             ShapeStyle::from(&BLACK).stroke_width(3),
         ))
-        .map_err(|e| err(e.to_string()))?;
+        .map_err(err)?;
         let grey = RGBColor(140, 140, 140);
         for o in &self.obstacles {
             root.draw(&Rectangle::new(
                 [to_px(o.x_min, o.y_max), to_px(o.x_max, o.y_min)],
                 grey.filled(),
             ))
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(err)?;
         }
         let r = (0.9 * scale).max(2.0) as i32;
         for l in &self.landmarks {
             let p = to_px(l.x, l.y);
             if l.destroyed {
                 root.draw(&Cross::new(p, r, ShapeStyle::from(&RED).stroke_width(2)))
-                    .map_err(|e| err(e.to_string()))?;
+                    .map_err(err)?;
             } else {
-                root.draw(&Circle::new(p, r, BLUE.filled()))
-                    .map_err(|e| err(e.to_string()))?;
+                root.draw(&Circle::new(p, r, BLUE.filled())).map_err(err)?;
             }
         }
         let green = RGBColor(0, 160, 0);
         for s in &self.starts {
             let p = to_px(s.x, s.y);
             root.draw(&Circle::new(p, (2.0 * scale) as i32, green.filled()))
-                .map_err(|e| err(e.to_string()))?;
+                .map_err(err)?;
             let q = to_px(s.x + 8.0 * s.theta.cos(), s.y + 8.0 * s.theta.sin());
             root.draw(&PathElement::new(
                 vec![p, q],
                 ShapeStyle::from(&green).stroke_width(3),
             ))
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(err)?;
             // sensor footprint
             root.draw(&Circle::new(
                 p,
                 (lcx_proto::sensor::SENSOR_RANGE * scale) as i32,
                 ShapeStyle::from(&green).stroke_width(1),
             ))
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(err)?;
         }
-        root.present().map_err(|e| err(e.to_string()))?;
+        root.present().map_err(err)?;
         Ok(())
     }
 }
@@ -92,15 +94,15 @@ pub fn render_observation_png(
 ) -> Result<(), SimError> {
     use plotters::prelude::*;
     if obs.len() != OBS_LEN {
-        return Err(SimError::Render(format!(
-            "an observation has {OBS_LEN} floats, got {}",
-            obs.len()
-        )));
+        return Err(SimError::ObservationLength { got: obs.len() });
     }
     let side = GRID as u32 * cell_px;
-    let err = |e: String| SimError::Render(e);
+    let err = |e: DrawingAreaErrorKind<_>| SimError::Render {
+        path: path.to_path_buf(),
+        source: Box::new(e),
+    };
     let root = BitMapBackend::new(path, (side, side)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    root.fill(&WHITE).map_err(err)?;
     let colours = [
         (CH_UNDETECTED, RGBColor(30, 80, 230)),
         (CH_AGENT, RGBColor(0, 170, 0)),
@@ -128,7 +130,7 @@ pub fn render_observation_png(
             let (x0, y0) = ((col as u32 * cell_px) as i32, (row as u32 * cell_px) as i32);
             let (x1, y1) = (x0 + cell_px as i32 - 1, y0 + cell_px as i32 - 1);
             root.draw(&Rectangle::new([(x0, y0), (x1, y1)], colour.filled()))
-                .map_err(|e| err(e.to_string()))?;
+                .map_err(err)?;
         }
     }
     let c = (side / 2) as i32;
@@ -137,12 +139,12 @@ pub fn render_observation_png(
         (cell_px / 3).max(2) as i32,
         BLACK.filled(),
     ))
-    .map_err(|e| err(e.to_string()))?;
+    .map_err(err)?;
     root.draw(&PathElement::new(
         vec![(c, c), (c, c - 2 * cell_px as i32)],
         ShapeStyle::from(&BLACK).stroke_width(2),
     ))
-    .map_err(|e| err(e.to_string()))?;
-    root.present().map_err(|e| err(e.to_string()))?;
+    .map_err(err)?;
+    root.present().map_err(err)?;
     Ok(())
 }

@@ -7,8 +7,7 @@
 
 use std::time::Duration;
 
-use lcx_proto::drive::Drive;
-use lcx_proto::grid_sensor::EncoderLayout;
+use lcx_proto::preset::WorldPreset;
 use lcx_proto::sensor::{OBS_LEN, Scan};
 use lcx_proto::sim_api::{ActRequest, ActResponse, RegisterRequest, RegisterResponse};
 use lcx_sim::server::{Clock, ServerConfig, SimServer};
@@ -18,16 +17,10 @@ use lcx_sim::{
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn server_scan_plus_agent_encoder_equals_batched_env() {
-    let presets = [
-        (Drive::Unity, EncoderLayout::GridSensor),
-        (Drive::Bounded, EncoderLayout::Lcx),
-    ];
-    for ((drive, encoder), seed) in presets.into_iter().flat_map(|p| [(p, 3u64), (p, 17)]) {
-        let world = WorldConfig {
-            drive,
-            encoder,
-            ..Default::default()
-        };
+    let presets = [WorldPreset::PAPER, WorldPreset::BOUNDED];
+    for (preset, seed) in presets.into_iter().flat_map(|p| [(p, 3u64), (p, 17)]) {
+        let WorldPreset { drive, encoder } = preset;
+        let world = WorldConfig::with_preset(preset);
         let map = MapFile::generate(&ScenarioConfig {
             seed,
             obstacles: ObstacleSpec::Count(10),

@@ -11,7 +11,7 @@ use lcx_proto::sim_api::{
     WorldState,
 };
 use lcx_sim::server::{Clock, ServerConfig, SimServer, app};
-use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig};
+use lcx_sim::{MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
 use tower::ServiceExt;
 
 fn map() -> MapFile {
@@ -24,6 +24,15 @@ fn map() -> MapFile {
     .unwrap()
 }
 
+/// The server's defaults in the bounded world (the bounded drive, the `lcx`
+/// layout): what these tests' poses, contacts and scans are written for.
+fn bounded() -> ServerConfig {
+    ServerConfig {
+        world: WorldConfig::bounded(),
+        ..Default::default()
+    }
+}
+
 fn server(clock: Clock, timeout_ms: u64) -> SimServer {
     SimServer::new(
         map(),
@@ -31,7 +40,7 @@ fn server(clock: Clock, timeout_ms: u64) -> SimServer {
             clock,
             timeout: Duration::from_millis(timeout_ms),
             max_agents: 4,
-            ..Default::default()
+            ..bounded()
         },
     )
 }
@@ -308,7 +317,7 @@ async fn max_ticks_ends_the_world() {
         map(),
         ServerConfig {
             max_ticks: Some(3),
-            ..Default::default()
+            ..bounded()
         },
     );
     s.register(RegisterRequest::default()).await.unwrap();
@@ -336,7 +345,7 @@ async fn lockstep_waits_for_the_expected_agents_before_the_first_tick() {
         ServerConfig {
             wait_for: 2,
             timeout: std::time::Duration::from_secs(5),
-            ..Default::default()
+            ..bounded()
         },
     );
     let first = s
@@ -387,7 +396,7 @@ fn dist_to_nearest_box(w: &WorldState, x: f32, y: f32) -> f32 {
 #[tokio::test]
 async fn a_hold_is_one_request_with_the_physics_of_acting_every_tick() {
     let action = [1.0, 0.2, 0.3];
-    let held = SimServer::new(map(), ServerConfig::default());
+    let held = SimServer::new(map(), bounded());
     held.register(RegisterRequest::default()).await.unwrap();
     let r = held
         .act(ActRequest {
@@ -397,7 +406,7 @@ async fn a_hold_is_one_request_with_the_physics_of_acting_every_tick() {
         .await
         .unwrap();
     assert_eq!(r.tick, 40);
-    let stepped = SimServer::new(map(), ServerConfig::default());
+    let stepped = SimServer::new(map(), bounded());
     stepped.register(RegisterRequest::default()).await.unwrap();
     for _ in 0..40 {
         stepped.act(ActRequest::new(0, action)).await.unwrap();
@@ -414,7 +423,7 @@ async fn lockstep_runs_the_other_agents_through_a_hold() {
         map(),
         ServerConfig {
             timeout: Duration::from_secs(5),
-            ..Default::default()
+            ..bounded()
         },
     );
     s.register(RegisterRequest::default()).await.unwrap();
@@ -453,7 +462,7 @@ async fn lockstep_runs_the_other_agents_through_a_hold() {
 #[tokio::test]
 async fn wake_conditions_end_a_hold_early() {
     // backing into the start corner: the wall comes within reach
-    let s = SimServer::new(map(), ServerConfig::default());
+    let s = SimServer::new(map(), bounded());
     s.register(RegisterRequest::default()).await.unwrap();
     let w = s.world_state();
     let p = w.agents[0].pose;
@@ -483,7 +492,7 @@ async fn wake_conditions_end_a_hold_early() {
     );
 
     // driving forward: a new landmark comes within range
-    let s = SimServer::new(map(), ServerConfig::default());
+    let s = SimServer::new(map(), bounded());
     let reg = s.register(RegisterRequest::default()).await.unwrap();
     let before: Vec<u32> = reg.scan.landmarks.iter().map(|l| l.id).collect();
     let wake = WakeOn {
@@ -505,7 +514,7 @@ async fn wake_conditions_end_a_hold_early() {
         r.tick
     );
     // the same hold with every landmark known to the agent is not woken by any
-    let s3 = SimServer::new(map(), ServerConfig::default());
+    let s3 = SimServer::new(map(), bounded());
     s3.register(RegisterRequest::default()).await.unwrap();
     let mut known = Vec::new();
     for l in &s3.world_state().landmarks {
@@ -519,7 +528,7 @@ async fn wake_conditions_end_a_hold_early() {
     };
     assert_eq!(s3.act(all_known).await.unwrap().tick, 300);
     // one tick earlier nothing new was in range: a hold of r.tick - 1 ticks runs to its end
-    let s2 = SimServer::new(map(), ServerConfig::default());
+    let s2 = SimServer::new(map(), bounded());
     s2.register(RegisterRequest::default()).await.unwrap();
     if r.tick > 1 {
         let r2 = s2
@@ -721,7 +730,7 @@ async fn in_turn_answers_come_in_id_order_within_a_tick() {
         ServerConfig {
             wait_for: 2,
             timeout: Duration::from_secs(5),
-            ..Default::default()
+            ..bounded()
         },
     );
     let in_turn = RegisterRequest {

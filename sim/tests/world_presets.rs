@@ -40,10 +40,11 @@ fn pose(x: f32, y: f32, theta: f32) -> Pose {
     Pose { x, y, theta }
 }
 
+/// The Unity drive with the `lcx` layout's 15 m scan.
 fn unity() -> WorldConfig {
     WorldConfig {
         drive: Drive::Unity,
-        ..Default::default()
+        ..WorldConfig::bounded()
     }
 }
 
@@ -149,7 +150,7 @@ fn a_gridsensor_scan_reaches_the_square_but_observes_within_15_m() {
     let m = map(100.0, vec![], &landmarks, starts);
     let wide = WorldConfig {
         encoder: EncoderLayout::GridSensor,
-        ..Default::default()
+        ..WorldConfig::bounded()
     };
     let mut w = World::new(m.clone(), wide);
     w.add_start_agents(2);
@@ -164,7 +165,7 @@ fn a_gridsensor_scan_reaches_the_square_but_observes_within_15_m() {
     assert_eq!(s.agent_headings.len(), 1);
     assert!((s.agent_headings[0] - 1.0).abs() < 1e-5);
 
-    let mut narrow = World::new(m, WorldConfig::default());
+    let mut narrow = World::new(m, WorldConfig::bounded());
     narrow.add_start_agents(2);
     let s = narrow.scan(0);
     assert_eq!(s.landmarks.len(), 1);

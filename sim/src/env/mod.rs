@@ -29,35 +29,13 @@ use crate::curriculum::{Curriculum, StageParams};
 use crate::scenario::{MapFile, ObstacleSpec, ScenarioConfig};
 use crate::world::{World, WorldConfig};
 
-/// Reward weights (docs/design.md#7-reward).
-#[derive(Debug, Clone, PartialEq)]
-pub struct RewardConfig {
-    /// Weights of newly added 0-, 1-, 2-simplices of an observation.
-    pub simplex: [f32; 3],
-    /// Per observation / communication.
-    pub comm: f32,
-    /// Per new contact with an obstacle, a wall or an agent.
-    pub collision: f32,
-    /// Group reward when the complex is complete.
-    pub completion: f32,
-    /// Group reward per physics step.
-    pub per_step: f32,
-    /// Fraction of surviving landmarks that counts as complete.
-    pub completion_fraction: f32,
-}
+mod reward;
+mod slot;
+#[cfg(test)]
+mod tests;
 
-impl Default for RewardConfig {
-    fn default() -> Self {
-        RewardConfig {
-            simplex: [1.0, 1.5, 2.0],
-            comm: -2.0,
-            collision: -5.0,
-            completion: 5000.0,
-            per_step: -0.2,
-            completion_fraction: 0.95,
-        }
-    }
-}
+pub use reward::RewardConfig;
+use slot::{Slot, encode_slot, is_detected, step_slot};
 
 /// Configuration of a [`BatchedEnv`].
 #[derive(Debug, Clone)]
@@ -125,18 +103,6 @@ pub struct WorldInfo {
     pub reset: bool,
     /// Sum of all rewards (individual and group, all agents) in this episode.
     pub episode_return: f64,
-}
-
-struct Slot {
-    world: World,
-    complex: LandmarkComplex,
-    /// Observation count at which each landmark entered the complex.
-    first_seen: Vec<u64>,
-    /// Per agent: observation count at its last sync.
-    synced: Vec<u64>,
-    scans: Vec<Scan>,
-    info: WorldInfo,
-    done: bool,
 }
 
 /// M worlds x N agents.
@@ -250,38 +216,8 @@ impl BatchedEnv {
     fn make_slot(&self, w: usize, episode: u64) -> Result<Slot, SimError> {
         let seed = episode_seed(self.base_seed, w, episode);
         let map = MapFile::generate(&self.scenario_for(seed))?;
-        Ok(Self::slot_from_map(map, &self.cfg, episode))
+        Ok(Slot::from_map(map, &self.cfg, episode))
     }
-
-    fn slot_from_map(map: MapFile, cfg: &EnvConfig, episode: u64) -> Slot {
-        let n = cfg.agents;
-        let info = WorldInfo {
-            episode,
-            seed: map.seed,
-            alive_landmarks: map.alive_landmarks(),
-            obstacles: map.obstacles.len(),
-            destroy: map.destroy,
-            ..Default::default()
-        };
-        let nl = map.landmarks.len();
-        let mut world = World::new(map, cfg.world.clone());
-        world.add_start_agents(n);
-        let mut scans = vec![Scan::default(); n];
-        for (i, s) in scans.iter_mut().enumerate() {
-            world.scan_into(i, s);
-        }
-        Slot {
-            world,
-            // The reward needs counts only; Betti numbers would cost every step.
-            complex: LandmarkComplex::without_homology(),
-            first_seen: vec![u64::MAX; nl],
-            synced: vec![0; n],
-            scans,
-            info,
-            done: false,
-        }
-    }
-
     /// Reset every world with maps derived from `seed`.
     pub fn reset(&mut self, seed: u64) -> Result<&[f32], SimError> {
         self.base_seed = seed;
@@ -304,7 +240,7 @@ impl BatchedEnv {
     pub fn reset_world_with_map(&mut self, w: usize, map: MapFile) -> Result<(), SimError> {
         map.validate()?;
         let episode = self.slots[w].info.episode;
-        let slot = Self::slot_from_map(map, &self.cfg, episode);
+        let slot = Slot::from_map(map, &self.cfg, episode);
         let per = self.cfg.agents * OBS_LEN;
         encode_slot(&slot, &mut self.obs[w * per..(w + 1) * per]);
         self.slots[w] = slot;
@@ -464,271 +400,5 @@ impl Job<'_> {
             *self.trunc = tr;
         }
         encode_slot(self.slot, self.obs);
-    }
-}
-
-#[inline]
-fn is_detected(s: &Slot, a: usize, id: u32) -> bool {
-    s.first_seen
-        .get(id as usize)
-        .is_some_and(|&f| f <= s.synced[a])
-}
-
-fn encode_slot(slot: &Slot, obs: &mut [f32]) {
-    for (a, out) in obs.chunks_exact_mut(OBS_LEN).enumerate() {
-        let layout = slot.world.config().encoder;
-        layout.encode_into(&slot.scans[a], |id| is_detected(slot, a, id), out);
-    }
-}
-
-/// Returns (terminated, truncated).
-fn step_slot(
-    slot: &mut Slot,
-    acts: &[AgentAction],
-    rew: &mut [f32],
-    grp: &mut f32,
-    cfg: &EnvConfig,
-) -> (bool, bool) {
-    let rc = &cfg.reward;
-    rew.fill(0.0);
-    slot.info.reset = false;
-    let mut ids = Vec::new();
-    for (a, act) in acts.iter().enumerate() {
-        if act.observe {
-            slot.scans[a].visible_ids_into(&mut ids);
-            let before = slot.complex.observations();
-            let new_vertices: Vec<u32> = ids
-                .iter()
-                .copied()
-                .filter(|&id| !slot.complex.contains_vertex(id))
-                .collect();
-            let added = match slot.complex.insert_observation(&ids) {
-                Ok(a) => a,
-                Err(e) => {
-                    tracing::warn!(error = %e, "observation refused by the complex");
-                    Default::default()
-                }
-            };
-            let obs_no = slot.complex.observations();
-            debug_assert_eq!(obs_no, before + 1);
-            for id in new_vertices {
-                if let Some(f) = slot.first_seen.get_mut(id as usize) {
-                    *f = (*f).min(obs_no);
-                }
-            }
-            slot.synced[a] = obs_no;
-            let rs = rc.simplex[0] * added.new[0] as f32
-                + rc.simplex[1] * added.new[1] as f32
-                + rc.simplex[2] * added.new[2] as f32;
-            rew[a] += rs + rc.comm;
-        }
-        slot.world.set_action(a, act.motion);
-    }
-    slot.world.decision_step();
-    let steps = slot.world.config().decision_steps as u64;
-    slot.info.steps += steps;
-    for (a, r) in rew.iter_mut().enumerate().take(acts.len()) {
-        let c = slot.world.clear_events(a);
-        slot.info.collisions += c as u64;
-        *r += rc.collision * c as f32;
-    }
-    *grp = rc.per_step * steps as f32;
-    let counts = slot.complex.counts();
-    let alive = slot.info.alive_landmarks as f32;
-    let terminated = counts[0] as f32 >= rc.completion_fraction * alive;
-    if terminated {
-        *grp += rc.completion;
-    }
-    let truncated = !terminated && slot.info.steps >= cfg.max_steps;
-    slot.done = terminated || truncated;
-    slot.info.counts = counts;
-    slot.info.observations = slot.complex.observations();
-    slot.info.episode_return +=
-        rew.iter().map(|r| *r as f64).sum::<f64>() + (*grp as f64) * acts.len() as f64;
-    for (a, s) in slot.scans.iter_mut().enumerate() {
-        slot.world.scan_into(a, s);
-    }
-    (terminated, truncated)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn cfg(worlds: usize, obstacles: usize) -> EnvConfig {
-        EnvConfig {
-            worlds,
-            agents: 4,
-            scenario: ScenarioConfig {
-                obstacles: ObstacleSpec::Count(obstacles),
-                ..Default::default()
-            },
-            ..Default::default()
-        }
-    }
-
-    #[test]
-    fn shapes_and_determinism() {
-        let mut a = BatchedEnv::new(cfg(3, 5)).unwrap();
-        let mut b = BatchedEnv::new(EnvConfig {
-            threads: 2,
-            ..cfg(3, 5)
-        })
-        .unwrap();
-        a.reset(11).unwrap();
-        b.reset(11).unwrap();
-        assert_eq!(a.observations().len(), 3 * 4 * OBS_LEN);
-        let acts: Vec<AgentAction> = (0..12)
-            .map(|i| AgentAction {
-                motion: [1.0, 0.1 * i as f32 - 0.5, 0.2],
-                observe: i % 3 == 0,
-            })
-            .collect();
-        for _ in 0..20 {
-            a.step(&acts).unwrap();
-            b.step(&acts).unwrap();
-            assert_eq!(a.observations(), b.observations());
-            assert_eq!(a.rewards(), b.rewards());
-        }
-        assert_eq!(a.info(0), b.info(0));
-        assert!(a.info(0).observations > 0);
-        assert!(a.observations().iter().any(|v| *v != 0.0));
-    }
-
-    #[test]
-    fn observe_rewards_and_detected_set() {
-        let mut env = BatchedEnv::new(cfg(1, 0)).unwrap();
-        env.reset(3).unwrap();
-        // agent 0 observes; the others stay idle
-        let mut acts = vec![AgentAction::default(); 4];
-        acts[0].observe = true;
-        let visible: Vec<u32> = env.scan(0, 0).visible_ids();
-        assert!(!visible.is_empty());
-        env.step(&acts).unwrap();
-        let k = visible.len() as f32;
-        let c1 = k * (k - 1.0) / 2.0;
-        let c2 = k * (k - 1.0) * (k - 2.0) / 6.0;
-        let want = k + 1.5 * c1 + 2.0 * c2 - 2.0;
-        assert!(
-            (env.rewards()[0] - want).abs() < 1e-3,
-            "{} vs {want}",
-            env.rewards()[0]
-        );
-        assert_eq!(env.rewards()[1], 0.0);
-        assert!((env.group_rewards()[0] + 1.0).abs() < 1e-6);
-        for &id in &visible {
-            assert!(env.detected(0, 0, id));
-            assert!(!env.detected(0, 1, id)); // agent 1 has not synced
-        }
-        // channel 3 of agent 0's grid now shows them
-        let obs0 = &env.observations()[..OBS_LEN];
-        assert!(obs0[3 * 900..].contains(&1.0));
-        // observing again the same set adds nothing: only the comm cost
-        env.step(&acts).unwrap();
-        assert_eq!(env.rewards()[0], -2.0);
-        assert_eq!(env.info(0).observations, 2);
-    }
-
-    #[test]
-    fn collisions_cost() {
-        let mut env = BatchedEnv::new(cfg(1, 0)).unwrap();
-        // agent 0 starts 5 m from the walls facing the centre: back up into the corner
-        let acts: Vec<AgentAction> = (0..4)
-            .map(|i| AgentAction {
-                motion: if i == 0 { [-1.0, 0.0, 0.0] } else { [0.0; 3] },
-                observe: false,
-            })
-            .collect();
-        let mut total = 0.0;
-        for _ in 0..40 {
-            env.step(&acts).unwrap();
-            total += env.rewards()[0];
-        }
-        assert!(total <= -5.0, "{total}");
-        assert!(env.info(0).collisions >= 1);
-    }
-
-    #[test]
-    fn completion_terminates_and_autoresets() {
-        // tiny arena: one observation sees everything
-        let mut c = cfg(1, 0);
-        c.scenario.arena = lcx_proto::sim_api::Rect {
-            x_min: -12.0,
-            y_min: -12.0,
-            x_max: 12.0,
-            y_max: 12.0,
-        };
-        c.scenario.footprints = vec![6.0];
-        let mut env = BatchedEnv::new(c).unwrap();
-        env.reset(1).unwrap();
-        let obs_all: Vec<AgentAction> = (0..4)
-            .map(|_| AgentAction {
-                motion: [0.0; 3],
-                observe: true,
-            })
-            .collect();
-        let mut done = false;
-        for _ in 0..3 {
-            env.step(&obs_all).unwrap();
-            if env.terminations()[0] {
-                done = true;
-                break;
-            }
-        }
-        assert!(done, "{:?}", env.info(0));
-        assert!(env.group_rewards()[0] > 4000.0);
-        env.step(&obs_all).unwrap();
-        assert!(env.info(0).reset);
-        assert_eq!(env.info(0).episode, 1);
-        assert_eq!(env.info(0).observations, 0);
-        assert!(!env.terminations()[0]);
-    }
-
-    #[test]
-    fn env_is_send() {
-        fn send<T: Send>() {}
-        send::<BatchedEnv>();
-    }
-
-    #[test]
-    fn curriculum_drives_new_episodes() {
-        use crate::curriculum::CurriculumConfig;
-        let mut c = cfg(2, 0);
-        c.max_steps = 10; // every episode ends after 2 decisions
-        let mut env = BatchedEnv::new(c).unwrap();
-        env.set_curriculum(Some(Curriculum::new(CurriculumConfig {
-            stage_decisions: 20,
-            n_o: 2,
-            ..Default::default()
-        })));
-        let acts = vec![AgentAction::default(); 8];
-        let mut seen = std::collections::BTreeSet::new();
-        for _ in 0..60 {
-            env.step(&acts).unwrap();
-            seen.insert(env.info(0).obstacles);
-        }
-        let cur = env.curriculum().unwrap().current();
-        assert_eq!(cur.stage, 3);
-        assert!(cur.obstacles >= 3, "{cur:?}");
-        assert!(
-            seen.contains(&0) && seen.contains(&1) && seen.contains(&2),
-            "{seen:?}"
-        );
-        assert!(env.curriculum().unwrap().episodes() >= 20);
-    }
-
-    #[test]
-    fn truncation() {
-        let mut c = cfg(2, 0);
-        c.max_steps = 50;
-        let mut env = BatchedEnv::new(c).unwrap();
-        let acts = vec![AgentAction::default(); 8];
-        for _ in 0..9 {
-            env.step(&acts).unwrap();
-            assert!(!env.truncations()[0]);
-        }
-        env.step(&acts).unwrap();
-        assert!(env.truncations()[0] && env.truncations()[1]);
-        assert!(!env.terminations()[0]);
     }
 }
