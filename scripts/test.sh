@@ -36,6 +36,9 @@ cargo fmt --all --check
 echo "== module imports: no circle inside any crate"
 python3 scripts/module_graph.py >/dev/null || { python3 scripts/module_graph.py | grep -B20 "IMPORT CIRCLE"; exit 1; }
 
+echo "== docs: every repository path they cite exists"
+python3 scripts/check_doc_paths.py
+
 echo "== cargo clippy (warnings are errors)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
