@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs the cargo-fuzz (libFuzzer) targets in fuzz/ for a bounded time each
-# (issue 14): batch_decode (the server's JSON decoder and validation) and
+# (docs/reliability.md): batch_decode (the server's JSON decoder and validation) and
 # complex_ops (insert_observation / apply_delta). Not part of scripts/test.sh.
 #
 #   scripts/fuzz.sh [SECONDS_PER_TARGET] [TARGET...]     (default: 60 s, both)

@@ -437,7 +437,7 @@ fn a_sim_lost_mid_run_exits_non_zero_after_flushing_and_printing_the_summary() {
     drop(rt);
 }
 
-/// Someone else holds this agent's seqs with other landmarks (issue 14, D4):
+/// Someone else holds this agent's seqs with other landmarks (docs/reliability.md, D4):
 /// the agent must fail, not count its refused observations as acknowledged.
 #[test]
 fn pre_claimed_seqs_end_the_run_as_an_error_with_nothing_counted_as_acknowledged() {

@@ -1,7 +1,8 @@
 //! The whole system in one process: the real sim (lockstep, rapier world)
 //! and the real server (SQLite) as libraries, and four agents (greedy x 2,
 //! the ONNX test model, LCCA) through the same runner the binary uses.
-//! Checks what the cross-process test of the issue asks for, in miniature.
+//! Checks, in miniature, what the cross-process tests check over the real
+//! binaries (`tests/`).
 
 use std::collections::BTreeSet;
 use std::sync::Arc;

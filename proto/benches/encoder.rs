@@ -1,11 +1,11 @@
-//! One encoding per layout: today's (`lcx`) against ML-Agents' GridSensor
+//! One encoding per layout: the `lcx` layout against ML-Agents' GridSensor
 //! (`gridsensor`), on the same scans. The training environment calls the
 //! encoder for every agent at every decision, about 100,000 times a second.
 //!
 //! Two scans, both taken in the body frame of an agent turned 0.7 rad at
 //! (100, 50) on a default-like map (landmarks on the `grid-union` grids of
 //! steps 20, 23 and 15 m, one 60 x 30 m obstacle, one outer wall): `15m`
-//! holds what today's sim sends (everything within 15 m), `22m` what the
+//! holds what the sim sends for the `lcx` layout (everything within 15 m), `22m` what the
 //! GridSensor layout needs (everything within `GRID_SCAN_RANGE`).
 //!
 //! Run: `cargo bench -p lcx-proto --bench encoder`.

@@ -87,7 +87,7 @@ pub struct ScanBox {
     /// Corners `[x, y]`, counter-clockwise.
     pub corners: [[f32; 2]; 4],
     /// True for one of the arena's outer walls (false, and absent from the
-    /// JSON, for an obstacle). Today's encoder draws both kinds alike; the
+    /// JSON, for an obstacle). The `lcx` layout draws both kinds alike; the
     /// GridSensor layout ([`crate::grid_sensor`]) draws a wall as its inner
     /// face only.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]

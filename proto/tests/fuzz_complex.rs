@@ -1,5 +1,5 @@
 //! Property-driven fuzzing of the landmark complex's public entry points
-//! (issue 14): `validate_observation`, `insert_observation`, `apply_delta`
+//! (docs/reliability.md, F1-F3): `validate_observation`, `insert_observation`, `apply_delta`
 //! and the `Delta` JSON decoder, against an independent model.
 //!
 //! Each test draws `LCX_FUZZ_CASES` inputs (default [`DEFAULT_CASES`]; every

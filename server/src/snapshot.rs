@@ -1,7 +1,7 @@
 //! `GET /complex`: the complex page by page (`?since=V`, at most
 //! [`MAX_DELTA_SIMPLICES`] simplices an answer), or whole, for inspection.
 //!
-//! What one request may cost is bounded (issue 14, D3): a page is built
+//! What one request may cost is bounded (docs/reliability.md, D3): a page is built
 //! under the read lock in time proportional to its size; a whole-complex
 //! answer (about 16 bytes per simplex to gather and 16 to write) is built
 //! on a blocking thread, at most [`MAX_WHOLE_COMPLEX`] at once, and its

@@ -1,4 +1,4 @@
-//! A property-driven HTTP fuzzer against the router (issue 14): random
+//! A property-driven HTTP fuzzer against the router (docs/reliability.md): random
 //! methods, real and garbage paths, query strings, headers (content types
 //! in odd cases, huge values), and bodies (random bytes, valid observation
 //! batches, batches with wrong types, huge and negative numbers, unknown,

@@ -1,5 +1,5 @@
-//! What slow, idle and too many clients get, over a real socket (issue 14,
-//! D1/D2): heads and bodies that do not arrive in time, idle kept-alive
+//! What slow, idle and too many clients get, over a real socket
+//! (docs/reliability.md, D1/D2): heads and bodies that do not arrive in time, idle kept-alive
 //! connections, the connection limit, and oversized bodies.
 
 use std::time::{Duration, Instant};
