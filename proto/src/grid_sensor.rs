@@ -1,13 +1,13 @@
-//! The ML-Agents GridSensor layout of the policy's observation (issue 12;
-//! not yet the default: see docs/design.md, section 5, "The GridSensor
+//! The ML-Agents GridSensor layout of the policy's observation: the paper
+//! preset's, and the default (docs/design.md, section 5, "The GridSensor
 //! layout").
 //!
-//! [`encode_gridsensor_into`] turns the same [`Scan`] that today's
+//! [`encode_gridsensor_into`] turns the same [`Scan`] that the `lcx` layout's
 //! [`sensor::encode_into`] reads into the grid an ML-Agents 2.x
 //! `GridSensor` (30 x 30 cells of 1 m, rotating with the agent, one-hot over
 //! 4 tags) would produce. [`EncoderLayout`] names the two layouts and
 //! dispatches between them, so the agent, the batched environment and the
-//! launcher can later switch with one flag.
+//! launcher switch with one flag.
 //!
 //! Geometry, body frame (x forward, y left), output `obs_0[c, h, w]`:
 //! - cell `(h, w)` is the closed box `x in [w - 15, w - 14]`,
@@ -36,7 +36,7 @@
 //! is the body-frame box around its (rotated) square, an obstacle is its own
 //! box, a wall's is its inner face. Ties go to the object drawn first:
 //! landmarks, then agents, then boxes, each in scan order (the same order
-//! as today's encoder).
+//! as the `lcx` layout).
 //!
 //! The cost is one pass over the cells each object covers plus one pass over
 //! the 3,600 outputs; a distance is computed only for a cell that a second

@@ -154,7 +154,7 @@ fn the_whole_square_is_covered_and_the_axes_point_ahead_and_left() {
     };
     let out = encode_gridsensor(&scan, |id| id == 2);
     only_pair(&out, &block(28..=29, 28..=29), &block(0..=1, 0..=1));
-    // today's layout cuts both (their cells' centres are > 15 m away)
+    // the `lcx` layout cuts both (their cells' centres are > 15 m away)
     assert!(encode(&scan, |_| false).iter().all(|v| *v == 0.0));
 }
 
@@ -410,7 +410,7 @@ fn the_wall_flag_is_optional_on_the_wire() {
     let json = serde_json::to_string(&w).unwrap();
     assert!(json.contains("\"wall\":true"), "{json}");
     assert_eq!(serde_json::from_str::<ScanBox>(&json).unwrap(), w);
-    // today's encoder draws a wall box like an obstacle
+    // the `lcx` layout draws a wall box like an obstacle
     let scan = |b: ScanBox| Scan {
         obstacles: vec![b],
         ..Default::default()

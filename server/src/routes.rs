@@ -59,7 +59,7 @@ async fn method_not_allowed(method: axum::http::Method, uri: Uri) -> AppError {
 
 /// Reads a request body of at most [`MAX_BODY_BYTES`] within `timeout`,
 /// copying each chunk as it arrives: a body trickling in a byte at a time
-/// then costs its own length, not a read buffer per byte (issue 14, D1).
+/// then costs its own length, not a read buffer per byte (docs/reliability.md, D1).
 async fn read_body(
     headers: &HeaderMap,
     body: Body,
