@@ -130,11 +130,12 @@ def load(path):
 want, got = load(sys.argv[1]), load(sys.argv[2])
 missing = [k for k in want if k not in got]
 differ = [k for k in want if k in got and got[k] != want[k]]
+name = lambda k: f"{k[0]}/{k[1]}/seed-{k[2]}"
 for k in missing:
-    print("missing from the rerun:", "/".join(k))
+    print("missing from the rerun:", name(k))
 for k in differ:
     changed = [c for c in want[k] if want[k][c] != got[k].get(c)]
-    print("differs:", "/".join(k), ", ".join(f"{c} {want[k][c]} -> {got[k].get(c)}" for c in changed))
+    print("differs:", name(k), ", ".join(f"{c} {want[k][c]} -> {got[k].get(c)}" for c in changed))
 extra = sum(1 for k in got if k not in want)
 print(f"{len(want) - len(missing) - len(differ)} of {len(want)} runs identical"
       f" ({extra} more in the rerun, not checked)")
