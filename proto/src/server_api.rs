@@ -302,3 +302,39 @@ pub struct Health {
     /// Distinct observations stored (the paper's x-axis).
     pub observations: u64,
 }
+
+/// Observations one `GET /observations` page holds when the request names
+/// no `limit`.
+pub const DEFAULT_OBSERVATION_PAGE: usize = 1000;
+/// Most observations one `GET /observations` page holds (`limit` is
+/// 1..=this).
+pub const MAX_OBSERVATION_PAGE: usize = 10_000;
+
+/// `GET /observations?after=C&limit=N`: one page of the stored observations
+/// in storage (commit) order, the ones after cursor `C`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObservationPage {
+    /// At most `limit` observations, in storage order.
+    pub observations: Vec<StoredObservation>,
+    /// The cursor after the last observation of this page: the `after` of
+    /// the next request (the request's own `after` when the page is empty).
+    pub next: u64,
+    /// True when observations after `next` are stored.
+    pub more: bool,
+}
+
+/// One stored observation as `GET /observations` reports it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StoredObservation {
+    /// The agent that sent it.
+    pub agent: u64,
+    /// Its sequence number: `(agent, seq)` is stored once.
+    pub seq: u64,
+    /// Its landmark ids, sorted and without repeats.
+    pub landmarks: Vec<LandmarkId>,
+    /// The sim tick it was made at, when its sender said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tick: Option<u64>,
+}

@@ -31,9 +31,16 @@ pub enum AppError {
         .0.agent, .0.seq, .0.stored, .0.sent
     )]
     SeqConflict(crate::store::SeqConflict),
+    /// A query parameter has a value the route does not take.
+    #[error("{0}")]
+    BadQuery(String),
     /// The store could not commit; nothing of the request was acknowledged.
     #[error("storage failure, nothing was acknowledged")]
     Storage(#[source] std::sync::Arc<crate::store::StoreError>),
+    /// Reading stored observations failed (the database, or the task
+    /// reading it).
+    #[error("cannot read the stored observations")]
+    StoreRead(#[source] Box<dyn std::error::Error + Send + Sync>),
     /// The server is shutting down and takes no new writes.
     #[error("the server is shutting down")]
     ShuttingDown,
@@ -62,10 +69,12 @@ impl AppError {
         match self {
             AppError::BadRequest(_) => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::Rejected { status, .. } => *status,
+            AppError::BadQuery(_) => StatusCode::BAD_REQUEST,
             AppError::AheadOfServer { .. } | AppError::SeqConflict(_) => StatusCode::CONFLICT,
-            AppError::Storage(_) | AppError::ShuttingDown | AppError::Busy(_) => {
-                StatusCode::SERVICE_UNAVAILABLE
-            }
+            AppError::Storage(_)
+            | AppError::StoreRead(_)
+            | AppError::ShuttingDown
+            | AppError::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
             AppError::NotFound(_) | AppError::HomologyOff => StatusCode::NOT_FOUND,
             AppError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
             AppError::Unauthorized(_) => StatusCode::UNAUTHORIZED,

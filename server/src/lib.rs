@@ -120,6 +120,7 @@ impl Server {
                 versions_rx,
                 config.limits.body_timeout,
                 config.tokens.clone(),
+                config.db_path.clone(),
             ),
             writer,
             limits: config.limits,

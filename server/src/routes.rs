@@ -10,8 +10,9 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{
-    Curve, Health, HomologyReport, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES,
-    MAX_DELTA_SIMPLICES, MAX_SEQ, MAX_TICK, ObservationAck, ObservationBatch,
+    Curve, DEFAULT_OBSERVATION_PAGE, Health, HomologyReport, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS,
+    MAX_BODY_BYTES, MAX_DELTA_SIMPLICES, MAX_OBSERVATION_PAGE, MAX_SEQ, MAX_TICK, ObservationAck,
+    ObservationBatch, ObservationPage,
 };
 use serde::Deserialize;
 use tokio::sync::oneshot;
@@ -20,7 +21,7 @@ use crate::error::AppError;
 use crate::ingest::WriteJob;
 use crate::lcca;
 use crate::state::AppState;
-use crate::store::StoredObservation;
+use crate::store::{Reader, StoredObservation};
 use crate::telemetry;
 
 /// The server's router over `state`.
@@ -31,6 +32,7 @@ pub fn app(state: AppState) -> Router {
         .route("/complex/curve", get(get_curve))
         .route("/complex/homology", get(get_homology))
         .route("/complex/stream", get(crate::stream::stream_complex))
+        .route("/observations", get(get_observations))
         .route("/viewer", get(crate::stream::viewer))
         .route("/v1/lcca/plan", post(lcca_plan))
         .route("/healthz", get(healthz))
@@ -276,6 +278,65 @@ async fn get_curve(
             "unknown format {other:?}: use json or csv"
         ))),
     }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObservationsQuery {
+    /// The cursor: the page starts after it (0, the default: the first
+    /// stored observation).
+    after: Option<u64>,
+    /// Most observations in the page (1..=[`MAX_OBSERVATION_PAGE`],
+    /// [`DEFAULT_OBSERVATION_PAGE`] by default).
+    limit: Option<usize>,
+}
+
+/// One page of the stored observations in storage order, read from the
+/// database on a connection of its own, off the async workers, at most
+/// [`crate::state::MAX_STORE_READS`] pages at once.
+async fn get_observations(
+    State(state): State<AppState>,
+    query: Result<Query<ObservationsQuery>, QueryRejection>,
+) -> Result<Json<ObservationPage>, AppError> {
+    let Query(query) = query?;
+    let cursor = query.after.unwrap_or(0);
+    let after = i64::try_from(cursor).map_err(|_| {
+        AppError::BadQuery(format!(
+            "after must be in 0..={} (a `next` of an earlier page), got {cursor}",
+            i64::MAX
+        ))
+    })?;
+    let limit = query.limit.unwrap_or(DEFAULT_OBSERVATION_PAGE);
+    if !(1..=MAX_OBSERVATION_PAGE).contains(&limit) {
+        return Err(AppError::BadQuery(format!(
+            "limit must be in 1..={MAX_OBSERVATION_PAGE}, got {limit}"
+        )));
+    }
+    let place = state.store_read_permit().await?;
+    let path = state.db_path().to_owned();
+    // one row past the page says whether more follow
+    let mut rows = tokio::task::spawn_blocking(move || Reader::open(&path)?.page(after, limit + 1))
+        .await
+        .map_err(|e| AppError::StoreRead(Box::new(e)))?
+        .map_err(|e| AppError::StoreRead(Box::new(e)))?;
+    drop(place);
+    let more = rows.len() > limit;
+    rows.truncate(limit);
+    let next = rows.last().map_or(cursor, |(id, _)| *id as u64);
+    let observations = rows
+        .into_iter()
+        .map(|(_, o)| lcx_proto::server_api::StoredObservation {
+            agent: o.agent,
+            seq: o.seq,
+            landmarks: o.landmarks,
+            tick: o.tick,
+        })
+        .collect();
+    Ok(Json(ObservationPage {
+        observations,
+        next,
+        more,
+    }))
 }
 
 /// The global complex's Betti numbers, maintained by the writer on every

@@ -1,6 +1,7 @@
 //! What every handler shares: the committed state, the queue to the writer
 //! thread, and the LCCA baseline's seeds behind a lock of their own.
 
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 
 use tokio::sync::{mpsc, watch};
@@ -14,6 +15,11 @@ pub const MAX_STREAMS: usize = 64;
 /// others wait up to [`WHOLE_COMPLEX_WAIT`], then get a 503.
 pub const MAX_WHOLE_COMPLEX: usize = 2;
 pub const WHOLE_COMPLEX_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Pages of stored observations (`GET /observations`) read at once, each on
+/// its own connection; others wait up to [`STORE_READ_WAIT`], then get a 503.
+pub const MAX_STORE_READS: usize = 2;
+pub const STORE_READ_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// What every handler shares. Cheap to clone.
 #[derive(Clone)]
@@ -44,6 +50,10 @@ struct Inner {
     tokens: Option<lcx_common::tokens::Tokens>,
     /// One permit per whole-complex answer being built ([`MAX_WHOLE_COMPLEX`]).
     whole_complex: Arc<tokio::sync::Semaphore>,
+    /// The database file, for the connections that read stored observations.
+    db_path: PathBuf,
+    /// One permit per page of stored observations being read ([`MAX_STORE_READS`]).
+    store_reads: Arc<tokio::sync::Semaphore>,
 }
 
 impl AppState {
@@ -53,6 +63,7 @@ impl AppState {
         versions: watch::Receiver<u64>,
         body_timeout: std::time::Duration,
         tokens: Option<lcx_common::tokens::Tokens>,
+        db_path: PathBuf,
     ) -> Self {
         Self {
             inner: Arc::new(Inner {
@@ -66,6 +77,8 @@ impl AppState {
                 body_timeout,
                 tokens,
                 whole_complex: Arc::new(tokio::sync::Semaphore::new(MAX_WHOLE_COMPLEX)),
+                db_path,
+                store_reads: Arc::new(tokio::sync::Semaphore::new(MAX_STORE_READS)),
             }),
         }
     }
@@ -82,6 +95,25 @@ impl AppState {
                 "{MAX_WHOLE_COMPLEX} whole-complex answers are being built; retry, or page with ?since=V"
             ))),
         }
+    }
+
+    /// A place to read one page of stored observations, waiting for one at
+    /// most [`STORE_READ_WAIT`].
+    pub(crate) async fn store_read_permit(
+        &self,
+    ) -> Result<tokio::sync::OwnedSemaphorePermit, crate::AppError> {
+        let places = Arc::clone(&self.inner.store_reads);
+        match tokio::time::timeout(STORE_READ_WAIT, places.acquire_owned()).await {
+            Ok(Ok(permit)) => Ok(permit),
+            _ => Err(crate::AppError::Busy(format!(
+                "{MAX_STORE_READS} pages of stored observations are being read; retry"
+            ))),
+        }
+    }
+
+    /// The database file (for connections that only read).
+    pub(crate) fn db_path(&self) -> &Path {
+        &self.inner.db_path
     }
 
     /// Checks that a write naming `agent` carries that agent's token (when

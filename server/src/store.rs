@@ -126,34 +126,11 @@ impl Store {
 
     /// Every stored observation in commit order.
     pub fn load_all(&self) -> Result<Vec<StoredObservation>, StoreError> {
-        let mut stmt = self.conn.prepare(
-            "SELECT id, agent, seq, landmarks, requests, bytes, tick FROM observations ORDER BY id",
-        )?;
+        let mut stmt = self.conn.prepare(&format!("{SELECT_ROWS} ORDER BY id"))?;
         let mut rows = stmt.query([])?;
         let mut out = Vec::new();
         while let Some(row) = rows.next()? {
-            let id: i64 = row.get(0)?;
-            let agent: i64 = row.get(1)?;
-            let seq: i64 = row.get(2)?;
-            let blob: Vec<u8> = row.get(3)?;
-            let requests: i64 = row.get(4)?;
-            let bytes: i64 = row.get(5)?;
-            let tick: Option<i64> = row.get(6)?;
-            if !blob.len().is_multiple_of(4) {
-                return Err(StoreError::Corrupt {
-                    row: id,
-                    len: blob.len(),
-                });
-            }
-            let landmarks = decode_landmarks(&blob);
-            out.push(StoredObservation {
-                agent: agent as u64,
-                seq: seq as u64,
-                landmarks,
-                tick: tick.map(|t| t as u64),
-                requests: requests as u64,
-                bytes: bytes as u64,
-            });
+            out.push(read_row(row)?.1);
         }
         Ok(out)
     }
@@ -230,6 +207,75 @@ impl Store {
         self.conn
             .pragma_update(None, "wal_checkpoint", "TRUNCATE")?;
         self.conn.close().map_err(|(_, e)| StoreError::Sqlite(e))
+    }
+}
+
+/// The columns [`read_row`] reads, in its order.
+const SELECT_ROWS: &str =
+    "SELECT id, agent, seq, landmarks, requests, bytes, tick FROM observations";
+
+/// One row of [`SELECT_ROWS`]: its id (the storage position) and the observation.
+fn read_row(row: &rusqlite::Row<'_>) -> Result<(i64, StoredObservation), StoreError> {
+    let id: i64 = row.get(0)?;
+    let agent: i64 = row.get(1)?;
+    let seq: i64 = row.get(2)?;
+    let blob: Vec<u8> = row.get(3)?;
+    let requests: i64 = row.get(4)?;
+    let bytes: i64 = row.get(5)?;
+    let tick: Option<i64> = row.get(6)?;
+    if !blob.len().is_multiple_of(4) {
+        return Err(StoreError::Corrupt {
+            row: id,
+            len: blob.len(),
+        });
+    }
+    let obs = StoredObservation {
+        agent: agent as u64,
+        seq: seq as u64,
+        landmarks: decode_landmarks(&blob),
+        tick: tick.map(|t| t as u64),
+        requests: requests as u64,
+        bytes: bytes as u64,
+    };
+    Ok((id, obs))
+}
+
+/// A connection that only reads, beside the writer's: WAL lets it read the
+/// committed rows while the writer commits.
+pub struct Reader {
+    conn: Connection,
+}
+
+impl Reader {
+    /// Opens the existing database at `path` for reading.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        use rusqlite::OpenFlags;
+        let conn = Connection::open_with_flags(
+            path,
+            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        Ok(Self { conn })
+    }
+
+    /// At most `limit` observations stored after position `after`, in
+    /// storage order, each with its position (positions grow with commit
+    /// order; the first row's is 1 or more).
+    pub fn page(
+        &self,
+        after: i64,
+        limit: usize,
+    ) -> Result<Vec<(i64, StoredObservation)>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(&format!("{SELECT_ROWS} WHERE id > ?1 ORDER BY id LIMIT ?2"))?;
+        let limit = i64::try_from(limit).unwrap_or(i64::MAX);
+        let mut rows = stmt.query(params![after, limit])?;
+        let mut out = Vec::new();
+        while let Some(row) = rows.next()? {
+            out.push(read_row(row)?);
+        }
+        Ok(out)
     }
 }
 
@@ -317,6 +363,41 @@ mod tests {
             3,
             "the conflicting job's other row was rolled back"
         );
+    }
+
+    #[test]
+    fn a_reader_pages_the_committed_rows_while_the_writer_holds_the_database() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("lcx.db");
+        let mut store = Store::open(&path).unwrap();
+        let rows: Vec<StoredObservation> = (0..5)
+            .map(|seq| StoredObservation {
+                agent: seq % 2,
+                seq,
+                landmarks: vec![seq as u32, 40],
+                tick: Some(seq * 3),
+                requests: 1,
+                bytes: 10,
+            })
+            .collect();
+        store.insert_group(&rows[..3], &[3]).unwrap();
+        let reader = Reader::open(&path).unwrap();
+        let first = reader.page(0, 2).unwrap();
+        assert_eq!(
+            first.iter().map(|(_, o)| o.clone()).collect::<Vec<_>>(),
+            rows[..2]
+        );
+        // committed after the reader opened: the next page sees it
+        store.insert_group(&rows[3..], &[2]).unwrap();
+        let rest = reader.page(first[1].0, 10).unwrap();
+        assert_eq!(
+            rest.iter().map(|(_, o)| o.clone()).collect::<Vec<_>>(),
+            rows[2..]
+        );
+        assert!(first[0].0 < first[1].0 && first[1].0 < rest[0].0);
+        assert!(reader.page(rest[2].0, 10).unwrap().is_empty());
+        store.close().unwrap();
+        assert!(Reader::open(&dir.path().join("missing.db")).is_err());
     }
 
     #[test]

@@ -35,7 +35,8 @@ use axum::http::{HeaderName, HeaderValue, Method, Request, Uri, header};
 use http_body_util::BodyExt;
 use lcx_proto::complex::{MAX_LANDMARK_ID, MAX_OBSERVATION_LANDMARKS};
 use lcx_proto::server_api::{
-    MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ, ObservationBatch,
+    DEFAULT_OBSERVATION_PAGE, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_SEQ,
+    ObservationBatch, ObservationPage,
 };
 use lcx_proto::{LandmarkComplex, LandmarkId};
 use lcx_server::telemetry::{MAX_HEADER_BYTES, MAX_URI_BYTES};
@@ -74,6 +75,7 @@ const ROUTES: &[(&str, &str)] = &[
     ("/complex/curve", "GET"),
     ("/complex/homology", "GET"),
     ("/complex/stream", "GET"),
+    ("/observations", "GET"),
     ("/viewer", "GET"),
     ("/v1/lcca/plan", "POST"),
     ("/healthz", "GET"),
@@ -359,7 +361,11 @@ fn query_value() -> impl Strategy<Value = QueryValue> {
 }
 
 fn query_spec() -> impl Strategy<Value = QuerySpec> {
-    let key = prop::sample::select(&["since", "since", "limit", "format", "x", "SINCE", ""][..]);
+    let key = prop::sample::select(
+        &[
+            "since", "since", "limit", "format", "after", "x", "SINCE", "",
+        ][..],
+    );
     prop_oneof![
         6 => prop::collection::vec((key, query_value()), 0..3).prop_map(QuerySpec::Pairs),
         1 => "[a-zA-Z0-9=&%+._~-]{0,30}".prop_map(QuerySpec::Raw),
@@ -1066,6 +1072,7 @@ impl Harness {
             "/complex/curve" => &[200, 400, 422],
             // 503: more than MAX_STREAMS open at once (documented)
             "/complex/stream" => &[200, 400, 409, 503],
+            "/observations" => &[200, 400],
             _ => &[200],
         };
         prop_assert!(allowed.contains(&a.status), "{}", (a.what)());
@@ -1136,6 +1143,10 @@ impl Harness {
                 prop_assert_eq!(&b["b1"], &Value::from(betti.b1));
                 prop_assert_eq!(&b["b2"], &Value::from(betti.b2));
             }
+            "/observations" => {
+                let b = a.body.ok_or_else(|| TestCaseError::fail((a.what)()))?;
+                self.check_observation_page(b, q.as_ref(), &a)?;
+            }
             "/healthz" => {
                 let b = a.body.ok_or_else(|| TestCaseError::fail((a.what)()))?;
                 prop_assert_eq!(&b["status"], "ok");
@@ -1168,6 +1179,45 @@ impl Harness {
                 prop_assert_eq!(&event["update"]["simplices"], &Value::from(want));
             }
             _ => {}
+        }
+        Ok(())
+    }
+}
+
+impl Harness {
+    /// A 200 of `GET /observations`: every observation is one the model
+    /// stored, and from the start a page holds as many as its limit allows.
+    fn check_observation_page(
+        &self,
+        b: &Value,
+        q: Option<&HashMap<&str, Option<u64>>>,
+        a: &Answer<'_>,
+    ) -> Result<(), TestCaseError> {
+        let page: ObservationPage = serde_json::from_value(b.clone())
+            .map_err(|e| TestCaseError::fail(format!("{e}: {}", (a.what)())))?;
+        for o in &page.observations {
+            prop_assert_eq!(
+                self.model.stored.get(&(o.agent, o.seq)),
+                Some(&o.landmarks),
+                "{}",
+                (a.what)()
+            );
+        }
+        let Some(q) = q else { return Ok(()) };
+        if q.get("after").copied().flatten().unwrap_or(0) == 0 {
+            let limit = q
+                .get("limit")
+                .copied()
+                .flatten()
+                .unwrap_or(DEFAULT_OBSERVATION_PAGE as u64);
+            let n = self.model.stored.len() as u64;
+            prop_assert_eq!(
+                page.observations.len() as u64,
+                n.min(limit),
+                "{}",
+                (a.what)()
+            );
+            prop_assert_eq!(page.more, n > limit, "{}", (a.what)());
         }
         Ok(())
     }
