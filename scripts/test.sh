@@ -42,6 +42,12 @@ python3 scripts/check_doc_paths.py
 echo "== cargo clippy (warnings are errors)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
+echo "== cargo clippy: no function over 80 lines in library and binary code (clippy.toml)"
+cargo clippy --workspace --lib --bins --locked -- -D warnings -D clippy::too_many_lines
+
+echo "== cargo doc (rustdoc warnings are errors)"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
+
 echo "== cargo build (tests need the binaries)"
 cargo build --workspace --bins --locked
 
