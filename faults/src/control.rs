@@ -19,8 +19,9 @@ use hyper::header::{self, HeaderValue};
 use hyper::{Method, Request, Response, StatusCode};
 use tokio::net::TcpListener;
 
-use crate::config::FaultConfig;
-use crate::handle::{Counters, Faults};
+use lcx_proto::faults_api::{FaultConfig, FaultsStatus};
+
+use crate::handle::Faults;
 use crate::serve::{ProxyError, accept_loop, serve_connection};
 
 /// The largest `PUT /faults` body read.
@@ -28,27 +29,6 @@ const MAX_CONTROL_BODY: usize = 4096;
 
 /// How long a `PUT /faults` body may take to arrive.
 const CONTROL_BODY_TIMEOUT: Duration = Duration::from_secs(10);
-
-/// What `GET /faults` and `PUT /faults` answer.
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct FaultsStatus {
-    /// The setting in force, in the spec string form (`none` for none).
-    pub config: String,
-    /// The seed the proxy's random source started from.
-    pub seed: u64,
-    pub counters: Counters,
-}
-
-impl FaultsStatus {
-    /// The status of `faults` now.
-    pub fn of(faults: &Faults) -> Self {
-        Self {
-            config: faults.config().to_string(),
-            seed: faults.seed(),
-            counters: faults.counters(),
-        }
-    }
-}
 
 /// Serves the control API for `faults` on `listener` until `shutdown`
 /// resolves.
@@ -75,7 +55,7 @@ async fn answer(
         return Ok(text(StatusCode::NOT_FOUND, "no such path; try /faults\n"));
     }
     match *request.method() {
-        Method::GET => Ok(json(&FaultsStatus::of(&faults))),
+        Method::GET => Ok(json(&faults.status())),
         Method::PUT => Ok(put(request.into_body(), &faults).await),
         _ => {
             let mut answer = text(StatusCode::METHOD_NOT_ALLOWED, "/faults takes GET or PUT\n");
@@ -109,7 +89,7 @@ async fn put(body: Incoming, faults: &Faults) -> Response<Full<Bytes>> {
         Err(error) => return text(StatusCode::BAD_REQUEST, format!("{error}\n")),
     };
     match faults.set(config) {
-        Ok(_) => json(&FaultsStatus::of(faults)),
+        Ok(_) => json(&faults.status()),
         Err(error) => text(StatusCode::BAD_REQUEST, format!("{error}\n")),
     }
 }

@@ -8,7 +8,7 @@ use std::time::Duration;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{FaultConfig, FaultConfigError};
+use lcx_proto::faults_api::{Counters, FaultConfig, FaultConfigError, FaultsStatus};
 
 /// A cheaply clonable handle on the proxy's faults: every clone sees and
 /// changes the same setting, random source and counters. The proxy reads
@@ -25,38 +25,6 @@ struct Inner {
     rng: Mutex<ChaCha8Rng>,
     seed: u64,
     counts: Counts,
-}
-
-/// What the proxy did so far, as read by [`Faults::counters`].
-///
-/// Every client request that reached the proxy is in `requests`, and ends
-/// in exactly one of `too_large`, `resets`, `dropped_requests` or
-/// `forwarded`; each forwarded one ends in one of `upstream_errors`,
-/// `dropped_responses` or `answered`. The upstream received
-/// `forwarded + duplicates` requests (less those it could not be reached
-/// for).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct Counters {
-    /// Client requests read by the proxy (headers and body).
-    pub requests: u64,
-    /// Answered 413 by the proxy itself (body over the limit); not forwarded.
-    pub too_large: u64,
-    /// Connections aborted with a reset instead of forwarding.
-    pub resets: u64,
-    /// Requests not forwarded; their connection closed without an answer.
-    pub dropped_requests: u64,
-    /// Requests sent on to the upstream (once each; see `duplicates`).
-    pub forwarded: u64,
-    /// Forwarded requests that were sent a second time.
-    pub duplicates: u64,
-    /// Forwarded requests that waited a delay (`delay` or `jitter` not zero).
-    pub delayed: u64,
-    /// Answers thrown away; their connection closed without an answer.
-    pub dropped_responses: u64,
-    /// Forwarded requests the upstream gave no answer to (answered 502).
-    pub upstream_errors: u64,
-    /// Upstream answers returned to the client.
-    pub answered: u64,
 }
 
 #[derive(Debug, Default)]
@@ -141,6 +109,15 @@ impl Faults {
     /// The seed the random source started from.
     pub fn seed(&self) -> u64 {
         self.inner.seed
+    }
+
+    /// What `GET /faults` answers now: the setting, the seed, the counters.
+    pub fn status(&self) -> FaultsStatus {
+        FaultsStatus {
+            config: self.config().to_string(),
+            seed: self.seed(),
+            counters: self.counters(),
+        }
     }
 
     /// The counters so far (each read on its own: a snapshot taken while

@@ -102,14 +102,15 @@
 //! SIGTERM, SIGHUP or its launcher's death. Without `--seed` it picks one
 //! and logs it, so a run can be repeated.
 
-mod config;
 mod control;
 mod handle;
 mod proxy;
 mod serve;
 
-pub use config::{FaultConfig, FaultConfigError, KEYS, MAX_DELAY};
-pub use control::{FaultsStatus, serve_control};
-pub use handle::{Counters, Faults};
+pub use control::serve_control;
+pub use handle::Faults;
+pub use lcx_proto::faults_api::{
+    Counters, FaultConfig, FaultConfigError, FaultsStatus, KEYS, MAX_DELAY,
+};
 pub use proxy::{MAX_BODY, run};
 pub use serve::ProxyError;

@@ -5,40 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use lcx_proto::agent_api::SimTransport;
-use lcx_proto::drive::Drive;
-use lcx_proto::grid_sensor::EncoderLayout;
-use lcx_proto::sim_api::Clock;
+use lcx_proto::preset::WorldPreset;
 
-/// The world's preset, given to the sim (which tells the agents): how
-/// actions move robots and the grid layout policies read. On the command
-/// line the defaults are the paper's (docs/design.md#3-world); `Default`
-/// is what a summary without the field means, the `bounded` preset that
-/// runs had before there was a choice.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, clap::Args, serde::Serialize, serde::Deserialize,
-)]
-pub struct WorldPreset {
-    /// `unity` (the authors' Unity rigid body, about 33 m/s) or `bounded`
-    /// (a 2 m/s velocity command: realistic robots).
-    #[arg(long, default_value_t = Drive::Unity)]
-    pub drive: Drive,
-    /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (the
-    /// layout before issue 12).
-    #[arg(long, default_value_t = EncoderLayout::GridSensor)]
-    pub encoder: EncoderLayout,
-}
-
-impl WorldPreset {
-    /// `--drive D --encoder E` for `lcx-sim serve`.
-    pub fn sim_args(&self) -> [String; 4] {
-        [
-            "--drive".into(),
-            self.drive.to_string(),
-            "--encoder".into(),
-            self.encoder.to_string(),
-        ]
-    }
-}
+use crate::settings::{Obstacles, RunSettings, Transport};
 
 /// `lcx-server` on `listen` (`127.0.0.1:0` for an ephemeral port) with its
 /// database at `db`, taking writes only with the agents' `tokens`.
@@ -70,66 +39,55 @@ pub fn faults(upstream: &str, spec: &str, seed: u64) -> Vec<String> {
     ]
 }
 
-/// How a run's agents reach the sim.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Transport {
-    /// The act stream (a WebSocket) on a Unix socket of the sim: the fastest.
-    Unix,
-    /// The act stream on the sim's TCP port.
-    Ws,
-    /// One HTTP request per act.
-    Http,
+/// `--drive D --encoder E` for `lcx-sim serve`.
+fn preset_args(preset: &WorldPreset) -> [String; 4] {
+    [
+        "--drive".into(),
+        preset.drive.to_string(),
+        "--encoder".into(),
+        preset.encoder.to_string(),
+    ]
 }
 
-/// What the sim and the agents of one run are told.
-pub struct SimPlan {
-    pub clock: Clock,
-    pub agents: u32,
-    /// Registrations allowed beyond `agents` (robots replacing dead ones).
-    pub spare_slots: u32,
-    pub seed: u64,
-    pub destroy: f64,
-    /// A target occupancy, else an obstacle count.
-    pub occupancy: Option<f64>,
-    pub obstacles: u32,
-    /// The sim's Unix socket, when the agents' act streams use one.
+/// What the sim and the agents of one run are told: the run's settings and
+/// the sim's Unix socket, when the agents' act streams use one.
+pub struct SimPlan<'a> {
+    pub settings: &'a RunSettings,
     pub socket: Option<PathBuf>,
-    pub transport: Transport,
-    pub stochastic: bool,
-    pub no_hold: bool,
-    pub preset: WorldPreset,
 }
 
-impl SimPlan {
-    /// `lcx-sim serve ...`: as many start poses and registrations as agents,
-    /// tick 0 held until all have registered.
+impl SimPlan<'_> {
+    /// `lcx-sim serve ...`: as many start poses as agents, registrations
+    /// for the spares too, tick 0 held until the first agents have
+    /// registered.
     pub fn sim_args(&self) -> Vec<String> {
-        let agents = self.agents.to_string();
+        let s = self.settings;
+        let agents = s.agents.to_string();
         let mut argv: Vec<String> = vec![
             "serve".into(),
             "--listen".into(),
             "127.0.0.1:0".into(),
             "--clock".into(),
-            self.clock.to_string(),
+            s.clock.to_string(),
             "--agents".into(),
-            (self.agents + self.spare_slots).to_string(),
+            (s.agents + s.spare_agents).to_string(),
             "--wait-for".into(),
             agents.clone(),
             "--seed".into(),
-            self.seed.to_string(),
+            s.seed.to_string(),
             "--destroy".into(),
-            self.destroy.to_string(),
+            s.destroy.to_string(),
             "--starts".into(),
             agents,
         ];
-        match self.occupancy {
-            Some(o) => argv.extend(["--occupancy".into(), o.to_string()]),
-            None => argv.extend(["--obstacles".into(), self.obstacles.to_string()]),
+        match s.obstacles {
+            Obstacles::Occupancy(o) => argv.extend(["--occupancy".into(), o.to_string()]),
+            Obstacles::Count(n) => argv.extend(["--obstacles".into(), n.to_string()]),
         }
         if let Some(path) = &self.socket {
             argv.extend(["--socket".into(), path.display().to_string()]);
         }
-        argv.extend(self.preset.sim_args());
+        argv.extend(preset_args(&s.preset));
         argv
     }
 
@@ -140,9 +98,9 @@ impl SimPlan {
         i: u32,
         sim_url: &str,
         server_url: &str,
-        policy: &str,
         tokens: &Path,
     ) -> Vec<String> {
+        let s = self.settings;
         let mut argv: Vec<String> = vec![
             "--tokens-file".into(),
             tokens.display().to_string(),
@@ -151,21 +109,21 @@ impl SimPlan {
             "--server".into(),
             server_url.into(),
             "--policy".into(),
-            policy.into(),
+            s.policy.agent_arg(),
             // the same for every agent: each adds its id (the sim's
             // registration order), so no start-up race decides who draws what
             "--seed".into(),
-            (self.seed * 1000).to_string(),
+            (s.seed * 1000).to_string(),
             "--name".into(),
             format!("agent-{i}"),
         ];
-        if self.stochastic {
+        if s.stochastic {
             argv.push("--stochastic".into());
         }
-        if self.no_hold {
+        if s.no_hold {
             argv.push("--no-hold".into());
         }
-        let transport = match self.transport {
+        let transport = match s.sim_transport {
             Transport::Http if self.socket.is_none() => SimTransport::Http,
             Transport::Http | Transport::Ws | Transport::Unix => SimTransport::Ws,
         };
@@ -175,4 +133,19 @@ impl SimPlan {
         }
         argv
     }
+}
+
+/// `lcx-agent` flags that make agent `i` keep its records in `out`: its
+/// observation log, its replica at exit, and a final flush of up to 30 s.
+pub fn agent_record_args(out: &Path, i: u32) -> Vec<String> {
+    vec![
+        "--observations-log".into(),
+        out.join(format!("agent-{i}.jsonl")).display().to_string(),
+        "--replica-out".into(),
+        out.join(format!("agent-{i}.replica.json"))
+            .display()
+            .to_string(),
+        "--final-flush".into(),
+        "30".into(),
+    ]
 }

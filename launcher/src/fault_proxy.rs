@@ -1,13 +1,14 @@
-//! `lcx up --faults`: an `lcx-faults` proxy between the agents and the
-//! server, turned off before the agents' final flush so that the run ends
-//! with everything acknowledged, and its counters kept for the report.
+//! A run's `lcx-faults` proxy between the agents and the server (`lcx up
+//! --faults`, `lcx soak`), turned off before the agents' final flush so that
+//! the run ends with everything acknowledged, and its counters kept for the
+//! report.
 
 use std::path::Path;
 use std::time::Duration;
 
 use anyhow::Context;
 use lcx_common::child::Proc;
-use lcx_faults::{FaultConfig, FaultsStatus};
+use lcx_proto::faults_api::{FaultConfig, FaultsStatus};
 
 /// A running proxy and its control address.
 pub struct FaultProxy {

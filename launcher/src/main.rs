@@ -15,12 +15,12 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Start server, sim and agents; stop at --observations; print a summary.
-    Up(lcx::up::UpArgs),
+    Up(lcx::cli::UpArgs),
     /// Sweep conditions x policies x seeds through real runs; aggregate with CIs and plots.
-    Bench(lcx::bench::BenchArgs),
+    Bench(lcx::cli::BenchArgs),
     /// The system under dropped requests, delays, resets and kills until
     /// --observations; then checks that nothing acknowledged was lost.
-    Soak(lcx::soak::SoakArgs),
+    Soak(lcx::cli::SoakArgs),
 }
 
 #[tokio::main]
@@ -28,13 +28,15 @@ async fn main() -> anyhow::Result<()> {
     lcx_common::logging::init();
     match Cli::parse().command {
         Command::Up(args) => {
-            lcx::up::up(args).await?;
+            let (settings, out) = args.settings()?;
+            lcx::up::up(&settings, &out).await?;
         }
         Command::Soak(args) => {
-            lcx::soak::soak(args).await?;
+            let (settings, out) = args.settings()?;
+            lcx::soak::soak(&settings, &out).await?;
         }
         Command::Bench(args) => {
-            let out = lcx::bench::bench(args).await?;
+            let out = lcx::bench::bench(&args.settings()).await?;
             println!("results in {}", out.display());
             if let Ok(summary) = std::fs::read_to_string(out.join("summary.md")) {
                 println!("{summary}");

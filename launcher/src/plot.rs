@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::Context;
 
-use crate::command_lines::WorldPreset;
+use lcx_proto::preset::WorldPreset;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 

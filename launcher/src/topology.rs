@@ -6,28 +6,11 @@ use std::path::Path;
 
 use anyhow::Context;
 use lcx_proto::holes::ObstacleTopology;
+use lcx_proto::run_report::RunTopology;
 use lcx_proto::server_api::Curve;
 use plotters::prelude::*;
 
 use crate::plot::{draw_legend, legend_line};
-use serde::{Deserialize, Serialize};
-
-/// One run's topology figures (in `summary.json`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct RunTopology {
-    /// The world: obstacles, those at the outer wall, and the holes they make.
-    pub world: ObstacleTopology,
-    /// [b0, b1] at the target observation (or the last one).
-    pub betti_at_target: [u64; 2],
-    /// [b0, b1] at the end of the run.
-    pub betti_final: [u64; 2],
-    /// The observation from which the complex stays one piece to the end of
-    /// the run (`None` if it ends in several).
-    pub connected_from: Option<u64>,
-    /// The observation from which b1 equals the world's holes to the end of
-    /// the run (`None` if it ends different).
-    pub holes_match_from: Option<u64>,
-}
 
 /// The topology figures of a curve with b0/b1 columns, `None` when the
 /// server kept no Betti numbers.

@@ -37,15 +37,14 @@ pub const UNITY_SPEED_CUT: f32 = 0.95;
 pub enum Drive {
     /// A velocity command, forward/right x [`MAX_SPEED`] and rotate x
     /// [`MAX_YAW_RATE`], tracked by bounded forces: a realistic slow robot.
-    /// `Default`, because an absent field (an older sim or summary) means
-    /// it; the command lines default to [`Drive::Unity`].
-    #[default]
     Bounded,
     /// What the authors' Unity rigid body does: each physics step adds a
     /// velocity change of [`UNITY_DV_PER_STEP`] x (forward, right) in the
     /// body frame, after cutting the velocity by [`UNITY_SPEED_CUT`] when it
     /// is above [`UNITY_SOFT_CAP`], then drag [`UNITY_DRAG`]; rotation is
     /// kinematic at rotate x [`MAX_YAW_RATE`]. Top speed about 33 m/s.
+    /// `Default`: the paper's drive ([`crate::preset::WorldPreset::PAPER`]).
+    #[default]
     Unity,
 }
 

@@ -495,13 +495,12 @@ pub fn encode_gridsensor(scan: &Scan, detected: impl Fn(u32) -> bool) -> Vec<f32
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum EncoderLayout {
-    /// The layout before issue 12 ([`sensor::encode_into`]): row 0 ahead,
-    /// column 0 left, point landmarks, a 15 m disk. `Default`, because an
-    /// absent field (an older sim or summary) means it; the command lines
-    /// default to [`EncoderLayout::GridSensor`].
-    #[default]
+    /// The `lcx` layout ([`sensor::encode_into`]): row 0 ahead, column 0
+    /// left, point landmarks, a 15 m disk.
     Lcx,
     /// ML-Agents' GridSensor ([`encode_gridsensor_into`]), the paper's.
+    /// `Default` ([`crate::preset::WorldPreset::PAPER`]).
+    #[default]
     GridSensor,
 }
 

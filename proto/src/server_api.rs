@@ -141,65 +141,8 @@ pub struct SimplicesByDim {
     pub d2: Vec<Vec<LandmarkId>>,
 }
 
-/// `GET /complex/curve`: counts after each observation.
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Curve {
-    /// Number of observations (the x-axis runs 1..=observations).
-    pub observations: u64,
-    /// `counts[i]` = [c0, c1, c2] after observation `i + 1`.
-    pub counts: Vec<[u64; 3]>,
-    /// `requests[i]` = observation requests the server had received when
-    /// observation `i + 1` was committed (resends and batches included).
-    #[serde(default)]
-    pub requests: Vec<u64>,
-    /// `bytes[i]` = request body bytes received by then.
-    #[serde(default)]
-    pub bytes: Vec<u64>,
-    /// `b0[i]` = connected pieces of the complex after observation `i + 1`.
-    #[serde(default)]
-    pub b0: Vec<u64>,
-    /// `b1[i]` = its holes (independent 1-cycles not filled by triangles).
-    #[serde(default)]
-    pub b1: Vec<u64>,
-    /// `ticks[i]` = the sim tick observation `i + 1` was made at, as its
-    /// sender reported it (`null` where it did not).
-    #[serde(default)]
-    pub ticks: Vec<Option<u64>>,
-}
-
-impl Curve {
-    /// The header line of [`Curve::to_csv`].
-    pub const CSV_HEADER: &'static str = "observation,c0,c1,c2,requests,bytes,b0,b1,tick";
-
-    /// The curve as CSV: [`Curve::CSV_HEADER`], then one row per
-    /// observation. A missing requests or bytes value is 0; a missing b0,
-    /// b1 (a server without homology) or tick (not reported) is an empty
-    /// cell. The server's `?format=csv` and `lcx up`'s `curve.csv` both
-    /// write this.
-    pub fn to_csv(&self) -> String {
-        use std::fmt::Write as _;
-        let mut out = String::with_capacity(32 * (self.counts.len() + 1));
-        out.push_str(Self::CSV_HEADER);
-        out.push('\n');
-        let cell = |v: Option<&u64>| v.map(u64::to_string).unwrap_or_default();
-        for (i, c) in self.counts.iter().enumerate() {
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{},{},{},{}",
-                i + 1,
-                c[0],
-                c[1],
-                c[2],
-                self.requests.get(i).copied().unwrap_or(0),
-                self.bytes.get(i).copied().unwrap_or(0),
-                cell(self.b0.get(i)),
-                cell(self.b1.get(i)),
-                cell(self.ticks.get(i).and_then(Option::as_ref))
-            );
-        }
-        out
-    }
-}
+/// `GET /complex/curve`: counts after each observation (see [`crate::curve`]).
+pub use crate::curve::Curve;
 
 /// One event of `GET /complex/stream` (server-sent events, `event: delta`,
 /// `id:` the version after it): the changes after the client's version, at

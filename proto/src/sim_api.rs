@@ -97,12 +97,10 @@ pub struct RegisterResponse {
     /// `"lockstep"` or `"realtime"`.
     pub clock: String,
     /// How actions move robots in this world (an LCCA robot plans its
-    /// segments at this drive's speed). Absent from an older sim: `bounded`.
-    #[serde(default)]
+    /// segments at this drive's speed).
     pub drive: Drive,
     /// The grid layout the policy's observation must use in this world
-    /// (the scan reaches as far as it needs). Absent: `lcx`.
-    #[serde(default)]
+    /// (the scan reaches as far as it needs).
     pub encoder: EncoderLayout,
 }
 
@@ -263,9 +261,7 @@ pub struct WorldState {
     pub done: bool,
     pub clock: String,
     /// The world's drive and encoder layout (see [`RegisterResponse`]).
-    #[serde(default)]
     pub drive: Drive,
-    #[serde(default)]
     pub encoder: EncoderLayout,
     pub arena: Rect,
     pub seed: u64,

@@ -375,7 +375,7 @@ fn the_grid_is_one_hot_and_overwrites_its_buffer() {
 
 #[test]
 fn layouts_parse_display_and_dispatch() {
-    assert_eq!(EncoderLayout::default(), EncoderLayout::Lcx);
+    assert_eq!(EncoderLayout::default(), EncoderLayout::GridSensor);
     for l in EncoderLayout::ALL {
         assert_eq!(l.to_string().parse::<EncoderLayout>(), Ok(l));
         let json = serde_json::to_string(&l).unwrap();

@@ -13,7 +13,7 @@ use plotters::prelude::*;
 
 use crate::plot::{COLOURS, draw_band, draw_legend, legend_line};
 use crate::stats::mean_ci;
-use crate::topology::RunTopology;
+use lcx_proto::run_report::RunTopology;
 
 /// One finished run: its topology summary and its b1 per observation.
 pub struct TopologyRun {

@@ -10,14 +10,30 @@ use std::path::Path;
 use anyhow::Context;
 use plotters::prelude::*;
 
+use lcx_proto::server_api::Curve;
+
 use crate::plot::{COLOURS, draw_band, draw_legend};
 use crate::stats::mean_ci;
 
-/// One row of a run's curve: `[c0, c1, c2, requests, bytes, b0, b1, tick]`
-/// (NaN where the curve has no such column).
-pub type CurveRow = [f64; 8];
-/// Where the tick sits in a [`CurveRow`].
-pub const TICK: usize = 7;
+/// Simplices of dimension `k` after observation `i + 1`.
+fn count(curve: &Curve, i: usize, k: usize) -> f64 {
+    curve.counts[i][k] as f64
+}
+
+/// The tick of observation `i + 1` (NaN where its agent did not say).
+fn tick(curve: &Curve, i: usize) -> f64 {
+    curve
+        .ticks
+        .get(i)
+        .copied()
+        .flatten()
+        .map_or(f64::NAN, |t| t as f64)
+}
+
+/// Observation requests received by observation `i + 1` (NaN when unknown).
+fn requests(curve: &Curve, i: usize) -> f64 {
+    curve.requests.get(i).map_or(f64::NAN, |&r| r as f64)
+}
 
 /// The budgets `lcx bench --budgets` asks for that lie below `n`, then `n`.
 pub fn budgets(requested: &[u64], n: u64) -> Vec<u64> {
@@ -65,45 +81,44 @@ pub struct AtBudget {
 }
 
 /// `runs` (the curves of one condition and policy) at every budget.
-pub fn measure(runs: &[Vec<CurveRow>], budgets: &[u64], tick_cap: u64) -> Vec<AtBudget> {
+pub fn measure(runs: &[Curve], budgets: &[u64], tick_cap: u64) -> Vec<AtBudget> {
     budgets
         .iter()
-        .map(|&budget| {
-            let b = budget as usize;
-            let mut counts = [Vec::new(), Vec::new(), Vec::new()];
-            let (mut ticks, mut auc, mut requests, mut short) =
-                (Vec::new(), Vec::new(), Vec::new(), 0);
-            for run in runs.iter().filter(|r| !r.is_empty()) {
-                let reached = run.len() >= b;
-                let row = if reached {
-                    &run[b - 1]
-                } else {
-                    &run[run.len() - 1]
-                };
-                for (k, c) in counts.iter_mut().enumerate() {
-                    c.push(row[k]);
-                }
-                requests.push(row[3]);
-                if reached {
-                    ticks.push(row[TICK]);
-                } else {
-                    short += 1;
-                    ticks.push(tick_cap as f64);
-                }
-                let seen = &run[..run.len().min(b)];
-                let held = row[0] * (b - seen.len()) as f64;
-                auc.push((seen.iter().map(|r| r[0]).sum::<f64>() + held) / b as f64);
-            }
-            AtBudget {
-                budget,
-                counts: counts.map(|c| Estimate::of(&c)),
-                ticks: Estimate::of(&ticks),
-                c0_auc: Estimate::of(&auc),
-                requests: Estimate::of(&requests),
-                short,
-            }
-        })
+        .map(|&budget| measure_one(runs, budget, tick_cap))
         .collect()
+}
+
+fn measure_one(runs: &[Curve], budget: u64, tick_cap: u64) -> AtBudget {
+    let b = budget as usize;
+    let mut counts = [Vec::new(), Vec::new(), Vec::new()];
+    let (mut ticks, mut auc, mut reqs, mut short) = (Vec::new(), Vec::new(), Vec::new(), 0);
+    for run in runs.iter().filter(|r| !r.counts.is_empty()) {
+        let len = run.counts.len();
+        let reached = len >= b;
+        let i = if reached { b - 1 } else { len - 1 };
+        for (k, c) in counts.iter_mut().enumerate() {
+            c.push(count(run, i, k));
+        }
+        reqs.push(requests(run, i));
+        if reached {
+            ticks.push(tick(run, i));
+        } else {
+            short += 1;
+            ticks.push(tick_cap as f64);
+        }
+        let seen = len.min(b);
+        let held = count(run, i, 0) * (b - seen) as f64;
+        let area: f64 = (0..seen).map(|j| count(run, j, 0)).sum();
+        auc.push((area + held) / b as f64);
+    }
+    AtBudget {
+        budget,
+        counts: counts.map(|c| Estimate::of(&c)),
+        ticks: Estimate::of(&ticks),
+        c0_auc: Estimate::of(&auc),
+        requests: Estimate::of(&reqs),
+        short,
+    }
 }
 
 /// The `aggregate.csv` header.
@@ -180,39 +195,7 @@ pub fn condition_table(label: &str, lead: &str, rows: &[PolicyRow]) -> (String, 
                     .collect();
             let _ = writeln!(md, "| {who} | {what} | {} |", cells.join(" | "));
         }
-        for (k, a) in r.at.iter().enumerate() {
-            let vs = |f: fn(&AtBudget) -> f64| {
-                lcca.and_then(|l| l.at.get(k))
-                    .map_or(f64::NAN, |l| ratio(f(a), f(l)))
-            };
-            let found: f64 = a.counts.iter().map(|c| c.mean).sum();
-            let req = a.requests.mean;
-            let _ = writeln!(
-                csv,
-                "{lead},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.2},{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.1},{:.4},{}",
-                r.policy,
-                r.runs,
-                a.budget,
-                a.counts[0].mean,
-                a.counts[0].ci95,
-                a.counts[1].mean,
-                a.counts[1].ci95,
-                a.counts[2].mean,
-                a.counts[2].ci95,
-                a.ticks.mean,
-                a.ticks.ci95,
-                a.c0_auc.mean,
-                a.c0_auc.ci95,
-                vs(|a| a.counts[0].mean),
-                vs(|a| a.counts[1].mean),
-                vs(|a| a.counts[2].mean),
-                vs(|a| a.ticks.mean),
-                vs(|a| a.c0_auc.mean),
-                req,
-                if found > 0.0 { req / found } else { f64::NAN },
-                a.short
-            );
-        }
+        csv_rows(lead, r, lcca, &mut csv);
     }
     if let Some(l) = lcca {
         for r in rows.iter().filter(|r| r.policy != "lcca") {
@@ -234,6 +217,71 @@ pub fn condition_table(label: &str, lead: &str, rows: &[PolicyRow]) -> (String, 
     (md, csv)
 }
 
+/// A policy's `aggregate.csv` rows, one per budget, with its ratios to
+/// `lcca` (NaN without it).
+fn csv_rows(lead: &str, r: &PolicyRow, lcca: Option<&PolicyRow>, csv: &mut String) {
+    for (k, a) in r.at.iter().enumerate() {
+        let vs = |f: fn(&AtBudget) -> f64| {
+            lcca.and_then(|l| l.at.get(k))
+                .map_or(f64::NAN, |l| ratio(f(a), f(l)))
+        };
+        let found: f64 = a.counts.iter().map(|c| c.mean).sum();
+        let req = a.requests.mean;
+        let _ = writeln!(
+            csv,
+            "{lead},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.2},{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.1},{:.4},{}",
+            r.policy,
+            r.runs,
+            a.budget,
+            a.counts[0].mean,
+            a.counts[0].ci95,
+            a.counts[1].mean,
+            a.counts[1].ci95,
+            a.counts[2].mean,
+            a.counts[2].ci95,
+            a.ticks.mean,
+            a.ticks.ci95,
+            a.c0_auc.mean,
+            a.c0_auc.ci95,
+            vs(|a| a.counts[0].mean),
+            vs(|a| a.counts[1].mean),
+            vs(|a| a.counts[2].mean),
+            vs(|a| a.ticks.mean),
+            vs(|a| a.c0_auc.mean),
+            req,
+            if found > 0.0 { req / found } else { f64::NAN },
+            a.short
+        );
+    }
+}
+
+/// The mean and 95% CI of `k`-simplices at each point of `grid` (log10
+/// ticks) up to `end`: each run counts as its last observation at or before
+/// that tick.
+fn band_vs_ticks(runs: &[Curve], grid: &[f64], end: f64, k: usize) -> Vec<(f64, f64, f64)> {
+    let runs: Vec<(&Curve, Vec<f64>)> = runs
+        .iter()
+        .filter(|r| !r.counts.is_empty())
+        .map(|r| (r, (0..r.counts.len()).map(|i| tick(r, i)).collect()))
+        .collect();
+    let mut band = Vec::new();
+    for &x in grid.iter().filter(|&&x| x <= end) {
+        let t = 10f64.powf(x);
+        let vals: Vec<f64> = runs
+            .iter()
+            .map(|(r, ticks)| {
+                let n = ticks.partition_point(|&tk| tk <= t || tk.is_nan());
+                if n == 0 { 0.0 } else { count(r, n - 1, k) }
+            })
+            .collect();
+        let (m, h) = mean_ci(&vals);
+        if m.is_finite() {
+            band.push((x, m, h));
+        }
+    }
+    band
+}
+
 /// Counts against ticks for one condition: one panel per dimension, a mean
 /// line and its 95% band per policy, ticks on a log axis (the policies'
 /// times differ a hundredfold). A run counts as the curve of its last
@@ -242,11 +290,11 @@ pub fn condition_table(label: &str, lead: &str, rows: &[PolicyRow]) -> (String, 
 pub fn plot_vs_ticks(
     path: &Path,
     label: &str,
-    policies: &[(&str, &[Vec<CurveRow>])],
+    policies: &[(&str, &[Curve])],
 ) -> anyhow::Result<()> {
-    let runs_ticks = |runs: &[Vec<CurveRow>]| -> f64 {
+    let runs_ticks = |runs: &[Curve]| -> f64 {
         runs.iter()
-            .filter_map(|r| r.last().map(|row| row[TICK]))
+            .filter_map(|r| r.counts.len().checked_sub(1).map(|i| tick(r, i)))
             .filter(|t| t.is_finite())
             .fold(1.0, f64::max)
     };
@@ -266,22 +314,9 @@ pub fn plot_vs_ticks(
         let mut y_max: f64 = 1.0;
         for (pi, (policy, runs)) in policies.iter().enumerate() {
             let end = runs_ticks(runs).log10();
-            let mut band = Vec::new();
-            for &x in grid.iter().filter(|&&x| x <= end) {
-                let t = 10f64.powf(x);
-                let vals: Vec<f64> = runs
-                    .iter()
-                    .filter(|r| !r.is_empty())
-                    .map(|r| {
-                        let n = r.partition_point(|row| row[TICK] <= t || row[TICK].is_nan());
-                        if n == 0 { 0.0 } else { r[n - 1][k] }
-                    })
-                    .collect();
-                let (m, h) = mean_ci(&vals);
-                if m.is_finite() {
-                    y_max = y_max.max(m + h);
-                    band.push((x, m, h));
-                }
+            let band = band_vs_ticks(runs, &grid, end, k);
+            for &(_, m, h) in &band {
+                y_max = y_max.max(m + h);
             }
             bands.push((pi, *policy, band));
         }
@@ -315,11 +350,16 @@ pub fn plot_vs_ticks(
 mod tests {
     use super::*;
 
-    fn run(c0: &[f64], ticks: &[f64]) -> Vec<CurveRow> {
-        c0.iter()
-            .zip(ticks)
-            .map(|(&c, &t)| [c, c * 2.0, c * 3.0, 1.0, 1.0, 1.0, 0.0, t])
-            .collect()
+    fn run(c0: &[u64], ticks: &[u64]) -> Curve {
+        Curve {
+            observations: c0.len() as u64,
+            counts: c0.iter().map(|&c| [c, c * 2, c * 3]).collect(),
+            requests: vec![1; c0.len()],
+            bytes: vec![1; c0.len()],
+            b0: vec![1; c0.len()],
+            b1: vec![0; c0.len()],
+            ticks: ticks.iter().map(|&t| Some(t)).collect(),
+        }
     }
 
     #[test]
@@ -334,8 +374,8 @@ mod tests {
 
     #[test]
     fn a_short_run_counts_at_its_end_and_at_the_tick_cap() {
-        let full = run(&[1.0, 2.0, 3.0, 4.0], &[5.0, 6.0, 9.0, 12.0]);
-        let short = run(&[2.0, 2.0], &[3.0, 7.0]);
+        let full = run(&[1, 2, 3, 4], &[5, 6, 9, 12]);
+        let short = run(&[2, 2], &[3, 7]);
         let at = measure(&[full, short], &[2, 4], 100);
         assert_eq!(at[0].short, 0);
         assert_eq!(at[0].counts[0].mean, 2.0);
@@ -350,8 +390,8 @@ mod tests {
 
     #[test]
     fn the_table_has_every_budget_and_the_ratios_to_lcca() {
-        let a = run(&[2.0, 4.0], &[1.0, 2.0]);
-        let b = run(&[1.0, 2.0], &[2.0, 8.0]);
+        let a = run(&[2, 4], &[1, 2]);
+        let b = run(&[1, 2], &[2, 8]);
         let rows = vec![
             PolicyRow {
                 policy: "learned",

@@ -1,5 +1,8 @@
-//! [`FaultConfig`]: which faults, how often, in the spec string form
-//! `drop-req=0.3,drop-resp=0.3,delay=20ms,jitter=5ms,reset=0.05,dup=0.1`.
+//! What the fault proxy (`lcx-faults`) and its clients exchange:
+//! [`FaultConfig`], which faults and how often, in the spec string form
+//! `drop-req=0.3,drop-resp=0.3,delay=20ms,jitter=5ms,reset=0.05,dup=0.1`
+//! (its command line and `PUT /faults`), and [`FaultsStatus`], what
+//! `GET /faults` answers.
 
 use std::fmt;
 use std::str::FromStr;
@@ -59,6 +62,48 @@ pub enum FaultConfigError {
         "fault `{key}`: `{value}` is not a duration (a number and a unit: ns, us, ms, s; at most 1 hour)"
     )]
     Duration { key: String, value: String },
+}
+
+/// What `GET /faults` and `PUT /faults` answer.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct FaultsStatus {
+    /// The setting in force, in the spec string form (`none` for none).
+    pub config: String,
+    /// The seed the proxy's random source started from.
+    pub seed: u64,
+    pub counters: Counters,
+}
+
+/// What the proxy did so far, as the proxy counts them.
+///
+/// Every client request that reached the proxy is in `requests`, and ends
+/// in exactly one of `too_large`, `resets`, `dropped_requests` or
+/// `forwarded`; each forwarded one ends in one of `upstream_errors`,
+/// `dropped_responses` or `answered`. The upstream received
+/// `forwarded + duplicates` requests (less those it could not be reached
+/// for).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Counters {
+    /// Client requests read by the proxy (headers and body).
+    pub requests: u64,
+    /// Answered 413 by the proxy itself (body over the limit); not forwarded.
+    pub too_large: u64,
+    /// Connections aborted with a reset instead of forwarding.
+    pub resets: u64,
+    /// Requests not forwarded; their connection closed without an answer.
+    pub dropped_requests: u64,
+    /// Requests sent on to the upstream (once each; see `duplicates`).
+    pub forwarded: u64,
+    /// Forwarded requests that were sent a second time.
+    pub duplicates: u64,
+    /// Forwarded requests that waited a delay (`delay` or `jitter` not zero).
+    pub delayed: u64,
+    /// Answers thrown away; their connection closed without an answer.
+    pub dropped_responses: u64,
+    /// Forwarded requests the upstream gave no answer to (answered 502).
+    pub upstream_errors: u64,
+    /// Upstream answers returned to the client.
+    pub answered: u64,
 }
 
 impl FaultConfig {

@@ -1,0 +1,296 @@
+//! The `lcx` command line: clap's argument structs for `up`, `bench` and
+//! `soak`, each turned into the library's plain settings
+//! ([`RunSettings`], [`BenchSettings`], [`SoakSettings`]). This module is
+//! the launcher library's one use of clap.
+
+use std::path::{Path, PathBuf};
+
+use lcx_common::child::CpuList;
+use lcx_proto::drive::Drive;
+use lcx_proto::faults_api::FaultConfig;
+use lcx_proto::grid_sensor::EncoderLayout;
+use lcx_proto::preset::WorldPreset;
+use lcx_proto::sim_api::Clock;
+
+use crate::bench::{BenchSettings, Sweep};
+use crate::settings::{Obstacles, PolicyChoice, PolicyError, Progress, RunSettings, Transport};
+use crate::soak::SoakSettings;
+
+/// `--drive` and `--encoder`: the world's preset, defaulting to
+/// [`WorldPreset::default`] (the paper's).
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct PresetArgs {
+    /// `unity` (the authors' Unity rigid body, about 33 m/s) or `bounded`
+    /// (a 2 m/s velocity command: realistic robots).
+    #[arg(long, default_value_t = WorldPreset::default().drive)]
+    pub drive: Drive,
+    /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (row 0
+    /// ahead, column 0 left, point landmarks, a 15 m disk).
+    #[arg(long, default_value_t = WorldPreset::default().encoder)]
+    pub encoder: EncoderLayout,
+}
+
+impl From<PresetArgs> for WorldPreset {
+    fn from(a: PresetArgs) -> Self {
+        WorldPreset {
+            drive: a.drive,
+            encoder: a.encoder,
+        }
+    }
+}
+
+/// Everything `lcx up` can be told.
+#[derive(Debug, Clone, clap::Args)]
+pub struct UpArgs {
+    /// Policy: an ONNX file, `lcca`, `greedy` or `learned` (the shipped
+    /// models/policy.onnx; the default when it exists, else `lcca`).
+    #[arg(long)]
+    pub policy: Option<String>,
+    /// Use the sampled outputs of an ONNX policy.
+    #[arg(long)]
+    pub stochastic: bool,
+    /// Agents decide at every tick, even where the policy could hold its
+    /// command over several ticks in one request (same behaviour, more requests).
+    #[arg(long)]
+    pub no_hold: bool,
+    /// How agents send acts to the sim: `unix` (one WebSocket each, on a
+    /// Unix socket of the sim), `ws` (the same on its TCP port) or `http` (a
+    /// request per act). The last two are slower; for comparisons.
+    #[arg(long, value_enum, default_value_t = Transport::Unix)]
+    pub sim_transport: Transport,
+    /// Map seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Number of obstacles.
+    #[arg(long, default_value_t = 10, conflicts_with = "occupancy")]
+    pub obstacles: u32,
+    /// Target obstacle occupancy instead of a count (e.g. 0.227).
+    #[arg(long)]
+    pub occupancy: Option<f64>,
+    /// Landmark destruction probability p_l.
+    #[arg(long, default_value_t = 0.0)]
+    pub destroy: f64,
+    /// Number of agents.
+    #[arg(long, default_value_t = 4)]
+    pub agents: u32,
+    /// lockstep (as fast as the CPUs allow) or realtime (50 Hz).
+    #[arg(long, default_value_t = Clock::Lockstep)]
+    pub clock: Clock,
+    /// Stop once the server has received this many observations.
+    #[arg(long, default_value_t = 1500)]
+    pub observations: u64,
+    /// Stop after this many sim decision ticks instead (or as well).
+    #[arg(long)]
+    pub ticks: Option<u64>,
+    /// Give up after this many seconds of wall time.
+    #[arg(long, default_value_t = 1800)]
+    pub max_seconds: u64,
+    /// Output folder (default runs/<unix time>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Folder holding lcx-server, lcx-sim and lcx-agent (default: next to lcx).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Run server, sim and agents only on these CPUs, e.g. `0` or `0-1,4`
+    /// (default: wherever the OS puts them). `lcx bench` gives each
+    /// concurrent run its own.
+    #[arg(long)]
+    pub cpus: Option<CpuList>,
+    /// No progress bar (logs a line every few seconds instead).
+    #[arg(long)]
+    pub quiet: bool,
+    /// Print the URL of the live viewer (the server's `/viewer` page, drawing
+    /// the sim's world) and keep it live while the run goes on.
+    #[arg(long)]
+    pub viewer: bool,
+    /// Put a fault-injecting proxy (`lcx-faults`) between the agents and the
+    /// server, e.g. `drop-req=0.3,drop-resp=0.3,delay=20ms,reset=0.05`
+    /// (keys: drop-req, drop-resp, delay, jitter, reset, dup). It is turned
+    /// off before the agents' final flush; its counters go in summary.json.
+    #[arg(long)]
+    pub faults: Option<FaultConfig>,
+    /// When the server dies mid-run, start it again on the same database and
+    /// address (the agents carry on by themselves) instead of failing the run.
+    #[arg(long)]
+    pub restart_server: bool,
+    #[command(flatten)]
+    pub preset: PresetArgs,
+}
+
+impl UpArgs {
+    /// The run's settings and its folder.
+    pub fn settings(self) -> Result<(RunSettings, PathBuf), PolicyError> {
+        let policy = match &self.policy {
+            Some(name) => PolicyChoice::parse(name, Path::new(""))?,
+            None => PolicyChoice::default_for(Path::new("")),
+        };
+        let settings = RunSettings {
+            policy,
+            stochastic: self.stochastic,
+            no_hold: self.no_hold,
+            sim_transport: self.sim_transport,
+            seed: self.seed,
+            obstacles: obstacles(self.occupancy, self.obstacles),
+            destroy: self.destroy,
+            agents: self.agents,
+            clock: self.clock,
+            observations: self.observations,
+            ticks: self.ticks,
+            max_seconds: self.max_seconds,
+            bin_dir: self.bin_dir,
+            cpus: self.cpus,
+            progress: if self.quiet {
+                Progress::Lines
+            } else {
+                Progress::Bar
+            },
+            viewer: self.viewer,
+            faults: self.faults,
+            restart_server: self.restart_server,
+            preset: self.preset.into(),
+            ..RunSettings::default()
+        };
+        let out = self.out.unwrap_or_else(|| crate::up::default_out(""));
+        Ok((settings, out))
+    }
+}
+
+/// An occupancy when one is given, else a count.
+fn obstacles(occupancy: Option<f64>, count: u32) -> Obstacles {
+    occupancy.map_or(Obstacles::Count(count), Obstacles::Occupancy)
+}
+
+/// Flags of `lcx bench`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchArgs {
+    /// Results folder.
+    #[arg(long, default_value = "results/sweep")]
+    pub out: PathBuf,
+    /// 2 seeds, 3 conditions: small enough for CI.
+    #[arg(long)]
+    pub quick: bool,
+    /// Seeds per condition (default 10, or 2 with --quick).
+    #[arg(long)]
+    pub seeds: Option<u64>,
+    /// Which sweeps.
+    #[arg(long, value_enum, default_value_t = Sweep::Both)]
+    pub sweep: Sweep,
+    /// Only these conditions of the chosen sweeps, by label, comma separated
+    /// (e.g. `occ-0.227,pl-0`; default: all of them).
+    #[arg(long, value_delimiter = ',')]
+    pub conditions: Vec<String>,
+    /// Policies, comma separated: learned (models/policy.onnx), lcca, greedy,
+    /// or paths of ONNX files.
+    #[arg(long, value_delimiter = ',', default_value = "learned,lcca,greedy")]
+    pub policies: Vec<String>,
+    /// Stop each run at this many observations.
+    #[arg(long, default_value_t = 1500)]
+    pub observations: u64,
+    /// Runs at once (default: the number of CPUs this process may use).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Let the OS move every run's processes over every CPU, instead of
+    /// pinning each concurrent run to CPUs of its own (pinning is faster:
+    /// a run's processes wake each other on one core and keep its caches).
+    #[arg(long)]
+    pub no_pin: bool,
+    /// Folder holding the binaries (default: next to lcx).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Per-run wall-time limit, seconds.
+    #[arg(long, default_value_t = 900)]
+    pub max_seconds: u64,
+    /// A run also stops after this many sim decision ticks, so a policy that
+    /// rarely observes (greedy once little is left in sight) cannot run for
+    /// hours; such a run is reported at its last observation and counted
+    /// under `short_runs`. LCCA needs about 80,000 ticks for 1500
+    /// observations; 120,000 ticks are 12,000 s (3.3 h) of robot time.
+    #[arg(long, default_value_t = 120_000)]
+    pub max_ticks: u64,
+    /// Observation budgets of the budget tables (those below
+    /// `--observations`; `--observations` itself is always the last).
+    #[arg(long, value_delimiter = ',', default_value = "100,250,500,1000,1500")]
+    pub budgets: Vec<u64>,
+    #[command(flatten)]
+    pub preset: PresetArgs,
+}
+
+impl BenchArgs {
+    /// The sweep's settings.
+    pub fn settings(self) -> BenchSettings {
+        BenchSettings {
+            out: self.out,
+            quick: self.quick,
+            seeds: self.seeds,
+            sweep: self.sweep,
+            conditions: self.conditions,
+            policies: self.policies,
+            observations: self.observations,
+            jobs: self.jobs,
+            pin: !self.no_pin,
+            bin_dir: self.bin_dir,
+            max_seconds: self.max_seconds,
+            max_ticks: self.max_ticks,
+            budgets: self.budgets,
+            preset: self.preset.into(),
+        }
+    }
+}
+
+/// Everything `lcx soak` can be told.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SoakArgs {
+    /// Agents at the start.
+    #[arg(long, default_value_t = 4)]
+    pub agents: u32,
+    /// Stop once the server holds this many observations.
+    #[arg(long, default_value_t = 2000)]
+    pub observations: u64,
+    /// The faults between the agents and the server (see `lcx up --faults`).
+    #[arg(
+        long,
+        default_value = "drop-req=0.3,drop-resp=0.3,delay=2ms,jitter=3ms,reset=0.05,dup=0.05"
+    )]
+    pub faults: FaultConfig,
+    /// Times the server is SIGKILLed and started again.
+    #[arg(long, default_value_t = 3)]
+    pub server_kills: u32,
+    /// Agents SIGKILLed and replaced by a new robot.
+    #[arg(long, default_value_t = 1)]
+    pub agent_kills: u32,
+    /// Agents' policy: `greedy` (needs no ONNX Runtime), `lcca`, `learned`
+    /// or an ONNX file.
+    #[arg(long, default_value = "greedy")]
+    pub policy: String,
+    /// Map and fault seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Give up (and fail) after this many seconds.
+    #[arg(long, default_value_t = 600)]
+    pub max_seconds: u64,
+    /// Output folder (default runs/soak-<unix time>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Folder holding the binaries (default: next to lcx).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+}
+
+impl SoakArgs {
+    /// The soak's settings and its folder.
+    pub fn settings(self) -> Result<(SoakSettings, PathBuf), PolicyError> {
+        let settings = SoakSettings {
+            agents: self.agents,
+            observations: self.observations,
+            faults: self.faults,
+            server_kills: self.server_kills,
+            agent_kills: self.agent_kills,
+            policy: PolicyChoice::parse(&self.policy, Path::new(""))?,
+            seed: self.seed,
+            max_seconds: self.max_seconds,
+            bin_dir: self.bin_dir,
+        };
+        let out = self.out.unwrap_or_else(|| crate::up::default_out("soak-"));
+        Ok((settings, out))
+    }
+}

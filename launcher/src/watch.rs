@@ -1,0 +1,112 @@
+//! `lcx up`'s watch over a started [`Run`]: progress four times a second
+//! until the target, a dead child, the time limit or a shutdown signal.
+
+use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressStyle};
+use lcx_proto::server_api::Curve;
+
+use crate::http::get_json;
+use crate::run::Run;
+use crate::settings::{Progress, RunSettings};
+
+/// How often the watch looks.
+const POLL_EVERY: Duration = Duration::from_millis(250);
+/// How often the watch reads the whole curve, so that a server that dies
+/// mid-run leaves a curve behind.
+const CURVE_EVERY: Duration = Duration::from_secs(5);
+/// How often a run without a bar logs its progress.
+const LOG_EVERY: Duration = Duration::from_secs(5);
+
+/// How the watch ended.
+pub struct Watched {
+    /// The server's curve as last read during the run.
+    pub last_curve: Option<Curve>,
+    pub failures: Vec<String>,
+    /// The sim's last tick seen.
+    pub ticks: u64,
+    /// Stopped by a shutdown signal rather than by reaching the target.
+    pub interrupted: bool,
+}
+
+/// Watches `run` until the target is reached, a child exits, time runs
+/// out or a shutdown signal arrives.
+pub async fn watch(run: &mut Run, started: Instant) -> Watched {
+    let settings = run.settings.clone();
+    let bar = progress_bar(&settings);
+    let mut watched = Watched {
+        last_curve: None,
+        failures: Vec::new(),
+        ticks: 0,
+        interrupted: false,
+    };
+    let mut last_log = Instant::now();
+    let mut curve_read = Instant::now();
+    let shutdown = lcx_common::shutdown::signal();
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => {
+                watched.interrupted = true;
+                break;
+            }
+            _ = tokio::time::sleep(POLL_EVERY) => {}
+        }
+        if settings.restart_server {
+            watched.failures.extend(run.restart_dead_server().await);
+        }
+        watched.failures.extend(run.exited());
+        if !watched.failures.is_empty() {
+            break;
+        }
+        let polled = run.poll().await;
+        watched.ticks = polled.tick.unwrap_or(watched.ticks);
+        if curve_read.elapsed() >= CURVE_EVERY {
+            curve_read = Instant::now();
+            let url = format!("{}/complex/curve", run.server_url);
+            if let Some(curve) = get_json::<Curve>(&run.client, &url).await {
+                watched.last_curve = Some(curve);
+            }
+        }
+        let observations = polled.observations.unwrap_or(0);
+        let rate = observations as f64 / started.elapsed().as_secs_f64().max(1e-3);
+        bar.set_position(observations.min(settings.observations));
+        bar.set_message(format!("tick {}  {rate:.0} obs/s", watched.ticks));
+        if settings.progress == Progress::Lines && last_log.elapsed() > LOG_EVERY {
+            tracing::info!(
+                observations,
+                ticks = watched.ticks,
+                rate = format!("{rate:.0}/s"),
+                "progress"
+            );
+            last_log = Instant::now();
+        }
+        if observations >= settings.observations
+            || settings.ticks.is_some_and(|t| watched.ticks >= t)
+        {
+            break;
+        }
+        if started.elapsed() > Duration::from_secs(settings.max_seconds) {
+            watched.failures.push(format!(
+                "gave up after {} s with {observations} observations",
+                settings.max_seconds
+            ));
+            break;
+        }
+    }
+    bar.finish_and_clear();
+    watched
+}
+
+fn progress_bar(settings: &RunSettings) -> ProgressBar {
+    let bar = match settings.progress {
+        Progress::Bar => ProgressBar::new(settings.observations),
+        Progress::Lines | Progress::Silent => ProgressBar::hidden(),
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {pos}/{len} obs  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
