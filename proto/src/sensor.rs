@@ -363,7 +363,6 @@ impl Canvas {
 ///
 /// # Panics
 /// If `out.len() != OBS_LEN`.
-#[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN-safe comparisons
 pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32]) {
     assert_eq!(
         out.len(),
@@ -371,102 +370,123 @@ pub fn encode_into(scan: &Scan, detected: impl Fn(u32) -> bool, out: &mut [f32])
         "encoder output must have {OBS_LEN} floats"
     );
     let mut cv = Canvas::new();
+    cv.mark_landmarks(&scan.landmarks, detected);
+    cv.mark_agents(&scan.agents);
+    cv.mark_obstacles(&scan.obstacles);
+    cv.write_planes(out);
+}
 
-    for l in &scan.landmarks {
-        let (x, y) = (l.x, l.y);
-        let fr = ffloor(HALF - x);
-        let fc = ffloor(HALF - y);
-        if !(fr >= 0.0 && fr < GRID as f32 && fc >= 0.0 && fc < GRID as f32) {
-            continue;
+impl Canvas {
+    /// Each landmark marks the one cell it lies in, on channel 3 when
+    /// `detected` says so, else channel 0.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN-safe comparisons
+    fn mark_landmarks(&mut self, landmarks: &[ScanLandmark], detected: impl Fn(u32) -> bool) {
+        for l in landmarks {
+            let (x, y) = (l.x, l.y);
+            let fr = ffloor(HALF - x);
+            let fc = ffloor(HALF - y);
+            if !(fr >= 0.0 && fr < GRID as f32 && fc >= 0.0 && fc < GRID as f32) {
+                continue;
+            }
+            let ch = if detected(l.id) {
+                CH_DETECTED
+            } else {
+                CH_UNDETECTED
+            } as u8;
+            let d = (x * x + y * y).sqrt();
+            self.mark(cell_index(fr as usize, fc as usize), d, ch);
         }
-        let ch = if detected(l.id) {
-            CH_DETECTED
-        } else {
-            CH_UNDETECTED
-        } as u8;
-        let d = (x * x + y * y).sqrt();
-        cv.mark(cell_index(fr as usize, fc as usize), d, ch);
     }
 
-    for a in &scan.agents {
-        let (x, y) = (a[0], a[1]);
-        if !(x.is_finite() && y.is_finite()) {
-            continue;
-        }
-        let r = AGENT_RADIUS;
-        let d = ((x * x + y * y).sqrt() - r).max(0.0);
-        let (r0, r1, c0, c1) = cell_span(x - r, x + r, y - r, y + r);
-        for row in r0..r1 {
-            let top = HALF - row as f32; // x max of the cell
-            let bot = top - 1.0;
-            let dx = if x > top {
-                x - top
-            } else if x < bot {
-                bot - x
-            } else {
-                0.0
-            };
-            for col in c0..c1 {
-                let left = HALF - col as f32; // y max of the cell
-                let right = left - 1.0;
-                let dy = if y > left {
-                    y - left
-                } else if y < right {
-                    right - y
+    /// Each robot marks the cells its disk of [`AGENT_RADIUS`] overlaps.
+    fn mark_agents(&mut self, agents: &[[f32; 2]]) {
+        for a in agents {
+            let (x, y) = (a[0], a[1]);
+            if !(x.is_finite() && y.is_finite()) {
+                continue;
+            }
+            let r = AGENT_RADIUS;
+            let d = ((x * x + y * y).sqrt() - r).max(0.0);
+            let (r0, r1, c0, c1) = cell_span(x - r, x + r, y - r, y + r);
+            for row in r0..r1 {
+                let top = HALF - row as f32; // x max of the cell
+                let bot = top - 1.0;
+                let dx = if x > top {
+                    x - top
+                } else if x < bot {
+                    bot - x
                 } else {
                     0.0
                 };
-                if dx * dx + dy * dy < r * r {
-                    cv.mark(cell_index(row, col), d, CH_AGENT as u8);
+                for col in c0..c1 {
+                    let left = HALF - col as f32; // y max of the cell
+                    let right = left - 1.0;
+                    let dy = if y > left {
+                        y - left
+                    } else if y < right {
+                        right - y
+                    } else {
+                        0.0
+                    };
+                    if dx * dx + dy * dy < r * r {
+                        self.mark(cell_index(row, col), d, CH_AGENT as u8);
+                    }
                 }
             }
         }
     }
 
-    for b in &scan.obstacles {
-        let c = &b.corners;
-        if !c.iter().all(|p| p[0].is_finite() && p[1].is_finite()) {
-            continue;
-        }
-        let (x_lo, x_hi, y_lo, y_hi) = quad_bounds(c);
-        let (r0, r1, c0, c1) = cell_span(x_lo, x_hi, y_lo, y_hi);
-        if r0 >= r1 || c0 >= c1 {
-            continue;
-        }
-        let d = b.distance_to_origin();
-        let axis_aligned = quad_axis_aligned(c);
-        for row in r0..r1 {
-            let top = HALF - row as f32;
-            let bot = top - 1.0;
-            let (cs, ce) = if axis_aligned {
-                (c0, c1)
-            } else {
-                // a convex set, so a cell of the row overlaps the box's interior
-                // exactly when its y-interval overlaps that extent (strictly).
-                let (ya, yb) = strip_extent(c, bot, top);
-                if !(ya < yb) {
-                    continue;
+    /// Each obstacle marks the cells whose interior overlaps its box's.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN-safe comparisons
+    fn mark_obstacles(&mut self, obstacles: &[ScanBox]) {
+        for b in obstacles {
+            let c = &b.corners;
+            if !c.iter().all(|p| p[0].is_finite() && p[1].is_finite()) {
+                continue;
+            }
+            let (x_lo, x_hi, y_lo, y_hi) = quad_bounds(c);
+            let (r0, r1, c0, c1) = cell_span(x_lo, x_hi, y_lo, y_hi);
+            if r0 >= r1 || c0 >= c1 {
+                continue;
+            }
+            let d = b.distance_to_origin();
+            let axis_aligned = quad_axis_aligned(c);
+            for row in r0..r1 {
+                let top = HALF - row as f32;
+                let bot = top - 1.0;
+                let (cs, ce) = if axis_aligned {
+                    (c0, c1)
+                } else {
+                    // a convex set, so a cell of the row overlaps the box's interior
+                    // exactly when its y-interval overlaps that extent (strictly).
+                    let (ya, yb) = strip_extent(c, bot, top);
+                    if !(ya < yb) {
+                        continue;
+                    }
+                    let (_, _, cs, ce) = cell_span(0.0, 0.0, ya, yb);
+                    (cs.max(c0), ce.min(c1))
+                };
+                for col in cs..ce {
+                    self.mark(cell_index(row, col), d, CH_OBSTACLE as u8);
                 }
-                let (_, _, cs, ce) = cell_span(0.0, 0.0, ya, yb);
-                (cs.max(c0), ce.min(c1))
-            };
-            for col in cs..ce {
-                cv.mark(cell_index(row, col), d, CH_OBSTACLE as u8);
             }
         }
     }
 
-    // out-of-range cells get no tag; then one branch-free pass per channel
-    let mut tag = cv.tag;
-    for (t, m) in tag.iter_mut().zip(RANGE_MASK.iter()) {
-        if *m == 0 {
-            *t = u8::MAX;
+    /// Out-of-range cells get no tag; then one branch-free pass per channel
+    /// writes the one-hot planes.
+    fn write_planes(self, out: &mut [f32]) {
+        let mut tag = self.tag;
+        for (t, m) in tag.iter_mut().zip(RANGE_MASK.iter()) {
+            if *m == 0 {
+                *t = u8::MAX;
+            }
         }
-    }
-    for (ch, plane) in out.chunks_exact_mut(CELLS).enumerate() {
-        let ch = ch as u8;
-        for (o, t) in plane.iter_mut().zip(tag.iter()) {
-            *o = if *t == ch { 1.0 } else { 0.0 };
+        for (ch, plane) in out.chunks_exact_mut(CELLS).enumerate() {
+            let ch = ch as u8;
+            for (o, t) in plane.iter_mut().zip(tag.iter()) {
+                *o = if *t == ch { 1.0 } else { 0.0 };
+            }
         }
     }
 }
