@@ -1,6 +1,6 @@
 model: policy-bounded.onnx
 preset: {drive: bounded, encoder: lcx}
-note: the policy shipped before issue 12, for the bounded preset (lcx up --policy models/policy-bounded.onnx --drive bounded --encoder lcx); models/policy.onnx is the paper preset's
+note: the bounded preset's policy, trained with MA-POCA; run it with lcx up --policy models/policy-bounded.onnx --drive bounded --encoder lcx (models/policy.onnx is the paper preset's)
 format: ML-Agents 2.0 ONNX layout (docs/design.md#6-policy-file-format), opset 9
 algorithm: MA-POCA (lcx_train, PyTorch)
 date: 2026-12-15T00:07Z

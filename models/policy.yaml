@@ -14,7 +14,7 @@ seed: 11
 bc_wall_s: 240.2
 bc_held_out: {motion_mae: 0.092, observe_acc: 0.990, observe_recall: 0.963, observe_rate_teacher: 0.131, observe_rate_student: 0.131}
 shipping:
-  bar: 'issue 13: in lcx bench (deterministic outputs, 10 seeds, 4 agents, lockstep) at 22.7% occupancy and with 10
+  bar: 'the shipping bar: in lcx bench (deterministic outputs, 10 seeds, 4 agents, lockstep) at 22.7% occupancy and with 10
     obstacles: at least LCCA''s 0-simplices at every budget of 100-1500 observations, >= 1.2x at 500, >= 1.3x its
     1- and 2-simplices at 1500, 1500 observations in fewer ticks; and no worse than the previous policy (the frugal
     clone) at any budget'

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Probe for issue 14 D3: how much work and memory one request can cause.
+"""Probe for defect D3 (docs/reliability.md): how much work and memory one request can cause.
 
     python3 scripts/probes/amplification.py [--server target/release/lcx-server]
 

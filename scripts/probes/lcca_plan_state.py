@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Probe for issue 14 D5: does /v1/lcca/plan keep state for every robot id it
+"""Probe for defect D5 (docs/reliability.md): does /v1/lcca/plan keep state for every robot id it
 is sent, and does planning get slower as the ids pile up?
 
     python3 scripts/probes/lcca_plan_state.py [--server target/release/lcx-server] [--ids 5000]

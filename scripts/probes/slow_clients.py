@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Probe for issue 14 D1/D2: what slow and idle clients cost the server.
+"""Probe for defects D1/D2 (docs/reliability.md): what slow and idle clients cost the server.
 
     python3 scripts/probes/slow_clients.py [--server target/release/lcx-server] [--quick]
 
