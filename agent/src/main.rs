@@ -175,6 +175,50 @@ fn secs(s: f64) -> Duration {
 }
 
 async fn real_main(cli: Cli) -> anyhow::Result<()> {
+    let (policy, token) = load_policy(&cli)?;
+    let policy_name = policy.name().to_string();
+    let (stop_tx, stop_rx) = watch::channel(false);
+    // held until the run ends, so the stop channel stays open
+    let stop_tx = Arc::new(stop_tx);
+    spawn_stoppers(&cli, &stop_tx);
+    let metrics = Arc::new(AgentMetrics::new());
+    if let Some(addr) = &cli.metrics_listen {
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .with_context(|| format!("cannot listen on {addr} for metrics"))?;
+        tracing::info!(addr = %listener.local_addr()?, "serving /metrics");
+        tokio::spawn(lcx_agent::metrics::serve(
+            listener,
+            metrics.clone(),
+            policy_name.clone(),
+            stop_rx.clone(),
+        ));
+    }
+    let config = run_config(cli, token);
+    match runner::run(config, policy, metrics, stop_rx).await {
+        Ok(summary) => {
+            print_summary_line(&serde_json::to_string(&summary)?);
+            Ok(())
+        }
+        Err(e) => {
+            if let runner::RunError::SimLost { summary, .. }
+            | runner::RunError::ServerRefused { summary, .. } = &e
+            {
+                print_summary_line(&serde_json::to_string(summary)?);
+            }
+            Err(e.into())
+        }
+    }
+}
+
+/// The policy the flags name, and the token it and the uplink share (set
+/// here from `--token`, or later from the tokens file).
+fn load_policy(
+    cli: &Cli,
+) -> anyhow::Result<(
+    Box<dyn lcx_agent::policy::Policy>,
+    lcx_agent::auth::SharedToken,
+)> {
     if let PolicySpec::Onnx(p) = &cli.policy
         && !p.is_file()
     {
@@ -202,11 +246,13 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
         .policy
         .build_with_token(&options, cli.seed, Some(&cli.server), &token)
         .context("cannot load the policy")?;
-    let policy_name = policy.name().to_string();
+    Ok((policy, token))
+}
 
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let stop_tx = Arc::new(stop_tx);
-    let on_signal = Arc::clone(&stop_tx);
+/// The tasks that end the run: a signal, and with `--until-observations`
+/// the server reaching the target.
+fn spawn_stoppers(cli: &Cli, stop_tx: &Arc<watch::Sender<bool>>) {
+    let on_signal = Arc::clone(stop_tx);
     tokio::spawn(async move {
         lcx_common::shutdown::signal().await;
         tracing::info!("stop requested; finishing with a final flush");
@@ -216,24 +262,13 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
         tokio::spawn(stop_at_target(
             cli.server.clone(),
             target,
-            Arc::clone(&stop_tx),
+            Arc::clone(stop_tx),
         ));
     }
+}
 
-    let metrics = Arc::new(AgentMetrics::new());
-    if let Some(addr) = &cli.metrics_listen {
-        let listener = tokio::net::TcpListener::bind(addr)
-            .await
-            .with_context(|| format!("cannot listen on {addr} for metrics"))?;
-        tracing::info!(addr = %listener.local_addr()?, "serving /metrics");
-        tokio::spawn(lcx_agent::metrics::serve(
-            listener,
-            metrics.clone(),
-            policy_name.clone(),
-            stop_rx.clone(),
-        ));
-    }
-
+/// The run's settings from the flags.
+fn run_config(cli: Cli, token: lcx_agent::auth::SharedToken) -> RunConfig {
     let mut config = RunConfig::new(cli.sim, cli.server);
     config.name = cli.name;
     config.agent_id = cli.agent_id;
@@ -252,20 +287,7 @@ async fn real_main(cli: Cli) -> anyhow::Result<()> {
     config.holds = !cli.no_hold;
     config.sim_transport = cli.sim_transport;
     config.sim_socket = cli.sim_socket;
-    match runner::run(config, policy, metrics, stop_rx).await {
-        Ok(summary) => {
-            print_summary_line(&serde_json::to_string(&summary)?);
-            Ok(())
-        }
-        Err(e) => {
-            if let runner::RunError::SimLost { summary, .. }
-            | runner::RunError::ServerRefused { summary, .. } = &e
-            {
-                print_summary_line(&serde_json::to_string(summary)?);
-            }
-            Err(e.into())
-        }
-    }
+    config
 }
 
 fn main() -> ExitCode {

@@ -244,23 +244,8 @@ async fn run_uplink(
             }
             continue;
         }
-        if let Some(at) = retry_at {
-            let now = Instant::now();
-            if now < at {
-                // While stopping, keep trying at a short interval until the deadline.
-                let wait = if stopping {
-                    (at - now).min(Duration::from_millis(100))
-                } else {
-                    at - now
-                };
-                tokio::select! {
-                    _ = tokio::time::sleep(wait) => {}
-                    _ = stop.changed() => {}
-                }
-                if !stopping && Instant::now() < at {
-                    continue;
-                }
-            }
+        if !retry_due(retry_at, stopping, &mut stop).await {
+            continue;
         }
         let result = if resync {
             pull_page(&shared, &config, &client, true).await
@@ -286,25 +271,95 @@ async fn run_uplink(
                 shared.exchanged.send_modify(|n| *n = n.wrapping_add(1));
                 return;
             }
-            Err(e) => {
-                AgentMetrics::add(&shared.metrics.retries, 1);
-                let wait = backoff.fail();
-                tracing::debug!(
-                    error = &e as &dyn Error,
-                    wait_ms = wait.as_millis() as u64,
-                    failures = backoff.failures(),
-                    "server exchange failed; retrying"
-                );
-                if backoff.failures() == 5 {
-                    tracing::warn!(
-                        error = &e as &dyn Error,
-                        "server unreachable or failing; observations are kept and resent"
-                    );
-                }
-                retry_at = Some(Instant::now() + wait);
-            }
+            Err(e) => retry_at = Some(Instant::now() + note_failure(&shared, &mut backoff, &e)),
         }
     }
+}
+
+/// Waits for the retry time `at`, if one is set and not reached, or for
+/// `stop` to change; true when the next exchange is due now. While stopping
+/// it is due at a short interval until the deadline.
+async fn retry_due(at: Option<Instant>, stopping: bool, stop: &mut watch::Receiver<bool>) -> bool {
+    let Some(at) = at else {
+        return true;
+    };
+    let now = Instant::now();
+    if now >= at {
+        return true;
+    }
+    let wait = if stopping {
+        (at - now).min(Duration::from_millis(100))
+    } else {
+        at - now
+    };
+    tokio::select! {
+        _ = tokio::time::sleep(wait) => {}
+        _ = stop.changed() => {}
+    }
+    stopping || Instant::now() >= at
+}
+
+/// Counts a failed exchange and logs it (a warning at the fifth failure in
+/// a row); returns how long to wait before the next.
+fn note_failure(shared: &Shared, backoff: &mut Backoff, e: &UplinkError) -> Duration {
+    AgentMetrics::add(&shared.metrics.retries, 1);
+    let wait = backoff.fail();
+    tracing::debug!(
+        error = e as &dyn Error,
+        wait_ms = wait.as_millis() as u64,
+        failures = backoff.failures(),
+        "server exchange failed; retrying"
+    );
+    if backoff.failures() == 5 {
+        tracing::warn!(
+            error = e as &dyn Error,
+            "server unreachable or failing; observations are kept and resent"
+        );
+    }
+    wait
+}
+
+/// The error an answer to `POST /v1/observations` other than a success
+/// stands for: a refusal for good (a token's 401/403, a `seq_conflict`), or
+/// one to retry (a `since` ahead of the server first marks the replica for
+/// a rebuild).
+fn check_post_status(
+    shared: &Shared,
+    status: reqwest::StatusCode,
+    bytes: &[u8],
+) -> Result<(), UplinkError> {
+    if status == reqwest::StatusCode::UNAUTHORIZED || status == reqwest::StatusCode::FORBIDDEN {
+        // The server checks tokens and this agent's is missing or another's.
+        let body: Option<ErrorBody> = serde_json::from_slice(bytes).ok();
+        return Err(UplinkError::Refused(body.map_or_else(
+            || format!("{status}"),
+            |b| format!("{status}: {}", b.error),
+        )));
+    }
+    if status == reqwest::StatusCode::CONFLICT {
+        let body: Option<ErrorBody> = serde_json::from_slice(bytes).ok();
+        if let Some(body) = body.filter(|b| b.code.as_deref() == Some(CODE_SEQ_CONFLICT)) {
+            // Another observation is stored under one of our seqs.
+            return Err(UplinkError::Refused(body.error));
+        }
+        // Our `since` is ahead of the server: rebuild the replica, then resend.
+        shared
+            .outbox
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .mark_resync();
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: String::from_utf8_lossy(bytes).into_owned(),
+        });
+    }
+    if !status.is_success() {
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
+        });
+    }
+    Ok(())
 }
 
 /// One `POST /v1/observations` carrying the whole outbox.
@@ -346,37 +401,7 @@ async fn flush_once(
     let status = resp.status();
     let bytes = resp.bytes().await?;
     AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
-    if status == reqwest::StatusCode::UNAUTHORIZED || status == reqwest::StatusCode::FORBIDDEN {
-        // The server checks tokens and this agent's is missing or another's.
-        let body: Option<ErrorBody> = serde_json::from_slice(&bytes).ok();
-        return Err(UplinkError::Refused(body.map_or_else(
-            || format!("{status}"),
-            |b| format!("{status}: {}", b.error),
-        )));
-    }
-    if status == reqwest::StatusCode::CONFLICT {
-        let body: Option<ErrorBody> = serde_json::from_slice(&bytes).ok();
-        if let Some(body) = body.filter(|b| b.code.as_deref() == Some(CODE_SEQ_CONFLICT)) {
-            // Another observation is stored under one of our seqs.
-            return Err(UplinkError::Refused(body.error));
-        }
-        // Our `since` is ahead of the server: rebuild the replica, then resend.
-        shared
-            .outbox
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .mark_resync();
-        return Err(UplinkError::Status {
-            status: status.as_u16(),
-            body: String::from_utf8_lossy(&bytes).into_owned(),
-        });
-    }
-    if !status.is_success() {
-        return Err(UplinkError::Status {
-            status: status.as_u16(),
-            body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
-        });
-    }
+    check_post_status(shared, status, &bytes)?;
     let ack: ObservationAck = serde_json::from_slice(&bytes)?;
     if ack.duplicates > resent {
         // The server already held (agent, seq) pairs this agent never sent:
