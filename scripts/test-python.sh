@@ -7,11 +7,12 @@
 #   scripts/test-python.sh -- -k onnx # extra arguments after -- go to pytest
 #
 # Uses the repository's .venv (created by scripts/setup-python.sh). Installs
-# torch (CPU build; from PyPI it pulls CUDA wheels, ~3 GB, once), gymnasium,
-# pettingzoo, onnx, onnxruntime, pytest, maturin, pyyaml, matplotlib and
-# ruff and gudhi (the homology cross-check), then the trainer package itself in editable mode
-# (`pip install --no-deps -e train`, train/pyproject.toml), so that
-# `python -m lcx_train ...` works from any directory.
+# the trainer package in editable mode with the packages train/pyproject.toml
+# declares, its dependencies and the `dev` extra (`pip install -e
+# "train[dev]"`; torch from PyPI pulls CUDA wheels, ~3 GB, once), so that
+# `python -m lcx_train ...` works from any directory. pip runs only when a
+# declared requirement is missing or at the wrong version, or lcx_train does
+# not import from this checkout.
 # The bindings are rebuilt only when their Rust sources (train/lcx_env,
 # sim/, proto/) are newer than the installed module. Cargo shares
 # target/ with the workspace (CARGO_TARGET_DIR) so the sim is not rebuilt.
@@ -38,28 +39,38 @@ done
 
 bash "$ROOT/scripts/setup-python.sh" >/dev/null
 
-RUFF_VERSION="0.17.5"
-REQS=(
-    "torch==2.15.*" "numpy" "gymnasium==1.4.*" "pettingzoo==1.27.*" "onnx"
-    "onnxruntime==1.31.1" "pytest" "maturin" "pyyaml" "matplotlib" "ruff==$RUFF_VERSION"
-    "gudhi==3.13.*"
-)
+# --- packages: the one list is train/pyproject.toml's ------------------------
+# Exits 0 when every requirement train/pyproject.toml declares (dependencies
+# and the dev extra) is installed at a version it allows.
 have_reqs() {
-    "$PY" - "$RUFF_VERSION" <<'PY' 2>/dev/null
-import importlib.metadata as m, sys
-want = {"torch": "2.15", "gymnasium": "1.4", "pettingzoo": "1.27", "onnxruntime": "1.31.1", "gudhi": "3.13"}
-if m.version("ruff") != sys.argv[1]:
-    sys.exit(1)
-for k, v in want.items():
-    if not m.version(k).startswith(v):
+    "$PY" -I - "$ROOT/train/pyproject.toml" <<'PY' 2>/dev/null
+import importlib.metadata as m, sys, tomllib
+from packaging.requirements import Requirement
+project = tomllib.load(open(sys.argv[1], "rb"))["project"]
+for line in project["dependencies"] + project["optional-dependencies"]["dev"]:
+    req = Requirement(line)
+    if not req.specifier.contains(m.version(req.name), prereleases=True):
         sys.exit(1)
-for k in ("numpy", "onnx", "pytest", "maturin", "pyyaml", "matplotlib"):
-    m.version(k)
 PY
 }
-if ! have_reqs; then
-    echo "test-python: installing Python packages into $VENV (torch is large; first time only)" >&2
-    "$PY" -m pip install --quiet --disable-pip-version-check "${REQS[@]}" >&2
+
+# --- the trainer package (editable: the venv imports train/lcx_train itself) ---
+# -I: isolated mode, so the current directory (train/ perhaps) does not count
+lcx_train_installed() {
+    "$PY" -I - "$ROOT/train/lcx_train" <<'PY' 2>/dev/null
+import os, sys
+import lcx_train
+here = os.path.realpath(os.path.dirname(lcx_train.__file__))
+sys.exit(0 if here == os.path.realpath(sys.argv[1]) else 1)
+PY
+}
+if ! have_reqs || ! lcx_train_installed; then
+    echo "test-python: installing lcx_train (editable) and train/pyproject.toml's packages into $VENV (torch is large; first time only)" >&2
+    "$PY" -m pip install --quiet --disable-pip-version-check -e "$ROOT/train[dev]" >&2
+    if ! lcx_train_installed; then
+        echo "error: lcx_train does not import from $ROOT/train after pip install -e" >&2
+        exit 1
+    fi
 fi
 
 # --- bindings -------------------------------------------------------------
@@ -78,25 +89,6 @@ if [[ $need_build == 1 ]]; then
         "$VENV/bin/maturin" develop --release --quiet >&2
     )
     touch "$STAMP"
-fi
-
-# --- the trainer package (editable: the venv imports train/lcx_train itself) ---
-# -I: isolated mode, so the current directory (train/ perhaps) does not count
-lcx_train_installed() {
-    "$PY" -I - "$ROOT/train/lcx_train" <<'PY' 2>/dev/null
-import os, sys
-import lcx_train
-here = os.path.realpath(os.path.dirname(lcx_train.__file__))
-sys.exit(0 if here == os.path.realpath(sys.argv[1]) else 1)
-PY
-}
-if ! lcx_train_installed; then
-    echo "test-python: installing lcx_train (editable) from $ROOT/train" >&2
-    "$PY" -m pip install --quiet --disable-pip-version-check --no-deps -e "$ROOT/train" >&2
-    if ! lcx_train_installed; then
-        echo "error: lcx_train does not import from $ROOT/train after pip install -e" >&2
-        exit 1
-    fi
 fi
 
 if [[ $SETUP_ONLY == 1 ]]; then

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Evaluate policies through the real processes: `lcx up` (server + sim + 4 agents, lockstep).
 
-The issue's protocol: 10 seeds, 10 obstacles, p_l = 0, stop at 1500
+The protocol: 10 seeds, 10 obstacles, p_l = 0, stop at 1500
 observations; the figure is the mean 0/1/2-simplex count at 1500
 observations (`counts_at_target` of each run's summary.json). A run that
 does not reach 1500 observations within --max-seconds is reported with its

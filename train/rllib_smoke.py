@@ -170,7 +170,11 @@ def main():
             json.dump(result, f, indent=2, sort_keys=False)
             f.write("\n")
 
-    env_config = {"agents": args.agents, "obstacles": args.obstacles, "max_steps": args.max_steps, "seed": args.seed}
+    import lcx_env
+
+    # the bounded world, which this smoke's recorded results were made on
+    env_config = {"agents": args.agents, "obstacles": args.obstacles, "max_steps": args.max_steps, "seed": args.seed,
+                  **lcx_env.presets()["bounded"]}
     register_env("lcx", make_env)
 
     config = (

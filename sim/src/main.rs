@@ -50,11 +50,13 @@ enum Cmd {
         /// Pose of agent 0 (the other agents stand at their start poses).
         #[arg(long, allow_hyphen_values = true)]
         x: f32,
+        /// (with --x) metres, world frame.
         #[arg(long, allow_hyphen_values = true)]
         y: f32,
         /// Heading, degrees counter-clockwise from +x.
         #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
         heading: f32,
+        /// Write the picture of the grid here.
         #[arg(long)]
         png: PathBuf,
         /// Pixels per cell.
@@ -74,8 +76,12 @@ struct ServeArgs {
     map: Option<PathBuf>,
     #[command(flatten)]
     scen: GenArgs,
+    /// `lockstep` (a tick when every live agent has acted) or `realtime`
+    /// (50 Hz physics, a tick every 5 steps).
     #[arg(long, default_value_t = Clock::Lockstep)]
     clock: Clock,
+    /// TCP address to serve on (port 0: any free port; the address line
+    /// on stdout names it).
     #[arg(long, default_value = "127.0.0.1:7100", env = "LCX_SIM_LISTEN")]
     listen: String,
     /// Also serve the API on this Unix socket (agents on this machine:
@@ -162,6 +168,7 @@ impl From<ModeArg> for LandmarkMode {
 
 #[derive(Args, Clone)]
 struct GenArgs {
+    /// Seed of the map (obstacles and destruction are separate streams of it).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Number of obstacles.

@@ -16,7 +16,7 @@ env:
   agents: 4
   max_steps: 5000
   threads: 1
-  # the world this config's runs were made on (before issue 12; the default is now the paper's)
+  # the bounded world, which this config's runs were made on (the default is the paper's)
   drive: bounded
   encoder: lcx
 curriculum:

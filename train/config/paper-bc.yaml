@@ -1,11 +1,11 @@
-# The paper's world (issue 12): the authors' Unity drive and ML-Agents'
+# The paper's world: the authors' Unity drive and ML-Agents'
 # GridSensor layout, otherwise cpu-bc.yaml (behaviour cloning from a
 # scripted teacher, then MA-POCA with a fading BC term). Differences:
 # - env.drive: unity, env.encoder: gridsensor;
 # - bc.teacher: frugal (greedy_plus's motion, an observe rule that spends
 #   the observation budget on views with something new; teacher.py);
 # - max_steps 1.5 M and keep_steps 1.5 M: on this world the teacher reaches
-#   1500 observations in ~1000 decisions (44,000 on the old one), so episodes
+#   1500 observations in ~1000 decisions (44,000 on the bounded one), so episodes
 #   are short and a run fits 50 minutes of this machine.
 seed: 11
 max_steps: 1500000

@@ -1,4 +1,4 @@
-# Issue 13: paper-bc.yaml with the teacher `dense` (teacher.py): it waits for
+# paper-bc.yaml with the teacher `dense` (teacher.py): it waits for
 # views with many new landmarks (>= 40 undetected cells in sight within 15 m)
 # or observes the landmark it drove to once within 3 m, and pads the count
 # with frugal's ring only where nothing undetected is on the grid.

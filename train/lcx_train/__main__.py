@@ -3,8 +3,8 @@
   train  --config train/config/paper.yaml --run-dir runs/train-X [--resume] [--max-wall-minutes M]
          [--set poca.learning_rate=1e-4 ...]
   export --checkpoint runs/train-X/checkpoint.pt --out models/policy.onnx [--yaml models/policy.yaml]
-  bench  [--worlds 16 --agents 4 --decisions 500]   env steps/s through the bindings, actor samples/s
-  bench  --trainer train/config/paper.yaml [--updates 3] [--compare] [--set ...]   the trainer end to end: agent steps/s
+  bench  [--worlds 16 --agents 4 --decisions 500] [--preset bounded]   env steps/s through the bindings, actor samples/s
+  bench  --trainer train/config/paper.yaml [--updates 3] [--set ...]   the trainer end to end: agent steps/s
   plot   --run-dir runs/train-X
   env-eval [--teacher greedy_plus | --checkpoint C [--stochastic]] [--worlds 4 --obstacles 10 --target 1500]
   make-test-model [--out models/test-policy.onnx] [--wrong-shape] [--seed 7] [--hidden 256] [--no-mask]
@@ -107,30 +107,12 @@ def cmd_bench(a):
     if a.trainer:
         import torch
 
-        from .networks import LayerNorm, PocaCritic, SimpleVisualEncoder, Swish
-        from .trainer import Trainer
         from .trainer_bench import measure
 
-        log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
-        # --compare, in one run: the update as before issue 13 (one torch thread, the default then), then with
-        # each speed-up added in turn, then the trainer as it is now (the config's threads; docs/training.md
-        # section 12)
-        steps = [("before", {}), ("fused_layer_norm", {"layer_norm": True}), ("joint_critic", {"joint": True}),
-                 ("channels_last", {"channels_last": True}), ("fused_adam", {"fused_adam": True}),
-                 ("silu_and_conv2_product", {"silu": True, "conv2_product": True}), ("now", {})]
-        flags = dict.fromkeys(["layer_norm", "joint", "channels_last", "fused_adam", "silu", "conv2_product"], False)
-        for name, change in steps if a.compare else [("now", {})]:
-            flags.update(dict.fromkeys(flags, True) if name == "now" else change)
-            LayerNorm.fused, PocaCritic.joint, Swish.fused = flags["layer_norm"], flags["joint"], flags["silu"]
-            SimpleVisualEncoder.conv2_product = flags["conv2_product"]
-            Trainer.channels_last, Trainer.fused_adam = flags["channels_last"], flags["fused_adam"]
-            overrides = _parse_set(a.set)
-            if name != "now":
-                overrides["torch_threads"] = 1
-            res = measure(a.trainer, a.updates, overrides, log=log)
-            res.update(config=a.trainer, networks=name, torch_threads=torch.get_num_threads(),
-                       gomp_spincount=os.environ.get("GOMP_SPINCOUNT"), loadavg=os.getloadavg()[0], **flags)
-            print(json.dumps(res), flush=True)
+        res = measure(a.trainer, a.updates, _parse_set(a.set), log=lambda s: print(s, file=sys.stderr, flush=True))
+        res.update(config=a.trainer, torch_threads=torch.get_num_threads(), gomp_spincount=os.environ.get("GOMP_SPINCOUNT"),
+                   loadavg=os.getloadavg()[0])
+        print(json.dumps(res), flush=True)
         return
     import torch
 
@@ -140,7 +122,7 @@ def cmd_bench(a):
 
     if a.torch_threads:
         torch.set_num_threads(a.torch_threads)
-    env = lcx_env.BatchedEnv(a.worlds, a.agents, 1, a.obstacles, 0.0, threads=a.threads)
+    env = lcx_env.BatchedEnv(a.worlds, a.agents, 1, a.obstacles, 0.0, threads=a.threads, **lcx_env.presets()[a.preset])
     k = a.worlds * a.agents
     rng = np.random.default_rng(0)
     cont = rng.uniform(-1, 1, (k, 3)).astype(np.float32)
@@ -164,7 +146,7 @@ def cmd_bench(a):
         n += k
     dt_act = time.perf_counter() - t0
     res = {
-        "worlds": a.worlds, "agents": a.agents, "obstacles": a.obstacles, "decisions": a.decisions,
+        "worlds": a.worlds, "agents": a.agents, "obstacles": a.obstacles, "decisions": a.decisions, "preset": a.preset,
         "env_agent_steps_per_s": round(a.decisions * k / dt_env), "env_agent_steps_per_cpu_s": round(a.decisions * k / max(cpu_env, 1e-9)),
         "actor_samples_per_s": round(n / dt_act), "torch_threads": torch.get_num_threads(),
         "loadavg": os.getloadavg()[0],
@@ -236,11 +218,12 @@ def main(argv=None):
     b.add_argument("--threads", type=int, default=1)
     b.add_argument("--torch-threads", type=int, default=0)
     b.add_argument("--secs", type=float, default=3.0)
+    import lcx_env
+
+    b.add_argument("--preset", choices=sorted(lcx_env.presets()), default="bounded", help="the env's world preset (lcx_env.presets())")
     b.add_argument("--trainer", help="a training config: time the trainer end to end on it instead")
     b.add_argument("--updates", type=int, default=3, help="with --trainer: timed updates (after one warm-up)")
     b.add_argument("--set", action="append", help="with --trainer: override, e.g. poca.num_epoch=1")
-    b.add_argument("--compare", action="store_true",
-                   help="with --trainer: time the update as before issue 13, then with each speed-up added in turn (one run)")
     v = sub.add_parser("env-eval", help="a teacher or a checkpoint in the training env until 1500 observations")
     v.add_argument("--teacher", default="greedy_plus")
     v.add_argument("--checkpoint")

@@ -1,5 +1,10 @@
 """Trainer configuration: YAML merged over these defaults (the paper's values), as typed dataclasses.
 
+The world preset (``env.drive``, ``env.encoder``) and the reward weights (``env.reward``) are not written here:
+a field left at ``None`` takes the Rust default through the bindings (``lcx_env.default_preset()``,
+``lcx_env.default_reward()``) when the config is built, so ``config.json`` and checkpoints record the values
+a run used.
+
 The sections nest as in the YAML files (``env.reward``, ``curriculum``,
 ``network``, ``poca``, ``bc``). :func:`load` and :func:`merge` take plain
 nested dicts (a YAML file, ``--set`` overrides) over a :class:`Config`; a
@@ -28,14 +33,28 @@ class ConfigError(ValueError):
     """An unknown key or a value of the wrong type in a trainer config."""
 
 
+def _fill_from(obj, defaults: dict):
+    """Sets every field of ``obj`` that is None to its entry in ``defaults``."""
+    for f in dataclasses.fields(obj):
+        if getattr(obj, f.name) is None:
+            setattr(obj, f.name, defaults[f.name])
+
+
 @dataclass
-class Reward:  # docs/design.md#7-reward
-    simplex_weights: list[float] = field(default_factory=lambda: [1.0, 1.5, 2.0])
-    comm: float = -2.0
-    collision: float = -5.0
-    completion: float = 5000.0
-    per_step: float = -0.2
-    completion_fraction: float = 0.95
+class Reward:
+    """The reward weights (docs/design.md#7-reward); None: the Rust default (``lcx_env.default_reward()``)."""
+
+    simplex_weights: list[float] | None = None  # 0-, 1-, 2-simplices newly added by an observation
+    comm: float | None = None  # per observation / communication
+    collision: float | None = None  # per contact started
+    completion: float | None = None  # group reward when the complex is complete
+    per_step: float | None = None  # group reward per physics step
+    completion_fraction: float | None = None  # of the surviving landmarks, counts as complete
+
+    def __post_init__(self):
+        import lcx_env
+
+        _fill_from(self, lcx_env.default_reward())
 
 
 @dataclass
@@ -47,8 +66,18 @@ class Env:
     reward: Reward = field(default_factory=Reward)
     arena: list[float] | None = None  # [x_min, y_min, x_max, y_max] or None for the default
     footprints: list[float] | None = None
-    drive: str = "unity"  # unity (the authors' Unity rigid body, the paper's) | bounded (2 m/s velocity command)
-    encoder: str = "gridsensor"  # gridsensor (ML-Agents' GridSensor, the paper's) | lcx (the layout before issue 12)
+    # the world preset; None: the Rust default (lcx_env.default_preset())
+    drive: str | None = None  # unity (the authors' Unity rigid body, the paper's) | bounded (2 m/s velocity command)
+    encoder: str | None = None  # gridsensor (ML-Agents' GridSensor, the paper's) | lcx (row 0 ahead, a 15 m disk)
+
+    def __post_init__(self):
+        import lcx_env
+
+        preset = lcx_env.default_preset()
+        if self.drive is None:
+            self.drive = preset["drive"]
+        if self.encoder is None:
+            self.encoder = preset["encoder"]
 
 
 @dataclass
@@ -255,7 +284,7 @@ def merge(cfg: Config, overrides: dict | None) -> Config:
 
 
 def coerce(cfg: Config | dict | None) -> Config:
-    """A Config as it is, or one built from a plain dict (older checkpoints, callers with dicts)."""
+    """A Config as it is, or one built from a plain dict (a checkpoint's ``cfg``, callers with dicts)."""
     return cfg if isinstance(cfg, Config) else from_dict(cfg)
 
 

@@ -38,30 +38,20 @@ def _linear(n_in, n_out, gain=1.0, init="kaiming"):
 
 
 class Swish(nn.Module):
-    """x * sigmoid(x), as F.silu computes it in one kernel (the export writes Sigmoid and Mul from the weights);
-    ``fused = False`` gives the two operators, for ``python -m lcx_train bench --trainer ... --compare``."""
-
-    fused = True
+    """x * sigmoid(x), as F.silu computes it in one kernel (the export writes Sigmoid and Mul from the weights)."""
 
     def forward(self, x):
-        return F.silu(x) if self.fused else x * torch.sigmoid(x)
+        return F.silu(x)
 
 
 class LayerNorm(nn.Module):
     """ML-Agents' LayerNorm: no learned affine parameters, (x - mean) / sqrt(var + 1e-5) with the biased variance.
 
     ``F.layer_norm`` without weight and bias computes exactly that in one fused kernel (forward and backward), 11%
-    of a minibatch step cheaper than the six elementwise ops written out (docs/training.md section 12); ``fused =
-    False`` gives the written-out form, for ``python -m lcx_train bench --trainer ... --compare``."""
-
-    fused = True
+    of a minibatch step cheaper than the six elementwise ops written out (docs/training.md section 12)."""
 
     def forward(self, x):
-        if self.fused:
-            return F.layer_norm(x, x.shape[-1:], eps=1e-5)
-        mean = x.mean(-1, keepdim=True)
-        var = ((x - mean) ** 2).mean(-1, keepdim=True)
-        return (x - mean) / torch.sqrt(var + 1e-5)
+        return F.layer_norm(x, x.shape[-1:], eps=1e-5)
 
 
 class LinearEncoder(nn.Sequential):
@@ -88,13 +78,9 @@ class SimpleVisualEncoder(nn.Module):
         self.flat = 32 * s2h * s2w
         self.dense = _linear(self.flat, hidden, gain=1.41)
 
-    # True: conv2 as one matrix product (_conv2); False: nn.Conv2d (the same numbers; kept for
-    # `python -m lcx_train bench --trainer ... --compare`)
-    conv2_product = True
-
     def forward(self, x):
         x = F.leaky_relu(self.conv1(x), 0.01)
-        x = F.leaky_relu(self._conv2(x) if self.conv2_product else torch.flatten(self.conv2(x), 1), 0.01)
+        x = F.leaky_relu(self._conv2(x), 0.01)  # conv2 as one matrix product: the same numbers as nn.Conv2d
         return F.leaky_relu(self.dense(x), 0.01)
 
     def _conv2(self, x):
@@ -222,12 +208,6 @@ class PocaCritic(nn.Module):
         self.body = LinearEncoder(hidden + 1, num_layers, hidden, g, "normal")
         self.head = _linear(hidden, 1)
 
-    # True: value_and_baseline shares the observation tokens' projections between the value and the baselines
-    # and never builds the N x N tokens' queries, keys and values (below); False: it calls value() and
-    # baseline(), ML-Agents' form (the same numbers; kept as the reference for the tests and for
-    # `python -m lcx_train bench --trainer ... --compare`)
-    joint = True
-
     def _tail(self, tokens, absent):
         return self._head(self.attn(tokens, absent), absent)
 
@@ -241,7 +221,10 @@ class PocaCritic(nn.Module):
         return self.encoder(obs.reshape(b * n, *obs.shape[2:])).view(b, n, -1)
 
     def value(self, enc, absent):
-        """Centralised value of each group step: enc [B, N, h], absent [B, N] -> [B]."""
+        """Centralised value of each group step: enc [B, N, h], absent [B, N] -> [B].
+
+        With :meth:`baseline`, ML-Agents' form, the reference that :meth:`value_and_baseline` (what the trainer
+        calls) is tested against."""
         return self._tail(self.obs_embed(enc), absent)
 
     def baseline(self, enc, cont, disc, absent):
@@ -269,8 +252,6 @@ class PocaCritic(nn.Module):
         between those tokens, with the keys that are not agent i's masked out, so one matrix product gives all
         the attention outputs. Only the output projection and the residual LayerNorm run on all N x N tokens
         (docs/training.md section 12)."""
-        if not self.joint:
-            return self.value(enc, absent), self.baseline(enc, cont, disc, absent)
         attn = self.attn
         b, n, d = enc.shape
         h, dh = attn.heads, d // attn.heads

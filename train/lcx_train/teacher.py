@@ -42,7 +42,7 @@ actor can fit them):
   +-10 degrees (which keeps the count going once little is new). Chosen in the training env on 4 maps with 10
   obstacles (docs/training.md section 8): 123 / 297 / 550 / 851 0-simplices at 100 / 250 / 500 / 1000
   observations against greedy_plus's 91 / 223 / 429 / 797.
-- ``dense`` (issue 13, the paper preset): an observe rule that waits for views with much that is new, and
+- ``dense`` (the paper preset): an observe rule that waits for views with much that is new, and
   greedy_plus's motion without its chase of landmarks out of sight. It observes when at least
   ``DENSE_MIN_CELLS`` (40) undetected-landmark cells within 15 m are in sight (5-10 landmarks), or when an
   undetected landmark is in sight within ``DENSE_ARRIVE_M`` (3 m), so that a robot that went for a landmark does

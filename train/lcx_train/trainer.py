@@ -24,6 +24,7 @@ does.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -55,10 +56,8 @@ def _curriculum_kwargs(cfg):
 
 def make_env(cfg, seed):
     e = cfg.env
-    r = e.reward
-    kw = dict(max_steps=e.max_steps, threads=e.threads, simplex_weights=tuple(r.simplex_weights), comm=r.comm,
-              collision=r.collision, completion=r.completion, per_step=r.per_step,
-              completion_fraction=r.completion_fraction)
+    # the reward's fields are BatchedEnv's keyword arguments (lcx_env.default_reward() names them)
+    kw = dict(max_steps=e.max_steps, threads=e.threads, **dataclasses.asdict(e.reward))
     if e.arena:
         kw["arena"] = tuple(e.arena)
     if e.footprints:
@@ -72,11 +71,6 @@ def preset_kwargs(cfg):
 
 
 class Trainer:
-    # the two speed-ups of the update that do not live in the networks (docs/training.md section 12); False gives
-    # the update as before issue 13, for `python -m lcx_train bench --trainer ... --compare`
-    channels_last = True  # the convolutions read NHWC images (oneDNN's fast layout), converted once per minibatch
-    fused_adam = True  # one fused kernel for Adam's step over all parameters
-
     def __init__(self, cfg: config.Config | dict, run_dir, resume=False, quiet=False):
         cfg = config.coerce(cfg)
         self.cfg = cfg
@@ -96,8 +90,9 @@ class Trainer:
         self.actor = Actor(net.hidden_units, net.num_layers)
         self.critic = PocaCritic(net.hidden_units, net.num_layers, max_agents=self.n)
         p = cfg.poca
+        # one fused kernel for Adam's step over all parameters
         self.opt = torch.optim.Adam(list(self.actor.parameters()) + list(self.critic.parameters()), lr=p.learning_rate,
-                                    fused=self.fused_adam)
+                                    fused=True)
         self.steps = 0  # agent steps
         self.decisions = 0  # world decisions (the curriculum's clock)
         self.updates = 0
@@ -212,7 +207,7 @@ class Trainer:
         absent = torch.zeros(chunk, n)
         for s in range(0, t1 * m, chunk):
             e = min(s + chunk, t1 * m)
-            enc = self.critic.encode(self._images(obs[s:e], nhwc=self.channels_last).view(e - s, n, *OBS_SHAPE))
+            enc = self.critic.encode(self._images(obs[s:e], nhwc=True).view(e - s, n, *OBS_SHAPE))
             v, b = self.critic.value_and_baseline(enc, cg[s:e], dg[s:e], absent[: e - s])
             vals.append(v)
             bases.append(b)
@@ -262,10 +257,10 @@ class Trainer:
         return values, baselines, returns, adv
 
     def _group_obs(self, roll):
-        """The rollout's uint8 observations by group step (t * M + w), [(T+1) * M, N, ...], in the layout the
-        critic's pass and the minibatches read: NHWC if channels_last (one conversion per update, for both)."""
+        """The rollout's uint8 observations by group step (t * M + w), [(T+1) * M, N, H, W, C]: NHWC, the layout
+        the critic's pass and the minibatches read (one conversion per update, for both)."""
         obs = torch.from_numpy(roll["obs"]).view(-1, self.n, *OBS_SHAPE)
-        return obs.movedim(-3, -1).contiguous() if self.channels_last else obs
+        return obs.movedim(-3, -1).contiguous()
 
     def _flat_batch(self, roll, obs, values, baselines, returns, adv):
         """The rollout as tensors indexed by group step (t * M + w); obs from :meth:`_group_obs`."""
@@ -297,14 +292,11 @@ class Trainer:
 
     def _images(self, obs, nhwc=False):
         """uint8 observations [..., C, H, W] (or [..., H, W, C] if nhwc) -> float32 images [K, C, H, W], NHWC in
-        memory if channels_last (oneDNN's fast layout for these convolutions; converting uint8 that is already
+        memory (channels_last: oneDNN's fast layout for these convolutions; converting uint8 that is already
         NHWC costs a quarter of converting to NHWC on the way)."""
         if nhwc:
             return obs.reshape(-1, *OBS_SHAPE[1:], OBS_SHAPE[0]).float().permute(0, 3, 1, 2)
-        obs = obs.reshape(-1, *OBS_SHAPE)
-        if self.channels_last:
-            return obs.to(torch.float32, memory_format=torch.channels_last)
-        return obs.float()
+        return obs.reshape(-1, *OBS_SHAPE).to(torch.float32, memory_format=torch.channels_last)
 
     def _minibatch_step(self, batch, mb, beta, eps, keep, stats):
         """Loss on the group steps `mb`, one optimiser step, losses appended to `stats`."""
@@ -312,7 +304,7 @@ class Trainer:
         n = self.n
         b = len(mb)
         cont, disc = batch["cont"][mb], batch["disc"][mb]
-        images = self._images(batch["obs"][mb], nhwc=self.channels_last)  # [b * n, C, H, W], actor and critic
+        images = self._images(batch["obs"][mb], nhwc=True)  # [b * n, C, H, W], actor and critic
         mu, ls, probs = self.actor.dist(images)
         lp, ent = Actor.log_prob_entropy(mu, ls, probs, cont.view(b * n, N_CONT), disc.view(b * n))
         ones = torch.ones(b * n)
@@ -363,15 +355,15 @@ class Trainer:
         self.actor.load_state_dict(ck["actor"])
         self.critic.load_state_dict(ck["critic"])
         self.opt.load_state_dict(ck["opt"])
-        for g in self.opt.param_groups:  # a checkpoint saved before the fused step carries fused = None
-            g["fused"] = self.fused_adam
+        for g in self.opt.param_groups:  # a checkpoint of an unfused optimiser carries fused = None
+            g["fused"] = True
         self.steps, self.decisions, self.updates, self.episodes = ck["steps"], ck["decisions"], ck["updates"], ck["episodes"]
         self.wall_before = ck["wall_s"]
         self.episode_ends = list(ck["episode_ends"])
         self.bc_summary = ck.get("bc")
         torch.set_rng_state(ck["torch_rng"])
         self.gen.set_state(ck["gen"])
-        if isinstance(ck.get("np_rng"), dict):  # older checkpoints hold numpy's legacy global state: start from the seed
+        if isinstance(ck.get("np_rng"), dict):  # a checkpoint with numpy's legacy global state instead: start from the seed
             self.rng.bit_generator.state = ck["np_rng"]
         if "py_rng" in ck:
             random.setstate(ck["py_rng"])

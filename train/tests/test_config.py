@@ -11,8 +11,8 @@ from lcx_train import config
 
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config")
 
-# the defaults as the dict-based loader had them (lcx_train/config.py before the dataclasses)
-OLD_DEFAULTS = {
+# every default, written out: the reward weights and the world preset are the Rust defaults (lcx_env)
+DEFAULTS = {
     "seed": 0, "max_steps": 15_000_000, "checkpoint_minutes": 5.0, "log_every_updates": 1, "torch_threads": 1,
     "env": {"worlds": 40, "agents": 4, "max_steps": 20_000, "threads": 1,
             "reward": {"simplex_weights": [1.0, 1.5, 2.0], "comm": -2.0, "collision": -5.0, "completion": 5000.0,
@@ -31,12 +31,24 @@ OLD_DEFAULTS = {
 }
 
 
-def test_defaults_are_unchanged():
+def test_the_defaults_as_written_out():
     cfg = config.load()
     assert isinstance(cfg, config.Config) and isinstance(cfg.env.reward, config.Reward)
-    assert config.to_dict(cfg) == OLD_DEFAULTS
-    assert list(config.to_dict(cfg)) == list(OLD_DEFAULTS)  # same order in config.json
+    assert config.to_dict(cfg) == DEFAULTS
+    assert list(config.to_dict(cfg)) == list(DEFAULTS)  # same order in config.json
     assert config.buffer_size(cfg) == 64 * 40 * 4
+
+
+def test_the_world_preset_and_the_reward_weights_come_from_the_bindings():
+    import lcx_env
+
+    cfg = config.load()
+    assert {"drive": cfg.env.drive, "encoder": cfg.env.encoder} == lcx_env.default_preset()
+    assert dataclasses.asdict(cfg.env.reward) == lcx_env.default_reward()
+    # None (YAML null) is "the Rust default"; a value given is kept
+    part = config.merge(cfg, {"env": {"drive": None, "encoder": "lcx", "reward": {"comm": -1.0, "per_step": None}}})
+    assert (part.env.drive, part.env.encoder) == (lcx_env.default_preset()["drive"], "lcx")
+    assert part.env.reward.comm == -1.0 and part.env.reward.per_step == lcx_env.default_reward()["per_step"]
 
 
 @pytest.mark.parametrize("path", sorted(glob.glob(os.path.join(CONFIG_DIR, "*.yaml"))), ids=os.path.basename)

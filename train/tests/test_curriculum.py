@@ -68,7 +68,7 @@ def test_replay_reproduces_the_state():
 
 
 def test_env_follows_the_stage_set_from_python():
-    env = lcx_env.BatchedEnv(1, 2, 0, 0, 0.0, max_steps=10)
+    env = lcx_env.BatchedEnv(1, 2, 0, 0, 0.0, max_steps=10, **lcx_env.presets()["bounded"])
     import numpy as np
 
     cont = np.zeros((2, 3), np.float32)

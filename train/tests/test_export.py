@@ -20,7 +20,7 @@ NAMES = ["version_number", "memory_size", "continuous_actions", "continuous_acti
 
 
 def recorded_obs(n_steps=20):
-    env = lcx_env.BatchedEnv(2, 4, 3, 6, 0.0)
+    env = lcx_env.BatchedEnv(2, 4, 3, 6, 0.0, **lcx_env.presets()["bounded"])
     rng = np.random.default_rng(0)
     out = [env.reset(3)]
     for _ in range(n_steps):

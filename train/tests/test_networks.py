@@ -151,11 +151,13 @@ def test_the_joint_value_and_baseline_equal_ml_agents_form_with_gradients(padded
     if padded:
         absent[1, 3] = 1.0  # an agent padded out
     results = []
-    for joint in (False, True):  # False: value() and baseline(), attention over all N x N tokens
-        critic.joint = joint
+    # ML-Agents' form (value() and baseline(): attention over all N x N tokens), then the joint pass
+    forms = [lambda: (critic.value(enc, absent), critic.baseline(enc, cont, disc, absent)),
+             lambda: critic.value_and_baseline(enc, cont, disc, absent)]
+    for form in forms:
         critic.zero_grad()
         enc.grad = None
-        v, base = critic.value_and_baseline(enc, cont, disc, absent)
+        v, base = form()
         (0.7 * v.sum() + (base * torch.arange(1.0, n + 1)).sum()).backward()
         grads = [p.grad.clone() for p in critic.parameters() if p.grad is not None]
         results.append((v.detach(), base.detach(), enc.grad.clone(), grads))
@@ -182,17 +184,22 @@ def test_the_encoders_second_convolution_is_conv2d_in_either_memory_layout():
     torch.testing.assert_close(enc._conv2(y.contiguous(memory_format=torch.channels_last)), want, atol=1e-5, rtol=1e-5)
 
 
+def _written_out_layer_norm(x):
+    """ML-Agents' LayerNorm as it writes it: (x - mean) / sqrt(var + 1e-5), biased variance, no affine."""
+    mean = x.mean(-1, keepdim=True)
+    var = ((x - mean) ** 2).mean(-1, keepdim=True)
+    return (x - mean) / torch.sqrt(var + 1e-5)
+
+
 def test_the_fused_layer_norm_is_the_written_out_one():
     from lcx_train.networks import LayerNorm
 
     x = torch.randn(6, 5, 256, requires_grad=True)
     outs = []
-    for fused in (False, True):
-        LayerNorm.fused = fused
+    for norm in (_written_out_layer_norm, LayerNorm()):
         x.grad = None
-        y = LayerNorm()(x)
+        y = norm(x)
         (y * torch.arange(256.0)).sum().backward()
         outs.append((y.detach(), x.grad.clone()))
-    LayerNorm.fused = True
     torch.testing.assert_close(outs[1][0], outs[0][0], atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(outs[1][1], outs[0][1], atol=1e-4, rtol=1e-4)

@@ -110,21 +110,13 @@ def test_the_trainer_bench_times_whole_updates_and_accounts_for_the_time():
     assert res["seconds"]["minibatch_s"] > 0 and res["seconds"]["rollout_env_s"] > 0
 
 
-def test_the_trainer_bench_compare_adds_each_speed_up_in_turn_and_leaves_them_all_on(capsys):
+def test_the_trainer_bench_command_prints_one_row(capsys):
     from lcx_train.__main__ import main
-    from lcx_train.networks import LayerNorm, PocaCritic, SimpleVisualEncoder, Swish
 
     smoke = os.path.join(os.path.dirname(__file__), "..", "config", "smoke.yaml")
-    main(["bench", "--trainer", smoke, "--updates", "1", "--compare", "--set", "torch_threads=2"])
+    main(["bench", "--trainer", smoke, "--updates", "1", "--set", "torch_threads=2"])
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert [r["networks"] for r in rows] == ["before", "fused_layer_norm", "joint_critic", "channels_last",
-                                             "fused_adam", "silu_and_conv2_product", "now"]
-    switches = ["layer_norm", "joint", "channels_last", "fused_adam", "silu", "conv2_product"]
-    assert not any(rows[0][k] for k in switches) and all(rows[-1][k] for k in switches)
-    on = [sum(r[k] for k in switches) for r in rows]
-    assert on == sorted(on) and on[-1] == len(switches)  # each row adds to the one before
-    assert [r["torch_threads"] for r in rows] == [1] * 6 + [2]  # the earlier rows: one thread, as before issue 13
-    assert all(r["agent_steps"] > 0 for r in rows)
-    # the process is left with the trainer as it is now
-    assert LayerNorm.fused and PocaCritic.joint and Swish.fused and SimpleVisualEncoder.conv2_product
-    assert Trainer.channels_last and Trainer.fused_adam
+    assert len(rows) == 1
+    (row,) = rows
+    assert row["agent_steps"] > 0 and row["agent_steps_per_s"] > 0 and row["updates"] == 1
+    assert row["torch_threads"] == 2 and row["config"] == smoke

@@ -19,6 +19,11 @@
 //! (`max_steps` physics steps). A finished world is reset on the next call
 //! to `step` (its actions are ignored then, its rewards are 0 and
 //! `info.reset` is true), Gymnasium's "next-step" autoreset.
+//!
+//! - this file: [`EnvConfig`], [`BatchedEnv`] (reset, step, the outputs),
+//!   episode seeds;
+//! - `slot`: one world of the batch and one decision of it;
+//! - `reward`: [`RewardConfig`], the reward weights and their defaults.
 
 use lcx_proto::LandmarkComplex;
 use lcx_proto::sensor::{OBS_LEN, Scan};

@@ -3,9 +3,15 @@
 //!
 //! Arrays cross the boundary as numpy arrays in one copy each way; the GIL
 //! is released while the worlds are stepped (`Python::detach`).
+//!
+//! The defaults live in Rust and nowhere else: the world preset
+//! (`lcx_proto::preset::WorldPreset::default`, exported as
+//! `default_preset()`, every named preset as `presets()`) and the reward
+//! weights (`lcx_sim::RewardConfig::default`, exported as
+//! `default_reward()`). `BatchedEnv`'s arguments for them take `None`
+//! for "the default".
 
-use lcx_proto::drive::Drive;
-use lcx_proto::grid_sensor::EncoderLayout;
+use lcx_proto::preset::WorldPreset;
 use lcx_proto::sensor::{
     AGENT_RADIUS, CELL_SIZE_M, CH_AGENT, CH_DETECTED, CH_OBSTACLE, CH_UNDETECTED, CHANNELS, GRID,
     OBS_LEN, SENSOR_RANGE, cell_centre,
@@ -24,6 +30,97 @@ use pyo3::types::PyDict;
 fn sim_err(e: lcx_sim::SimError) -> PyErr {
     // Python shows one message: this error and its causes, each once.
     PyValueError::new_err(lcx_proto::error_text(&e))
+}
+
+/// An `f32` as the `f64` of its shortest decimal (`-0.2`, not
+/// `-0.20000000298023224`), so Python sees the number written in Rust.
+fn py_float(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(f64::from(x))
+}
+
+fn preset_dict<'py>(py: Python<'py>, p: WorldPreset) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("drive", p.drive.name())?;
+    d.set_item("encoder", p.encoder.name())?;
+    Ok(d)
+}
+
+/// The world preset a `BatchedEnv` gets without `drive` / `encoder`:
+/// `{"drive": ..., "encoder": ...}` (`lcx_proto::preset::WorldPreset::default`).
+#[pyfunction]
+fn default_preset(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    preset_dict(py, WorldPreset::default())
+}
+
+/// Every named world preset: `{"paper": {"drive": ..., "encoder": ...},
+/// "bounded": {...}}` (`lcx_proto::preset::WorldPreset::PAPER`, `BOUNDED`).
+#[pyfunction]
+fn presets(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("paper", preset_dict(py, WorldPreset::PAPER)?)?;
+    d.set_item("bounded", preset_dict(py, WorldPreset::BOUNDED)?)?;
+    Ok(d)
+}
+
+/// The reward weights a `BatchedEnv` gets by default
+/// (`lcx_sim::RewardConfig::default`, docs/design.md#7-reward), under its
+/// keyword names: `simplex_weights` (a list of 3), `comm`, `collision`,
+/// `completion`, `per_step`, `completion_fraction`.
+#[pyfunction]
+fn default_reward(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let r = RewardConfig::default();
+    let d = PyDict::new(py);
+    d.set_item(
+        "simplex_weights",
+        r.simplex.iter().map(|&w| py_float(w)).collect::<Vec<f64>>(),
+    )?;
+    d.set_item("comm", py_float(r.comm))?;
+    d.set_item("collision", py_float(r.collision))?;
+    d.set_item("completion", py_float(r.completion))?;
+    d.set_item("per_step", py_float(r.per_step))?;
+    d.set_item("completion_fraction", py_float(r.completion_fraction))?;
+    Ok(d)
+}
+
+/// `base` with the keyword arguments that were given.
+struct RewardArgs {
+    simplex_weights: Option<[f32; 3]>,
+    comm: Option<f32>,
+    collision: Option<f32>,
+    completion: Option<f32>,
+    per_step: Option<f32>,
+    completion_fraction: Option<f32>,
+}
+
+impl RewardArgs {
+    fn over(self, base: RewardConfig) -> RewardConfig {
+        RewardConfig {
+            simplex: self.simplex_weights.unwrap_or(base.simplex),
+            comm: self.comm.unwrap_or(base.comm),
+            collision: self.collision.unwrap_or(base.collision),
+            completion: self.completion.unwrap_or(base.completion),
+            per_step: self.per_step.unwrap_or(base.per_step),
+            completion_fraction: self.completion_fraction.unwrap_or(base.completion_fraction),
+        }
+    }
+}
+
+/// The preset named by `drive` and `encoder`, each `None` for the default's.
+fn preset_from(drive: Option<&str>, encoder: Option<&str>) -> PyResult<WorldPreset> {
+    let mut p = WorldPreset::default();
+    if let Some(d) = drive {
+        p.drive = d
+            .parse()
+            .map_err(|e: lcx_proto::drive::UnknownDrive| PyValueError::new_err(e.to_string()))?;
+    }
+    if let Some(e) = encoder {
+        p.encoder = e
+            .parse()
+            .map_err(|e: lcx_proto::grid_sensor::UnknownLayout| {
+                PyValueError::new_err(e.to_string())
+            })?;
+    }
+    Ok(p)
 }
 
 fn stage_dict<'py>(py: Python<'py>, p: StageParams) -> PyResult<Bound<'py, PyDict>> {
@@ -182,11 +279,12 @@ impl PyBatchedEnv {
     ///
     /// `obstacles` and `destroy` (p_l) apply when no curriculum is set;
     /// `curriculum` is a dict of `Curriculum` keyword arguments (or None).
-    /// Reward weights default to docs/design.md#7-reward.
+    /// The reward weights and the world preset (`drive`, `encoder`) left at
+    /// None are the Rust defaults: `default_reward()`, `default_preset()`.
     #[new]
     #[pyo3(signature = (worlds=1, agents=4, seed=0, obstacles=0, destroy=0.0, *, max_steps=20_000, threads=1,
-        curriculum=None, simplex_weights=(1.0, 1.5, 2.0), comm=-2.0, collision=-5.0, completion=5000.0,
-        per_step=-0.2, completion_fraction=0.95, arena=None, footprints=None, drive="bounded", encoder="lcx"))]
+        curriculum=None, simplex_weights=None, comm=None, collision=None, completion=None,
+        per_step=None, completion_fraction=None, arena=None, footprints=None, drive=None, encoder=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         worlds: usize,
@@ -197,26 +295,27 @@ impl PyBatchedEnv {
         max_steps: u64,
         threads: usize,
         curriculum: Option<&Bound<'_, PyDict>>,
-        simplex_weights: (f32, f32, f32),
-        comm: f32,
-        collision: f32,
-        completion: f32,
-        per_step: f32,
-        completion_fraction: f32,
+        simplex_weights: Option<[f32; 3]>,
+        comm: Option<f32>,
+        collision: Option<f32>,
+        completion: Option<f32>,
+        per_step: Option<f32>,
+        completion_fraction: Option<f32>,
         arena: Option<(f32, f32, f32, f32)>,
         footprints: Option<Vec<f32>>,
-        drive: &str,
-        encoder: &str,
+        drive: Option<&str>,
+        encoder: Option<&str>,
     ) -> PyResult<Self> {
-        let drive: Drive = drive
-            .parse()
-            .map_err(|e: lcx_proto::drive::UnknownDrive| PyValueError::new_err(e.to_string()))?;
-        let encoder: EncoderLayout =
-            encoder
-                .parse()
-                .map_err(|e: lcx_proto::grid_sensor::UnknownLayout| {
-                    PyValueError::new_err(e.to_string())
-                })?;
+        let preset = preset_from(drive, encoder)?;
+        let reward = RewardArgs {
+            simplex_weights,
+            comm,
+            collision,
+            completion,
+            per_step,
+            completion_fraction,
+        }
+        .over(RewardConfig::default());
         let mut scenario = ScenarioConfig {
             obstacles: ObstacleSpec::Count(obstacles),
             destroy,
@@ -238,19 +337,8 @@ impl PyBatchedEnv {
             worlds,
             agents,
             scenario,
-            world: WorldConfig {
-                drive,
-                encoder,
-                ..Default::default()
-            },
-            reward: RewardConfig {
-                simplex: [simplex_weights.0, simplex_weights.1, simplex_weights.2],
-                comm,
-                collision,
-                completion,
-                per_step,
-                completion_fraction,
-            },
+            world: WorldConfig::with_preset(preset),
+            reward,
             max_steps,
             threads,
         };
@@ -500,6 +588,9 @@ fn _lcx_env(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("AGENT_RADIUS", AGENT_RADIUS)?;
     m.add("CELL_SIZE_M", CELL_SIZE_M)?;
     m.add_function(wrap_pyfunction!(cell_centres, m)?)?;
+    m.add_function(wrap_pyfunction!(default_preset, m)?)?;
+    m.add_function(wrap_pyfunction!(presets, m)?)?;
+    m.add_function(wrap_pyfunction!(default_reward, m)?)?;
     m.add_function(wrap_pyfunction!(betti, m)?)?;
     Ok(())
 }

@@ -12,6 +12,12 @@
   body-frame (forward, left) centre of every cell, row-major [GRID * GRID, 2].
 - :func:`betti`: the Betti numbers of a simplicial complex over Z/2 as the
   LCX server computes them (``lcx_proto::homology``).
+- the defaults, defined once in Rust: :func:`default_preset` (the world preset
+  a ``BatchedEnv`` gets without ``drive``/``encoder``,
+  ``lcx_proto::preset::WorldPreset::default``), :func:`presets` (every named
+  preset: ``paper``, ``bounded``) and :func:`default_reward` (the reward
+  weights, ``lcx_sim::RewardConfig::default``, under ``BatchedEnv``'s keyword
+  names). A ``BatchedEnv`` argument left at None takes them.
 """
 
 from ._lcx_env import (
@@ -30,11 +36,15 @@ from ._lcx_env import (
     Curriculum,
     betti,
     cell_centres,
+    default_preset,
+    default_reward,
+    presets,
 )
 
 __all__ = [
     "AGENT_RADIUS", "CELL_SIZE_M", "CH_AGENT", "CH_DETECTED", "CH_OBSTACLE", "CH_UNDETECTED", "CHANNELS", "GRID", "OBS_LEN",
-    "OBS_SHAPE", "SENSOR_RANGE", "BatchedEnv", "Curriculum", "LcxParallelEnv", "betti", "cell_centres", "parallel_env",
+    "OBS_SHAPE", "SENSOR_RANGE", "BatchedEnv", "Curriculum", "LcxParallelEnv", "betti", "cell_centres", "default_preset",
+    "default_reward", "parallel_env", "presets",
 ]
 
 
