@@ -148,7 +148,12 @@ fn main() {
             all / 4.0
         );
     }
-    // split: physics alone vs scan+encode alone, one thread
+    profile(iters, secs);
+}
+
+/// One thread: a rapier physics step alone, then a scan plus its encoding
+/// alone, on a map of the bench's kind.
+fn profile(iters: usize, secs: f64) {
     let cfg = EnvConfig {
         worlds: 1,
         agents: 4,

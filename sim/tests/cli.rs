@@ -49,9 +49,17 @@ fn scenario_writes_map_and_png_then_serve_loads_it() {
         .unwrap();
     assert!(!bad.status.success());
 
+    let res = serve_answers(&map, &m);
+    std::fs::remove_dir_all(&dir).ok();
+    res.unwrap();
+}
+
+/// `lcx-sim serve --map MAP` on port 0: its health and its world, which must
+/// be `m`'s.
+fn serve_answers(map: &std::path::Path, m: &lcx_sim::MapFile) -> Result<(), String> {
     let mut child = Command::new(env!("CARGO_BIN_EXE_lcx-sim"))
         .args(["serve", "--listen", "127.0.0.1:0", "--map"])
-        .arg(&map)
+        .arg(map)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -88,8 +96,7 @@ fn scenario_writes_map_and_png_then_serve_loads_it() {
     });
     child.kill().ok();
     child.wait().ok();
-    std::fs::remove_dir_all(&dir).ok();
-    res.unwrap();
+    res
 }
 
 #[test]

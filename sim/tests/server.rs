@@ -562,41 +562,39 @@ async fn bad_holds_are_refused() {
     assert_eq!(s.tick(), 0, "a refused act must not advance the world");
 }
 
-/// The WebSocket stream answers acts in order with the same bodies as
-/// `POST /v1/act`, refuses a bad message with its status and stays open.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
-    use futures_util::{SinkExt, StreamExt};
-    use lcx_proto::sim_api::StreamError;
-    use tokio_tungstenite::tungstenite::Message;
+/// A client's end of the act stream over TCP.
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
-    async fn next_text(
-        ws: &mut (impl StreamExt<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin),
-    ) -> String {
-        loop {
-            match ws
-                .next()
-                .await
-                .expect("stream open")
-                .expect("no stream error")
-            {
-                Message::Text(t) => return t.to_string(),
-                Message::Ping(_) | Message::Pong(_) => continue,
-                other => panic!("unexpected message {other:?}"),
-            }
+/// The next text message of an act stream (pings and pongs skipped).
+async fn next_text(ws: &mut Ws) -> String {
+    use futures_util::StreamExt;
+    use tokio_tungstenite::tungstenite::Message;
+    loop {
+        match ws
+            .next()
+            .await
+            .expect("stream open")
+            .expect("no stream error")
+        {
+            Message::Text(t) => return t.to_string(),
+            Message::Ping(_) | Message::Pong(_) => continue,
+            other => panic!("unexpected message {other:?}"),
         }
     }
+}
 
-    let action = [1.0, -0.3, 0.4];
-    // reference: the same acts over HTTP on a second world
+/// A lockstep world with one agent that acted `action` with each of `holds`
+/// in turn (in-process calls), and the answers.
+async fn acted(action: [f32; 3], holds: &[u32]) -> (SimServer, Vec<ActResponse>) {
     let reference = server(Clock::Lockstep, 2000);
     reference
         .register(RegisterRequest::default())
         .await
         .unwrap();
-    let mut want = Vec::new();
-    for hold in [1, 7, 1] {
-        want.push(
+    let mut answers = Vec::new();
+    for &hold in holds {
+        answers.push(
             reference
                 .act(ActRequest {
                     hold,
@@ -606,6 +604,20 @@ async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
                 .unwrap(),
         );
     }
+    (reference, answers)
+}
+
+/// The WebSocket stream answers acts in order with the same bodies as
+/// `POST /v1/act`, refuses a bad message with its status and stays open.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_act_stream_matches_http_acts_and_survives_bad_messages() {
+    use futures_util::SinkExt;
+    use lcx_proto::sim_api::StreamError;
+    use tokio_tungstenite::tungstenite::Message;
+
+    let action = [1.0, -0.3, 0.4];
+    // reference: the same acts on a second world
+    let (reference, want) = acted(action, &[1, 7, 1]).await;
 
     let s = server(Clock::Lockstep, 2000);
     let (base, stop, handle) = spawn(s.clone()).await;
