@@ -85,7 +85,7 @@ pub struct UpArgs {
     /// Give up after this many seconds of wall time.
     #[arg(long, default_value_t = 1800)]
     pub max_seconds: u64,
-    /// Output folder (default runs/<unix time>).
+    /// Output folder (default `runs/<unix time>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Folder holding lcx-server, lcx-sim and lcx-agent (default: next to lcx).
@@ -268,7 +268,7 @@ pub struct SoakArgs {
     /// Give up (and fail) after this many seconds.
     #[arg(long, default_value_t = 600)]
     pub max_seconds: u64,
-    /// Output folder (default runs/soak-<unix time>).
+    /// Output folder (default `runs/soak-<unix time>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Folder holding the binaries (default: next to lcx).

@@ -6,7 +6,7 @@
 //!
 //! Every run goes through one core: [`settings::RunSettings`] says what to
 //! run, [`run::Run`] starts, restarts and stops the processes, and
-//! [`report`] writes what a run leaves. [`up`], [`soak`] and [`bench`] are
+//! [`report`] writes what a run leaves. [`up`], [`soak`] and [`mod@bench`] are
 //! three ways to drive it; [`cli`] turns the command line into their
 //! settings. The launcher talks to the other binaries only through their
 //! command lines ([`command_lines`]) and HTTP, with `lcx-proto`'s types.

@@ -10,7 +10,7 @@
 //! id, because an agent keeps its sequence numbers in memory only). Kills
 //! are spread evenly over the observation target. At the target the faults
 //! are turned off, the agents stop (final flush, replica written), and the
-//! books are checked over the server's HTTP API ([`books`]); the peak
+//! books are checked over the server's HTTP API (`books`); the peak
 //! resident memory (VmHWM) of every process is reported.
 //!
 //! Results go to `soak.json` and `soak.md` in the run folder.
