@@ -122,7 +122,12 @@ def cmd_bench(a):
 
     if a.torch_threads:
         torch.set_num_threads(a.torch_threads)
-    env = lcx_env.BatchedEnv(a.worlds, a.agents, 1, a.obstacles, 0.0, threads=a.threads, **lcx_env.presets()[a.preset])
+    presets = lcx_env.presets()
+    if a.preset not in presets:
+        from .config import ConfigError
+
+        raise ConfigError(f"--preset {a.preset!r}: not one of {', '.join(sorted(presets))}")
+    env = lcx_env.BatchedEnv(a.worlds, a.agents, 1, a.obstacles, 0.0, threads=a.threads, **presets[a.preset])
     k = a.worlds * a.agents
     rng = np.random.default_rng(0)
     cont = rng.uniform(-1, 1, (k, 3)).astype(np.float32)
@@ -218,9 +223,7 @@ def main(argv=None):
     b.add_argument("--threads", type=int, default=1)
     b.add_argument("--torch-threads", type=int, default=0)
     b.add_argument("--secs", type=float, default=3.0)
-    import lcx_env
-
-    b.add_argument("--preset", choices=sorted(lcx_env.presets()), default="bounded", help="the env's world preset (lcx_env.presets())")
+    b.add_argument("--preset", default="bounded", help="the env's world preset: a name in lcx_env.presets()")
     b.add_argument("--trainer", help="a training config: time the trainer end to end on it instead")
     b.add_argument("--updates", type=int, default=3, help="with --trainer: timed updates (after one warm-up)")
     b.add_argument("--set", action="append", help="with --trainer: override, e.g. poca.num_epoch=1")
