@@ -401,7 +401,7 @@ fn layouts_parse_display_and_dispatch() {
 
 #[test]
 fn the_wall_flag_is_optional_on_the_wire() {
-    // an obstacle's JSON is what it was before the flag existed
+    // an obstacle that is not a wall carries no `wall` field at all
     let b = aabb(1.0, 2.0, 3.0, 4.0);
     let json = serde_json::to_string(&b).unwrap();
     assert!(!json.contains("wall"), "{json}");
