@@ -3,7 +3,7 @@
 //!
 //! - [`scenario`]: [`ScenarioConfig`] -> [`MapFile`] (JSON load/save, PNG).
 //! - [`world`]: one physical [`World`] with agents, contacts and scans.
-//! - [`env`]: [`BatchedEnv`], M worlds x N agents, rewards of docs/design.md#7-reward.
+//! - [`mod@env`]: [`BatchedEnv`], M worlds x N agents, rewards of docs/design.md#7-reward.
 //! - [`curriculum`]: the three-stage [`Curriculum`] of docs/design.md#8-curriculum.
 //! - [`server`] (feature `server`): the HTTP sim server (`server::app`,
 //!   `server::run`).
