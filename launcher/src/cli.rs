@@ -13,7 +13,10 @@ use lcx_proto::preset::WorldPreset;
 use lcx_proto::sim_api::Clock;
 
 use crate::bench::{BenchSettings, Sweep};
-use crate::settings::{Obstacles, PolicyChoice, PolicyError, Progress, RunSettings, Transport};
+use crate::ranges::{self, MAX_AGENTS, MAX_OBSTACLES, MAX_SEED};
+use crate::settings::{
+    Obstacles, PolicyChoice, PolicyError, Progress, RunSettings, STALL_TICKS, Transport,
+};
 use crate::soak::SoakSettings;
 
 /// `--drive` and `--encoder`: the world's preset, defaulting to
@@ -58,37 +61,47 @@ pub struct UpArgs {
     /// request per act). The last two are slower; for comparisons.
     #[arg(long, value_enum, default_value_t = Transport::Unix)]
     pub sim_transport: Transport,
-    /// Map seed.
-    #[arg(long, default_value_t = 1)]
+    /// Map seed (0 to 18446744073709550).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1, value_parser = clap::value_parser!(u64).range(..=MAX_SEED))]
     pub seed: u64,
-    /// Number of obstacles.
-    #[arg(long, default_value_t = 10, conflicts_with = "occupancy")]
+    /// Number of obstacles (0 to 200; the world places as many as fit
+    /// without overlap, and summary.json says how many it placed).
+    #[arg(long, default_value_t = 10, conflicts_with = "occupancy",
+          value_parser = clap::value_parser!(u32).range(..=i64::from(MAX_OBSTACLES)))]
     pub obstacles: u32,
-    /// Target obstacle occupancy instead of a count (e.g. 0.227).
-    #[arg(long)]
+    /// Target obstacle occupancy instead of a count: a fraction of the
+    /// arena in (0, 0.9), e.g. 0.227.
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::occupancy)]
     pub occupancy: Option<f64>,
-    /// Landmark destruction probability p_l.
-    #[arg(long, default_value_t = 0.0)]
+    /// Landmark destruction probability p_l, in [0, 1].
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = ranges::probability)]
     pub destroy: f64,
-    /// Number of agents.
-    #[arg(long, default_value_t = 4)]
+    /// Number of agents (1 to 64).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=i64::from(MAX_AGENTS)))]
     pub agents: u32,
     /// lockstep (as fast as the CPUs allow) or realtime (50 Hz).
     #[arg(long, default_value_t = Clock::Lockstep)]
     pub clock: Clock,
-    /// Stop once the server has received this many observations.
-    #[arg(long, default_value_t = 1500)]
+    /// Stop once the server has received this many observations (1 or more).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1500, value_parser = clap::value_parser!(u64).range(1..))]
     pub observations: u64,
-    /// Stop after this many sim decision ticks instead (or as well).
-    #[arg(long)]
+    /// Stop after this many sim decision ticks instead (or as well; 1 or more).
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u64).range(1..))]
     pub ticks: Option<u64>,
-    /// Give up after this many seconds of wall time.
-    #[arg(long, default_value_t = 1800)]
+    /// Give up after this many seconds of wall time (1 or more).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1800, value_parser = clap::value_parser!(u64).range(1..))]
     pub max_seconds: u64,
+    /// Fail once this many sim ticks pass with no new observation (1 or
+    /// more; 10,000 ticks are 1,000 s of robot time): a policy that stopped
+    /// observing ends the run with a reason instead of at the time limit.
+    #[arg(long, default_value_t = STALL_TICKS, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u64).range(1..))]
+    pub stall_ticks: u64,
     /// Output folder (default `runs/<unix time>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Folder holding lcx-server, lcx-sim and lcx-agent (default: next to lcx).
+    /// Folder holding lcx-server, lcx-sim, lcx-agent and lcx-faults (default:
+    /// next to lcx).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
     /// Run server, sim and agents only on these CPUs, e.g. `0` or `0-1,4`
@@ -137,6 +150,7 @@ impl UpArgs {
             observations: self.observations,
             ticks: self.ticks,
             max_seconds: self.max_seconds,
+            stall_ticks: Some(self.stall_ticks),
             bin_dir: self.bin_dir,
             cpus: self.cpus,
             progress: if self.quiet {
@@ -155,6 +169,14 @@ impl UpArgs {
     }
 }
 
+/// `--jobs`: 1 or more.
+fn positive_usize(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => Err(format!("a count of 1 or more, got `{text}`")),
+    }
+}
+
 /// An occupancy when one is given, else a count.
 fn obstacles(occupancy: Option<f64>, count: u32) -> Obstacles {
     occupancy.map_or(Obstacles::Count(count), Obstacles::Occupancy)
@@ -169,8 +191,8 @@ pub struct BenchArgs {
     /// 2 seeds, 3 conditions: small enough for CI.
     #[arg(long)]
     pub quick: bool,
-    /// Seeds per condition (default 10, or 2 with --quick).
-    #[arg(long)]
+    /// Seeds per condition, 1 or more (default 10, or 2 with --quick).
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u64).range(1..))]
     pub seeds: Option<u64>,
     /// Which sweeps.
     #[arg(long, value_enum, default_value_t = Sweep::Both)]
@@ -183,11 +205,11 @@ pub struct BenchArgs {
     /// or paths of ONNX files.
     #[arg(long, value_delimiter = ',', default_value = "learned,lcca,greedy")]
     pub policies: Vec<String>,
-    /// Stop each run at this many observations.
-    #[arg(long, default_value_t = 1500)]
+    /// Stop each run at this many observations (1 or more).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1500, value_parser = clap::value_parser!(u64).range(1..))]
     pub observations: u64,
-    /// Runs at once (default: the number of CPUs this process may use).
-    #[arg(long)]
+    /// Runs at once, 1 or more (default: the number of CPUs this process may use).
+    #[arg(long, allow_negative_numbers = true, value_parser = positive_usize)]
     pub jobs: Option<usize>,
     /// Let the OS move every run's processes over every CPU, instead of
     /// pinning each concurrent run to CPUs of its own (pinning is faster:
@@ -197,19 +219,20 @@ pub struct BenchArgs {
     /// Folder holding the binaries (default: next to lcx).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
-    /// Per-run wall-time limit, seconds.
-    #[arg(long, default_value_t = 900)]
+    /// Per-run wall-time limit, seconds (1 or more).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 900, value_parser = clap::value_parser!(u64).range(1..))]
     pub max_seconds: u64,
     /// A run also stops after this many sim decision ticks, so a policy that
     /// rarely observes (greedy once little is left in sight) cannot run for
     /// hours; such a run is reported at its last observation and counted
     /// under `short_runs`. LCCA needs about 80,000 ticks for 1500
-    /// observations; 120,000 ticks are 12,000 s (3.3 h) of robot time.
-    #[arg(long, default_value_t = 120_000)]
+    /// observations; 120,000 ticks are 12,000 s (3.3 h) of robot time (1 or more).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 120_000, value_parser = clap::value_parser!(u64).range(1..))]
     pub max_ticks: u64,
-    /// Observation budgets of the budget tables (those below
+    /// Observation budgets of the budget tables, each 1 or more (those below
     /// `--observations`; `--observations` itself is always the last).
-    #[arg(long, value_delimiter = ',', default_value = "100,250,500,1000,1500")]
+    #[arg(long, value_delimiter = ',', default_value = "100,250,500,1000,1500",
+          value_parser = clap::value_parser!(u64).range(1..))]
     pub budgets: Vec<u64>,
     #[command(flatten)]
     pub preset: PresetArgs,
@@ -240,11 +263,11 @@ impl BenchArgs {
 /// Everything `lcx soak` can be told.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SoakArgs {
-    /// Agents at the start.
-    #[arg(long, default_value_t = 4)]
+    /// Agents at the start (1 to 64, replacements included).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=i64::from(MAX_AGENTS)))]
     pub agents: u32,
-    /// Stop once the server holds this many observations.
-    #[arg(long, default_value_t = 2000)]
+    /// Stop once the server holds this many observations (1 or more).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
     pub observations: u64,
     /// The faults between the agents and the server (see `lcx up --faults`).
     #[arg(
@@ -252,22 +275,29 @@ pub struct SoakArgs {
         default_value = "drop-req=0.3,drop-resp=0.3,delay=2ms,jitter=3ms,reset=0.05,dup=0.05"
     )]
     pub faults: FaultConfig,
-    /// Times the server is SIGKILLed and started again.
-    #[arg(long, default_value_t = 3)]
+    /// Times the server is SIGKILLed and started again (0 to 100).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 3, value_parser = clap::value_parser!(u32).range(..=100))]
     pub server_kills: u32,
-    /// Agents SIGKILLed and replaced by a new robot.
-    #[arg(long, default_value_t = 1)]
+    /// Agents SIGKILLed and replaced by a new robot (0 to 60; agents and
+    /// replacements together at most 64).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1, value_parser = clap::value_parser!(u32).range(..=60))]
     pub agent_kills: u32,
-    /// Agents' policy: `greedy` (needs no ONNX Runtime), `lcca`, `learned`
-    /// or an ONNX file.
-    #[arg(long, default_value = "greedy")]
+    /// Agents' policy: `lcca` (needs no ONNX Runtime and explores to any
+    /// target the map holds), `greedy`, `learned` or an ONNX file.
+    #[arg(long, default_value = "lcca")]
     pub policy: String,
-    /// Map and fault seed.
-    #[arg(long, default_value_t = 1)]
+    /// Map and fault seed (0 to 18446744073709550).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1, value_parser = clap::value_parser!(u64).range(..=MAX_SEED))]
     pub seed: u64,
-    /// Give up (and fail) after this many seconds.
-    #[arg(long, default_value_t = 600)]
+    /// Give up (and fail) after this many seconds (1 or more).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 600, value_parser = clap::value_parser!(u64).range(1..))]
     pub max_seconds: u64,
+    /// Fail once this many sim ticks pass with no new observation (1 or
+    /// more; 10,000 ticks are 1,000 s of robot time): a policy that stopped
+    /// observing ends the run with a reason instead of at the time limit.
+    #[arg(long, default_value_t = STALL_TICKS, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u64).range(1..))]
+    pub stall_ticks: u64,
     /// Output folder (default `runs/soak-<unix time>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -278,7 +308,15 @@ pub struct SoakArgs {
 
 impl SoakArgs {
     /// The soak's settings and its folder.
-    pub fn settings(self) -> Result<(SoakSettings, PathBuf), PolicyError> {
+    pub fn settings(self) -> anyhow::Result<(SoakSettings, PathBuf)> {
+        if self.agents + self.agent_kills > MAX_AGENTS {
+            anyhow::bail!(
+                "--agents {} and --agent-kills {} make {} robots; one world takes at most {MAX_AGENTS}",
+                self.agents,
+                self.agent_kills,
+                self.agents + self.agent_kills
+            );
+        }
         let settings = SoakSettings {
             agents: self.agents,
             observations: self.observations,
@@ -288,6 +326,7 @@ impl SoakArgs {
             policy: PolicyChoice::parse(&self.policy, Path::new(""))?,
             seed: self.seed,
             max_seconds: self.max_seconds,
+            stall_ticks: self.stall_ticks,
             bin_dir: self.bin_dir,
         };
         let out = self.out.unwrap_or_else(|| crate::up::default_out("soak-"));

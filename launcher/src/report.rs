@@ -5,11 +5,12 @@ use std::path::Path;
 use std::time::Instant;
 
 use lcx_proto::agent_api::RunSummary;
-use lcx_proto::run_report::{RUN_REPORT_SCHEMA, RunReport};
+use lcx_proto::run_report::{RUN_REPORT_SCHEMA, RunReport, WorldFacts};
 use lcx_proto::server_api::Curve;
+use lcx_proto::sim_api::WorldState;
 
 use crate::plot;
-use crate::settings::RunSettings;
+use crate::settings::{Obstacles, RunSettings};
 use crate::topology;
 
 /// What the run left behind, for its report.
@@ -54,7 +55,43 @@ pub fn report(settings: &RunSettings, outcome: Outcome) -> RunReport {
         topology: None,
         server_restarts: 0,
         faults: None,
+        world: None,
+        warnings: Vec::new(),
         failures,
+    }
+}
+
+/// The world as the sim really built it.
+pub fn world_facts(world: &WorldState) -> WorldFacts {
+    let covered: f64 = world.obstacles.iter().map(|o| f64::from(o.area())).sum();
+    WorldFacts {
+        obstacles: world.obstacles.len() as u64,
+        occupancy: covered / f64::from(world.arena.area()).max(f64::MIN_POSITIVE),
+        landmarks: world.landmarks.len() as u64,
+    }
+}
+
+/// How far an occupancy may land from its target before the run says so
+/// (obstacles are whole boxes: the last one lands the world near it).
+const OCCUPANCY_SLACK: f64 = 0.03;
+
+/// Where the world differs from what `settings` asked for.
+pub fn world_warnings(settings: &RunSettings, facts: &WorldFacts) -> Vec<String> {
+    match settings.obstacles {
+        Obstacles::Count(asked) if facts.obstacles < u64::from(asked) => vec![format!(
+            "the world holds {} of the {asked} obstacles asked for ({:.1}% of the arena): no more fit without overlap",
+            facts.obstacles,
+            100.0 * facts.occupancy
+        )],
+        Obstacles::Occupancy(target) if (facts.occupancy - target).abs() > OCCUPANCY_SLACK => {
+            vec![format!(
+                "the world's obstacles cover {:.1}% of the arena where {:.1}% was asked for ({} obstacles)",
+                100.0 * facts.occupancy,
+                100.0 * target,
+                facts.obstacles
+            )]
+        }
+        _ => Vec::new(),
     }
 }
 

@@ -14,6 +14,12 @@ use lcx_proto::sim_api::Clock;
 /// launcher's working folder in every documented command).
 pub const SHIPPED_POLICY: &str = "models/policy.onnx";
 
+/// Sim ticks with no new observation after which a run gives up: 1,000 s
+/// of robot time, a few seconds of a lockstep run. A team still exploring
+/// observes far more often (the baselines and the shipped policy at least
+/// once every few hundred ticks).
+pub const STALL_TICKS: u64 = 10_000;
+
 /// Everything one run needs to know. `Default` is `lcx up` with no flags,
 /// except the policy: [`PolicyChoice::default_for`] picks that.
 #[derive(Debug, Clone)]
@@ -45,6 +51,9 @@ pub struct RunSettings {
     pub ticks: Option<u64>,
     /// The run fails after this many seconds of wall time.
     pub max_seconds: u64,
+    /// The run fails once this many sim ticks pass with no new observation
+    /// (`None`: it waits for the target, the tick limit or the time limit).
+    pub stall_ticks: Option<u64>,
     /// Folder holding lcx-server, lcx-sim, lcx-agent and lcx-faults
     /// (`None`: next to the running `lcx`).
     pub bin_dir: Option<PathBuf>,
@@ -82,6 +91,7 @@ impl Default for RunSettings {
             observations: 1500,
             ticks: None,
             max_seconds: 1800,
+            stall_ticks: Some(STALL_TICKS),
             bin_dir: None,
             cpus: None,
             progress: Progress::Bar,
@@ -125,8 +135,8 @@ pub enum Transport {
     Http,
 }
 
-/// A policy as a user names it: an ONNX file, `lcca`, `greedy`, or (in
-/// `lcx bench`) `learned`, the shipped model.
+/// A policy as a user names it: an ONNX file, `lcca`, `greedy`, or
+/// `learned`, the shipped model.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum PolicyChoice {
     /// An ONNX model file; `label` names it in tables and folders.

@@ -70,5 +70,8 @@ pub fn print_summary(r: &RunReport, policy: &str, target: u64, out: &Path) {
             r.requests as f64 / found as f64
         );
     }
+    for w in &r.warnings {
+        println!("| warning                        | {w} |");
+    }
     println!("| results                        | {} |", out.display());
 }

@@ -78,6 +78,14 @@ pub async fn up(settings: &RunSettings, out: &Path) -> anyhow::Result<RunReport>
     });
     report.server_restarts = server_restarts;
     report.faults = faults;
+    if let Some(world) = &collected.world {
+        let facts = report::world_facts(world);
+        report.warnings = report::world_warnings(settings, &facts);
+        report.world = Some(facts);
+    }
+    for w in &report.warnings {
+        tracing::warn!("{w}");
+    }
     report::write_outputs(settings, out, &target_curve, &report)?;
     if settings.progress != Progress::Silent {
         let policy = settings.policy.short_name();

@@ -8,7 +8,7 @@ use lcx_proto::server_api::Curve;
 
 use crate::http::get_json;
 use crate::run::Run;
-use crate::settings::{Progress, RunSettings};
+use crate::settings::{PolicyChoice, Progress, RunSettings};
 
 /// How often the watch looks.
 const POLL_EVERY: Duration = Duration::from_millis(250);
@@ -42,6 +42,7 @@ pub async fn watch(run: &mut Run, started: Instant) -> Watched {
     };
     let mut last_log = Instant::now();
     let mut curve_read = Instant::now();
+    let mut stall = Stall::new(&settings);
     let shutdown = lcx_common::shutdown::signal();
     tokio::pin!(shutdown);
     loop {
@@ -86,6 +87,10 @@ pub async fn watch(run: &mut Run, started: Instant) -> Watched {
         {
             break;
         }
+        if let Some(stalled) = stall.check(observations, watched.ticks) {
+            watched.failures.push(stalled);
+            break;
+        }
         if started.elapsed() > Duration::from_secs(settings.max_seconds) {
             watched.failures.push(format!(
                 "gave up after {} s with {observations} observations",
@@ -109,4 +114,60 @@ fn progress_bar(settings: &RunSettings) -> ProgressBar {
             .progress_chars("=> "),
     );
     bar
+}
+
+/// Whether a run still makes progress: the sim tick of the last new
+/// observation seen, against [`RunSettings::stall_ticks`].
+pub struct Stall {
+    limit: Option<u64>,
+    policy: PolicyChoice,
+    target: u64,
+    observations: u64,
+    since_tick: u64,
+}
+
+impl Stall {
+    pub fn new(settings: &RunSettings) -> Self {
+        Self {
+            limit: settings.stall_ticks,
+            policy: settings.policy.clone(),
+            target: settings.observations,
+            observations: 0,
+            since_tick: 0,
+        }
+    }
+
+    /// Takes the server's observations and the sim's tick now; the failure
+    /// line once the run has gone `stall_ticks` ticks with no new
+    /// observation, saying which policy stopped and what to change.
+    pub fn check(&mut self, observations: u64, tick: u64) -> Option<String> {
+        if observations > self.observations || tick < self.since_tick {
+            self.observations = observations;
+            self.since_tick = tick;
+            return None;
+        }
+        let limit = self.limit?;
+        let idle = tick - self.since_tick;
+        (idle >= limit).then(|| {
+            format!(
+                "no new observation in {idle} ticks ({:.0} s of robot time) after {} of the {} observations asked for: {}",
+                idle as f64 * f64::from(lcx_proto::drive::DECISION_PERIOD_S),
+                self.observations,
+                self.target,
+                stall_hint(&self.policy)
+            )
+        })
+    }
+}
+
+/// What a stalled run's policy does, and what to change.
+fn stall_hint(policy: &PolicyChoice) -> String {
+    match policy {
+        PolicyChoice::Greedy => "the greedy policy observes only when a landmark it has not seen is in sight, and none is: use --policy lcca or the shipped policy, or ask for fewer --observations".into(),
+        PolicyChoice::Lcca => "LCCA found nothing left to explore in reach: ask for fewer --observations".into(),
+        PolicyChoice::Onnx { path, .. } => format!(
+            "the policy {} stopped observing: try another policy (--policy lcca) or ask for fewer --observations",
+            path.display()
+        ),
+    }
 }

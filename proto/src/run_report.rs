@@ -56,8 +56,26 @@ pub struct RunReport {
     pub server_restarts: u32,
     /// The fault proxy's setting and counters at the end (`--faults`).
     pub faults: Option<FaultsStatus>,
+    /// The world as it really ran, from the sim's ground truth (`None`
+    /// when it could not be read): what the settings became where the
+    /// world could not honour them.
+    pub world: Option<WorldFacts>,
+    /// What the run did differently from what it was told, one line each
+    /// (e.g. fewer obstacles than asked for, because no more fit).
+    pub warnings: Vec<String>,
     /// Why the run failed, one line each (empty: it succeeded).
     pub failures: Vec<String>,
+}
+
+/// The world a run really had.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorldFacts {
+    /// Obstacle boxes placed.
+    pub obstacles: u64,
+    /// The fraction of the arena they cover.
+    pub occupancy: f64,
+    /// Landmarks placed, destroyed ones included.
+    pub landmarks: u64,
 }
 
 /// One run's topology figures.

@@ -208,6 +208,9 @@ impl RunSpec {
             agents: 4,
             observations: bench.observations,
             ticks: Some(bench.max_ticks),
+            // a run that stops observing ends at the tick cap and counts as
+            // short: its figures stay a function of its seed
+            stall_ticks: None,
             max_seconds: bench.max_seconds,
             bin_dir: bench.bin_dir.clone(),
             cpus,

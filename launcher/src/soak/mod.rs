@@ -31,6 +31,7 @@ use lcx_proto::sim_api::Clock;
 
 use crate::run::{AgentExit, Run};
 use crate::settings::{Obstacles, PolicyChoice, Progress, RunSettings, Transport};
+use crate::watch::Stall;
 
 /// What a soak is told.
 #[derive(Debug, Clone)]
@@ -50,6 +51,8 @@ pub struct SoakSettings {
     pub seed: u64,
     /// The soak fails after this many seconds.
     pub max_seconds: u64,
+    /// The soak fails once this many sim ticks pass with no new observation.
+    pub stall_ticks: u64,
     /// Folder holding the binaries (`None`: next to `lcx`).
     pub bin_dir: Option<PathBuf>,
 }
@@ -69,6 +72,7 @@ impl SoakSettings {
             clock: Clock::Lockstep,
             observations: self.observations,
             max_seconds: self.max_seconds,
+            stall_ticks: Some(self.stall_ticks),
             bin_dir: self.bin_dir.clone(),
             progress: Progress::Lines,
             faults: Some(self.faults),
@@ -207,6 +211,7 @@ async fn drive(
     .into_iter()
     .peekable();
     let mut last_log = Instant::now();
+    let mut stall = Stall::new(&run.settings);
     loop {
         tokio::time::sleep(POLL_EVERY).await;
         peaks.note_run(run);
@@ -214,7 +219,13 @@ async fn drive(
         if !failures.is_empty() {
             return Ok(failures);
         }
-        let observations = run.poll().await.observations.unwrap_or(0);
+        let polled = run.poll().await;
+        let observations = polled.observations.unwrap_or(0);
+        if let (Some(o), Some(tick)) = (polled.observations, polled.tick)
+            && let Some(stalled) = stall.check(o, tick)
+        {
+            return Ok(vec![stalled]);
+        }
         if last_log.elapsed() > Duration::from_secs(5) {
             tracing::info!(
                 observations,
