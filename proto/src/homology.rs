@@ -340,10 +340,34 @@ fn rank_z2(columns: &[Vec<usize>], rows: usize) -> usize {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::complex::LandmarkComplex;
     use proptest::prelude::*;
+    use proptest::test_runner::RngSeed;
+
+    /// The configuration of this crate's property tests: the seed from
+    /// `LCX_FUZZ_SEED` (a decimal u64) or a fresh one, printed (a failing
+    /// test shows it), so that `LCX_FUZZ_SEED=N cargo test` replays the run.
+    pub(crate) fn proptest_config() -> ProptestConfig {
+        let seed = match std::env::var("LCX_FUZZ_SEED") {
+            Ok(v) => v
+                .trim()
+                .parse()
+                .unwrap_or_else(|_| panic!("LCX_FUZZ_SEED={v:?} is not a decimal u64")),
+            Err(_) => rand_seed(),
+        };
+        println!("proptest: LCX_FUZZ_SEED={seed}");
+        ProptestConfig {
+            rng_seed: RngSeed::Fixed(seed),
+            ..ProptestConfig::default()
+        }
+    }
+
+    fn rand_seed() -> u64 {
+        use std::hash::{BuildHasher, RandomState};
+        RandomState::new().hash_one(std::time::SystemTime::now())
+    }
 
     fn ids(c: &LandmarkComplex) -> Vec<Vec<u32>> {
         c.simplices().iter().map(|s| s.ids()).collect()
@@ -410,11 +434,21 @@ mod tests {
 
     #[test]
     fn euler_identity_and_counts_agree_on_a_sample() {
-        let b = betti_of(&[&[1, 2, 3, 4, 5], &[5, 6, 7], &[7, 8, 1], &[10, 11]]);
-        assert_eq!(
-            b.euler_characteristic,
-            b.b0 as i64 - b.b1 as i64 + b.b2 as i64
-        );
+        // By hand: the 2-skeleton of the 4-simplex on 1..=5 (5 vertices, 10
+        // edges, 10 triangles: four hollow 2-spheres' worth, b2 = 4), the
+        // triangles 5-6-7 and 7-8-1 hanging off it (their edges 1-5, 5-7,
+        // 7-1 close a loop no triangle fills: b1 = 1), and the edge 10-11
+        // apart (b0 = 2). Counts: 10 vertices, 17 edges, 12 triangles.
+        let mut c = LandmarkComplex::new();
+        for o in [&[1, 2, 3, 4, 5][..], &[5, 6, 7], &[7, 8, 1], &[10, 11]] {
+            c.insert_observation(o).unwrap();
+        }
+        assert_eq!(c.counts(), [10, 17, 12]);
+        let b = c.betti().expect("tracked by default");
+        let [v, e, t] = c.counts().map(|n| n as i64);
+        assert_eq!(b.euler_characteristic, v - e + t);
+        assert_eq!(b, betti(2, 1, 4, 5));
+        assert_eq!(b, betti_by_rank(&ids(&c)));
     }
 
     fn observations() -> impl Strategy<Value = Vec<Vec<u32>>> {
@@ -423,6 +457,8 @@ mod tests {
     }
 
     proptest! {
+        #![proptest_config(proptest_config())]
+
         #[test]
         fn incremental_betti_equals_brute_force_rank(obs in observations()) {
             let mut c = LandmarkComplex::new();

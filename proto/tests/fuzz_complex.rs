@@ -3,9 +3,11 @@
 //! and the `Delta` JSON decoder, against an independent model.
 //!
 //! Each test draws `LCX_FUZZ_CASES` inputs (default [`DEFAULT_CASES`]; every
-//! input is a sequence of operations), from a random seed unless
-//! `LCX_FUZZ_SEED` (a decimal u64) is set, and prints how many inputs and
-//! operations it tried, so a run reads as a fuzz report:
+//! input is a sequence of operations; 0 or a value that is not a number is
+//! refused, so no setting makes a test pass without trying anything), from a
+//! random seed unless `LCX_FUZZ_SEED` (a decimal u64) is set, and prints the
+//! seed and how many inputs and operations it tried, so a run reads as a fuzz
+//! report and a failure names the seed that replays it:
 //!
 //! ```sh
 //! LCX_FUZZ_CASES=20000 cargo test --release -p lcx-proto --test fuzz_complex -- --nocapture
@@ -17,16 +19,16 @@
 //!   observations, curve, log, Betti numbers);
 //! - an accepted input keeps the invariants: version == log length, counts
 //!   == per-dimension counts of `simplices()`, every face of every stored
-//!   simplex stored and logged before it, the model's simplex set, Betti
-//!   numbers that satisfy Euler's identity (and equal a dense-rank
-//!   computation on small complexes), and a replica fed the deltas equals
-//!   its source.
+//!   simplex stored and logged before it, the model's simplex set, the
+//!   Euler characteristic of the counts, b0 equal to the pieces a
+//!   union-find over the stored edges counts (all three Betti numbers equal
+//!   to a dense-rank computation on small complexes), and a replica fed the
+//!   deltas equals its source.
 //!
-//! Inputs that are well typed but malformed (a simplex before its faces, a
-//! simplex twice, unsorted ids) were findings F1-F3 of this fuzzing (see
-//! `docs/results/fuzz-2026-12-17.md`); `apply_delta` now refuses them, and
-//! the `finding_*` tests and `apply_delta_refuses_well_typed_but_malformed_deltas`
-//! pin that. The other tests still count such inputs apart from the rest.
+//! Deltas that are well typed but malformed (a simplex before its faces, a
+//! simplex twice, unsorted ids: F1-F3 of `docs/results/fuzz-2026-12-17.md`)
+//! are refused with the error [`verdict`] predicts from the documented
+//! rules, by every delta test: the `finding_*` tests pin one example each.
 
 use std::collections::BTreeSet;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -46,23 +48,36 @@ const DEFAULT_CASES: u32 = 256;
 /// dense elimination (cubic).
 const RANK_CHECK_MAX: usize = 90;
 
+/// `LCX_FUZZ_CASES`, or [`DEFAULT_CASES`] when it is not set; panics on 0
+/// or on a value that is not a number.
 fn cases() -> u32 {
-    std::env::var("LCX_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.trim().parse().ok())
-        .unwrap_or(DEFAULT_CASES)
+    match std::env::var("LCX_FUZZ_CASES") {
+        Err(_) => DEFAULT_CASES,
+        Ok(v) => match v.trim().parse() {
+            Ok(n) if n > 0 => n,
+            _ => panic!("LCX_FUZZ_CASES={v:?}: give a number of inputs of 1 or more"),
+        },
+    }
 }
 
-/// A runner with the case count from the environment, a seed from
-/// `LCX_FUZZ_SEED` or a fresh one (printed), and no regression files.
-fn runner(name: &str) -> TestRunner {
-    let seed: u64 = std::env::var("LCX_FUZZ_SEED")
-        .ok()
-        .and_then(|v| v.trim().parse().ok())
-        .unwrap_or_else(|| {
+/// `LCX_FUZZ_SEED`, or a fresh seed when it is not set; panics on a value
+/// that is not a decimal u64.
+fn seed(name: &str) -> u64 {
+    match std::env::var("LCX_FUZZ_SEED") {
+        Err(_) => {
             use std::hash::{BuildHasher, RandomState};
             RandomState::new().hash_one(name)
-        });
+        }
+        Ok(v) => v
+            .trim()
+            .parse()
+            .unwrap_or_else(|_| panic!("LCX_FUZZ_SEED={v:?} is not a decimal u64")),
+    }
+}
+
+/// A runner with the case count from the environment, `seed` (printed), and
+/// no regression files.
+fn runner(name: &str, seed: u64) -> TestRunner {
     let mut bytes = [0u8; 32];
     bytes[..8].copy_from_slice(&seed.to_le_bytes());
     println!("{name}: {} inputs, LCX_FUZZ_SEED={seed}", cases());
@@ -81,7 +96,6 @@ struct Tally {
     ops: AtomicU64,
     accepted: AtomicU64,
     refused: AtomicU64,
-    skipped: AtomicU64,
     /// The largest complex (simplices) any input built.
     largest: AtomicU64,
 }
@@ -108,12 +122,11 @@ impl Tally {
     fn report(&self, name: &str) {
         let n = |c: &AtomicU64| c.load(Ordering::Relaxed);
         println!(
-            "{name}: tried {} inputs ({} operations): {} accepted, {} refused, {} skipped (known findings); largest complex {} simplices",
+            "{name}: tried {} inputs ({} operations): {} accepted, {} refused; largest complex {} simplices",
             n(&self.inputs),
             n(&self.ops),
             n(&self.accepted),
             n(&self.refused),
-            n(&self.skipped),
             n(&self.largest),
         );
     }
@@ -129,7 +142,8 @@ fn fuzz<S: Strategy>(
 ) where
     S::Value: std::fmt::Debug,
 {
-    let mut runner = runner(name);
+    let seed = seed(name);
+    let mut runner = runner(name, seed);
     let result = runner.run(&strategy, |input| {
         // A panic is a finding like any failed assertion: turn it into one
         // so proptest shrinks it.
@@ -147,7 +161,7 @@ fn fuzz<S: Strategy>(
     });
     tally.report(name);
     if let Err(e) = result {
-        panic!("{name}: {e}");
+        panic!("{name} (replay with LCX_FUZZ_SEED={}): {e}", seed);
     }
 }
 
@@ -297,6 +311,41 @@ fn well_formed(s: &Simplex) -> bool {
     ids.windows(2).all(|w| w[0] < w[1]) && ids.iter().all(|&id| id <= MAX_LANDMARK_ID)
 }
 
+/// Connected pieces of the vertices and edges in `log`, by a union-find of
+/// its own (independent of the homology's).
+fn pieces(log: &[Simplex]) -> u64 {
+    let mut parent: std::collections::HashMap<LandmarkId, LandmarkId> = Default::default();
+    fn root(
+        parent: &mut std::collections::HashMap<LandmarkId, LandmarkId>,
+        x: LandmarkId,
+    ) -> LandmarkId {
+        let mut r = x;
+        while parent[&r] != r {
+            r = parent[&r];
+        }
+        parent.insert(x, r);
+        r
+    }
+    let mut pieces = 0u64;
+    for s in log {
+        match *s {
+            Simplex::Vertex(a) => {
+                parent.insert(a, a);
+                pieces += 1;
+            }
+            Simplex::Edge(a, b) => {
+                let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+                if ra != rb {
+                    parent.insert(ra, rb);
+                    pieces -= 1;
+                }
+            }
+            Simplex::Triangle(..) => {}
+        }
+    }
+    pieces
+}
+
 /// The invariants every complex keeps, whatever it was fed.
 fn check_invariants(c: &LandmarkComplex) -> Result<(), TestCaseError> {
     let log = c.simplices();
@@ -329,12 +378,7 @@ fn check_invariants(c: &LandmarkComplex) -> Result<(), TestCaseError> {
     if let Some(b) = c.betti() {
         let [v, e, t] = per_dim.map(|n| n as i64);
         prop_assert_eq!(b.euler_characteristic, v - e + t, "Euler characteristic");
-        prop_assert_eq!(
-            b.b0 as i64 - b.b1 as i64 + b.b2 as i64,
-            b.euler_characteristic,
-            "Euler identity"
-        );
-        prop_assert_eq!(b.b0 == 0, v == 0);
+        prop_assert_eq!(b.b0, pieces(log), "b0 != the pieces of the stored edges");
         if log.len() <= RANK_CHECK_MAX {
             let ids: Vec<Vec<LandmarkId>> = log.iter().map(Simplex::ids).collect();
             prop_assert_eq!(b, betti_by_rank(&ids), "incremental homology != dense rank");
@@ -592,27 +636,52 @@ fn make_bad(bad: &BadDelta, source: &LandmarkComplex, have: u64) -> Delta {
     }
 }
 
-/// Which error a malformed delta must get: the length is checked before the gap.
-/// The refusal a malformed or misplaced delta must get from a replica
-/// whose log is `log`.
-fn expected_refusal(d: &Delta, log: &[Simplex]) -> ComplexError {
+/// What `apply_delta` must answer `d` on `replica`, from its documented
+/// rules: `Some(error)` for a refusal, `None` for acceptance. In order: the
+/// length (`to - from` against the simplices carried), a gap after the
+/// replica's version, the overlap against the replica's log, then each
+/// simplex after the overlap in turn: ids in ascending order, not stored
+/// and not earlier in the delta, and (up to the replica's dimension cap)
+/// every face stored or earlier in the delta.
+fn verdict(replica: &LandmarkComplex, d: &Delta) -> Option<ComplexError> {
+    let log = replica.simplices();
     let have = log.len() as u64;
     if d.to < d.from || d.to - d.from != d.simplices.len() as u64 {
-        ComplexError::BadDelta {
+        return Some(ComplexError::BadDelta {
             from: d.from,
             to: d.to,
             carried: d.simplices.len(),
-        }
-    } else if d.from > have {
-        ComplexError::Gap { from: d.from, have }
-    } else {
-        // the part the replica has already differs from its log
-        let from = d.from as usize;
-        let i = (0..d.simplices.len().min(log.len() - from))
-            .find(|&i| log[from + i] != d.simplices[i])
-            .expect("a delta that fits the log is not refused for its place");
-        ComplexError::Diverged((from + i) as u64)
+        });
     }
+    if d.from > have {
+        return Some(ComplexError::Gap { from: d.from, have });
+    }
+    let from = d.from as usize;
+    let overlap = (log.len() - from).min(d.simplices.len());
+    if let Some(i) = (0..overlap).find(|&i| log[from + i] != d.simplices[i]) {
+        return Some(ComplexError::Diverged((from + i) as u64));
+    }
+    let mut known: IdSet<Simplex> = log.iter().copied().collect();
+    for s in &d.simplices[overlap..] {
+        if !well_ordered(s) {
+            return Some(ComplexError::UnsortedSimplex(*s));
+        }
+        if known.contains(s) {
+            return Some(ComplexError::RepeatedSimplex(*s));
+        }
+        if s.dim() <= replica.max_dim()
+            && let Some(face) = s.facets().into_iter().find(|f| !known.contains(f))
+        {
+            return Some(ComplexError::MissingFace { simplex: *s, face });
+        }
+        known.insert(*s);
+    }
+    None
+}
+
+/// Whether the ids of `s` ascend strictly.
+fn well_ordered(s: &Simplex) -> bool {
+    s.ids().windows(2).all(|w| w[0] < w[1])
 }
 
 fn run_deltas(ops: &[DeltaOp], tally: &Tally) -> Result<(), TestCaseError> {
@@ -652,14 +721,11 @@ fn run_deltas(ops: &[DeltaOp], tally: &Tally) -> Result<(), TestCaseError> {
                 }
                 DeltaOp::Bad(bad) => {
                     let d = make_bad(bad, &source, have);
+                    let want = verdict(replica, &d)
+                        .ok_or_else(|| TestCaseError::fail(format!("{d:?} is not malformed")))?;
                     let got = replica.apply_delta(&d);
                     tally.outcome(&got);
-                    prop_assert_eq!(
-                        got,
-                        Err(expected_refusal(&d, replica.simplices())),
-                        "{:?}",
-                        d
-                    );
+                    prop_assert_eq!(got, Err(want), "{:?}", d);
                     prop_assert_eq!(observable(replica), before, "a refused delta changed it");
                 }
             }
@@ -766,18 +832,6 @@ fn json_delta() -> impl Strategy<Value = String> {
     prop_oneof![3 => json_delta_plausible(), 2 => json_delta_garbage()]
 }
 
-/// Whether applying `d` to `replica` stays inside what `apply_delta`
-/// assumes (and does not check): after the overlap it skips, every simplex
-/// is new, logged once, after its faces, with sorted ids.
-fn within_assumptions(replica: &LandmarkComplex, d: &Delta) -> bool {
-    let skip = replica.version().saturating_sub(d.from) as usize;
-    let mut have: IdSet<Simplex> = replica.simplices().iter().copied().collect();
-    d.simplices
-        .iter()
-        .skip(skip)
-        .all(|s| well_formed(s) && s.facets().iter().all(|f| have.contains(f)) && have.insert(*s))
-}
-
 #[test]
 fn delta_json_decoder_never_panics_and_decoded_deltas_apply_cleanly() {
     let tally = Tally::default();
@@ -806,22 +860,17 @@ fn delta_json_decoder_never_panics_and_decoded_deltas_apply_cleanly() {
             // What decoded writes back as the same delta.
             let back: Delta = serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap();
             prop_assert_eq!(&back, &d);
-            let consistent = d.to >= d.from && d.to - d.from == d.simplices.len() as u64;
-            if consistent && d.from <= replica.version() && !within_assumptions(&replica, &d) {
-                // finding F1/F2: see the ignored test below
-                tally.skipped.fetch_add(1, Ordering::Relaxed);
-                return Ok(());
-            }
             let before = observable(&replica);
-            let log = replica.simplices().to_vec();
+            let want = verdict(&replica, &d);
             let got = replica.apply_delta(&d);
             tally.outcome(&got);
             match got {
                 Err(e) => {
-                    prop_assert_eq!(e, expected_refusal(&d, &log));
+                    prop_assert_eq!(Some(e), want, "{:?}", d);
                     prop_assert_eq!(observable(&replica), before);
                 }
                 Ok(_) => {
+                    prop_assert_eq!(want, None, "{:?} accepted", d);
                     tally.complex(&replica);
                     prop_assert_eq!(replica.version(), d.to.max(before.version));
                     check_invariants(&replica)?;
@@ -845,11 +894,11 @@ impl Prefix for Delta {
     }
 }
 
-// ------------------------------------------------- findings (ignored for now)
+// ------------------------------------------------- well typed, malformed
 
-/// Well-typed deltas `apply_delta` accepts without checking: a simplex
-/// before its faces, a simplex twice, a simplex the replica has already
-/// after the overlap, and (Rust callers only; JSON cannot make them)
+/// Well-typed deltas that break the rules `apply_delta` checks after the
+/// overlap: a simplex before its faces, a simplex twice, a simplex the
+/// replica has already, and (Rust callers only; JSON cannot make them)
 /// unsorted or repeated ids.
 #[derive(Clone, Debug)]
 enum Unchecked {
@@ -867,7 +916,6 @@ fn unchecked() -> impl Strategy<Value = Unchecked> {
 }
 
 #[test]
-
 fn apply_delta_refuses_well_typed_but_malformed_deltas() {
     let tally = Tally::default();
     fuzz(
@@ -912,64 +960,92 @@ fn apply_delta_refuses_well_typed_but_malformed_deltas() {
                 to: have + simplices.len() as u64,
                 simplices,
             };
-            let before = observable(&replica);
-            match replica.apply_delta(&d) {
-                Err(_) => prop_assert_eq!(observable(&replica), before),
-                Ok(_) => {
-                    prop_assert_eq!(replica.version(), d.to, "version != the delta's to");
-                    check_invariants(&replica)?;
+            let want = verdict(&replica, &d).ok_or_else(|| {
+                TestCaseError::fail(format!("{bad:?} made {d:?}, which is well formed"))
+            })?;
+            let kind_fits = match (&bad, &want) {
+                (Unchecked::MissingFace(_), ComplexError::MissingFace { simplex, .. }) => {
+                    *simplex == d.simplices[0]
                 }
-            }
+                (Unchecked::Repeat(_), ComplexError::RepeatedSimplex(_)) => true,
+                (
+                    Unchecked::Unsorted(..),
+                    ComplexError::UnsortedSimplex(_) | ComplexError::RepeatedSimplex(_),
+                ) => true,
+                _ => false,
+            };
+            prop_assert!(kind_fits, "{:?} predicted {:?}", bad, want);
+            let before = observable(&replica);
+            let got = replica.apply_delta(&d);
+            tally.outcome(&got);
+            prop_assert_eq!(got, Err(want), "{:?}", d);
+            prop_assert_eq!(observable(&replica), before, "a refused delta changed it");
             Ok(())
         },
     );
 }
 
 #[test]
-
 fn finding_f1_an_edge_before_its_vertices_is_refused_not_a_panic() {
     let mut replica = LandmarkComplex::new();
     let d: Delta = serde_json::from_str(r#"{"from":0,"to":1,"simplices":[[1,2]]}"#).unwrap();
-    assert!(replica.apply_delta(&d).is_err());
+    assert_eq!(
+        replica.apply_delta(&d),
+        Err(ComplexError::MissingFace {
+            simplex: Simplex::Edge(1, 2),
+            face: Simplex::Vertex(1)
+        })
+    );
     assert_eq!(replica.version(), 0);
 }
 
 #[test]
-
 fn finding_f2_a_repeated_simplex_is_refused() {
     let mut replica = LandmarkComplex::new();
     let d: Delta = serde_json::from_str(r#"{"from":0,"to":2,"simplices":[[1],[1]]}"#).unwrap();
-    let got = replica.apply_delta(&d);
-    assert!(
-        got.is_err() || replica.version() == 2,
-        "{got:?}, version {}",
-        replica.version()
+    assert_eq!(
+        replica.apply_delta(&d),
+        Err(ComplexError::RepeatedSimplex(Simplex::Vertex(1)))
     );
+    assert_eq!((replica.version(), replica.counts()), (0, [0; 3]));
+    // one already stored is refused the same way
+    let one: Delta = serde_json::from_str(r#"{"from":0,"to":1,"simplices":[[1]]}"#).unwrap();
+    replica.apply_delta(&one).unwrap();
+    let again: Delta = serde_json::from_str(r#"{"from":1,"to":2,"simplices":[[1]]}"#).unwrap();
+    assert_eq!(
+        replica.apply_delta(&again),
+        Err(ComplexError::RepeatedSimplex(Simplex::Vertex(1)))
+    );
+    assert_eq!((replica.version(), replica.counts()), (1, [1, 0, 0]));
 }
 
 #[test]
-
 fn finding_f1_a_triangle_before_its_edges_is_refused_not_a_panic() {
     let mut replica = LandmarkComplex::new();
     let d: Delta =
         serde_json::from_str(r#"{"from":0,"to":4,"simplices":[[1],[2],[3],[1,2,3]]}"#).unwrap();
-    assert!(replica.apply_delta(&d).is_err());
+    assert_eq!(
+        replica.apply_delta(&d),
+        Err(ComplexError::MissingFace {
+            simplex: Simplex::Triangle(1, 2, 3),
+            face: Simplex::Edge(1, 2)
+        })
+    );
     assert_eq!(replica.version(), 0);
 }
 
 #[test]
-
-fn finding_f3_an_unsorted_simplex_is_refused_or_normalised() {
+fn finding_f3_an_unsorted_simplex_is_refused() {
     let mut replica = LandmarkComplex::new();
     let d = Delta {
         from: 0,
         to: 3,
         simplices: vec![Simplex::Vertex(3), Simplex::Vertex(5), Simplex::Edge(5, 3)],
     };
-    let got = replica.apply_delta(&d);
-    assert!(
-        got.is_err() || replica.contains(&Simplex::Edge(3, 5)),
-        "{got:?}: stored {:?}",
-        replica.simplices()
+    assert_eq!(
+        replica.apply_delta(&d),
+        Err(ComplexError::UnsortedSimplex(Simplex::Edge(5, 3)))
     );
+    assert_eq!(replica.version(), 0);
+    assert!(!replica.contains(&Simplex::Edge(3, 5)));
 }

@@ -98,6 +98,8 @@ fn observations() -> impl Strategy<Value = Vec<Vec<u32>>> {
 }
 
 proptest! {
+    #![proptest_config(crate::homology::tests::proptest_config())]
+
     #[test]
     fn final_complex_is_independent_of_insertion_order(obs in observations(), seed in any::<u64>()) {
         let mut a = LandmarkComplex::new();
