@@ -235,10 +235,17 @@ pub struct Plan {
     pub cell_size: usize,
 }
 
+/// `Health::status` of a server that can store what it is sent (HTTP 200).
+pub const HEALTH_OK: &str = "ok";
+/// `Health::status` while the server's last write failed (a full disk, a
+/// database it cannot write): nothing is acknowledged until a write
+/// succeeds again (HTTP 503).
+pub const HEALTH_DEGRADED: &str = "degraded";
+
 /// `GET /healthz`: the server is up and how far the complex has grown.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Health {
-    /// `"ok"` whenever the server answers at all.
+    /// [`HEALTH_OK`], or [`HEALTH_DEGRADED`] while writes fail.
     pub status: String,
     /// The complex's version (its change-log length).
     pub version: u64,

@@ -8,6 +8,7 @@
 //! requests, and an answer always means "on disk".
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, RwLock};
 
 use lcx_proto::complex::Added;
@@ -117,12 +118,40 @@ pub struct WriteOutcome {
     pub version: u64,
 }
 
+/// Whether the writes are failing: set by the writer after each group
+/// commit, read by `/healthz` (degraded while the last commit failed).
+#[derive(Debug, Default)]
+pub struct WriteHealth {
+    failing: AtomicBool,
+}
+
+impl WriteHealth {
+    /// Whether the last group commit failed.
+    pub fn failing(&self) -> bool {
+        self.failing.load(Ordering::Relaxed)
+    }
+
+    /// Records a commit's outcome; logs when the state changes (each
+    /// refused request logs its own error where it is answered).
+    fn record(&self, failed: bool) {
+        let was = self.failing.swap(failed, Ordering::Relaxed);
+        match (was, failed) {
+            (false, true) => tracing::error!(
+                "writes are failing: nothing is acknowledged, and /healthz answers degraded until a commit succeeds"
+            ),
+            (true, false) => tracing::info!("writes succeed again: /healthz answers ok"),
+            _ => {}
+        }
+    }
+}
+
 /// Runs until every sender is dropped, then closes the store.
 pub fn writer_loop(
     mut store: Store,
     mut jobs: mpsc::Receiver<WriteJob>,
     global: Arc<RwLock<Global>>,
     versions: tokio::sync::watch::Sender<u64>,
+    health: &WriteHealth,
 ) -> Result<(), StoreError> {
     let mut group: Vec<WriteJob> = Vec::new();
     let mut rows: Vec<StoredObservation> = Vec::new();
@@ -145,11 +174,8 @@ pub fn writer_loop(
             Ok(answer) => answer,
             Err(e) => {
                 let e = Arc::new(e);
-                tracing::error!(
-                    error = %lcx_proto::error_text(&*e),
-                    jobs = group.len(),
-                    "group commit failed; nothing acknowledged"
-                );
+                metrics::counter!("lcx_commit_failures_total").increment(1);
+                health.record(true);
                 totals = before;
                 for job in group.drain(..) {
                     let _ = job.reply.send(Err(WriteFailure::Storage(Arc::clone(&e))));
@@ -157,6 +183,7 @@ pub fn writer_loop(
                 continue;
             }
         };
+        health.record(false);
         metrics::histogram!("lcx_commit_duration_seconds").record(started.elapsed().as_secs_f64());
         metrics::histogram!("lcx_commit_group_jobs").record(group.len() as f64);
         let outcomes = merge_group(&global, &group, &fresh, &rows, totals);

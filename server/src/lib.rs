@@ -13,6 +13,7 @@
 //!   whole), [`serve`] the accept loop with its timeouts and connection
 //!   limit.
 
+pub mod connection;
 pub mod error;
 pub mod ingest;
 pub mod lcca;
@@ -70,6 +71,13 @@ impl Default for Config {
 /// Errors that stop a server from starting or end it.
 #[derive(Debug, thiserror::Error)]
 pub enum ServerError {
+    /// The database could not be opened for serving (nothing was served).
+    #[error("cannot open the database {}", .path.display())]
+    Open {
+        path: PathBuf,
+        #[source]
+        source: StoreError,
+    },
     #[error(transparent)]
     Store(#[from] StoreError),
     #[error("serving failed")]
@@ -82,19 +90,26 @@ pub enum ServerError {
 pub struct Server {
     state: AppState,
     writer: std::thread::JoinHandle<Result<(), StoreError>>,
-    /// The accept loop's limits (the body timeout is also in the state).
+    /// The accept loop's limits (the body and write timeouts are also in
+    /// the state).
     limits: serve::Limits,
+    /// Agents with tokens, when writes need them (for the start-up log).
+    tokens: Option<usize>,
 }
 
 impl Server {
-    /// Opens the database, replays every stored observation in commit order
-    /// into the complex, and starts the writer thread.
+    /// Opens the database for this process alone (a second server on it is
+    /// refused), checks it, replays every stored observation in commit
+    /// order into the complex, and starts the writer thread. Nothing is
+    /// served yet: a caller announces its address only after this returns.
     pub fn open(config: &Config) -> Result<Self, ServerError> {
         telemetry::init();
         let started = std::time::Instant::now();
-        let store = Store::open(&config.db_path)?;
+        let (store, stored) = Store::open(&config.db_path).map_err(|source| ServerError::Open {
+            path: config.db_path.clone(),
+            source,
+        })?;
         let mut global = Global::new(config.homology);
-        let stored = store.load_all()?;
         for obs in &stored {
             global.merge(obs);
         }
@@ -106,24 +121,28 @@ impl Server {
             elapsed_ms = started.elapsed().as_millis() as u64,
             "complex rebuilt from the store"
         );
+        drop(stored);
         let (versions, versions_rx) = tokio::sync::watch::channel(global.complex.version());
         let global = Arc::new(RwLock::new(global));
+        let health = Arc::new(ingest::WriteHealth::default());
         let (tx, rx) = mpsc::channel(4096);
-        let writer_global = Arc::clone(&global);
-        let writer = std::thread::Builder::new()
-            .name("lcx-writer".into())
-            .spawn(move || ingest::writer_loop(store, rx, writer_global, versions))?;
+        let writer = {
+            let (global, health) = (Arc::clone(&global), Arc::clone(&health));
+            std::thread::Builder::new()
+                .name("lcx-writer".into())
+                .spawn(move || ingest::writer_loop(store, rx, global, versions, &health))?
+        };
+        let settings = state::Settings {
+            body_timeout: config.limits.body_timeout,
+            write_timeout: config.limits.write_timeout,
+            tokens: config.tokens.clone(),
+            db_path: config.db_path.clone(),
+        };
         Ok(Self {
-            state: AppState::new(
-                global,
-                tx,
-                versions_rx,
-                config.limits.body_timeout,
-                config.tokens.clone(),
-                config.db_path.clone(),
-            ),
+            state: AppState::new(global, tx, versions_rx, health, settings),
             writer,
             limits: config.limits,
+            tokens: config.tokens.as_ref().map(lcx_common::tokens::Tokens::len),
         })
     }
 
@@ -143,7 +162,16 @@ impl Server {
             state,
             writer,
             limits,
+            tokens,
         } = self;
+        match tokens {
+            Some(agents) => tracing::info!(agents, "writes need the token of the agent they name"),
+            None => tracing::warn!(
+                "no --tokens: any client can post observations as any agent; \
+                 start with --tokens FILE (e.g. --create-tokens 4) on a shared network"
+            ),
+        }
+        tracing::info!(addr = %listener.local_addr()?, "lcx-server listening");
         let streams = state.clone();
         let router = app(state);
         let shutdown = async move {
@@ -181,17 +209,5 @@ pub async fn run(
     config: Config,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServerError> {
-    let server = Server::open(&config)?;
-    match &config.tokens {
-        Some(tokens) => tracing::info!(
-            agents = tokens.len(),
-            "writes need the token of the agent they name"
-        ),
-        None => tracing::warn!(
-            "no --tokens: any client can post observations as any agent; \
-             start with --tokens FILE (e.g. --create-tokens 4) on a shared network"
-        ),
-    }
-    tracing::info!(addr = %listener.local_addr()?, "lcx-server listening");
-    server.serve(listener, shutdown).await
+    Server::open(&config)?.serve(listener, shutdown).await
 }

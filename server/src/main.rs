@@ -25,6 +25,12 @@ struct Args {
     /// once. Keep it below `ulimit -n`.
     #[arg(long, default_value_t = 512, env = "LCX_MAX_CONNECTIONS")]
     max_connections: usize,
+    /// Of --max-connections, the places kept for writes with a token and
+    /// /healthz: taken only when all others are, and then serving nothing
+    /// else, so readers cannot lock the agents out. Less than
+    /// --max-connections.
+    #[arg(long, default_value_t = 64, env = "LCX_RESERVED_CONNECTIONS")]
+    reserved_connections: usize,
     /// Seconds a request head may take to arrive; also how long a
     /// kept-alive connection may stay idle.
     #[arg(long, default_value_t = 10.0, env = "LCX_HEAD_TIMEOUT_S")]
@@ -32,6 +38,10 @@ struct Args {
     /// Seconds a request body may take to arrive (then 408).
     #[arg(long, default_value_t = 10.0, env = "LCX_BODY_TIMEOUT_S")]
     body_timeout_s: f64,
+    /// Seconds a client may take nothing of what it is sent (an answer, a
+    /// live stream) before its connection is closed.
+    #[arg(long, default_value_t = 10.0, env = "LCX_WRITE_TIMEOUT_S")]
+    write_timeout_s: f64,
     /// Per-agent tokens, one `<agent id> <token>` line each: writes then
     /// need `Authorization: Bearer <token>` with the token of the agent they
     /// name. Without it any client can post as any agent (a warning says so).
@@ -60,27 +70,39 @@ async fn main() -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("cannot listen on {}", args.listen))?;
-    // Scripts and tests that pass port 0 find the server by this line.
-    lcx_common::address::announce("lcx-server", listener.local_addr()?);
     let tokens = match &args.tokens {
         Some(path) => Some(load_tokens(path, args.create_tokens)?),
         None => None,
     };
+    anyhow::ensure!(
+        args.reserved_connections < args.max_connections,
+        "--reserved-connections ({}) must be less than --max-connections ({})",
+        args.reserved_connections,
+        args.max_connections
+    );
     let config = lcx_server::Config {
         tokens,
         db_path: args.db,
         homology: !args.no_homology,
         limits: lcx_server::serve::Limits {
-            max_connections: args.max_connections.max(1),
+            max_connections: args.max_connections,
+            reserved_connections: args.reserved_connections,
             head_timeout: seconds(args.head_timeout_s, "--head-timeout-s")?,
             body_timeout: seconds(args.body_timeout_s, "--body-timeout-s")?,
+            write_timeout: seconds(args.write_timeout_s, "--write-timeout-s")?,
         },
     };
+    // The lock, the checks and the replay first: a server that cannot
+    // serve its database says why and exits without an address line.
+    let server = lcx_server::Server::open(&config).context("lcx-server cannot start")?;
+    // Scripts and tests that pass port 0 find the server by this line.
+    lcx_common::address::announce("lcx-server", listener.local_addr()?);
     let shutdown = async {
         lcx_common::shutdown::signal().await;
         tracing::info!("finishing in-flight requests");
     };
-    lcx_server::run(listener, config, shutdown)
+    server
+        .serve(listener, shutdown)
         .await
         .context("lcx-server failed")?;
     Ok(())

@@ -4,15 +4,15 @@
 use axum::body::Body;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Query, State};
-use axum::http::{HeaderMap, StatusCode, Uri, header};
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, Uri, header};
 use axum::response::IntoResponse;
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use lcx_proto::LandmarkComplex;
 use lcx_proto::server_api::{
-    Curve, DEFAULT_OBSERVATION_PAGE, Health, HomologyReport, MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS,
-    MAX_BODY_BYTES, MAX_DELTA_SIMPLICES, MAX_OBSERVATION_PAGE, MAX_SEQ, MAX_TICK, ObservationAck,
-    ObservationBatch, ObservationPage,
+    Curve, DEFAULT_OBSERVATION_PAGE, HEALTH_DEGRADED, HEALTH_OK, Health, HomologyReport,
+    MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_DELTA_SIMPLICES,
+    MAX_OBSERVATION_PAGE, MAX_SEQ, MAX_TICK, ObservationAck, ObservationBatch, ObservationPage,
 };
 use serde::Deserialize;
 use tokio::sync::oneshot;
@@ -20,6 +20,7 @@ use tokio::sync::oneshot;
 use crate::error::AppError;
 use crate::ingest::WriteJob;
 use crate::lcca;
+use crate::serve::ReservedPlace;
 use crate::state::AppState;
 use crate::store::{Reader, StoredObservation};
 use crate::telemetry;
@@ -40,8 +41,45 @@ pub fn app(state: AppState) -> Router {
         .route_layer(axum::middleware::from_fn(telemetry::track))
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
+        .layer(axum::middleware::from_fn_with_state(state.clone(), admit))
         .layer(axum::middleware::from_fn(telemetry::limit_request_head))
         .with_state(state)
+}
+
+/// On a connection place kept for writers ([`ReservedPlace`]): writes
+/// with a token this server knows, `/healthz` and `/metrics` are served;
+/// anything else is a 503 `busy` and the connection is closed, so the place
+/// is free again at once.
+async fn admit(
+    State(state): State<AppState>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    if req.extensions().get::<ReservedPlace>().is_none() {
+        return next.run(req).await;
+    }
+    let path = req.uri().path();
+    let kept = match *req.method() {
+        Method::POST => {
+            matches!(path, "/v1/observations" | "/v1/lcca/plan") && state.is_writer(req.headers())
+        }
+        Method::GET | Method::HEAD => matches!(path, "/healthz" | "/metrics"),
+        _ => false,
+    };
+    if kept {
+        return next.run(req).await;
+    }
+    metrics::counter!("lcx_connections_refused_total").increment(1);
+    let mut answer = AppError::Busy(
+        "every connection place for reads is taken (the rest are kept for writes with a token \
+         and /healthz); retry later"
+            .into(),
+    )
+    .into_response();
+    let headers = answer.headers_mut();
+    headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
+    headers.insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+    answer
 }
 
 /// No route: a JSON 404, counted under `route="unmatched"`.
@@ -173,6 +211,8 @@ fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), Ap
         )));
     }
     let mut rows = Vec::with_capacity(batch.observations.len());
+    // each seq's first position in the batch
+    let mut seen: std::collections::HashMap<u64, usize> = std::collections::HashMap::new();
     for (i, obs) in batch.observations.into_iter().enumerate() {
         if obs.seq > MAX_SEQ {
             return Err(AppError::BadRequest(format!(
@@ -188,6 +228,18 @@ fn validate(batch: ObservationBatch) -> Result<(u64, Vec<StoredObservation>), Ap
         }
         let landmarks = LandmarkComplex::validate_observation(&obs.landmarks)
             .map_err(|e| AppError::BadRequest(format!("observation {i} (seq {}): {e}", obs.seq)))?;
+        if let Some(&first) = seen.get(&obs.seq) {
+            let earlier: &StoredObservation = &rows[first];
+            if earlier.landmarks != landmarks {
+                return Err(AppError::BadRequest(format!(
+                    "observations {first} and {i} both name seq {} with other landmarks \
+                     ({:?} and {:?}): a seq names one observation",
+                    obs.seq, earlier.landmarks, landmarks
+                )));
+            }
+        } else {
+            seen.insert(obs.seq, i);
+        }
         rows.push(StoredObservation {
             agent: batch.agent,
             seq: obs.seq,
@@ -274,7 +326,7 @@ async fn get_curve(
             curve.to_csv(),
         )
             .into_response()),
-        Some(other) => Err(AppError::BadRequest(format!(
+        Some(other) => Err(AppError::BadQuery(format!(
             "unknown format {other:?}: use json or csv"
         ))),
     }
@@ -387,12 +439,19 @@ async fn lcca_plan(
     )))
 }
 
+/// `ok` (200), or `degraded` (503) while the last write failed: a server
+/// that cannot store what it is sent says so to its health checks.
 async fn healthz(State(state): State<AppState>) -> impl IntoResponse {
+    let (status, word) = if state.writes_failing() {
+        (StatusCode::SERVICE_UNAVAILABLE, HEALTH_DEGRADED)
+    } else {
+        (StatusCode::OK, HEALTH_OK)
+    };
     let global = state.global();
     (
-        StatusCode::OK,
+        status,
         Json(Health {
-            status: "ok".to_owned(),
+            status: word.to_owned(),
             version: global.complex.version(),
             observations: global.complex.observations(),
         }),

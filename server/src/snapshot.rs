@@ -6,7 +6,9 @@
 //! answer (about 16 bytes per simplex to gather and 16 to write) is built
 //! on a blocking thread, at most [`MAX_WHOLE_COMPLEX`] at once, and its
 //! place is held until its last byte is sent, so slow readers cannot pile
-//! up copies of it.
+//! up copies of it; a client that takes nothing of it for the write
+//! timeout ([`crate::serve::Limits::write_timeout`]) is cut, and the place
+//! is free again.
 
 use std::fmt::Write as _;
 
@@ -46,7 +48,7 @@ pub async fn get_complex(
     let Query(query) = query?;
     let Some(since) = query.since else {
         if query.limit.is_some() {
-            return Err(AppError::BadRequest(
+            return Err(AppError::BadQuery(
                 "limit pages a delta: give it with since".into(),
             ));
         }
@@ -54,7 +56,7 @@ pub async fn get_complex(
     };
     let limit = query.limit.unwrap_or(MAX_DELTA_SIMPLICES);
     if !(1..=MAX_DELTA_SIMPLICES).contains(&limit) {
-        return Err(AppError::BadRequest(format!(
+        return Err(AppError::BadQuery(format!(
             "limit must be in 1..={MAX_DELTA_SIMPLICES}, got {limit}"
         )));
     }

@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::ingest::{Global, WriteJob};
+use crate::ingest::{Global, WriteHealth, WriteJob};
 
 /// Live streams (`/complex/stream`) open at once; more are answered 503.
 pub const MAX_STREAMS: usize = 64;
@@ -46,6 +46,11 @@ struct Inner {
     last_page: Mutex<Option<(u64, u64, Arc<str>)>>,
     /// How long a request body may take to arrive (see `routes::read_body`).
     body_timeout: std::time::Duration,
+    /// How long a client may take nothing of what it is sent (a live
+    /// stream's full queue, as the socket's writes in `serve`).
+    write_timeout: std::time::Duration,
+    /// Whether the writes are failing (`/healthz`).
+    write_health: Arc<WriteHealth>,
     /// The agents' tokens, when writes are authenticated.
     tokens: Option<lcx_common::tokens::Tokens>,
     /// One permit per whole-complex answer being built ([`MAX_WHOLE_COMPLEX`]).
@@ -56,15 +61,28 @@ struct Inner {
     store_reads: Arc<tokio::sync::Semaphore>,
 }
 
+/// The settings the handlers read (from [`crate::Config`]).
+pub(crate) struct Settings {
+    pub body_timeout: std::time::Duration,
+    pub write_timeout: std::time::Duration,
+    pub tokens: Option<lcx_common::tokens::Tokens>,
+    pub db_path: PathBuf,
+}
+
 impl AppState {
     pub(crate) fn new(
         global: Arc<RwLock<Global>>,
         writer: mpsc::Sender<WriteJob>,
         versions: watch::Receiver<u64>,
-        body_timeout: std::time::Duration,
-        tokens: Option<lcx_common::tokens::Tokens>,
-        db_path: PathBuf,
+        write_health: Arc<WriteHealth>,
+        settings: Settings,
     ) -> Self {
+        let Settings {
+            body_timeout,
+            write_timeout,
+            tokens,
+            db_path,
+        } = settings;
         Self {
             inner: Arc::new(Inner {
                 global,
@@ -75,6 +93,8 @@ impl AppState {
                 streams: Arc::new(tokio::sync::Semaphore::new(MAX_STREAMS)),
                 last_page: Mutex::new(None),
                 body_timeout,
+                write_timeout,
+                write_health,
                 tokens,
                 whole_complex: Arc::new(tokio::sync::Semaphore::new(MAX_WHOLE_COMPLEX)),
                 db_path,
@@ -132,16 +152,10 @@ impl AppState {
                 "{why}: this server takes writes only with `Authorization: Bearer <token>`, the token of the agent named"
             ))
         };
-        let presented = headers
+        let header = headers
             .get(axum::http::header::AUTHORIZATION)
-            .ok_or_else(|| refuse("no token"))?
-            .to_str()
-            .ok()
-            .and_then(|v| {
-                v.strip_prefix("Bearer ")
-                    .or_else(|| v.strip_prefix("bearer "))
-            })
-            .map(str::trim)
+            .ok_or_else(|| refuse("no token"))?;
+        let presented = bearer_token(header)
             .ok_or_else(|| refuse("the Authorization header is not `Bearer <token>`"))?;
         match tokens.agent_of(presented) {
             None => Err(refuse("unknown token")),
@@ -158,9 +172,33 @@ impl AppState {
         }
     }
 
+    /// Whether a request may use a connection place kept for writers: a
+    /// write that carries a token this server knows (any write when it
+    /// has no tokens). The token's agent is checked later, against the
+    /// body, by [`AppState::authorize`].
+    pub(crate) fn is_writer(&self, headers: &axum::http::HeaderMap) -> bool {
+        let Some(tokens) = &self.inner.tokens else {
+            return true;
+        };
+        headers
+            .get(axum::http::header::AUTHORIZATION)
+            .and_then(bearer_token)
+            .is_some_and(|token| tokens.agent_of(token).is_some())
+    }
+
     /// How long a request body may take to arrive.
     pub(crate) fn body_timeout(&self) -> std::time::Duration {
         self.inner.body_timeout
+    }
+
+    /// How long a client may leave what it is sent untaken.
+    pub(crate) fn write_timeout(&self) -> std::time::Duration {
+        self.inner.write_timeout
+    }
+
+    /// Whether the writes are failing.
+    pub(crate) fn writes_failing(&self) -> bool {
+        self.inner.write_health.failing()
     }
 
     /// The version channel the writer publishes on.
@@ -225,4 +263,15 @@ impl AppState {
     pub(crate) fn writer(&self) -> &mpsc::Sender<WriteJob> {
         &self.inner.writer
     }
+}
+
+/// The token of an `Authorization: Bearer <token>` header. The scheme is
+/// case-insensitive and may be followed by more than one space (RFC 9110,
+/// 11.1 and 11.4).
+pub(crate) fn bearer_token(header: &axum::http::HeaderValue) -> Option<&str> {
+    let value = header.to_str().ok()?.trim();
+    let (scheme, token) = value.split_once(' ')?;
+    let token = token.trim_start_matches(' ');
+    (scheme.eq_ignore_ascii_case("bearer") && !token.is_empty() && !token.contains(' '))
+        .then_some(token)
 }

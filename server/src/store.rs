@@ -5,9 +5,11 @@
 //! commit order, so the server rebuilds the identical complex (same simplices,
 //! same change log, same versions) by replaying them on start.
 
-use std::path::Path;
+use std::fs::File;
+use std::path::{Path, PathBuf};
 
-use lcx_proto::LandmarkId;
+use lcx_proto::complex::ComplexError;
+use lcx_proto::{LandmarkComplex, LandmarkId};
 use rusqlite::{Connection, OptionalExtension, params};
 
 /// Errors from the store.
@@ -20,12 +22,55 @@ pub enum StoreError {
         path: String,
         source: std::io::Error,
     },
-    #[error("row {row} holds a corrupt landmark list ({len} bytes)")]
-    Corrupt { row: i64, len: usize },
+    #[error("the database is in use by another lcx-server (it holds the lock {})", .lock.display())]
+    InUse { lock: PathBuf },
+    #[error("cannot lock the database with {}", .lock.display())]
+    Lock {
+        lock: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(
+        "the database holds an observation this server does not take; the file was left unchanged \
+         (remove the row, or serve the file with the lcx-server that wrote it)"
+    )]
+    Refused(#[source] RowError),
+    #[error("cannot read a stored observation")]
+    Row(#[source] RowError),
+    #[error("the database cannot be written (it was left unchanged)")]
+    NotWritable(#[source] rusqlite::Error),
     #[error(
         "the database has schema {found}, newer than this server's {SCHEMA_VERSION}: use a newer lcx-server"
     )]
     NewerSchema { found: String },
+    #[error(
+        "the database's schema version {found:?} is not a number: a damaged file, or not an lcx-server database"
+    )]
+    UnreadableSchema { found: String },
+}
+
+/// A stored row that is not an observation this server would have stored.
+#[derive(Debug, thiserror::Error)]
+#[error("row {row} (agent {agent}, seq {seq})")]
+pub struct RowError {
+    pub row: i64,
+    pub agent: i64,
+    pub seq: i64,
+    #[source]
+    pub problem: RowProblem,
+}
+
+/// What is wrong with a stored row.
+#[derive(Debug, thiserror::Error)]
+pub enum RowProblem {
+    #[error("its landmark list is {0} bytes, not a whole number of 4-byte ids")]
+    Length(usize),
+    /// Over the current limits (a file from a server that took more).
+    #[error(transparent)]
+    Limits(#[from] ComplexError),
+    #[error("its landmark ids are not sorted and distinct")]
+    NotCanonical,
+    #[error("its {0} is negative")]
+    Negative(&'static str),
 }
 
 /// A resend of `(agent, seq)` with other landmarks than the ones stored
@@ -53,9 +98,13 @@ pub struct StoredObservation {
     pub bytes: u64,
 }
 
-/// The SQLite connection; owned by the writer thread.
+/// The SQLite connection; owned by the writer thread. It holds the
+/// database's lock file (see [`lock_path`]) for as long as it lives.
 pub struct Store {
     conn: Connection,
+    /// Locked (`flock`, exclusive) while this store is open; the kernel
+    /// releases it when the process dies, however it dies.
+    _lock: File,
 }
 
 const SCHEMA: &str = "
@@ -76,63 +125,136 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 /// column; a version-2 database gains it (NULL in the old rows) on open.
 const SCHEMA_VERSION: u32 = 3;
 
+/// The lock file of the database at `path`: `<db>.lock` beside the file
+/// the path leads to (symbolic links followed), so every name of one
+/// database finds the same lock.
+pub fn lock_path(path: &Path) -> PathBuf {
+    let resolved = std::fs::canonicalize(path).unwrap_or_else(|_| {
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
+        let parent = parent.map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        let parent = std::fs::canonicalize(&parent).unwrap_or(parent);
+        parent.join(path.file_name().unwrap_or_default())
+    });
+    let mut name = resolved.into_os_string();
+    name.push(".lock");
+    PathBuf::from(name)
+}
+
+/// Takes the database's lock file, or says who has it.
+fn lock(path: &Path) -> Result<File, StoreError> {
+    let lock = lock_path(path);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&lock)
+        .map_err(|source| StoreError::Lock {
+            lock: lock.clone(),
+            source,
+        })?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(StoreError::InUse { lock }),
+        Err(std::fs::TryLockError::Error(source)) => Err(StoreError::Lock { lock, source }),
+    }
+}
+
+/// What an existing file holds, read before anything is changed.
+struct Found {
+    /// Whether the `observations` table exists (not in a new file).
+    observations: bool,
+    /// Whether it has the `tick` column (schema 3).
+    tick: bool,
+}
+
+/// Reads the schema version and the observation table's shape; refuses a
+/// newer or unreadable version.
+fn inspect(conn: &Connection) -> Result<Found, StoreError> {
+    let table = |name: &str| -> Result<bool, StoreError> {
+        Ok(conn.query_row(
+            "SELECT COUNT(*) > 0 FROM sqlite_master WHERE type = 'table' AND name = ?1",
+            [name],
+            |r| r.get(0),
+        )?)
+    };
+    if table("meta")? {
+        let version: Option<String> = conn
+            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| {
+                r.get(0)
+            })
+            .optional()?;
+        if let Some(found) = version {
+            match found.trim().parse::<u32>() {
+                Ok(v) if v > SCHEMA_VERSION => return Err(StoreError::NewerSchema { found }),
+                Ok(_) => {}
+                Err(_) => return Err(StoreError::UnreadableSchema { found }),
+            }
+        }
+    }
+    let observations = table("observations")?;
+    let tick = conn.query_row(
+        "SELECT COUNT(*) > 0 FROM pragma_table_info('observations') WHERE name = 'tick'",
+        [],
+        |r| r.get(0),
+    )?;
+    Ok(Found { observations, tick })
+}
+
+/// Brings a checked file to the current schema in one transaction that
+/// always writes (the schema version), so a file this process cannot
+/// write is found here, at start-up.
+fn migrate(conn: &mut Connection, found: &Found) -> Result<(), rusqlite::Error> {
+    // WAL: readers never block the writer; FULL: a commit is on disk
+    // (fsync) before it returns, so an acknowledgement survives power loss.
+    conn.pragma_update(None, "journal_mode", "WAL")?;
+    conn.pragma_update(None, "synchronous", "FULL")?;
+    let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+    tx.execute_batch(SCHEMA)?;
+    if found.observations && !found.tick {
+        tx.execute("ALTER TABLE observations ADD COLUMN tick INTEGER", [])?;
+    }
+    tx.execute(
+        "INSERT OR REPLACE INTO meta (key, value) VALUES ('schema', ?1)",
+        [SCHEMA_VERSION.to_string()],
+    )?;
+    tx.commit()
+}
+
 impl Store {
-    /// Opens (creating if needed) the database at `path`.
-    pub fn open(path: &Path) -> Result<Self, StoreError> {
+    /// Opens (creating if needed) the database at `path` for this process
+    /// alone, and returns it with every stored observation in commit order.
+    ///
+    /// Nothing in an existing file changes before it is checked: the lock
+    /// first (another server on the file: [`StoreError::InUse`]), then the
+    /// schema version, then every row against the current limits (a row
+    /// over them: [`StoreError::Refused`], naming it); only then the
+    /// schema is brought up to date, a write that also proves the file
+    /// writable ([`StoreError::NotWritable`]).
+    pub fn open(path: &Path) -> Result<(Self, Vec<StoredObservation>), StoreError> {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(|source| StoreError::Folder {
                 path: parent.display().to_string(),
                 source,
             })?;
         }
-        let conn = Connection::open(path)?;
-        // WAL: readers never block the writer; FULL: a commit is on disk
-        // (fsync) before it returns, so an acknowledgement survives power loss.
-        conn.pragma_update(None, "journal_mode", "WAL")?;
-        conn.pragma_update(None, "synchronous", "FULL")?;
-        conn.execute_batch(SCHEMA)?;
-        let version: Option<String> = conn
-            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| {
-                r.get(0)
-            })
-            .optional()?;
-        // an unreadable version counts as newer than any
-        let known = version
-            .as_deref()
-            .map(|v| v.parse::<u32>().unwrap_or(u32::MAX));
-        if let Some(found) = &version
-            && known > Some(SCHEMA_VERSION)
-        {
-            return Err(StoreError::NewerSchema {
-                found: found.clone(),
-            });
-        }
-        let has_tick: bool = conn.query_row(
-            "SELECT COUNT(*) > 0 FROM pragma_table_info('observations') WHERE name = 'tick'",
-            [],
-            |r| r.get(0),
-        )?;
-        if !has_tick {
-            conn.execute("ALTER TABLE observations ADD COLUMN tick INTEGER", [])?;
-        }
-        if known != Some(SCHEMA_VERSION) {
-            conn.execute(
-                "INSERT OR REPLACE INTO meta (key, value) VALUES ('schema', ?1)",
-                [SCHEMA_VERSION.to_string()],
-            )?;
-        }
-        Ok(Self { conn })
+        let lock = lock(path)?;
+        let mut conn = Connection::open(path)?;
+        let found = inspect(&conn)?;
+        let stored = if found.observations {
+            load(&conn, found.tick).map_err(|e| match e {
+                StoreError::Row(row) => StoreError::Refused(row),
+                other => other,
+            })?
+        } else {
+            Vec::new()
+        };
+        migrate(&mut conn, &found).map_err(StoreError::NotWritable)?;
+        Ok((Self { conn, _lock: lock }, stored))
     }
 
     /// Every stored observation in commit order.
     pub fn load_all(&self) -> Result<Vec<StoredObservation>, StoreError> {
-        let mut stmt = self.conn.prepare(&format!("{SELECT_ROWS} ORDER BY id"))?;
-        let mut rows = stmt.query([])?;
-        let mut out = Vec::new();
-        while let Some(row) = rows.next()? {
-            out.push(read_row(row)?.1);
-        }
-        Ok(out)
+        load(&self.conn, true)
     }
 
     /// Inserts a group of requests' observations (`jobs[i]` rows each, in
@@ -210,11 +332,32 @@ impl Store {
     }
 }
 
+/// Every row of `observations` in commit order; `tick`: whether the
+/// table has that column.
+fn load(conn: &Connection, tick: bool) -> Result<Vec<StoredObservation>, StoreError> {
+    let columns = if tick {
+        SELECT_ROWS
+    } else {
+        SELECT_ROWS_NO_TICK
+    };
+    let mut stmt = conn.prepare(&format!("{columns} ORDER BY id"))?;
+    let mut rows = stmt.query([])?;
+    let mut out = Vec::new();
+    while let Some(row) = rows.next()? {
+        out.push(read_row(row)?.1);
+    }
+    Ok(out)
+}
+
 /// The columns [`read_row`] reads, in its order.
 const SELECT_ROWS: &str =
     "SELECT id, agent, seq, landmarks, requests, bytes, tick FROM observations";
+/// The same from a table without the `tick` column (schema 2).
+const SELECT_ROWS_NO_TICK: &str =
+    "SELECT id, agent, seq, landmarks, requests, bytes, NULL FROM observations";
 
-/// One row of [`SELECT_ROWS`]: its id (the storage position) and the observation.
+/// One row of [`SELECT_ROWS`]: its id (the storage position) and the
+/// observation, checked to be one this server would have stored.
 fn read_row(row: &rusqlite::Row<'_>) -> Result<(i64, StoredObservation), StoreError> {
     let id: i64 = row.get(0)?;
     let agent: i64 = row.get(1)?;
@@ -223,19 +366,32 @@ fn read_row(row: &rusqlite::Row<'_>) -> Result<(i64, StoredObservation), StoreEr
     let requests: i64 = row.get(4)?;
     let bytes: i64 = row.get(5)?;
     let tick: Option<i64> = row.get(6)?;
-    if !blob.len().is_multiple_of(4) {
-        return Err(StoreError::Corrupt {
+    let refuse = |problem| {
+        StoreError::Row(RowError {
             row: id,
-            len: blob.len(),
-        });
+            agent,
+            seq,
+            problem,
+        })
+    };
+    let unsigned =
+        |value: i64, what| u64::try_from(value).map_err(|_| refuse(RowProblem::Negative(what)));
+    if !blob.len().is_multiple_of(4) {
+        return Err(refuse(RowProblem::Length(blob.len())));
+    }
+    let landmarks = decode_landmarks(&blob);
+    let checked = LandmarkComplex::validate_observation(&landmarks)
+        .map_err(|e| refuse(RowProblem::Limits(e)))?;
+    if checked != landmarks {
+        return Err(refuse(RowProblem::NotCanonical));
     }
     let obs = StoredObservation {
-        agent: agent as u64,
-        seq: seq as u64,
-        landmarks: decode_landmarks(&blob),
-        tick: tick.map(|t| t as u64),
-        requests: requests as u64,
-        bytes: bytes as u64,
+        agent: unsigned(agent, "agent")?,
+        seq: unsigned(seq, "seq")?,
+        landmarks,
+        tick: tick.map(|t| unsigned(t, "tick")).transpose()?,
+        requests: unsigned(requests, "request count")?,
+        bytes: unsigned(bytes, "byte count")?,
     };
     Ok((id, obs))
 }
@@ -295,161 +451,4 @@ fn decode_landmarks(blob: &[u8]) -> Vec<LandmarkId> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn observations_survive_reopening_in_commit_order_and_resends_are_ignored() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("nested/lcx.db");
-        let a = StoredObservation {
-            agent: 1,
-            seq: 0,
-            landmarks: vec![3, 9],
-            tick: Some(7),
-            requests: 1,
-            bytes: 80,
-        };
-        let b = StoredObservation {
-            agent: 2,
-            seq: 0,
-            landmarks: vec![],
-            tick: None,
-            requests: 2,
-            bytes: 150,
-        };
-        {
-            let mut store = Store::open(&path).unwrap();
-            assert_eq!(
-                store.insert_group(&[a.clone(), b.clone()], &[2]).unwrap(),
-                (vec![true, true], vec![None])
-            );
-            assert_eq!(
-                store.insert_group(std::slice::from_ref(&a), &[1]).unwrap(),
-                (vec![false], vec![None])
-            );
-            // The same (agent, seq) with other landmarks: that job stores
-            // nothing, the next job of the group is stored.
-            let other = StoredObservation {
-                landmarks: vec![9],
-                ..a.clone()
-            };
-            let c = StoredObservation {
-                agent: 3,
-                ..b.clone()
-            };
-            let d = StoredObservation {
-                agent: 4,
-                ..b.clone()
-            };
-            let (fresh, conflicts) = store
-                .insert_group(&[c.clone(), other, d.clone()], &[2, 1])
-                .unwrap();
-            assert_eq!(fresh, vec![false, false, true]);
-            assert_eq!(
-                conflicts[0]
-                    .as_ref()
-                    .map(|c| (c.seq, c.stored.clone(), c.sent.clone())),
-                Some((a.seq, a.landmarks.clone(), vec![9]))
-            );
-            assert_eq!(conflicts[1], None);
-            store.close().unwrap();
-        }
-        let store = Store::open(&path).unwrap();
-        let stored = store.load_all().unwrap();
-        assert_eq!(stored[..2], [a, b]);
-        assert_eq!(
-            stored.len(),
-            3,
-            "the conflicting job's other row was rolled back"
-        );
-    }
-
-    #[test]
-    fn a_reader_pages_the_committed_rows_while_the_writer_holds_the_database() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("lcx.db");
-        let mut store = Store::open(&path).unwrap();
-        let rows: Vec<StoredObservation> = (0..5)
-            .map(|seq| StoredObservation {
-                agent: seq % 2,
-                seq,
-                landmarks: vec![seq as u32, 40],
-                tick: Some(seq * 3),
-                requests: 1,
-                bytes: 10,
-            })
-            .collect();
-        store.insert_group(&rows[..3], &[3]).unwrap();
-        let reader = Reader::open(&path).unwrap();
-        let first = reader.page(0, 2).unwrap();
-        assert_eq!(
-            first.iter().map(|(_, o)| o.clone()).collect::<Vec<_>>(),
-            rows[..2]
-        );
-        // committed after the reader opened: the next page sees it
-        store.insert_group(&rows[3..], &[2]).unwrap();
-        let rest = reader.page(first[1].0, 10).unwrap();
-        assert_eq!(
-            rest.iter().map(|(_, o)| o.clone()).collect::<Vec<_>>(),
-            rows[2..]
-        );
-        assert!(first[0].0 < first[1].0 && first[1].0 < rest[0].0);
-        assert!(reader.page(rest[2].0, 10).unwrap().is_empty());
-        store.close().unwrap();
-        assert!(Reader::open(&dir.path().join("missing.db")).is_err());
-    }
-
-    #[test]
-    fn a_version_2_database_gains_the_tick_column_and_keeps_its_rows() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("old.db");
-        {
-            let conn = Connection::open(&path).unwrap();
-            conn.execute_batch(
-                "CREATE TABLE observations (id INTEGER PRIMARY KEY, agent INTEGER NOT NULL, \
-                 seq INTEGER NOT NULL, landmarks BLOB NOT NULL, requests INTEGER NOT NULL, \
-                 bytes INTEGER NOT NULL, UNIQUE (agent, seq));
-                 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-                 INSERT INTO meta VALUES ('schema', '2');
-                 INSERT INTO observations (agent, seq, landmarks, requests, bytes)
-                 VALUES (1, 0, X'0300000009000000', 1, 80);",
-            )
-            .unwrap();
-        }
-        let mut store = Store::open(&path).unwrap();
-        let new = StoredObservation {
-            agent: 1,
-            seq: 1,
-            landmarks: vec![4],
-            tick: Some(12),
-            requests: 2,
-            bytes: 160,
-        };
-        store
-            .insert_group(std::slice::from_ref(&new), &[1])
-            .unwrap();
-        store.close().unwrap();
-        let store = Store::open(&path).unwrap();
-        let rows = store.load_all().unwrap();
-        assert_eq!(rows.len(), 2);
-        assert_eq!(
-            (rows[0].landmarks.clone(), rows[0].tick),
-            (vec![3, 9], None)
-        );
-        assert_eq!(rows[1], new);
-    }
-
-    #[test]
-    fn a_database_from_a_newer_server_is_refused_untouched() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("new.db");
-        Store::open(&path).unwrap().close().unwrap();
-        Connection::open(&path)
-            .unwrap()
-            .execute("UPDATE meta SET value = '9' WHERE key = 'schema'", [])
-            .unwrap();
-        let err = Store::open(&path).err().expect("refused");
-        assert!(err.to_string().contains("schema 9"), "{err}");
-    }
-}
+mod tests;

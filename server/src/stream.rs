@@ -4,10 +4,13 @@
 //! A stream starts at the client's version (`?since=V`, or the
 //! `Last-Event-ID` a reconnecting browser sends, which wins) and sends the
 //! log from there in pages of at most [`PAGE_SIMPLICES`], then, once caught
-//! up, an event at most every [`FOLLOW_INTERVAL`] with every commit since. Each client has a feeder task and a queue of [`QUEUE_EVENTS`]
-//! events: a client that leaves its queue full for [`SLOW_CLIENT`] is
-//! dropped, so a slow viewer costs at most a few pages of memory and never
-//! holds anything the agents need. At most [`MAX_STREAMS`] streams are open
+//! up, an event at most every [`FOLLOW_INTERVAL`] with every commit since.
+//! Each client has a feeder task and a queue of [`QUEUE_EVENTS`] events: a
+//! client that leaves its queue full for the write timeout
+//! ([`crate::serve::Limits::write_timeout`]) is dropped and its connection
+//! closed, so a slow viewer costs at most a few pages of memory, and its
+//! connection place only that long, and never holds anything the agents
+//! need. At most [`MAX_STREAMS`] streams are open
 //! at once; more are answered 503.
 
 use std::collections::BTreeMap;
@@ -15,6 +18,7 @@ use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
 
+use axum::Extension;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
@@ -27,14 +31,13 @@ use serde::Deserialize;
 use tokio::sync::mpsc;
 
 use crate::error::AppError;
+use crate::serve::Closer;
 use crate::state::{AppState, MAX_STREAMS};
 
 /// Most simplices one event carries (a page is about 30 KB of JSON).
 pub const PAGE_SIMPLICES: u64 = 2048;
 /// Events queued for one client before its feeder waits.
 pub const QUEUE_EVENTS: usize = 4;
-/// How long a client may leave its queue full before it is dropped.
-pub const SLOW_CLIENT: Duration = Duration::from_secs(10);
 /// Once caught up, a stream sends at most one event per this interval (each
 /// carrying every commit since the last), so the cost of a viewer does not
 /// grow with the commit rate.
@@ -55,6 +58,7 @@ pub struct StreamQuery {
 /// `GET /complex/stream?since=V`.
 pub async fn stream_complex(
     State(state): State<AppState>,
+    closer: Option<Extension<Closer>>,
     headers: HeaderMap,
     query: Result<Query<StreamQuery>, QueryRejection>,
 ) -> Result<impl IntoResponse, AppError> {
@@ -75,8 +79,15 @@ pub async fn stream_complex(
         });
     };
     let (tx, rx) = mpsc::channel(QUEUE_EVENTS);
+    let closer = closer.map(|Extension(c)| c);
     tokio::spawn(async move {
-        feed(state, since, tx).await;
+        if let Fed::TooSlow = feed(state, since, tx).await
+            && let Some(closer) = closer
+        {
+            // its answer is stuck behind what it did not read: end the
+            // connection itself, or it would hold its place for good
+            closer.close();
+        }
         drop(permit);
     });
     let stream = events(rx);
@@ -92,10 +103,19 @@ fn events(rx: mpsc::Receiver<Event>) -> impl Stream<Item = Result<Event, Infalli
     })
 }
 
+/// Why a feed ended.
+enum Fed {
+    /// The client left its queue full for the write timeout.
+    TooSlow,
+    /// The client went, or the server stops.
+    Ended,
+}
+
 /// Sends the log after `from` page by page, then, at most every
 /// [`FOLLOW_INTERVAL`], everything committed since, until the client goes,
 /// is too slow, or the server stops.
-async fn feed(state: AppState, mut from: u64, tx: mpsc::Sender<Event>) {
+async fn feed(state: AppState, mut from: u64, tx: mpsc::Sender<Event>) -> Fed {
+    let slow = state.write_timeout();
     let mut versions = state.versions();
     let mut stopping = state.stopping();
     let mut first = true;
@@ -105,20 +125,20 @@ async fn feed(state: AppState, mut from: u64, tx: mpsc::Sender<Event>) {
                 break;
             };
             first = false;
-            match tx.send_timeout(event, SLOW_CLIENT).await {
+            match tx.send_timeout(event, slow).await {
                 Ok(()) => from = to,
                 Err(mpsc::error::SendTimeoutError::Timeout(_)) => {
                     tracing::info!(at = from, "a live stream's client fell behind: dropped");
                     metrics::counter!("lcx_stream_dropped_slow_total").increment(1);
-                    return;
+                    return Fed::TooSlow;
                 }
-                Err(mpsc::error::SendTimeoutError::Closed(_)) => return,
+                Err(mpsc::error::SendTimeoutError::Closed(_)) => return Fed::Ended,
             }
         }
         tokio::select! {
-            changed = versions.changed() => if changed.is_err() { return },
-            _ = stopping.wait_for(|&stop| stop) => return,
-            () = tx.closed() => return,
+            changed = versions.changed() => if changed.is_err() { return Fed::Ended },
+            _ = stopping.wait_for(|&stop| stop) => return Fed::Ended,
+            () = tx.closed() => return Fed::Ended,
         }
         // Commits come in bursts (thousands a second); a viewer needs a few
         // events a second, each carrying everything since the last.

@@ -101,6 +101,18 @@ pub fn count_unrouted(method: &axum::http::Method, status: axum::http::StatusCod
     .increment(1);
 }
 
+/// Counts a request hyper answered by itself because it could not parse
+/// it (see [`crate::connection`]): `method="unparsed"`, `route="unmatched"`.
+pub fn count_unparsed(status: u16) {
+    metrics::counter!(
+        "lcx_http_requests_total",
+        "method" => "unparsed",
+        "route" => "unmatched",
+        "status" => status.to_string()
+    )
+    .increment(1);
+}
+
 /// Counts every request by route and status and records its latency.
 pub async fn track(req: Request, next: Next) -> Response {
     let started = Instant::now();

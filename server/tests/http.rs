@@ -230,7 +230,7 @@ async fn curve_is_served_as_csv_too() {
     let (_, curve) = send(&server, get("/complex/curve")).await;
     assert_eq!(curve["ticks"], json!([12, null]));
     let (status, _) = send(&server, get("/complex/curve?format=xml")).await;
-    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(status, StatusCode::BAD_REQUEST);
 }
 
 #[tokio::test]
@@ -371,7 +371,7 @@ async fn an_answer_carries_at_most_a_page_of_changes_and_says_there_is_more() {
         "/complex?limit=5",
     ] {
         let (status, body) = send(&server, get(bad)).await;
-        assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{bad}: {body}");
+        assert_eq!(status, StatusCode::BAD_REQUEST, "{bad}: {body}");
         assert!(body["error"].as_str().unwrap().contains("limit"), "{body}");
     }
 }

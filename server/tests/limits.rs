@@ -26,6 +26,7 @@ fn short_limits() -> Limits {
         max_connections: 64,
         head_timeout: SHORT,
         body_timeout: SHORT,
+        ..Limits::default()
     }
 }
 
@@ -136,8 +137,10 @@ async fn an_announced_oversized_body_is_refused_before_it_is_read() {
 async fn past_the_connection_limit_a_client_gets_a_json_503_and_later_a_place() {
     let server = start(Limits {
         max_connections: 4,
+        reserved_connections: 0,
         head_timeout: Duration::from_secs(1),
         body_timeout: SHORT,
+        ..Limits::default()
     })
     .await;
     let mut held = Vec::new();
