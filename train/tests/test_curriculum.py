@@ -1,11 +1,15 @@
 """The curriculum schedule (the sim's scheduler through the bindings) and the trainer's use of it."""
 
+import os
+
 import pytest
 
 import lcx_env
 
 from lcx_train import config
 from lcx_train.trainer import _curriculum_kwargs
+
+CONFIGS = os.path.join(os.path.dirname(__file__), "..", "config")
 
 
 def test_stage_1_then_2_then_3():
@@ -45,13 +49,18 @@ def test_stage_change_episode_counts_for_the_old_stage():
     assert c.episode_finished(12)["obstacles"] == 2
 
 
-def test_paper_config_stage_length():
-    cfg = config.load(config_path := None)
-    assert config_path is None
-    kw = _curriculum_kwargs(cfg)
+@pytest.mark.parametrize("path", [None, os.path.join(CONFIGS, "paper.yaml")], ids=["defaults", "paper.yaml"])
+def test_paper_config_stage_length(path):
+    kw = _curriculum_kwargs(config.load(path))
     # 5 M agent steps per stage with 4 agents = 1.25 M world decisions (the sim's clock)
     assert kw["stage_decisions"] == 1_250_000
     assert (kw["n_o"], kw["n_l"], kw["p_start"], kw["p_step"]) == (25, 5, 0.05, 0.05)
+
+
+def test_the_stage_length_is_counted_in_world_decisions():
+    # the same agent steps over twice the agents: half the world decisions per stage
+    cfg = config.load(None, {"env": {"agents": 8}})
+    assert _curriculum_kwargs(cfg)["stage_decisions"] == 625_000
 
 
 def test_replay_reproduces_the_state():

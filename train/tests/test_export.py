@@ -37,7 +37,8 @@ def actor():
     with torch.no_grad():
         for p in a.parameters():
             p.add_(0.05 * torch.randn_like(p))
-        a.logits.bias.copy_(torch.tensor([0.0, 0.3]))
+        # near even odds: the recorded observations get both discrete choices
+        a.logits.bias.copy_(torch.tensor([0.0, 0.1]))
     return a
 
 
@@ -73,7 +74,8 @@ def test_parity_with_torch(actor, model_path):
     assert diff <= 1e-4, diff
     assert np.abs(want_c).max() <= 1.0
     np.testing.assert_array_equal(got["deterministic_discrete_actions"], want_d)
-    assert 0 < want_d.sum() < len(want_d) or True  # both values are legal; parity is what counts
+    # both choices occur, so the discrete parity is not that of a constant
+    assert 0 < want_d.sum() < len(want_d), want_d.sum()
 
 
 def test_masks_are_applied(model_path):
@@ -93,13 +95,16 @@ def test_small_network_exports_too():
 
 
 def agent_binary(root):
-    return os.path.join(root, "target", "debug", "lcx-agent")
+    """lcx-agent in LCX_BIN_DIR if set, else in $CARGO_TARGET_DIR (default target/) /debug."""
+    bins = os.environ.get("LCX_BIN_DIR") or os.path.join(root, os.environ.get("CARGO_TARGET_DIR") or "target", "debug")
+    return os.path.join(bins, "lcx-agent")
 
 
 def test_model_loads_in_lcx_agent(model_path, repo_root):
     exe = agent_binary(repo_root)
     if not os.path.exists(exe):
-        pytest.skip(f"{exe} is not built: run `cargo build -p lcx-agent` in {repo_root} first")
+        pytest.skip(f"{exe} is not built: run `cargo build --workspace --bins` in {repo_root} first "
+                    "(or point LCX_BIN_DIR at the binaries)")
     # the agent loads and shape-checks the policy before it registers with the sim;
     # port 9 (discard) refuses the connection, so it stops right after loading
     r = subprocess.run([exe, "--policy", model_path, "--sim", "http://127.0.0.1:9", "--register-attempts", "1",
@@ -109,7 +114,6 @@ def test_model_loads_in_lcx_agent(model_path, repo_root):
     assert "loaded policy" in text, text
     # and a wrong model is refused through the same path (the check is real)
     bad = os.path.join(repo_root, "models", "test-wrong-shape.onnx")
-    if os.path.exists(bad):
-        r = subprocess.run([exe, "--policy", bad, "--sim", "http://127.0.0.1:9", "--register-attempts", "1"],
-                           capture_output=True, text=True, timeout=60, cwd=repo_root)
-        assert "cannot load the policy" in r.stdout + r.stderr
+    r = subprocess.run([exe, "--policy", bad, "--sim", "http://127.0.0.1:9", "--register-attempts", "1"],
+                       capture_output=True, text=True, timeout=60, cwd=repo_root)
+    assert "cannot load the policy" in r.stdout + r.stderr

@@ -98,16 +98,51 @@ def test_the_seed_fixes_the_run(tmp_path):
     assert not all(torch.equal(v, c[k]) for k, v in a.items())
 
 
-def test_the_trainer_bench_times_whole_updates_and_accounts_for_the_time():
+def test_the_trainer_bench_times_whole_updates_and_accounts_for_the_time(monkeypatch):
+    import time
+
     from lcx_train.trainer_bench import measure
 
+    # Time the two parts the bench names on our own, around the trainer's methods: its figures must be
+    # these (the warm-up update is not counted), not merely add up to the wall time.
+    ours = {"advantages": [0.0, 0], "minibatch": [0.0, 0]}
+    timing = {"on": False}
+
+    def timed(name, fn):
+        def wrapper(self, *args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(self, *args, **kwargs)
+            finally:
+                if timing["on"]:
+                    ours[name][0] += time.perf_counter() - t0
+                    ours[name][1] += 1
+        return wrapper
+
+    monkeypatch.setattr(Trainer, "_advantages", timed("advantages", Trainer._advantages))
+    monkeypatch.setattr(Trainer, "_minibatch_step", timed("minibatch", Trainer._minibatch_step))
+    update = Trainer.update
+    updates_seen = []
+
+    def counted_update(self, roll):
+        # the bench's first update is its warm-up; the ones after it are measured
+        timing["on"] = bool(updates_seen)
+        updates_seen.append(1)
+        return update(self, roll)
+
+    monkeypatch.setattr(Trainer, "update", counted_update)
     res = measure(os.path.join(os.path.dirname(__file__), "..", "config", "smoke.yaml"), updates=2)
+    assert len(updates_seen) == 3, "one warm-up update, then the 2 measured"
     # 2 worlds x 4 agents x 16 decisions per update, less the reset steps
     assert 0 < res["agent_steps"] <= 2 * 2 * 4 * 16
-    assert res["agent_steps_per_s"] > 0
-    parts = sum(res["seconds"].values())
-    assert abs(parts - res["wall_s"]) < 0.05 * res["wall_s"] + 0.01, res
-    assert res["seconds"]["minibatch_s"] > 0 and res["seconds"]["rollout_env_s"] > 0
+    assert res["agent_steps_per_s"] == pytest.approx(res["agent_steps"] / res["wall_s"], rel=0.02, abs=0.1)
+    sec = res["seconds"]
+    assert ours["minibatch"][1] > 0 and ours["advantages"][1] > 0, ours
+    assert sec["minibatch_s"] == pytest.approx(ours["minibatch"][0], rel=0.05, abs=0.011), (sec, ours)
+    assert sec["advantages_s"] == pytest.approx(ours["advantages"][0], rel=0.05, abs=0.011), (sec, ours)
+    # the remainder of the update is what is left, never negative: no part is counted twice
+    assert sec["update_other_s"] >= -0.01, sec
+    assert all(v >= 0 for k, v in sec.items() if k != "update_other_s"), sec
 
 
 def test_the_trainer_bench_command_prints_one_row(capsys):
