@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
+use futures_util::FutureExt;
 use lcx_common::tokens::Tokens;
 
 /// The LCX server: the global landmark complex, durable on SQLite.
@@ -95,10 +96,16 @@ async fn main() -> anyhow::Result<()> {
     // The lock, the checks and the replay first: a server that cannot
     // serve its database says why and exits without an address line.
     let server = lcx_server::Server::open(&config).context("lcx-server cannot start")?;
+    // Polled once, the signal handlers are installed: a SIGTERM sent as
+    // soon as the address line is read stops the server cleanly.
+    let mut signal = Box::pin(lcx_common::shutdown::signal());
+    let early = (&mut signal).now_or_never();
     // Scripts and tests that pass port 0 find the server by this line.
     lcx_common::address::announce("lcx-server", listener.local_addr()?);
-    let shutdown = async {
-        lcx_common::shutdown::signal().await;
+    let shutdown = async move {
+        if early.is_none() {
+            signal.await;
+        }
         tracing::info!("finishing in-flight requests");
     };
     server
