@@ -6,11 +6,12 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use lcx_common::tokens::Tokens;
 use lcx_proto::drive::Drive;
 use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::preset::WorldPreset;
 use lcx_proto::sim_api::Pose;
-use lcx_sim::server::{Clock, ServerConfig, SimServer};
+use lcx_sim::server::{Clock, Limits, ServerConfig, SimServer};
 use lcx_sim::{LandmarkMode, MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
 
 #[derive(Parser)]
@@ -105,8 +106,63 @@ struct ServeArgs {
     /// most 30 s), so nobody gets a head start. 0 = no wait.
     #[arg(long, default_value_t = 0)]
     wait_for: usize,
+    /// Per-agent tokens, one `<agent id> <token>` line each (the server's
+    /// tokens file): registering, acting and opening the act stream then
+    /// need `Authorization: Bearer <token>`, and the token names the agent.
+    /// Without it the sim is open: any client may register and act for any
+    /// agent (a warning says so).
+    #[arg(long, env = "LCX_SIM_TOKENS")]
+    tokens: Option<PathBuf>,
+    #[command(flatten)]
+    limits: LimitArgs,
     #[command(flatten)]
     preset: PresetArgs,
+}
+
+/// The connection limits and timeouts ([`Limits`]).
+#[derive(Args)]
+struct LimitArgs {
+    /// Connections served at once on each listener; more get a 503 and are
+    /// closed. Two more per agent (`--agents`) are kept for registrations,
+    /// acts and act streams. Keep the sum below `ulimit -n`.
+    #[arg(long, default_value_t = Limits::default().max_connections)]
+    max_connections: usize,
+    /// Seconds a request head, or the next act on the stream, may take to
+    /// arrive; also how long a kept-alive connection may stay idle.
+    #[arg(long, default_value_t = Limits::default().head_timeout.as_secs_f64())]
+    head_timeout: f64,
+    /// Seconds a request body may take to arrive (then 408).
+    #[arg(long, default_value_t = Limits::default().body_timeout.as_secs_f64())]
+    body_timeout: f64,
+    /// Seconds a client may take nothing of what it is sent before its
+    /// connection is closed.
+    #[arg(long, default_value_t = Limits::default().write_timeout.as_secs_f64())]
+    write_timeout: f64,
+}
+
+impl LimitArgs {
+    fn limits(&self) -> anyhow::Result<Limits> {
+        anyhow::ensure!(
+            self.max_connections > 0,
+            "--max-connections must be positive"
+        );
+        Ok(Limits {
+            max_connections: self.max_connections,
+            head_timeout: seconds(self.head_timeout, "--head-timeout")?,
+            body_timeout: seconds(self.body_timeout, "--body-timeout")?,
+            write_timeout: seconds(self.write_timeout, "--write-timeout")?,
+            ..Limits::default()
+        })
+    }
+}
+
+/// A positive, finite number of seconds given as `flag`.
+fn seconds(secs: f64, flag: &str) -> anyhow::Result<Duration> {
+    anyhow::ensure!(
+        secs > 0.0 && secs.is_finite(),
+        "{flag} must be a positive number of seconds"
+    );
+    Ok(Duration::from_secs_f64(secs))
 }
 
 /// The world's preset ([`WorldPreset`]) on the command line: how actions
@@ -317,13 +373,16 @@ fn serve(mut args: ServeArgs) -> anyhow::Result<()> {
 }
 
 fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
-    anyhow::ensure!(
-        args.timeout > 0.0 && args.timeout.is_finite(),
-        "--timeout must be positive"
-    );
+    let tokens = match &args.tokens {
+        Some(path) => Some(Tokens::load(path).context("lcx-sim cannot use its --tokens")?),
+        None => {
+            tracing::warn!("no --tokens: any client may register and act for any agent");
+            None
+        }
+    };
     Ok(ServerConfig {
         clock: args.clock,
-        timeout: Duration::from_secs_f64(args.timeout),
+        timeout: seconds(args.timeout, "--timeout")?,
         max_agents: args.agents,
         max_ticks: args.max_ticks,
         wait_for: args.wait_for,
@@ -332,6 +391,8 @@ fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
             solver_iterations: args.solver_iterations,
             ..args.preset.world()
         },
+        tokens,
+        limits: args.limits.limits()?,
     })
 }
 
