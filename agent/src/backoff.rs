@@ -1,6 +1,7 @@
-//! Exponential backoff with jitter, for retries against the sim and the server.
+//! Exponential backoff with jitter, for retries against the sim and the
+//! server, and [`Sparse`], which keeps a recurring log line sparse.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use rand::Rng;
 
@@ -36,9 +37,43 @@ impl Backoff {
     }
 }
 
+/// Keeps a recurring log line sparse: of a run of occurrences it lets
+/// through the 1st, 2nd, 4th, 8th, ... and at least one every
+/// [`Sparse::QUIET`] while they go on, so a condition that repeats without
+/// end costs a few lines, each with the count so far.
+#[derive(Clone, Debug, Default)]
+pub struct Sparse {
+    count: u64,
+    last: Option<Instant>,
+}
+
+impl Sparse {
+    /// The longest silence while occurrences go on.
+    pub const QUIET: Duration = Duration::from_secs(60);
+
+    /// Counts one occurrence; the count so far when this one is to be logged.
+    pub fn note(&mut self) -> Option<u64> {
+        self.count += 1;
+        let now = Instant::now();
+        let due = self.count.is_power_of_two() || self.last.is_none_or(|t| now - t >= Self::QUIET);
+        if !due {
+            return None;
+        }
+        self.last = Some(now);
+        Some(self.count)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sparse_lets_through_powers_of_two() {
+        let mut s = Sparse::default();
+        let logged: Vec<u64> = (0..1000).filter_map(|_| s.note()).collect();
+        assert_eq!(logged, [1, 2, 4, 8, 16, 32, 64, 128, 256, 512]);
+    }
 
     #[test]
     fn backoff_grows_with_jitter_and_caps() {

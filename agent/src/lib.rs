@@ -6,7 +6,9 @@
 //! ([`runner`]). See `docs/agent.md`.
 //!
 //! Imports point one way: `runner` uses `sim_link`, `uplink`, `outbox`,
-//! `policy` and `metrics`; `uplink` uses `outbox`, `backoff` and `metrics`;
+//! `policy` and `metrics`; `uplink` uses `outbox`, `backoff`, `metrics` and
+//! `answer` (reading an answer within its size cap, which LCCA's planner
+//! uses too);
 //! `sim_link` uses `backoff` and `metrics`; the policies use `policy`'s
 //! types (and the ONNX one `runtime`), never the loop or the network tasks;
 //! only `main.rs` uses `runner`. `outbox`, `backoff`, `metrics` and
@@ -18,6 +20,7 @@
 //! convention: each `Display` describes its own layer, the cause is its
 //! `#[source]`, and `main.rs` prints the chain once.
 
+pub mod answer;
 pub mod auth;
 pub mod backoff;
 pub mod metrics;

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use lcx_proto::agent_api::{LatencySummary, MetricsSnapshot};
+use lcx_proto::agent_api::{LatencySummary, MetricsSnapshot, ServerCondition};
 use metrics::Label;
 use metrics_exporter_prometheus::PrometheusBuilder;
 use tokio::sync::watch;
@@ -41,6 +41,12 @@ pub struct AgentMetrics {
     /// Observations the server reported as duplicates although this agent
     /// had never sent them (agent id reused on the same database).
     pub seq_collisions: AtomicU64,
+    /// Answers not taken (too large, malformed, inconsistent, no progress).
+    pub answers_refused: AtomicU64,
+    /// Decisions at which paging stopped at the per-decision budget.
+    pub pages_deferred: AtomicU64,
+    /// The last reason to distrust the server (see [`AgentMetrics::note_condition`]).
+    last_condition: Mutex<Option<ServerCondition>>,
     pub bytes_up: AtomicU64,
     pub bytes_down: AtomicU64,
     /// Sim requests (register + act).
@@ -109,6 +115,9 @@ impl AgentMetrics {
             retries: AtomicU64::new(0),
             resyncs: AtomicU64::new(0),
             seq_collisions: AtomicU64::new(0),
+            answers_refused: AtomicU64::new(0),
+            pages_deferred: AtomicU64::new(0),
+            last_condition: Mutex::new(None),
             bytes_up: AtomicU64::new(0),
             bytes_down: AtomicU64::new(0),
             sim_requests: AtomicU64::new(0),
@@ -124,6 +133,22 @@ impl AgentMetrics {
 
     pub fn add(counter: &AtomicU64, n: u64) {
         counter.fetch_add(n, Relaxed);
+    }
+
+    /// Records the latest reason the agent had to distrust the server.
+    pub fn note_condition(&self, condition: ServerCondition) {
+        *self
+            .last_condition
+            .lock()
+            .unwrap_or_else(|e| e.into_inner()) = Some(condition);
+    }
+
+    /// The latest reason recorded by [`AgentMetrics::note_condition`].
+    pub fn last_condition(&self) -> Option<ServerCondition> {
+        *self
+            .last_condition
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
     }
 
     pub fn record_inference(&self, d: Duration) {
@@ -159,6 +184,9 @@ impl AgentMetrics {
             retries: g(&self.retries),
             resyncs: g(&self.resyncs),
             seq_collisions: g(&self.seq_collisions),
+            answers_refused: g(&self.answers_refused),
+            pages_deferred: g(&self.pages_deferred),
+            last_server_condition: self.last_condition(),
             bytes_up: g(&self.bytes_up),
             bytes_down: g(&self.bytes_down),
             sim_requests: g(&self.sim_requests),
@@ -236,6 +264,16 @@ const COUNTERS: &[Series<u64>] = &[
         |s| s.seq_collisions,
     ),
     (
+        "lcx_agent_answers_refused_total",
+        "Server answers not taken (too large, malformed, inconsistent, a more that brings nothing).",
+        |s| s.answers_refused,
+    ),
+    (
+        "lcx_agent_pages_deferred_total",
+        "Decisions at which paging stopped at the per-decision page budget.",
+        |s| s.pages_deferred,
+    ),
+    (
         "lcx_agent_bytes_up_total",
         "Request body bytes sent to the server.",
         |s| s.bytes_up,
@@ -290,9 +328,16 @@ const GAUGES: &[Series<f64>] = &[
     ),
 ];
 
+/// The gauge naming the last reason to distrust the server, as its
+/// `condition` label (value 1; absent while there is none).
+const CONDITION_GAUGE: (&str, &str) = (
+    "lcx_agent_server_condition",
+    "The last reason the agent had to distrust the server's answers, as the condition label.",
+);
+
 /// Prometheus text exposition (version 0.0.4) of `s`, rendered by
 /// `metrics-exporter-prometheus`: the counters and gauges above, labelled
-/// `agent` and `policy`. Each call records into a recorder of its own (not
+/// `agent` and `policy`, and the condition gauge. Each call records into a recorder of its own (not
 /// the process's global one), so the page shows exactly this snapshot: no
 /// series left over under the id the agent had before it registered, and
 /// several agents in one process (the tests) never mix.
@@ -310,6 +355,13 @@ pub fn prometheus_text(s: &MetricsSnapshot) -> String {
         for (name, help, value) in GAUGES {
             metrics::describe_gauge!(*name, *help);
             metrics::gauge!(*name, labels.iter()).set(value(s));
+        }
+        if let Some(c) = s.last_server_condition {
+            let (name, help) = CONDITION_GAUGE;
+            let mut labels = labels.to_vec();
+            labels.push(Label::new("condition", c.as_str()));
+            metrics::describe_gauge!(name, help);
+            metrics::gauge!(name, labels.iter()).set(1.0);
         }
     });
     recorder.handle().render()
@@ -391,5 +443,32 @@ mod tests {
         assert!(m.prometheus("a\"b").contains("policy=\"a\\\"b\""));
         let json = serde_json::to_string(&s).unwrap();
         assert!(json.contains("\"decisions\":3"));
+        assert!(json.contains("\"last_server_condition\":null"), "{json}");
+    }
+
+    #[test]
+    fn the_last_server_condition_is_a_labelled_gauge() {
+        let m = AgentMetrics::new();
+        assert!(!m.prometheus("greedy").contains(CONDITION_GAUGE.0));
+        m.note_condition(ServerCondition::BadDelta);
+        m.note_condition(ServerCondition::AheadOfServer);
+        AgentMetrics::add(&m.resyncs, 2);
+        let text = m.prometheus("greedy");
+        assert!(
+            text.contains("lcx_agent_server_condition{agent=\"0\",policy=\"greedy\",condition=\"ahead_of_server\"} 1"),
+            "{text}"
+        );
+        assert!(!text.contains("bad_delta"), "{text}");
+        assert!(text.contains("lcx_agent_resyncs_total{agent=\"0\",policy=\"greedy\"} 2"));
+        let s = m.snapshot("greedy");
+        assert_eq!(
+            s.last_server_condition,
+            Some(ServerCondition::AheadOfServer)
+        );
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(
+            json.contains("\"last_server_condition\":\"ahead_of_server\""),
+            "{json}"
+        );
     }
 }

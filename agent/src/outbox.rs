@@ -33,6 +33,7 @@
 
 use std::collections::{HashMap, VecDeque};
 
+use lcx_proto::agent_api::ServerCondition;
 use lcx_proto::complex::{ComplexError, Delta, LandmarkComplex, LandmarkId, MAX_DIM, Simplex};
 use lcx_proto::server_api::{
     MAX_BATCH_OBSERVATIONS, Observation, ObservationAck, ObservationBatch,
@@ -55,7 +56,7 @@ pub enum PushOutcome {
 }
 
 /// What an acknowledgement did.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Debug, PartialEq, Eq)]
 pub struct AckOutcome {
     /// Observations removed from the outbox.
     pub acked: usize,
@@ -63,6 +64,33 @@ pub struct AckOutcome {
     pub replica_added: [u64; 3],
     /// The replica must be rebuilt from version 0.
     pub needs_resync: bool,
+    /// Why the answer's update was not applied (it marked the resync).
+    pub update_refused: Option<UpdateRefused>,
+}
+
+/// Why an update was not applied to the replica (and the replica is to be
+/// rebuilt from version 0).
+#[derive(Debug, PartialEq, Eq, thiserror::Error)]
+pub enum UpdateRefused {
+    /// The ack's version is behind the replica, or its update does not
+    /// start at the request's `since`.
+    #[error(
+        "the answer's version {version} (update from {from}) does not follow the replica's {have}"
+    )]
+    WrongVersion { version: u64, from: u64, have: u64 },
+    /// The delta does not apply to the replica.
+    #[error("the server's update does not apply to the replica")]
+    BadDelta(#[source] ComplexError),
+}
+
+impl UpdateRefused {
+    /// The condition it reports.
+    pub fn condition(&self) -> ServerCondition {
+        match self {
+            UpdateRefused::WrongVersion { .. } => ServerCondition::WrongVersion,
+            UpdateRefused::BadDelta(_) => ServerCondition::BadDelta,
+        }
+    }
 }
 
 /// Observations waiting for an acknowledgement, plus the local replica.
@@ -84,6 +112,8 @@ pub struct Outbox {
     /// How much of the replica log `replica_vertex_bits` covers.
     replica_vertex_bits_upto: usize,
     needs_resync: bool,
+    /// Why the replica is to be rebuilt.
+    resync_cause: Option<ServerCondition>,
     /// The server said it holds changes past the last page it sent (an
     /// answer carries at most `MAX_DELTA_SIMPLICES`): pull the rest.
     behind: bool,
@@ -111,6 +141,7 @@ impl Outbox {
             replica_vertex_bits: Vec::new(),
             replica_vertex_bits_upto: 0,
             needs_resync: false,
+            resync_cause: None,
             behind: false,
             acked_total: 0,
             highest_sent: 0,
@@ -142,6 +173,10 @@ impl Outbox {
     }
     pub fn needs_resync(&self) -> bool {
         self.needs_resync
+    }
+    /// Why the replica is to be rebuilt, while it is.
+    pub fn resync_cause(&self) -> Option<ServerCondition> {
+        self.resync_cause.filter(|_| self.needs_resync)
     }
     pub fn acked_total(&self) -> u64 {
         self.acked_total
@@ -273,35 +308,39 @@ impl Outbox {
         self.acked_total += acked as u64;
         let mut replica_added = [0; 3];
         let have = self.replica.version();
-        if since != have || ack.version < have || ack.update.from != since {
+        let refused = if since != have || ack.version < have || ack.update.from != since {
             // The replica changed under the request (cannot happen with one
             // request in flight) or the server went back in time.
-            self.needs_resync = true;
+            Some(UpdateRefused::WrongVersion {
+                version: ack.version,
+                from: ack.update.from,
+                have,
+            })
         } else {
             match self.replica.apply_delta(&ack.update) {
                 Ok(a) => {
                     replica_added = a.new;
                     self.behind = ack.more;
+                    None
                 }
-                Err(e) => {
-                    tracing::warn!(
-                        error = &e as &dyn std::error::Error,
-                        "cannot apply the server's update; resyncing from version 0"
-                    );
-                    self.needs_resync = true;
-                }
+                Err(e) => Some(UpdateRefused::BadDelta(e)),
             }
+        };
+        if let Some(r) = &refused {
+            self.mark_resync(r.condition());
         }
         AckOutcome {
             acked,
             replica_added,
             needs_resync: self.needs_resync,
+            update_refused: refused,
         }
     }
 
-    /// Marks the replica stale (e.g. after a 409).
-    pub fn mark_resync(&mut self) {
+    /// Marks the replica stale (e.g. after a 409), for `cause`.
+    pub fn mark_resync(&mut self, cause: ServerCondition) {
         self.needs_resync = true;
+        self.resync_cause = Some(cause);
     }
 
     /// Replaces the replica with the one built from `delta` (which must
@@ -313,25 +352,23 @@ impl Outbox {
         self.replica_vertex_bits.clear();
         self.replica_vertex_bits_upto = 0;
         self.needs_resync = false;
+        self.resync_cause = None;
         self.behind = more;
         Ok(())
     }
 
     /// Applies one page pulled with `GET /complex?since=V`; a page that
     /// does not fit the replica marks it for a rebuild from version 0.
-    pub fn apply_page(&mut self, delta: &Delta, more: bool) -> [u64; 3] {
+    pub fn apply_page(&mut self, delta: &Delta, more: bool) -> Result<[u64; 3], UpdateRefused> {
         match self.replica.apply_delta(delta) {
             Ok(added) => {
                 self.behind = more;
-                added.new
+                Ok(added.new)
             }
             Err(e) => {
-                tracing::warn!(
-                    error = &e as &dyn std::error::Error,
-                    "cannot apply the server's page; resyncing from version 0"
-                );
-                self.needs_resync = true;
-                [0; 3]
+                let refused = UpdateRefused::BadDelta(e);
+                self.mark_resync(refused.condition());
+                Err(refused)
             }
         }
     }

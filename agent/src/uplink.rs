@@ -7,24 +7,55 @@
 //! - Every request has a timeout; failures back off exponentially with
 //!   jitter ([`Backoff`]) and are retried, and the driving loop never waits
 //!   for the network (it only takes the outbox lock to encode and to push).
-//! - A replica marked stale is rebuilt from `GET /complex?since=0`.
+//! - A replica marked stale is rebuilt from `GET /complex?since=0`. Rebuilds
+//!   back off too (a backoff of their own, reset only by an ack that applies
+//!   cleanly), so a server that answers 409 `ahead_of_server` forever, or
+//!   whose every delta is wrong, costs one rebuild per backoff window.
 //! - An answer carries at most `MAX_DELTA_SIMPLICES` simplices; when the
 //!   server says `more`, the rest is pulled page by page with
-//!   `GET /complex?since=V`.
+//!   `GET /complex?since=V`, at most [`PAGES_PER_DECISION`] pages per
+//!   decision of the driving loop (the rest at the next), so a server that
+//!   always says `more` cannot keep the uplink, or a settling lockstep
+//!   decision, busy.
+//! - No answer is read past [`crate::answer::MAX_ANSWER_BYTES`]; an answer
+//!   the agent cannot take (too large, not the JSON it should be, counts
+//!   that do not add up, a `more` that brings nothing) fails its exchange,
+//!   which is retried with backoff, and acknowledges nothing.
 
 use std::error::Error;
 use std::sync::atomic::Ordering::Relaxed;
+use std::sync::atomic::{AtomicBool, AtomicU64};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use lcx_proto::agent_api::ServerCondition;
 use lcx_proto::complex::{ComplexError, LandmarkId};
-use lcx_proto::server_api::{CODE_SEQ_CONFLICT, ComplexSnapshot, ErrorBody, ObservationAck};
 use tokio::sync::{Notify, watch};
 
-use crate::auth::{SharedToken, with_token};
-use crate::backoff::Backoff;
+use crate::answer::AnswerError;
+use crate::auth::SharedToken;
+use crate::backoff::{Backoff, Sparse};
 use crate::metrics::AgentMetrics;
 use crate::outbox::{Outbox, PushOutcome};
+
+mod exchange;
+
+/// Most `GET /complex?since=V` pages after the replica's version the
+/// uplink pulls per decision of the driving loop: 4 pages of
+/// `MAX_DELTA_SIMPLICES`, 65,536 simplices (a 395,000-simplex complex
+/// arrives within 7 decisions); past that the rest waits for the next
+/// decision, or for [`PAGE_REFILL`] without one. (A resync's first page is
+/// paced by the resync backoff instead.)
+pub const PAGES_PER_DECISION: u32 = 4;
+
+/// How long a spent page budget lasts without a new decision (an uplink
+/// with no loop deciding, or a decision that holds for long): then it is
+/// renewed, so paging goes on at [`PAGES_PER_DECISION`] a second at most.
+pub const PAGE_REFILL: Duration = Duration::from_secs(1);
+
+/// How often an uplink whose page budget is spent looks whether the driving
+/// loop has decided again (a settling decision wakes it at once).
+const PAGE_POLL: Duration = Duration::from_millis(20);
 
 /// Settings of the uplink.
 #[derive(Clone, Debug)]
@@ -35,7 +66,9 @@ pub struct UplinkConfig {
     pub token: SharedToken,
     /// Timeout of each request.
     pub request_timeout: Duration,
+    /// First wait of a retry, and of a resync after the first.
     pub backoff_base: Duration,
+    /// Longest wait of a retry or a resync.
     pub backoff_max: Duration,
 }
 
@@ -56,17 +89,49 @@ impl UplinkConfig {
 pub enum UplinkError {
     #[error(transparent)]
     Http(#[from] reqwest::Error),
+    #[error("cannot read the server's answer")]
+    Answer(#[from] AnswerError),
     #[error("server answered {status}: {body}")]
     Status { status: u16, body: String },
     #[error("cannot parse the server's answer")]
     Parse(#[from] serde_json::Error),
     #[error("the server's snapshot has no update")]
     NoUpdate,
+    /// The ack's counts do not account for the observations sent: nothing
+    /// of the request is taken as acknowledged.
+    #[error(
+        "the server's ack counts {accepted} accepted and {duplicates} duplicates of {sent} observations sent"
+    )]
+    Inconsistent {
+        accepted: u64,
+        duplicates: u64,
+        sent: usize,
+    },
+    /// A page says `more` but brings nothing past the replica's version.
+    #[error("the server says it has more after version {version} but sent nothing new")]
+    NoProgress { version: u64 },
     #[error("cannot rebuild the replica")]
     Replica(#[from] ComplexError),
     /// A 409 `seq_conflict`, or a 401/403 for the token: resending cannot help.
     #[error("the server refused the observations: {0}")]
     Refused(String),
+}
+
+impl UplinkError {
+    /// The condition of an answer the agent would not take, if this is one.
+    fn refused_answer(&self) -> Option<ServerCondition> {
+        match self {
+            UplinkError::Answer(AnswerError::TooLarge { .. }) => {
+                Some(ServerCondition::AnswerTooLarge)
+            }
+            UplinkError::Parse(_) | UplinkError::NoUpdate | UplinkError::Inconsistent { .. } => {
+                Some(ServerCondition::BadAnswer)
+            }
+            UplinkError::NoProgress { .. } => Some(ServerCondition::NoProgress),
+            UplinkError::Replica(_) => Some(ServerCondition::BadDelta),
+            _ => None,
+        }
+    }
 }
 
 struct Shared {
@@ -76,12 +141,33 @@ struct Shared {
     /// Set when the server refused the observations for good; the task
     /// has stopped and the run must end as an error.
     refused: Mutex<Option<String>>,
-    /// Bumped after every exchange with the server (answered or failed) and
-    /// when the task ends: [`Uplink::settle`] re-checks the outbox then.
+    /// Bumped after every exchange with the server (answered or failed),
+    /// when the uplink starts a backoff wait or stops paging for a decision,
+    /// and when the task ends: [`Uplink::settle`] re-checks the outbox then.
     exchanged: watch::Sender<u64>,
-    /// The last exchange failed (the uplink is backing off): settling is
-    /// pointless until one succeeds again, so [`Uplink::settle`] does not wait.
-    failing: std::sync::atomic::AtomicBool,
+    /// The uplink is waiting out a backoff (the last exchange failed, or a
+    /// resync waits its turn): settling is pointless until it is over, so
+    /// [`Uplink::settle`] does not wait.
+    failing: AtomicBool,
+    /// One more than the decision count at which the page budget was spent
+    /// (0: never): the replica is as far as it gets at that decision.
+    pages_spent_at: AtomicU64,
+}
+
+impl Shared {
+    fn outbox(&self) -> std::sync::MutexGuard<'_, Outbox> {
+        self.outbox.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn bump(&self) {
+        self.exchanged.send_modify(|n| *n = n.wrapping_add(1));
+    }
+
+    /// Marks the replica for a rebuild and records why.
+    fn mark_resync(&self, cause: ServerCondition) {
+        self.outbox().mark_resync(cause);
+        self.metrics.note_condition(cause);
+    }
 }
 
 /// The background task that flushes the outbox, and the handle to it.
@@ -100,7 +186,8 @@ impl Uplink {
             metrics,
             refused: Mutex::new(None),
             exchanged: watch::channel(0).0,
-            failing: std::sync::atomic::AtomicBool::new(false),
+            failing: AtomicBool::new(false),
+            pages_spent_at: AtomicU64::new(0),
         });
         let (stop, stop_rx) = watch::channel(false);
         let client = reqwest::Client::builder()
@@ -124,8 +211,7 @@ impl Uplink {
 
     /// Runs `f` on the outbox (briefly; never across an await).
     pub fn with_outbox<R>(&self, f: impl FnOnce(&mut Outbox) -> R) -> R {
-        let mut ob = self.shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
-        f(&mut ob)
+        f(&mut self.shared.outbox())
     }
 
     /// Offers an observation and wakes the task to flush it.
@@ -159,19 +245,23 @@ impl Uplink {
     }
 
     /// Waits until every queued observation is acknowledged and the replica
-    /// holds every change the answers announced, at most `limit`. True when
-    /// settled; false on the limit, at once while the server is failing (the
-    /// last exchange failed: an outage costs one `limit`, not one per
-    /// decision), or when the task stopped (refused, shut down) with
-    /// something still pending.
+    /// holds every change the answers announced (or all this decision's
+    /// page budget pulled), at most `limit`. True when settled; false on the
+    /// limit, at once while the uplink waits out a backoff (an outage costs
+    /// one `limit`, not one per decision), or when the task stopped
+    /// (refused, shut down) with something still pending.
     ///
     /// A lockstep agent settles before it acts, so its next decision sees
     /// the server's answer to everything it sent before.
     pub async fn settle(&self, limit: Duration) -> bool {
         let mut changed = self.shared.exchanged.subscribe();
+        // a new decision: a page budget spent at the last one is renewed
+        self.shared.notify.notify_one();
         let settled = || {
-            let ob = self.shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
-            ob.pending_len() == 0 && !ob.needs_resync() && !ob.is_behind()
+            let step = self.shared.metrics.decisions.load(Relaxed);
+            let spent = self.shared.pages_spent_at.load(Relaxed) == step.wrapping_add(1);
+            let ob = self.shared.outbox();
+            ob.pending_len() == 0 && !ob.needs_resync() && (!ob.is_behind() || spent)
         };
         let waited = tokio::time::timeout(limit, async {
             loop {
@@ -211,11 +301,107 @@ impl Uplink {
             self.task.abort();
             let _ = (&mut self.task).await;
         }
-        self.shared
-            .outbox
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .pending_len()
+        self.shared.outbox().pending_len()
+    }
+}
+
+/// The next exchange the uplink owes the server.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Job {
+    /// Rebuild the replica from version 0.
+    Resync,
+    /// Send the outbox.
+    Flush,
+    /// Pull the next page after the replica's version.
+    Page,
+}
+
+/// What is owed, if anything. While stopping only the outbox counts (a
+/// resync only where the outbox cannot be sent without one).
+fn next_job(shared: &Shared, stopping: bool) -> Option<Job> {
+    let ob = shared.outbox();
+    let pending = ob.pending_len() > 0;
+    if stopping && !pending {
+        None
+    } else if ob.needs_resync() {
+        Some(Job::Resync)
+    } else if pending {
+        Some(Job::Flush)
+    } else if ob.is_behind() && !stopping {
+        Some(Job::Page)
+    } else {
+        None
+    }
+}
+
+/// Pages pulled at one decision of the driving loop.
+#[derive(Debug)]
+struct PageBudget {
+    step: u64,
+    /// When the budget was last renewed.
+    renewed: Instant,
+    used: u32,
+}
+
+impl PageBudget {
+    fn new() -> Self {
+        Self {
+            step: 0,
+            renewed: Instant::now(),
+            used: 0,
+        }
+    }
+
+    /// Takes one page at decision `step`; false when its budget is spent.
+    fn take(&mut self, step: u64) -> bool {
+        if step != self.step || self.renewed.elapsed() >= PAGE_REFILL {
+            self.step = step;
+            self.renewed = Instant::now();
+            self.used = 0;
+        }
+        if self.used >= PAGES_PER_DECISION {
+            return false;
+        }
+        self.used += 1;
+        true
+    }
+}
+
+/// When the uplink may next talk to the server, and what it logs.
+struct Pacing {
+    /// Retries of failed exchanges; reset by any success.
+    backoff: Backoff,
+    retry_at: Option<Instant>,
+    /// Resyncs; reset only by an ack that applied cleanly.
+    resync_backoff: Backoff,
+    /// When the resync now owed is due (set when it is first owed).
+    resync_at: Option<Instant>,
+    pages: PageBudget,
+    resync_log: Sparse,
+    refused_log: Sparse,
+}
+
+impl Pacing {
+    fn new(config: &UplinkConfig) -> Self {
+        Self {
+            backoff: Backoff::new(config.backoff_base, config.backoff_max),
+            retry_at: None,
+            resync_backoff: Backoff::new(config.backoff_base, config.backoff_max),
+            resync_at: None,
+            pages: PageBudget::new(),
+            resync_log: Sparse::default(),
+            refused_log: Sparse::default(),
+        }
+    }
+
+    /// When `job` may go (`None`: now). A resync first owed now is given
+    /// its backoff window.
+    fn due(&mut self, job: Job) -> Option<Instant> {
+        if job == Job::Resync && self.resync_at.is_none() {
+            self.resync_at = Some(Instant::now() + self.resync_backoff.fail());
+        }
+        let resync_at = self.resync_at.filter(|_| job == Job::Resync);
+        self.retry_at.max(resync_at)
     }
 }
 
@@ -225,16 +411,11 @@ async fn run_uplink(
     client: reqwest::Client,
     mut stop: watch::Receiver<bool>,
 ) {
-    let mut backoff = Backoff::new(config.backoff_base, config.backoff_max);
-    let mut retry_at: Option<Instant> = None;
+    let mut pace = Pacing::new(&config);
     let mut batch_no = 0u64;
     loop {
         let stopping = *stop.borrow();
-        let (has_pending, resync, behind) = {
-            let ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
-            (ob.pending_len() > 0, ob.needs_resync(), ob.is_behind())
-        };
-        if !has_pending && !resync && !behind {
+        let Some(job) = next_job(&shared, stopping) else {
             if stopping {
                 return;
             }
@@ -243,37 +424,122 @@ async fn run_uplink(
                 _ = stop.changed() => {}
             }
             continue;
+        };
+        let due = pace.due(job);
+        if due.is_some_and(|at| at > Instant::now()) && !shared.failing.swap(true, Relaxed) {
+            shared.bump();
         }
-        if !retry_due(retry_at, stopping, &mut stop).await {
+        if !retry_due(due, stopping, &mut stop).await {
             continue;
         }
-        let result = if resync {
-            pull_page(&shared, &config, &client, true).await
-        } else if has_pending {
-            batch_no += 1;
-            flush_once(&shared, &config, &client, batch_no).await
-        } else {
-            pull_page(&shared, &config, &client, false).await
+        let step = shared.metrics.decisions.load(Relaxed);
+        if job == Job::Page && !pace.pages.take(step) {
+            wait_for_next_decision(&shared, step, &mut stop).await;
+            continue;
+        }
+        let cause = shared.outbox().resync_cause();
+        let result = match job {
+            Job::Resync => exchange::pull_page(&shared, &config, &client, true).await,
+            Job::Flush => {
+                batch_no += 1;
+                exchange::flush_once(&shared, &config, &client, batch_no).await
+            }
+            Job::Page => exchange::pull_page(&shared, &config, &client, false).await,
         };
         shared.failing.store(result.is_err(), Relaxed);
-        shared.exchanged.send_modify(|n| *n = n.wrapping_add(1));
-        match result {
-            Ok(()) => {
-                backoff.reset();
-                retry_at = None;
-            }
-            Err(UplinkError::Refused(message)) => {
-                tracing::error!(
-                    error = %message,
-                    "the server refused this agent's observations; they are not acknowledged, and the run ends"
-                );
-                *shared.refused.lock().unwrap_or_else(|e| e.into_inner()) = Some(message);
-                shared.exchanged.send_modify(|n| *n = n.wrapping_add(1));
-                return;
-            }
-            Err(e) => retry_at = Some(Instant::now() + note_failure(&shared, &mut backoff, &e)),
+        shared.bump();
+        if let Err(message) = after_exchange(&shared, &mut pace, (job, cause), result) {
+            tracing::error!(
+                error = %message,
+                "the server refused this agent's observations; they are not acknowledged, and the run ends"
+            );
+            *shared.refused.lock().unwrap_or_else(|e| e.into_inner()) = Some(message);
+            shared.bump();
+            return;
         }
     }
+}
+
+/// The page budget of decision `step` is spent: says so (once per
+/// decision), then waits for the next decision, a push, or `stop`.
+async fn wait_for_next_decision(shared: &Shared, step: u64, stop: &mut watch::Receiver<bool>) {
+    if shared.pages_spent_at.swap(step.wrapping_add(1), Relaxed) != step.wrapping_add(1) {
+        AgentMetrics::add(&shared.metrics.pages_deferred, 1);
+        tracing::debug!(
+            step,
+            pages = PAGES_PER_DECISION,
+            "page budget of this decision spent; the rest follows at the next"
+        );
+        shared.bump();
+    }
+    tokio::select! {
+        _ = shared.notify.notified() => {}
+        _ = stop.changed() => {}
+        _ = tokio::time::sleep(PAGE_POLL) => {}
+    }
+}
+
+/// Books the outcome of one exchange: resets or advances the backoffs, logs
+/// (sparingly), counts. `Err` with the server's message when it refused the
+/// observations for good.
+/// `cause` is why a resync was owed, for its log line.
+fn after_exchange(
+    shared: &Shared,
+    pace: &mut Pacing,
+    (job, cause): (Job, Option<ServerCondition>),
+    result: Result<(), UplinkError>,
+) -> Result<(), String> {
+    match result {
+        Ok(()) => {
+            pace.backoff.reset();
+            pace.retry_at = None;
+            if job == Job::Resync {
+                pace.resync_at = None;
+                log_resync(shared, &mut pace.resync_log, cause);
+            }
+            if job == Job::Flush && !shared.outbox().needs_resync() {
+                pace.resync_backoff.reset();
+            }
+            Ok(())
+        }
+        Err(UplinkError::Refused(message)) => Err(message),
+        Err(e) => {
+            if let Some(condition) = e.refused_answer() {
+                AgentMetrics::add(&shared.metrics.answers_refused, 1);
+                shared.metrics.note_condition(condition);
+                if let Some(n) = pace.refused_log.note() {
+                    tracing::warn!(
+                        error = &e as &dyn Error,
+                        %condition,
+                        refused = n,
+                        "refused the server's answer; retrying with backoff"
+                    );
+                }
+            }
+            pace.retry_at = Some(Instant::now() + note_failure(shared, &mut pace.backoff, &e));
+            Ok(())
+        }
+    }
+}
+
+/// The line of a resync, logged sparingly (the 1st, 2nd, 4th, 8th, ... and
+/// at least once a minute while they go on).
+fn log_resync(shared: &Shared, log: &mut Sparse, cause: Option<ServerCondition>) {
+    let resyncs = shared.metrics.resyncs.load(Relaxed);
+    if log.note().is_none() {
+        return;
+    }
+    let (version, behind) = {
+        let ob = shared.outbox();
+        (ob.replica().version(), ob.is_behind())
+    };
+    tracing::info!(
+        version,
+        more = behind,
+        resyncs,
+        cause = cause.map_or("", ServerCondition::as_str),
+        "replica resynced from version 0"
+    );
 }
 
 /// Waits for the retry time `at`, if one is set and not reached, or for
@@ -317,179 +583,4 @@ fn note_failure(shared: &Shared, backoff: &mut Backoff, e: &UplinkError) -> Dura
         );
     }
     wait
-}
-
-/// The error an answer to `POST /v1/observations` other than a success
-/// stands for: a refusal for good (a token's 401/403, a `seq_conflict`), or
-/// one to retry (a `since` ahead of the server first marks the replica for
-/// a rebuild).
-fn check_post_status(
-    shared: &Shared,
-    status: reqwest::StatusCode,
-    bytes: &[u8],
-) -> Result<(), UplinkError> {
-    if status == reqwest::StatusCode::UNAUTHORIZED || status == reqwest::StatusCode::FORBIDDEN {
-        // The server checks tokens and this agent's is missing or another's.
-        let body: Option<ErrorBody> = serde_json::from_slice(bytes).ok();
-        return Err(UplinkError::Refused(body.map_or_else(
-            || format!("{status}"),
-            |b| format!("{status}: {}", b.error),
-        )));
-    }
-    if status == reqwest::StatusCode::CONFLICT {
-        let body: Option<ErrorBody> = serde_json::from_slice(bytes).ok();
-        if let Some(body) = body.filter(|b| b.code.as_deref() == Some(CODE_SEQ_CONFLICT)) {
-            // Another observation is stored under one of our seqs.
-            return Err(UplinkError::Refused(body.error));
-        }
-        // Our `since` is ahead of the server: rebuild the replica, then resend.
-        shared
-            .outbox
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .mark_resync();
-        return Err(UplinkError::Status {
-            status: status.as_u16(),
-            body: String::from_utf8_lossy(bytes).into_owned(),
-        });
-    }
-    if !status.is_success() {
-        return Err(UplinkError::Status {
-            status: status.as_u16(),
-            body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
-        });
-    }
-    Ok(())
-}
-
-/// One `POST /v1/observations` carrying the whole outbox.
-async fn flush_once(
-    shared: &Shared,
-    config: &UplinkConfig,
-    client: &reqwest::Client,
-    batch_no: u64,
-) -> Result<(), UplinkError> {
-    let (batch, prev_sent) = {
-        let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
-        let Some(batch) = ob.batch(batch_no) else {
-            return Ok(());
-        };
-        let up_to = batch.observations.last().map_or(0, |o| o.seq);
-        (batch, ob.mark_sent(up_to))
-    };
-    let up_to = batch.observations.last().map_or(0, |o| o.seq);
-    // observations sent before may have reached the server already (lost answer)
-    let resent = batch
-        .observations
-        .iter()
-        .filter(|o| o.seq <= prev_sent)
-        .count() as u64;
-    let since = batch.since;
-    let body = serde_json::to_vec(&batch)?;
-    let m = &shared.metrics;
-    AgentMetrics::add(&m.requests, 1);
-    AgentMetrics::add(&m.bytes_up, body.len() as u64);
-    let resp = with_token(
-        client.post(format!("{}/v1/observations", config.server)),
-        &config.token,
-    )
-    .timeout(config.request_timeout)
-    .header(reqwest::header::CONTENT_TYPE, "application/json")
-    .body(body)
-    .send()
-    .await?;
-    let status = resp.status();
-    let bytes = resp.bytes().await?;
-    AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
-    check_post_status(shared, status, &bytes)?;
-    let ack: ObservationAck = serde_json::from_slice(&bytes)?;
-    if ack.duplicates > resent {
-        // The server already held (agent, seq) pairs this agent never sent:
-        // another agent, or an earlier run, used the same id on this database.
-        AgentMetrics::add(&m.seq_collisions, ack.duplicates - resent);
-        tracing::error!(
-            agent = batch.agent,
-            duplicates = ack.duplicates,
-            resent,
-            "the server already had observations under this agent id that this agent never sent: they were not counted. \
-             Use a fresh server database per run, or give each agent a distinct --agent-id"
-        );
-    }
-    let out = {
-        let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
-        let out = ob.acknowledge(up_to, since, &ack);
-        m.pending.store(ob.pending_len() as u64, Relaxed);
-        m.set_replica(ob.replica());
-        out
-    };
-    AgentMetrics::add(&m.observations_acked, out.acked as u64);
-    tracing::debug!(batch = batch_no, acked = out.acked, version = ack.version, added = ?ack.added, "observations acknowledged");
-    Ok(())
-}
-
-/// One page of `GET /complex?since=V`: from version 0 into a fresh replica
-/// when `from_zero` (a resync), else after the replica's version.
-async fn pull_page(
-    shared: &Shared,
-    config: &UplinkConfig,
-    client: &reqwest::Client,
-    from_zero: bool,
-) -> Result<(), UplinkError> {
-    let m = &shared.metrics;
-    let since = if from_zero {
-        0
-    } else {
-        shared
-            .outbox
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .replica()
-            .version()
-    };
-    AgentMetrics::add(&m.requests, 1);
-    let resp = with_token(
-        client.get(format!("{}/complex?since={since}", config.server)),
-        &config.token,
-    )
-    .timeout(config.request_timeout.max(Duration::from_secs(5)))
-    .send()
-    .await?;
-    let status = resp.status();
-    let bytes = resp.bytes().await?;
-    AgentMetrics::add(&m.bytes_down, bytes.len() as u64);
-    if !status.is_success() {
-        if status == reqwest::StatusCode::CONFLICT {
-            // our version is ahead of the server's: another database
-            shared
-                .outbox
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .mark_resync();
-        }
-        return Err(UplinkError::Status {
-            status: status.as_u16(),
-            body: String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).into_owned(),
-        });
-    }
-    let snap: ComplexSnapshot = serde_json::from_slice(&bytes)?;
-    let delta = snap.update.ok_or(UplinkError::NoUpdate)?;
-    let mut ob = shared.outbox.lock().unwrap_or_else(|e| e.into_inner());
-    if from_zero {
-        ob.reset_replica(&delta, snap.more)?;
-        AgentMetrics::add(&m.resyncs, 1);
-        tracing::info!(
-            version = ob.replica().version(),
-            more = snap.more,
-            "replica resynced from version 0"
-        );
-    } else {
-        ob.apply_page(&delta, snap.more);
-        tracing::debug!(
-            version = ob.replica().version(),
-            more = snap.more,
-            "replica page pulled"
-        );
-    }
-    m.set_replica(ob.replica());
-    Ok(())
 }

@@ -10,8 +10,9 @@
 //! {"event":"agent_summary","stop":"sim_done","unacked_at_exit":0,"wall_s":1.64,"decisions_per_s":366.4,
 //!  "agent":0,"policy":"greedy","decisions":600,"ticks":600,"observe_decisions":9,"observations":9,
 //!  "observations_acked":9,"observations_pending":0,"observations_dropped_redundant":0,
-//!  "observations_refused_full":0,"requests":8,"retries":0,"resyncs":0,"seq_collisions":0,"bytes_up":794,
-//!  "bytes_down":2610,"sim_requests":601,"collisions":0,"replica_version":156,
+//!  "observations_refused_full":0,"requests":8,"retries":0,"resyncs":0,"seq_collisions":0,
+//!  "answers_refused":0,"pages_deferred":0,"last_server_condition":null,"bytes_up":794,"bytes_down":2610,
+//!  "sim_requests":601,"collisions":0,"replica_version":156,
 //!  "inference":{"count":600,"p50_us":12.0,"p99_us":32.6,"max_us":120.1,"mean_us":13.3},
 //!  "decision":{"count":600,"p50_us":80.2,"p99_us":583.7,"max_us":2895.9,"mean_us":97.3},
 //!  "replica_counts":[15,50,91]}
@@ -113,6 +114,58 @@ pub struct RunSummary {
     pub policy_stats: serde_json::Value,
 }
 
+/// Why the agent stopped trusting an answer of the server (the summary's
+/// and `/metrics`' `last_server_condition`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ServerCondition {
+    /// A 409 `ahead_of_server`: the replica's version is ahead of the
+    /// server (it lost or replaced its database); the replica is rebuilt.
+    AheadOfServer,
+    /// An ack whose version is behind the replica, or whose update does
+    /// not start at the request's `since`; the replica is rebuilt.
+    WrongVersion,
+    /// A delta that does not apply to the replica; the replica is rebuilt.
+    BadDelta,
+    /// An answer larger than the agent reads; refused.
+    AnswerTooLarge,
+    /// An answer that is not the JSON it should be, or an ack whose counts
+    /// do not add up to the observations sent; refused.
+    BadAnswer,
+    /// A page that says `more` but carries nothing new; refused.
+    NoProgress,
+}
+
+impl ServerCondition {
+    /// Every condition, in declaration order.
+    pub const ALL: [ServerCondition; 6] = [
+        ServerCondition::AheadOfServer,
+        ServerCondition::WrongVersion,
+        ServerCondition::BadDelta,
+        ServerCondition::AnswerTooLarge,
+        ServerCondition::BadAnswer,
+        ServerCondition::NoProgress,
+    ];
+
+    /// The JSON name, e.g. `ahead_of_server`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ServerCondition::AheadOfServer => "ahead_of_server",
+            ServerCondition::WrongVersion => "wrong_version",
+            ServerCondition::BadDelta => "bad_delta",
+            ServerCondition::AnswerTooLarge => "answer_too_large",
+            ServerCondition::BadAnswer => "bad_answer",
+            ServerCondition::NoProgress => "no_progress",
+        }
+    }
+}
+
+impl fmt::Display for ServerCondition {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// A latency summary in microseconds.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LatencySummary {
@@ -144,8 +197,22 @@ pub struct MetricsSnapshot {
     /// `POST /v1/observations` and `GET /complex` requests attempted.
     pub requests: u64,
     pub retries: u64,
+    /// Rebuilds of the replica from version 0.
     pub resyncs: u64,
     pub seq_collisions: u64,
+    /// Answers the agent did not take (past the size cap, not the JSON they
+    /// should be, counts that do not add up, a `more` that brings nothing):
+    /// each failed its exchange, which was retried with backoff.
+    #[serde(default)]
+    pub answers_refused: u64,
+    /// Decisions at which the agent stopped paging at its per-decision
+    /// budget while the server still said `more` (the rest came later).
+    #[serde(default)]
+    pub pages_deferred: u64,
+    /// The last reason the agent had to distrust the server's answers (a
+    /// resync's cause, or why an answer was refused); `null` while it had none.
+    #[serde(default)]
+    pub last_server_condition: Option<ServerCondition>,
     pub bytes_up: u64,
     pub bytes_down: u64,
     /// Sim requests (register + act).
@@ -191,7 +258,7 @@ pub struct ReplicaFile {
 mod tests {
     use super::*;
 
-    const LINE: &str = r#"{"event":"agent_summary","stop":"sim_done","unacked_at_exit":0,"wall_s":1.64,"decisions_per_s":366.4,"agent":0,"policy":"lcca","decisions":600,"ticks":640,"observe_decisions":9,"observations":9,"observations_acked":9,"observations_pending":0,"observations_dropped_redundant":0,"observations_refused_full":0,"requests":8,"retries":0,"resyncs":0,"seq_collisions":0,"bytes_up":794,"bytes_down":2610,"sim_requests":601,"collisions":0,"replica_version":156,"replica_b0":1,"replica_b1":0,"inference":{"count":600,"p50_us":12.0,"p99_us":32.6,"max_us":120.1,"mean_us":13.3},"decision":{"count":600,"p50_us":80.2,"p99_us":583.7,"max_us":2895.9,"mean_us":97.3},"replica_counts":[15,50,91],"policy_stats":{"segments":12}}"#;
+    const LINE: &str = r#"{"event":"agent_summary","stop":"sim_done","unacked_at_exit":0,"wall_s":1.64,"decisions_per_s":366.4,"agent":0,"policy":"lcca","decisions":600,"ticks":640,"observe_decisions":9,"observations":9,"observations_acked":9,"observations_pending":0,"observations_dropped_redundant":0,"observations_refused_full":0,"requests":8,"retries":0,"resyncs":0,"seq_collisions":0,"answers_refused":0,"pages_deferred":0,"last_server_condition":null,"bytes_up":794,"bytes_down":2610,"sim_requests":601,"collisions":0,"replica_version":156,"replica_b0":1,"replica_b1":0,"inference":{"count":600,"p50_us":12.0,"p99_us":32.6,"max_us":120.1,"mean_us":13.3},"decision":{"count":600,"p50_us":80.2,"p99_us":583.7,"max_us":2895.9,"mean_us":97.3},"replica_counts":[15,50,91],"policy_stats":{"segments":12}}"#;
 
     #[test]
     fn summary_line_round_trips_with_the_same_keys_in_the_same_order() {

@@ -109,6 +109,11 @@ pub enum PlanError {
     Http(#[from] reqwest::Error),
     #[error("server answered {status}: {body}")]
     Status { status: u16, body: String },
+    /// The answer could not be read within its size cap.
+    #[error("cannot read the planner's answer")]
+    Answer(#[from] crate::answer::AnswerError),
+    #[error("cannot parse the planner's answer")]
+    Parse(#[from] serde_json::Error),
     #[error("the planner thread has no runtime")]
     NoRuntime(#[source] std::sync::Arc<std::io::Error>),
     #[error("the planner thread is gone")]

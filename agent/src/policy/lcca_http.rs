@@ -5,6 +5,7 @@ use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::Duration;
 
 use super::lcca::{PLAN_TIMEOUT, Plan, PlanError, PlanRequest, Planner};
+use crate::answer::read_answer;
 use crate::auth::{SharedToken, with_token};
 
 /// Plans from the server over HTTP, blocking the calling decision.
@@ -72,15 +73,16 @@ async fn request_plan(
         .json(req)
         .send()
         .await?;
-    let status = resp.status();
-    if !status.is_success() {
-        let body = resp.text().await.unwrap_or_default();
+    // within the caps: a plan is a route of landmark ids, far below them
+    let answer = read_answer(resp).await?;
+    if !answer.status.is_success() {
+        let body = String::from_utf8_lossy(&answer.body);
         return Err(PlanError::Status {
-            status: status.as_u16(),
+            status: answer.status.as_u16(),
             body: body.chars().take(200).collect(),
         });
     }
-    Ok(resp.json::<Plan>().await?)
+    Ok(serde_json::from_slice::<Plan>(&answer.body)?)
 }
 
 impl Planner for HttpPlanner {

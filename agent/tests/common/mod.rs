@@ -2,6 +2,8 @@
 //! sim, and a TCP proxy that kills connections at random.
 #![allow(dead_code)]
 
+pub mod hostile;
+
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 use std::sync::{Arc, Mutex};

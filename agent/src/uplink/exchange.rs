@@ -1,0 +1,207 @@
+//! One exchange with the server each: a flush of the outbox
+//! (`POST /v1/observations`) or a page of `GET /complex?since=V`. Every
+//! answer is read within its cap ([`read_answer`]) and checked before the
+//! outbox or the replica takes anything from it.
+
+use std::error::Error;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::Duration;
+
+use lcx_proto::agent_api::ServerCondition;
+use lcx_proto::server_api::{CODE_SEQ_CONFLICT, ComplexSnapshot, ErrorBody, ObservationAck};
+
+use super::{Shared, UplinkConfig, UplinkError};
+use crate::answer::{Answer, read_answer};
+use crate::auth::with_token;
+use crate::metrics::AgentMetrics;
+
+/// Sends `request` and reads its answer within the caps, counting the bytes
+/// read (of an answer cut at its cap too).
+async fn exchange(
+    shared: &Shared,
+    request: reqwest::RequestBuilder,
+) -> Result<Answer, UplinkError> {
+    let resp = request.send().await?;
+    let read = read_answer(resp).await;
+    let bytes = match &read {
+        Ok(answer) => answer.body.len(),
+        Err(e) => e.bytes_read(),
+    };
+    AgentMetrics::add(&shared.metrics.bytes_down, bytes as u64);
+    Ok(read?)
+}
+
+/// An error's body for a message: its first 300 bytes.
+fn body_text(body: &[u8]) -> String {
+    String::from_utf8_lossy(&body[..body.len().min(300)]).into_owned()
+}
+
+/// The error an answer to `POST /v1/observations` other than a success
+/// stands for: a refusal for good (a token's 401/403, a `seq_conflict`), or
+/// one to retry (a `since` ahead of the server first marks the replica for
+/// a rebuild).
+fn check_post_status(shared: &Shared, answer: &Answer) -> Result<(), UplinkError> {
+    let (status, bytes) = (answer.status, &answer.body[..]);
+    if status == reqwest::StatusCode::UNAUTHORIZED || status == reqwest::StatusCode::FORBIDDEN {
+        // The server checks tokens and this agent's is missing or another's.
+        let body: Option<ErrorBody> = serde_json::from_slice(bytes).ok();
+        return Err(UplinkError::Refused(body.map_or_else(
+            || format!("{status}"),
+            |b| format!("{status}: {}", b.error),
+        )));
+    }
+    if status == reqwest::StatusCode::CONFLICT {
+        let body: Option<ErrorBody> = serde_json::from_slice(bytes).ok();
+        if let Some(body) = body.filter(|b| b.code.as_deref() == Some(CODE_SEQ_CONFLICT)) {
+            // Another observation is stored under one of our seqs.
+            return Err(UplinkError::Refused(body.error));
+        }
+        // Our `since` is ahead of the server: rebuild the replica, then resend.
+        shared.mark_resync(ServerCondition::AheadOfServer);
+    }
+    if !status.is_success() {
+        return Err(UplinkError::Status {
+            status: status.as_u16(),
+            body: body_text(bytes),
+        });
+    }
+    Ok(())
+}
+
+/// One `POST /v1/observations` carrying the whole outbox.
+pub(super) async fn flush_once(
+    shared: &Shared,
+    config: &UplinkConfig,
+    client: &reqwest::Client,
+    batch_no: u64,
+) -> Result<(), UplinkError> {
+    let (batch, prev_sent) = {
+        let mut ob = shared.outbox();
+        let Some(batch) = ob.batch(batch_no) else {
+            return Ok(());
+        };
+        let up_to = batch.observations.last().map_or(0, |o| o.seq);
+        (batch, ob.mark_sent(up_to))
+    };
+    let up_to = batch.observations.last().map_or(0, |o| o.seq);
+    let sent = batch.observations.len();
+    // observations sent before may have reached the server already (lost answer)
+    let resent = batch
+        .observations
+        .iter()
+        .filter(|o| o.seq <= prev_sent)
+        .count() as u64;
+    let since = batch.since;
+    let body = serde_json::to_vec(&batch)?;
+    let m = &shared.metrics;
+    AgentMetrics::add(&m.requests, 1);
+    AgentMetrics::add(&m.bytes_up, body.len() as u64);
+    let request = with_token(
+        client.post(format!("{}/v1/observations", config.server)),
+        &config.token,
+    )
+    .timeout(config.request_timeout)
+    .header(reqwest::header::CONTENT_TYPE, "application/json")
+    .body(body);
+    let answer = exchange(shared, request).await?;
+    check_post_status(shared, &answer)?;
+    let ack: ObservationAck = serde_json::from_slice(&answer.body)?;
+    if ack.accepted.checked_add(ack.duplicates) != Some(sent as u64) {
+        // not an account of this request: nothing of it is acknowledged
+        return Err(UplinkError::Inconsistent {
+            accepted: ack.accepted,
+            duplicates: ack.duplicates,
+            sent,
+        });
+    }
+    if ack.duplicates > resent {
+        // The server already held (agent, seq) pairs this agent never sent:
+        // another agent, or an earlier run, used the same id on this database.
+        AgentMetrics::add(&m.seq_collisions, ack.duplicates - resent);
+        tracing::error!(
+            agent = batch.agent,
+            duplicates = ack.duplicates,
+            resent,
+            "the server already had observations under this agent id that this agent never sent: they were not counted. \
+             Use a fresh server database per run, or give each agent a distinct --agent-id"
+        );
+    }
+    let out = {
+        let mut ob = shared.outbox();
+        let out = ob.acknowledge(up_to, since, &ack);
+        m.pending.store(ob.pending_len() as u64, Relaxed);
+        m.set_replica(ob.replica());
+        out
+    };
+    if let Some(refused) = &out.update_refused {
+        m.note_condition(refused.condition());
+        tracing::debug!(
+            error = refused as &dyn Error,
+            "the ack's update does not fit the replica; resyncing from version 0"
+        );
+    }
+    AgentMetrics::add(&m.observations_acked, out.acked as u64);
+    tracing::debug!(batch = batch_no, acked = out.acked, version = ack.version, added = ?ack.added, "observations acknowledged");
+    Ok(())
+}
+
+/// One page of `GET /complex?since=V`: from version 0 into a fresh replica
+/// when `from_zero` (a resync), else after the replica's version. A page
+/// that says `more` must bring something new.
+pub(super) async fn pull_page(
+    shared: &Shared,
+    config: &UplinkConfig,
+    client: &reqwest::Client,
+    from_zero: bool,
+) -> Result<(), UplinkError> {
+    let m = &shared.metrics;
+    let since = if from_zero {
+        0
+    } else {
+        shared.outbox().replica().version()
+    };
+    AgentMetrics::add(&m.requests, 1);
+    let request = with_token(
+        client.get(format!("{}/complex?since={since}", config.server)),
+        &config.token,
+    )
+    .timeout(config.request_timeout.max(Duration::from_secs(5)));
+    let answer = exchange(shared, request).await?;
+    if !answer.status.is_success() {
+        if answer.status == reqwest::StatusCode::CONFLICT {
+            // our version is ahead of the server's: another database
+            shared.mark_resync(ServerCondition::AheadOfServer);
+        }
+        return Err(UplinkError::Status {
+            status: answer.status.as_u16(),
+            body: body_text(&answer.body),
+        });
+    }
+    let snap: ComplexSnapshot = serde_json::from_slice(&answer.body)?;
+    let delta = snap.update.ok_or(UplinkError::NoUpdate)?;
+    let mut ob = shared.outbox();
+    if from_zero {
+        ob.reset_replica(&delta, snap.more)?;
+        AgentMetrics::add(&m.resyncs, 1);
+    } else {
+        if let Err(refused) = ob.apply_page(&delta, snap.more) {
+            drop(ob);
+            m.note_condition(refused.condition());
+            tracing::debug!(
+                error = &refused as &dyn Error,
+                "the server's page does not fit the replica; resyncing from version 0"
+            );
+            return Ok(());
+        }
+        if snap.more && ob.replica().version() == since {
+            return Err(UplinkError::NoProgress { version: since });
+        }
+        tracing::debug!(
+            version = ob.replica().version(),
+            more = snap.more,
+            "replica page pulled"
+        );
+    }
+    m.set_replica(ob.replica());
+    Ok(())
+}
