@@ -5,7 +5,7 @@
 //!   [`Guarded::new`]'s `write_timeout` fails with `TimedOut`, which ends
 //!   the connection: a client that stops reading what it is sent (a live
 //!   stream, a whole complex) is cut after that long and frees what its
-//!   answer held. A client that reads, however slowly, keeps its
+//!   answer held (counted in `lcx_connections_write_timeouts_total`). A client that reads, however slowly, keeps its
 //!   connection: every byte taken starts the clock again.
 //! - **Hyper's own refusals.** A request hyper cannot parse (a malformed
 //!   request line or header: 400; a head over the read buffer or with too
@@ -77,6 +77,7 @@ impl<S: AsyncWrite + Unpin> Guarded<S> {
             .stalled
             .get_or_insert_with(|| Box::pin(tokio::time::sleep(timeout)));
         ready!(sleep.as_mut().poll(cx));
+        metrics::counter!("lcx_connections_write_timeouts_total").increment(1);
         Poll::Ready(io::Error::new(
             io::ErrorKind::TimedOut,
             format!(
@@ -151,7 +152,7 @@ impl<S: AsyncWrite + Unpin> AsyncWrite for Guarded<S> {
 
 /// Where hyper's own bodiless refusal starts in `buf`, if `buf` ends with
 /// one, and its status: a status line of 400, 414 or 431 followed only by
-/// `content-length: 0` and `date` headers.
+/// `content-length: 0`, `date` and `connection: close` headers.
 fn own_refusal(buf: &[u8]) -> Option<(usize, u16)> {
     if !buf.ends_with(b"\r\n\r\n") {
         return None;
@@ -170,7 +171,7 @@ fn own_refusal(buf: &[u8]) -> Option<(usize, u16)> {
         let line = line.to_ascii_lowercase();
         if line == "content-length: 0" {
             empty = true;
-        } else if !line.starts_with("date: ") {
+        } else if !(line.starts_with("date: ") || line == "connection: close") {
             return None;
         }
     }
@@ -226,5 +227,7 @@ mod tests {
             own_refusal(b"HTTP/1.1 400 Bad Request\r\ncontent-length: 0\r\n\r\n"),
             Some((0, 400))
         );
+        let closing = b"HTTP/1.1 431 Request Header Fields Too Large\r\nconnection: close\r\ncontent-length: 0\r\ndate: Mon, 21 Dec 2026 19:09:28 GMT\r\n\r\n";
+        assert_eq!(own_refusal(closing), Some((0, 431)));
     }
 }

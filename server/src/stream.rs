@@ -86,6 +86,7 @@ pub async fn stream_complex(
         {
             // its answer is stuck behind what it did not read: end the
             // connection itself, or it would hold its place for good
+            metrics::counter!("lcx_connections_write_timeouts_total").increment(1);
             closer.close();
         }
         drop(permit);

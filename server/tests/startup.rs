@@ -35,7 +35,10 @@ fn assert_refused(what: &str, exit: (std::process::ExitStatus, String, String), 
     );
     assert!(!stderr.contains("panicked"), "{what}: {stderr}");
     for needle in needles {
-        assert!(stderr.contains(needle), "{what}: {needle:?} not in\n{stderr}");
+        assert!(
+            stderr.contains(needle),
+            "{what}: {needle:?} not in\n{stderr}"
+        );
     }
 }
 
@@ -136,7 +139,10 @@ async fn an_older_database_with_rows_over_the_limits_is_refused_before_anything_
     let server = start_binary(&db, &[]).serving();
     let (status, page) = exchange(&server.addr, "GET /observations HTTP/1.1", b"").await;
     assert_eq!(status, 200, "{page}");
-    assert!(page.contains(r#"{"agent":4,"seq":7,"landmarks":[7,8,9]}"#), "{page}");
+    assert!(
+        page.contains(r#"{"agent":4,"seq":7,"landmarks":[7,8,9]}"#),
+        "{page}"
+    );
     assert!(server.stop().success());
     assert_eq!(shape(&db), ("3".into(), true));
 }

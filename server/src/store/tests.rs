@@ -219,7 +219,11 @@ fn rows_over_the_current_limits_refuse_the_file_naming_the_row_and_change_nothin
     let too_many: Vec<u32> = (0..30).collect();
     let at_most: Vec<u32> = (0..64).collect();
     let cases: [(&str, Vec<u32>, &str); 5] = [
-        ("30 landmarks", too_many, "at most 24 landmarks, this one holds 30"),
+        (
+            "30 landmarks",
+            too_many,
+            "at most 24 landmarks, this one holds 30",
+        ),
         ("64 landmarks", at_most, "this one holds 64"),
         ("id 2^32-1", vec![5, u32::MAX], "4294967295 is out of range"),
         ("id 2^31", vec![1u32 << 31], "2147483648 is out of range"),
@@ -229,12 +233,18 @@ fn rows_over_the_current_limits_refuse_the_file_naming_the_row_and_change_nothin
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("old.db");
         version_2_file(&path, &landmarks);
-        let err = Store::open(&path).err().unwrap_or_else(|| panic!("{what}: opened"));
+        let err = Store::open(&path)
+            .err()
+            .unwrap_or_else(|| panic!("{what}: opened"));
         assert!(matches!(err, StoreError::Refused(_)), "{what}: {err:?}");
         let text = lcx_proto::error_text(&err);
         assert!(text.contains("row 2 (agent 4, seq 7)"), "{what}: {text}");
         assert!(text.contains(says), "{what}: {text}");
-        assert_eq!(shape(&path), ("2".into(), false), "{what}: the file changed");
+        assert_eq!(
+            shape(&path),
+            ("2".into(), false),
+            "{what}: the file changed"
+        );
     }
 }
 
