@@ -706,6 +706,8 @@ impl Model {
             return Verdict::Status(422);
         }
         let mut rows = Vec::new();
+        // each seq's landmarks where the batch first names it
+        let mut in_batch: HashMap<u64, Vec<LandmarkId>> = HashMap::new();
         for o in &batch.observations {
             if o.seq > MAX_SEQ || o.landmarks.iter().any(|&id| id > MAX_LANDMARK_ID) {
                 return Verdict::Status(422);
@@ -716,6 +718,11 @@ impl Model {
             if ids.len() > MAX_OBSERVATION_LANDMARKS {
                 return Verdict::Status(422);
             }
+            // one seq twice with other landmarks: a malformed batch
+            if in_batch.get(&o.seq).is_some_and(|first| *first != ids) {
+                return Verdict::Status(422);
+            }
+            in_batch.entry(o.seq).or_insert_with(|| ids.clone());
             rows.push((batch.agent, o.seq, ids));
         }
         if batch.since > self.complex.version() {
