@@ -10,8 +10,10 @@
 //!   schema, [`error`] the one `AppError`, [`state`] what handlers share,
 //!   [`stream`] the live stream of changes (`/complex/stream`, SSE) and
 //!   the viewer page that reads it, [`snapshot`] `GET /complex` (paged or
-//!   whole), [`serve`] the accept loop with its timeouts and connection
-//!   limit.
+//!   whole), [`serve`] the accept loop with its timeouts, connection
+//!   limit and places kept for writers, [`connection`] what one
+//!   connection's socket adds (the write timeout, JSON bodies on hyper's
+//!   own refusals).
 
 pub mod connection;
 pub mod error;
@@ -42,7 +44,10 @@ use store::{Store, StoreError};
 /// How a server is set up.
 #[derive(Clone, Debug)]
 pub struct Config {
-    /// The SQLite database file (created with its folder if missing).
+    /// The SQLite database file (created with its folder if missing). One
+    /// server at a time: it is locked for as long as the server has it open
+    /// (an advisory lock on `<db>.lock` beside it, see
+    /// [`store::lock_path`]), and a second server on it is refused.
     pub db_path: PathBuf,
     /// Keep the complex's Betti numbers current on every commit (served at
     /// `/complex/homology` and in the curve). On by default; off only to

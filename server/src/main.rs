@@ -29,9 +29,9 @@ struct Args {
     /// Of --max-connections, the places kept for writes with a token and
     /// /healthz: taken only when all others are, and then serving nothing
     /// else, so readers cannot lock the agents out. Less than
-    /// --max-connections.
-    #[arg(long, default_value_t = 64, env = "LCX_RESERVED_CONNECTIONS")]
-    reserved_connections: usize,
+    /// --max-connections; an eighth of it by default (64 of 512).
+    #[arg(long, env = "LCX_RESERVED_CONNECTIONS")]
+    reserved_connections: Option<usize>,
     /// Seconds a request head may take to arrive; also how long a
     /// kept-alive connection may stay idle.
     #[arg(long, default_value_t = 10.0, env = "LCX_HEAD_TIMEOUT_S")]
@@ -71,28 +71,7 @@ async fn main() -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("cannot listen on {}", args.listen))?;
-    let tokens = match &args.tokens {
-        Some(path) => Some(load_tokens(path, args.create_tokens)?),
-        None => None,
-    };
-    anyhow::ensure!(
-        args.reserved_connections < args.max_connections,
-        "--reserved-connections ({}) must be less than --max-connections ({})",
-        args.reserved_connections,
-        args.max_connections
-    );
-    let config = lcx_server::Config {
-        tokens,
-        db_path: args.db,
-        homology: !args.no_homology,
-        limits: lcx_server::serve::Limits {
-            max_connections: args.max_connections,
-            reserved_connections: args.reserved_connections,
-            head_timeout: seconds(args.head_timeout_s, "--head-timeout-s")?,
-            body_timeout: seconds(args.body_timeout_s, "--body-timeout-s")?,
-            write_timeout: seconds(args.write_timeout_s, "--write-timeout-s")?,
-        },
-    };
+    let config = args.config()?;
     // The lock, the checks and the replay first: a server that cannot
     // serve its database says why and exits without an address line.
     let server = lcx_server::Server::open(&config).context("lcx-server cannot start")?;
@@ -113,6 +92,40 @@ async fn main() -> anyhow::Result<()> {
         .await
         .context("lcx-server failed")?;
     Ok(())
+}
+
+impl Args {
+    /// The server's settings (the tokens file read, created first when asked).
+    fn config(self) -> anyhow::Result<lcx_server::Config> {
+        let tokens = match &self.tokens {
+            Some(path) => Some(load_tokens(path, self.create_tokens)?),
+            None => None,
+        };
+        anyhow::ensure!(
+            self.max_connections > 0,
+            "--max-connections must be positive"
+        );
+        let reserved_connections = self
+            .reserved_connections
+            .unwrap_or(self.max_connections / 8);
+        anyhow::ensure!(
+            reserved_connections < self.max_connections,
+            "--reserved-connections ({reserved_connections}) must be less than --max-connections ({})",
+            self.max_connections
+        );
+        Ok(lcx_server::Config {
+            tokens,
+            db_path: self.db,
+            homology: !self.no_homology,
+            limits: lcx_server::serve::Limits {
+                max_connections: self.max_connections,
+                reserved_connections,
+                head_timeout: seconds(self.head_timeout_s, "--head-timeout-s")?,
+                body_timeout: seconds(self.body_timeout_s, "--body-timeout-s")?,
+                write_timeout: seconds(self.write_timeout_s, "--write-timeout-s")?,
+            },
+        })
+    }
 }
 
 /// A positive, finite number of seconds as a duration.
