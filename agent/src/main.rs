@@ -48,7 +48,9 @@ struct Cli {
     name: Option<String>,
     /// Agent id used with the server (default: the id the sim assigns). The
     /// server counts (agent id, seq) once, so two runs on one database need
-    /// distinct ids (or a fresh database).
+    /// distinct ids (or a fresh database). With --tokens-file, this id's
+    /// token is read at once and sent to the sim as well: a sim started
+    /// with --tokens makes the agent the id its token names.
     #[arg(long)]
     agent_id: Option<u64>,
     /// This agent's token, for a server started with `--tokens` (better

@@ -145,7 +145,13 @@ pub async fn run(
     metrics: Arc<AgentMetrics>,
     mut stop: watch::Receiver<bool>,
 ) -> Result<RunSummary, RunError> {
-    let mut link = SimLink::new(&config.sim, config.sim_transport, config.sim_socket.clone());
+    // An agent told its id takes its token now: a sim with tokens
+    // registers it only with it (and makes it that agent).
+    if let Some(id) = config.agent_id {
+        crate::auth::resolve(&config.token, config.tokens_file.as_deref(), id)?;
+    }
+    let mut link = SimLink::new(&config.sim, config.sim_transport, config.sim_socket.clone())
+        .with_token(config.token.clone());
     let reg = tokio::select! {
         r = link.register(config.name.clone(), config.register_attempts, config.sim_timeout, &metrics) => r?,
         _ = stop.wait_for(|s| *s) => {

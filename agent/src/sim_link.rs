@@ -1,6 +1,8 @@
 //! The agent's link to the sim: registration with retries, and acts on a
 //! kept-open WebSocket (`GET /v1/stream`, over TCP or the sim's Unix socket)
-//! or as one `POST /v1/act` each, retried while the sim hiccups.
+//! or as one `POST /v1/act` each, retried while the sim hiccups. Every
+//! request carries the agent's token once it is known (a sim started with
+//! `--tokens` takes nothing without it).
 
 use std::error::Error;
 use std::path::{Path, PathBuf};
@@ -15,8 +17,14 @@ use serde::Serialize;
 use tokio::sync::watch;
 use tokio_tungstenite::tungstenite::Error as WsError;
 
+use crate::auth::{SharedToken, with_token};
 use crate::backoff::Backoff;
 use crate::metrics::AgentMetrics;
+
+/// How long a kept-alive HTTP connection to the sim may sit unused: less
+/// than the sim's idle timeout (10 s), so the agent never sends on a
+/// connection the sim is closing.
+const POOL_IDLE: Duration = Duration::from_secs(5);
 
 /// Why registration failed.
 #[derive(Debug, thiserror::Error)]
@@ -82,6 +90,8 @@ pub enum SimCallError {
     /// no act stream (an older or a different sim).
     #[error("the sim has no act stream (upgrade answered {0})")]
     NoStream(u16),
+    #[error("the token cannot be sent in a header")]
+    BadToken,
     #[error("cannot send on the act stream")]
     Send(#[source] Box<WsError>),
     #[error("cannot read the act stream")]
@@ -122,6 +132,8 @@ pub struct SimLink {
     socket: Option<PathBuf>,
     /// The open stream; dropped on any error and reopened by the next act.
     ws: Option<WsStream>,
+    /// The agent's token, sent with every request once set.
+    token: SharedToken,
 }
 
 impl SimLink {
@@ -130,9 +142,13 @@ impl SimLink {
         let base = sim.trim_end_matches('/');
         // plain ws:// only, like the rest of the loopback/LAN links (no TLS)
         let ws_base = base.strip_prefix("http://").map(|r| format!("ws://{r}"));
+        let client = reqwest::Client::builder()
+            .pool_idle_timeout(POOL_IDLE)
+            .build()
+            .unwrap_or_default();
         Self {
             transport,
-            client: reqwest::Client::new(),
+            client,
             register_url: format!("{base}/v1/register"),
             act_url: format!("{base}/v1/act"),
             stream_url: format!(
@@ -141,7 +157,15 @@ impl SimLink {
             ),
             socket,
             ws: None,
+            token: SharedToken::default(),
         }
+    }
+
+    /// Sends `token` (once set) with every request: registration, HTTP
+    /// acts and the act stream's upgrade.
+    pub fn with_token(mut self, token: SharedToken) -> Self {
+        self.token = token;
+        self
     }
 
     /// What error messages name: the stream's URL, or the act URL over HTTP.
@@ -172,9 +196,13 @@ impl SimLink {
         let mut attempt = 1;
         loop {
             AgentMetrics::add(&metrics.sim_requests, 1);
-            let e = match post_json::<_, RegisterResponse>(&self.client, &url, &request, timeout)
-                .await
-            {
+            let posted = post_json::<_, RegisterResponse>(
+                &self.client,
+                (&url, &self.token),
+                &request,
+                timeout,
+            );
+            let e = match posted.await {
                 Ok(r) => return Ok(r),
                 Err(e) => e,
             };
@@ -241,13 +269,17 @@ impl SimLink {
         timeout: Duration,
     ) -> Result<ActResponse, SimCallError> {
         match self.transport {
-            SimTransport::Http => post_json(&self.client, &self.act_url, req, timeout).await,
+            SimTransport::Http => {
+                let to = (self.act_url.as_str(), &self.token);
+                post_json(&self.client, to, req, timeout).await
+            }
             SimTransport::Ws => match tokio::time::timeout(timeout, self.stream_act(req)).await {
                 Ok(Ok(r)) => Ok(r),
                 Ok(Err(SimCallError::NoStream(status))) => {
                     tracing::warn!(status, url = %self.stream_url, "the sim has no act stream; sending acts as HTTP requests");
                     self.transport = SimTransport::Http;
-                    post_json(&self.client, &self.act_url, req, timeout).await
+                    let to = (self.act_url.as_str(), &self.token);
+                    post_json(&self.client, to, req, timeout).await
                 }
                 Ok(Err(e)) => {
                     // a refused request leaves the stream usable; anything else reconnects
@@ -270,9 +302,10 @@ impl SimLink {
         use tokio_tungstenite::tungstenite::Message;
         let ws = match &mut self.ws {
             Some(ws) => ws,
-            None => self
-                .ws
-                .insert(connect_stream(&self.stream_url, self.socket.as_deref()).await?),
+            None => {
+                let stream = connect_stream(&self.stream_url, self.socket.as_deref(), &self.token);
+                self.ws.insert(stream.await?)
+            }
         };
         let body = serde_json::to_string(req).map_err(SimCallError::Encode)?;
         ws.send(Message::text(body))
@@ -307,7 +340,22 @@ impl SimLink {
     }
 }
 
-async fn connect_stream(url: &str, socket: Option<&Path>) -> Result<WsStream, SimCallError> {
+async fn connect_stream(
+    url: &str,
+    socket: Option<&Path>,
+    token: &SharedToken,
+) -> Result<WsStream, SimCallError> {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let mut request = url
+        .into_client_request()
+        .map_err(|e| SimCallError::Handshake(Box::new(e)))?;
+    if let Some(t) = token.get() {
+        let value = reqwest::header::HeaderValue::from_str(&format!("Bearer {t}"))
+            .map_err(|_| SimCallError::BadToken)?;
+        request
+            .headers_mut()
+            .insert(reqwest::header::AUTHORIZATION, value);
+    }
     let io: Box<dyn StreamIo> =
         match socket {
             Some(path) => Box::new(tokio::net::UnixStream::connect(path).await.map_err(
@@ -334,22 +382,34 @@ async fn connect_stream(url: &str, socket: Option<&Path>) -> Result<WsStream, Si
         };
     let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default()
         .read_buffer_size(STREAM_READ_BUFFER);
-    let (ws, _) = tokio_tungstenite::client_async_with_config(url, io, Some(config))
+    let (ws, _) = tokio_tungstenite::client_async_with_config(request, io, Some(config))
         .await
         .map_err(|e| match e {
+            // a refused token: the stream is there, this agent may not use it
+            WsError::Http(resp) if matches!(resp.status().as_u16(), 401 | 403) => {
+                SimCallError::Status {
+                    status: resp.status().as_u16(),
+                    body: String::from_utf8_lossy(resp.body().as_deref().unwrap_or_default())
+                        .chars()
+                        .take(300)
+                        .collect(),
+                }
+            }
             WsError::Http(resp) => SimCallError::NoStream(resp.status().as_u16()),
             e => SimCallError::Handshake(Box::new(e)),
         })?;
     Ok(ws)
 }
 
+/// Posts `body` to `url` with the token (once set) and reads the JSON answer.
 async fn post_json<B: Serialize, R: serde::de::DeserializeOwned>(
     client: &reqwest::Client,
-    url: &str,
+    (url, token): (&str, &SharedToken),
     body: &B,
     timeout: Duration,
 ) -> Result<R, SimCallError> {
-    let resp = client.post(url).timeout(timeout).json(body).send().await?;
+    let request = client.post(url).timeout(timeout).json(body);
+    let resp = with_token(request, token).send().await?;
     let status = resp.status();
     if !status.is_success() {
         let body = resp.text().await.unwrap_or_default();

@@ -59,14 +59,17 @@ pub struct SimPlan<'a> {
 impl SimPlan<'_> {
     /// `lcx-sim serve ...`: as many start poses as agents, registrations
     /// for the spares too, tick 0 held until the first agents have
-    /// registered.
-    pub fn sim_args(&self) -> Vec<String> {
+    /// registered, and registering and acting only with the agents' own
+    /// `tokens` (the server's file: a token names its agent's id).
+    pub fn sim_args(&self, tokens: &Path) -> Vec<String> {
         let s = self.settings;
         let agents = s.agents.to_string();
         let mut argv: Vec<String> = vec![
             "serve".into(),
             "--listen".into(),
             "127.0.0.1:0".into(),
+            "--tokens".into(),
+            tokens.display().to_string(),
             "--clock".into(),
             s.clock.to_string(),
             "--agents".into(),
@@ -91,8 +94,9 @@ impl SimPlan<'_> {
         argv
     }
 
-    /// `lcx-agent ...` for agent `i`: its name, the run's seed, its token
-    /// from `tokens` by the id the sim gives it.
+    /// `lcx-agent ...` for agent `i`: its name, its id `i`, the run's seed,
+    /// and `tokens`, where it finds its own token (for the sim and the
+    /// server).
     pub fn agent_args(
         &self,
         i: u32,
@@ -110,8 +114,12 @@ impl SimPlan<'_> {
             server_url.into(),
             "--policy".into(),
             s.policy.agent_arg(),
-            // the same for every agent: each adds its id (the sim's
-            // registration order), so no start-up race decides who draws what
+            // the token of id i makes the agent agent i in the sim too, so
+            // its start pose and its draws go with its id whatever order
+            // the agents register in
+            "--agent-id".into(),
+            i.to_string(),
+            // the same for every agent: each adds its id
             "--seed".into(),
             (s.seed * 1000).to_string(),
             "--name".into(),

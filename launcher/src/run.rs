@@ -114,7 +114,8 @@ impl Run {
                 let _ = std::fs::remove_file(out.join(format!("agent-{i}.replica.json")));
             }
         }
-        // Each agent posts only as itself: a token per agent id the sim gives out.
+        // Each agent posts and acts only as itself: a token per agent id,
+        // written before the server and the sim read it.
         let tokens = out.join("tokens");
         Tokens::generate(0..u64::from(slots))?.write(&tokens)?;
         let mut server = spawn(
@@ -139,7 +140,14 @@ impl Run {
             settings,
             socket: socket.clone(),
         };
-        let mut sim = spawn(settings, out, "sim", "lcx-sim", &plan.sim_args(), "sim.log")?;
+        let mut sim = spawn(
+            settings,
+            out,
+            "sim",
+            "lcx-sim",
+            &plan.sim_args(&tokens),
+            "sim.log",
+        )?;
         let sim_url = sim.address(SLOW_ADDRESS_WITHIN).await?;
         tracing::debug!(%server_url, %sim_url, policy = %settings.policy, out = %out.display(), "server and sim up");
         let mut run = Self {
