@@ -11,7 +11,7 @@
 //!   [`stream`] the live stream of changes (`/complex/stream`, SSE) and
 //!   the viewer page that reads it, [`snapshot`] `GET /complex` (paged or
 //!   whole), [`serve`] the accept loop with its timeouts, connection
-//!   limit and places kept for writers, [`connection`] what one
+//!   limit and places kept for the agents, [`connection`] what one
 //!   connection's socket adds (the write timeout, JSON bodies on hyper's
 //!   own refusals).
 

@@ -26,10 +26,11 @@ struct Args {
     /// once. Keep it below `ulimit -n`.
     #[arg(long, default_value_t = 512, env = "LCX_MAX_CONNECTIONS")]
     max_connections: usize,
-    /// Of --max-connections, the places kept for writes with a token and
-    /// /healthz: taken only when all others are, and then serving nothing
-    /// else, so readers cannot lock the agents out. Less than
-    /// --max-connections; an eighth of it by default (64 of 512).
+    /// Of --max-connections, the places kept for the agents (writes and
+    /// pages of the log with a token) and /healthz: taken only when all
+    /// others are, and then serving nothing else, so readers cannot lock the
+    /// agents out. Less than --max-connections; an eighth of it by default
+    /// (64 of 512).
     #[arg(long, env = "LCX_RESERVED_CONNECTIONS")]
     reserved_connections: Option<usize>,
     /// Seconds a request head may take to arrive; also how long a

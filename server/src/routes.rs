@@ -46,10 +46,11 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// On a connection place kept for writers ([`ReservedPlace`]): writes
-/// with a token this server knows, `/healthz` and `/metrics` are served;
-/// anything else is a 503 `busy` and the connection is closed, so the place
-/// is free again at once.
+/// On a connection place kept for the agents ([`ReservedPlace`]): writes
+/// with a token this server knows (any write on a server without tokens),
+/// an agent's page of the log (`GET /complex?since=V` with its token),
+/// `/healthz` and `/metrics` are served; anything else is a 503 `busy` and
+/// the connection is closed, so the place is free again at once.
 async fn admit(
     State(state): State<AppState>,
     req: axum::extract::Request,
@@ -63,7 +64,12 @@ async fn admit(
         Method::POST => {
             matches!(path, "/v1/observations" | "/v1/lcca/plan") && state.is_writer(req.headers())
         }
-        Method::GET | Method::HEAD => matches!(path, "/healthz" | "/metrics"),
+        Method::GET | Method::HEAD => {
+            matches!(path, "/healthz" | "/metrics")
+                || (path == "/complex"
+                    && req.uri().query().is_some_and(|q| q.contains("since="))
+                    && state.is_agent(req.headers()))
+        }
         _ => false,
     };
     if kept {
@@ -71,7 +77,7 @@ async fn admit(
     }
     metrics::counter!("lcx_connections_refused_total").increment(1);
     let mut answer = AppError::Busy(
-        "every connection place for reads is taken (the rest are kept for writes with a token \
+        "every connection place for reads is taken (the rest are kept for the agents' writes \
          and /healthz); retry later"
             .into(),
     )

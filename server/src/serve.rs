@@ -5,12 +5,13 @@
 //!   connection gets a JSON 503 and is closed at once, so a flood of idle
 //!   sockets cannot use up the process's file descriptors and lock every
 //!   client out.
-//! - Places kept for writers ([`Limits::reserved_connections`]): the last
-//!   places are taken only when the others are, and a connection on one is
-//!   served writes with a token and health checks only; anything else gets
-//!   a 503 `busy` and the connection is closed (the check is the router's,
-//!   on the [`ReservedPlace`] mark). Readers, however many and however
-//!   slow, cannot lock the agents out.
+//! - Places kept for the agents ([`Limits::reserved_connections`]): the
+//!   last places are taken only when the others are, and a connection on
+//!   one is served the agents' requests (writes with a token, their pages
+//!   of the log) and health checks only; anything else gets a 503 `busy`
+//!   and the connection is closed (the check is the router's, on the
+//!   [`ReservedPlace`] mark). Readers, however many and however slow,
+//!   cannot lock the agents out.
 //! - A head timeout ([`Limits::head_timeout`]): a request head (line and
 //!   headers) must arrive within it, counted from the moment the server
 //!   waits for one, so it is also the idle timeout of a kept-alive
@@ -54,10 +55,11 @@ pub struct Limits {
     /// below the process's file-descriptor limit (`ulimit -n`), which also
     /// has to cover the database and the log.
     pub max_connections: usize,
-    /// Of `max_connections`, the places kept for writes with a token
-    /// (`POST /v1/observations`, `POST /v1/lcca/plan`) and `/healthz`,
-    /// `/metrics`: taken only when every other place is. Less than
-    /// `max_connections` (it is cut to leave one place for readers).
+    /// Of `max_connections`, the places kept for the agents: writes with a
+    /// token (`POST /v1/observations`, `POST /v1/lcca/plan`; any write on a
+    /// server without tokens), `GET /complex?since=V` with a token, and
+    /// `/healthz`, `/metrics`: taken only when every other place is. Less
+    /// than `max_connections` (it is cut to leave one place for readers).
     pub reserved_connections: usize,
     /// How long a request head may take to arrive, and how long a
     /// kept-alive connection may sit idle.
@@ -101,7 +103,7 @@ const _: () = assert!(
             + 4096
 );
 
-/// Marks a request that came on a place kept for writers (see
+/// Marks a request that came on a place kept for the agents (see
 /// [`Limits::reserved_connections`]).
 #[derive(Clone, Copy, Debug)]
 pub struct ReservedPlace;
@@ -117,7 +119,7 @@ impl Closer {
     }
 }
 
-/// The connection places: the general ones, then the ones kept for writers.
+/// The connection places: the general ones, then the ones kept for the agents.
 struct Places {
     general: Arc<Semaphore>,
     reserved: Arc<Semaphore>,

@@ -172,13 +172,19 @@ impl AppState {
         }
     }
 
-    /// Whether a request may use a connection place kept for writers: a
+    /// Whether a write may use a connection place kept for the agents: a
     /// write that carries a token this server knows (any write when it
     /// has no tokens). The token's agent is checked later, against the
     /// body, by [`AppState::authorize`].
     pub(crate) fn is_writer(&self, headers: &axum::http::HeaderMap) -> bool {
+        self.inner.tokens.is_none() || self.is_agent(headers)
+    }
+
+    /// Whether a request carries a token this server knows (never, on a
+    /// server without tokens).
+    pub(crate) fn is_agent(&self, headers: &axum::http::HeaderMap) -> bool {
         let Some(tokens) = &self.inner.tokens else {
-            return true;
+            return false;
         };
         headers
             .get(axum::http::header::AUTHORIZATION)

@@ -1,7 +1,8 @@
 //! Readers that do not read, against the real binary: they are cut after
 //! the write timeout and free what they held (a connection place, a live
 //! stream, one of the two whole-complex places), and while they hold it the
-//! places kept for writers still take the agents' writes and health checks.
+//! places kept for the agents still take their writes, their pages of the
+//! log and health checks.
 
 mod common;
 
@@ -141,7 +142,7 @@ async fn read_answer(conn: &mut TcpStream) -> (u16, String) {
 }
 
 #[tokio::test]
-async fn places_kept_for_writers_take_writes_and_health_checks_and_nothing_else() {
+async fn places_kept_for_the_agents_take_their_writes_pages_and_health_checks_and_nothing_else() {
     let (server, token, _dir) = start(&[
         "--max-connections",
         "6",
@@ -181,6 +182,13 @@ async fn places_kept_for_writers_take_writes_and_health_checks_and_nothing_else(
         }
         let (status, ack) = post(&addr, &token, round..round + 1).await;
         assert_eq!(status, 200, "{ack}");
+        // an agent's page of the log, with its token (the whole complex is
+        // an inspection: not even with a token)
+        let page = |target: &str| format!("GET {target} HTTP/1.1\r\nauthorization: Bearer {token}");
+        let (status, body) = exchange(&addr, &page("/complex?since=0"), b"").await;
+        assert_eq!(status, 200, "{body}");
+        let (status, body) = exchange(&addr, &page("/complex"), b"").await;
+        assert_eq!(status, 503, "{body}");
         for target in ["/healthz", "/metrics"] {
             let (status, body) = exchange(&addr, &format!("GET {target} HTTP/1.1"), b"").await;
             assert_eq!(status, 200, "{target}: {body}");
