@@ -42,16 +42,19 @@ impl Probed {
         BufReader::new(child.stdout.take().unwrap())
             .read_line(&mut line)
             .unwrap();
-        let url = line
+        let addr = line
             .trim()
             .rsplit(' ')
-            .next()?
-            .strip_prefix("http://")?
-            .to_owned();
-        Some(Probed {
-            child,
-            addr: url.parse().ok()?,
-        })
+            .next()
+            .and_then(|url| url.strip_prefix("http://"))
+            .and_then(|a| a.parse().ok());
+        let Some(addr) = addr else {
+            // a build that refuses the flags prints no address line
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        };
+        Some(Probed { child, addr })
     }
 
     /// Resident memory now and at its peak, MB.
