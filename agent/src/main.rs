@@ -91,6 +91,10 @@ struct Cli {
     /// {"agent","seq","landmarks"} (for checks across processes).
     #[arg(long)]
     observations_log: Option<std::path::PathBuf>,
+    /// Append every acknowledgement from the server to this file as JSON
+    /// lines {"agent","acked_through"}, each the moment it arrives.
+    #[arg(long)]
+    acks_log: Option<std::path::PathBuf>,
     /// Write the local replica to this file on exit (JSON: agent, version, simplices).
     #[arg(long)]
     replica_out: Option<std::path::PathBuf>,
@@ -285,6 +289,7 @@ fn run_config(cli: Cli, token: lcx_agent::auth::SharedToken) -> RunConfig {
     config.final_flush = secs(cli.final_flush);
     config.log_every = secs(cli.log_every);
     config.observations_log = cli.observations_log;
+    config.acks_log = cli.acks_log;
     config.replica_out = cli.replica_out;
     config.holds = !cli.no_hold;
     config.sim_transport = cli.sim_transport;

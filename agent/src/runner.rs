@@ -60,6 +60,8 @@ pub struct RunConfig {
     /// Append every queued observation here as a JSON line
     /// `{"agent":A,"seq":S,"landmarks":[...]}` (for cross-process checks).
     pub observations_log: Option<PathBuf>,
+    /// Append every acknowledgement here (see [`UplinkConfig::acks_log`]).
+    pub acks_log: Option<PathBuf>,
     /// Write the replica here on exit: `{"agent":A,"version":V,"simplices":[[...],...]}`.
     pub replica_out: Option<PathBuf>,
     /// Send a policy's hold hints to the sim (one request per open-loop leg);
@@ -97,6 +99,7 @@ impl RunConfig {
             final_flush: Duration::from_secs(5),
             log_every: Duration::from_secs(10),
             observations_log: None,
+            acks_log: None,
             replica_out: None,
             holds: true,
             sim_transport: SimTransport::Ws,
@@ -247,6 +250,10 @@ impl<'a> Robot<'a> {
         let mut uplink_cfg = UplinkConfig::new(config.server.clone());
         uplink_cfg.request_timeout = config.server_timeout;
         uplink_cfg.token = config.token.clone();
+        if let Some(path) = &config.acks_log {
+            let file = append_file(path)?;
+            uplink_cfg.acks_log = Some(Arc::new(std::sync::Mutex::new(file)));
+        }
         let uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
         let encoder = policy.encoder(reg.encoder);
         Ok(Self {
@@ -506,6 +513,18 @@ fn write_replica_file(path: &Path, file: &ReplicaFile) -> Result<(), RunError> {
 /// queued and before the uplink can send it (the agent's runtime has one
 /// thread, and nothing awaits in between): a log of an agent killed by
 /// SIGKILL still holds everything it ever sent.
+/// `path` opened for appending (created when missing).
+fn append_file(path: &Path) -> Result<std::fs::File, RunError> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|source| RunError::Output {
+            path: path.to_path_buf(),
+            source,
+        })
+}
+
 struct ObservationsLog {
     path: PathBuf,
     w: std::fs::File,
@@ -513,14 +532,7 @@ struct ObservationsLog {
 
 impl ObservationsLog {
     fn open(path: &Path) -> Result<Self, RunError> {
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .map_err(|source| RunError::Output {
-                path: path.to_path_buf(),
-                source,
-            })?;
+        let file = append_file(path)?;
         Ok(Self {
             path: path.to_path_buf(),
             w: file,

@@ -53,6 +53,10 @@ pub const PAGES_PER_DECISION: u32 = 4;
 /// renewed, so paging goes on at [`PAGES_PER_DECISION`] a second at most.
 pub const PAGE_REFILL: Duration = Duration::from_secs(1);
 
+/// While stopping, the longest wait of a retry: the final flush tries
+/// again this often until its deadline.
+const STOPPING_RETRY: Duration = Duration::from_millis(100);
+
 /// How often an uplink whose page budget is spent looks whether the driving
 /// loop has decided again (a settling decision wakes it at once).
 const PAGE_POLL: Duration = Duration::from_millis(20);
@@ -70,6 +74,13 @@ pub struct UplinkConfig {
     pub backoff_base: Duration,
     /// Longest wait of a retry or a resync.
     pub backoff_max: Duration,
+    /// Where each acknowledgement is appended as an [`AckRecord`] line the
+    /// moment it arrives (unbuffered: a SIGKILL right after keeps it), so a
+    /// checker can tell acknowledged observations from unacknowledged ones
+    /// after the agent died.
+    ///
+    /// [`AckRecord`]: lcx_proto::agent_api::AckRecord
+    pub acks_log: Option<Arc<Mutex<std::fs::File>>>,
 }
 
 impl UplinkConfig {
@@ -80,6 +91,7 @@ impl UplinkConfig {
             request_timeout: Duration::from_secs(2),
             backoff_base: Duration::from_millis(50),
             backoff_max: Duration::from_secs(5),
+            acks_log: None,
         }
     }
 }
@@ -395,13 +407,20 @@ impl Pacing {
     }
 
     /// When `job` may go (`None`: now). A resync first owed now is given
-    /// its backoff window.
-    fn due(&mut self, job: Job) -> Option<Instant> {
+    /// its backoff window. While stopping, a retry is due within
+    /// [`STOPPING_RETRY`] (until the final flush's deadline); a resync keeps
+    /// its window.
+    fn due(&mut self, job: Job, stopping: bool) -> Option<Instant> {
+        let now = Instant::now();
         if job == Job::Resync && self.resync_at.is_none() {
-            self.resync_at = Some(Instant::now() + self.resync_backoff.fail());
+            self.resync_at = Some(now + self.resync_backoff.fail());
         }
         let resync_at = self.resync_at.filter(|_| job == Job::Resync);
-        self.retry_at.max(resync_at)
+        let retry_at = match self.retry_at {
+            Some(at) if stopping => Some(at.min(now + STOPPING_RETRY)),
+            at => at,
+        };
+        retry_at.max(resync_at)
     }
 }
 
@@ -414,7 +433,8 @@ async fn run_uplink(
     let mut pace = Pacing::new(&config);
     let mut batch_no = 0u64;
     loop {
-        let stopping = *stop.borrow();
+        // a dropped handle stops the task as a shutdown would
+        let stopping = *stop.borrow() || stop.has_changed().is_err();
         let Some(job) = next_job(&shared, stopping) else {
             if stopping {
                 return;
@@ -425,11 +445,11 @@ async fn run_uplink(
             }
             continue;
         };
-        let due = pace.due(job);
+        let due = pace.due(job, stopping);
         if due.is_some_and(|at| at > Instant::now()) && !shared.failing.swap(true, Relaxed) {
             shared.bump();
         }
-        if !retry_due(due, stopping, &mut stop).await {
+        if !retry_due(due, &mut stop).await {
             continue;
         }
         let step = shared.metrics.decisions.load(Relaxed);
@@ -542,27 +562,20 @@ fn log_resync(shared: &Shared, log: &mut Sparse, cause: Option<ServerCondition>)
     );
 }
 
-/// Waits for the retry time `at`, if one is set and not reached, or for
-/// `stop` to change; true when the next exchange is due now. While stopping
-/// it is due at a short interval until the deadline.
-async fn retry_due(at: Option<Instant>, stopping: bool, stop: &mut watch::Receiver<bool>) -> bool {
+/// Waits for the time `at`, if one is set and not reached, or for `stop`
+/// to change; true when the next exchange is due now.
+async fn retry_due(at: Option<Instant>, stop: &mut watch::Receiver<bool>) -> bool {
     let Some(at) = at else {
         return true;
     };
-    let now = Instant::now();
-    if now >= at {
+    if Instant::now() >= at {
         return true;
     }
-    let wait = if stopping {
-        (at - now).min(Duration::from_millis(100))
-    } else {
-        at - now
-    };
     tokio::select! {
-        _ = tokio::time::sleep(wait) => {}
+        _ = tokio::time::sleep_until(at.into()) => {}
         _ = stop.changed() => {}
     }
-    stopping || Instant::now() >= at
+    Instant::now() >= at
 }
 
 /// Counts a failed exchange and logs it (a warning at the fifth failure in

@@ -144,11 +144,16 @@ impl SimPlan<'_> {
 }
 
 /// `lcx-agent` flags that make agent `i` keep its records in `out`: its
-/// observation log, its replica at exit, and a final flush of up to 30 s.
+/// observation log, its acknowledgements log, its replica at exit, and a
+/// final flush of up to 30 s.
 pub fn agent_record_args(out: &Path, i: u32) -> Vec<String> {
     vec![
         "--observations-log".into(),
         out.join(format!("agent-{i}.jsonl")).display().to_string(),
+        "--acks-log".into(),
+        out.join(format!("agent-{i}.acks.jsonl"))
+            .display()
+            .to_string(),
         "--replica-out".into(),
         out.join(format!("agent-{i}.replica.json"))
             .display()

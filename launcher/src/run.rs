@@ -111,6 +111,7 @@ impl Run {
             // the agents append to their logs: start from none
             for i in 0..slots {
                 let _ = std::fs::remove_file(out.join(format!("agent-{i}.jsonl")));
+                let _ = std::fs::remove_file(out.join(format!("agent-{i}.acks.jsonl")));
                 let _ = std::fs::remove_file(out.join(format!("agent-{i}.replica.json")));
             }
         }

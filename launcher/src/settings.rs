@@ -67,9 +67,10 @@ pub struct RunSettings {
     pub faults: Option<FaultConfig>,
     /// Start the server again when it dies mid-run.
     pub restart_server: bool,
-    /// Every agent writes its observation log (`agent-N.jsonl`) and its
-    /// replica (`agent-N.replica.json`) into the run folder, and flushes for
-    /// up to 30 s at the end: what `lcx soak` checks its books against.
+    /// Every agent writes its observation log (`agent-N.jsonl`), its
+    /// acknowledgements (`agent-N.acks.jsonl`) and its replica
+    /// (`agent-N.replica.json`) into the run folder, and flushes for up to
+    /// 30 s at the end: what `lcx soak` checks its books against.
     pub agent_records: bool,
     /// The world's drive and encoder layout.
     pub preset: WorldPreset,

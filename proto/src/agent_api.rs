@@ -134,17 +134,21 @@ pub enum ServerCondition {
     BadAnswer,
     /// A page that says `more` but carries nothing new; refused.
     NoProgress,
+    /// The server's complex is larger than the agent's replica holds: the
+    /// replica keeps its first simplices and pulls no more.
+    ReplicaFull,
 }
 
 impl ServerCondition {
     /// Every condition, in declaration order.
-    pub const ALL: [ServerCondition; 6] = [
+    pub const ALL: [ServerCondition; 7] = [
         ServerCondition::AheadOfServer,
         ServerCondition::WrongVersion,
         ServerCondition::BadDelta,
         ServerCondition::AnswerTooLarge,
         ServerCondition::BadAnswer,
         ServerCondition::NoProgress,
+        ServerCondition::ReplicaFull,
     ];
 
     /// The JSON name, e.g. `ahead_of_server`.
@@ -156,6 +160,7 @@ impl ServerCondition {
             ServerCondition::AnswerTooLarge => "answer_too_large",
             ServerCondition::BadAnswer => "bad_answer",
             ServerCondition::NoProgress => "no_progress",
+            ServerCondition::ReplicaFull => "replica_full",
         }
     }
 }
@@ -243,6 +248,16 @@ pub struct ObservationRecord {
     pub seq: u64,
 }
 
+/// One line of `--acks-log`: the server acknowledged every observation of
+/// `agent` up to `acked_through`, `{"agent":A,"acked_through":S}`, written
+/// the moment the acknowledgement arrives.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct AckRecord {
+    pub agent: u64,
+    /// The highest sequence number the acknowledgement covers.
+    pub acked_through: u64,
+}
+
 /// The `--replica-out` file: the agent's replica of the complex at exit,
 /// `{"agent":A,"simplices":[[3],[3,7],...],"version":V}`, simplices in log
 /// order.
@@ -268,6 +283,23 @@ mod tests {
         assert_eq!(s.metrics.inference.p99_us, 32.6);
         assert_eq!(s.policy_stats["segments"], 12);
         assert_eq!(serde_json::to_string(&s).unwrap(), LINE);
+    }
+
+    #[test]
+    fn a_summary_line_without_the_server_conditions_still_reads() {
+        let old = LINE.replace(
+            r#""answers_refused":0,"pages_deferred":0,"last_server_condition":null,"#,
+            "",
+        );
+        assert_ne!(old, LINE);
+        let s: RunSummary = serde_json::from_str(&old).unwrap();
+        assert_eq!(s.metrics.answers_refused, 0);
+        assert_eq!(s.metrics.last_server_condition, None);
+        for c in ServerCondition::ALL {
+            let name = serde_json::to_string(&c).unwrap();
+            assert_eq!(name, format!("\"{c}\""));
+            assert_eq!(serde_json::from_str::<ServerCondition>(&name).unwrap(), c);
+        }
     }
 
     #[test]

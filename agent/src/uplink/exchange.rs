@@ -14,6 +14,7 @@ use super::{Shared, UplinkConfig, UplinkError};
 use crate::answer::{Answer, read_answer};
 use crate::auth::with_token;
 use crate::metrics::AgentMetrics;
+use crate::outbox::{MAX_REPLICA_SIMPLICES, Outbox};
 
 /// Sends `request` and reads its answer within the caps, counting the bytes
 /// read (of an answer cut at its cap too).
@@ -128,7 +129,9 @@ pub(super) async fn flush_once(
     }
     let out = {
         let mut ob = shared.outbox();
+        let was_full = ob.replica_full();
         let out = ob.acknowledge(up_to, since, &ack);
+        note_full(shared, was_full, &ob);
         m.pending.store(ob.pending_len() as u64, Relaxed);
         m.set_replica(ob.replica());
         out
@@ -139,6 +142,9 @@ pub(super) async fn flush_once(
             error = refused as &dyn Error,
             "the ack's update does not fit the replica; resyncing from version 0"
         );
+    }
+    if out.acked > 0 {
+        log_ack(config, batch.agent, up_to);
     }
     AgentMetrics::add(&m.observations_acked, out.acked as u64);
     tracing::debug!(batch = batch_no, acked = out.acked, version = ack.version, added = ?ack.added, "observations acknowledged");
@@ -180,6 +186,7 @@ pub(super) async fn pull_page(
     let snap: ComplexSnapshot = serde_json::from_slice(&answer.body)?;
     let delta = snap.update.ok_or(UplinkError::NoUpdate)?;
     let mut ob = shared.outbox();
+    let was_full = ob.replica_full() && !from_zero;
     if from_zero {
         ob.reset_replica(&delta, snap.more)?;
         AgentMetrics::add(&m.resyncs, 1);
@@ -193,7 +200,7 @@ pub(super) async fn pull_page(
             );
             return Ok(());
         }
-        if snap.more && ob.replica().version() == since {
+        if snap.more && !ob.replica_full() && ob.replica().version() == since {
             return Err(UplinkError::NoProgress { version: since });
         }
         tracing::debug!(
@@ -202,6 +209,38 @@ pub(super) async fn pull_page(
             "replica page pulled"
         );
     }
+    note_full(shared, was_full, &ob);
     m.set_replica(ob.replica());
     Ok(())
+}
+
+/// Records (once each time it fills) that the replica holds all it takes.
+fn note_full(shared: &Shared, was_full: bool, ob: &Outbox) {
+    if was_full || !ob.replica_full() {
+        return;
+    }
+    shared.metrics.note_condition(ServerCondition::ReplicaFull);
+    tracing::warn!(
+        simplices = MAX_REPLICA_SIMPLICES,
+        "the server's complex is larger than the replica holds; it keeps the first simplices and pulls no more"
+    );
+}
+
+/// Appends the acknowledgement to `--acks-log`, if there is one; a failed
+/// write is logged, and the run goes on.
+fn log_ack(config: &UplinkConfig, agent: u64, acked_through: u64) {
+    use std::io::Write as _;
+    let Some(log) = &config.acks_log else {
+        return;
+    };
+    let record = lcx_proto::agent_api::AckRecord {
+        agent,
+        acked_through,
+    };
+    let mut line = serde_json::to_vec(&record).unwrap_or_default();
+    line.push(b'\n');
+    let mut file = log.lock().unwrap_or_else(|e| e.into_inner());
+    if let Err(e) = file.write_all(&line) {
+        tracing::warn!(error = %e, "cannot append to the acknowledgements log");
+    }
 }

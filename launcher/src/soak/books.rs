@@ -2,9 +2,11 @@
 //! server stored, all read over the server's HTTP API.
 //!
 //! - every observation the live agents logged is stored exactly once, with
-//!   the landmarks logged; of a killed agent's, only ones it logged (those
-//!   still in its outbox when it died were never acknowledged and are
-//!   counted apart); nothing from anyone else;
+//!   the landmarks logged (they exit with nothing unacknowledged); of a
+//!   killed agent's, every one its acknowledgements log covers (written the
+//!   moment each acknowledgement arrived, so it survives the SIGKILL); the
+//!   rest of a killed agent's were never acknowledged and are counted
+//!   apart, stored or not; nothing is stored that no agent logged;
 //! - the server's complex equals the complex of the stored observations;
 //! - each live agent's replica is exactly the server's log up to the
 //!   replica's version, so a final sync (the rest of the log applied, as the
@@ -15,7 +17,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use lcx_proto::LandmarkComplex;
-use lcx_proto::agent_api::{ObservationRecord, ReplicaFile};
+use lcx_proto::agent_api::{AckRecord, ObservationRecord, ReplicaFile};
 use lcx_proto::complex::Delta;
 use lcx_proto::server_api::{ComplexSnapshot, ObservationPage, StoredObservation};
 
@@ -25,6 +27,8 @@ use crate::run::Run;
 pub struct AgentRecord {
     /// Its observation log (`agent-N.jsonl`).
     log: PathBuf,
+    /// Its acknowledgements log (`agent-N.acks.jsonl`).
+    acks: PathBuf,
     /// Its replica at exit (`agent-N.replica.json`).
     replica: PathBuf,
     /// SIGKILLed on purpose: it wrote no replica, and may have died half-way
@@ -42,6 +46,7 @@ impl AgentRecords {
                 .iter()
                 .map(|a| AgentRecord {
                     log: run.out.join(format!("agent-{}.jsonl", a.index)),
+                    acks: run.out.join(format!("agent-{}.acks.jsonl", a.index)),
                     replica: run.out.join(format!("agent-{}.replica.json", a.index)),
                     killed: a.killed,
                 })
@@ -58,9 +63,12 @@ impl AgentRecords {
 pub struct Books {
     /// Distinct (agent, seq) the agents logged.
     pub logged: u64,
-    /// Logged by a killed agent and not stored.
+    /// Of those, the ones acknowledged: a live agent's all (it exits with
+    /// nothing unacknowledged), a killed one's up to its acknowledgements log.
+    pub acknowledged: u64,
+    /// Logged by a killed agent, never acknowledged, and not stored.
     pub died_in_outbox: u64,
-    /// Logged by a live agent (acknowledged at its exit) and not stored.
+    /// Acknowledged and not stored: the target is 0.
     pub lost: u64,
 }
 
@@ -124,6 +132,7 @@ pub fn check(
         .collect();
     let mut books = Books {
         logged: 0,
+        acknowledged: 0,
         died_in_outbox: 0,
         lost: 0,
     };
@@ -153,18 +162,9 @@ fn check_log(
     books: &mut Books,
     failures: &mut Vec<String>,
 ) {
-    let text = std::fs::read_to_string(&a.log).unwrap_or_default();
-    let mut lines: Vec<&str> = text.lines().collect();
-    // a killed agent may have died half-way through its last line
-    if a.killed
-        && lines
-            .last()
-            .is_some_and(|l| serde_json::from_str::<ObservationRecord>(l).is_err())
-    {
-        lines.pop();
-    }
-    for line in lines {
-        let Ok(r) = serde_json::from_str::<ObservationRecord>(line) else {
+    let acked_through = acked_through(a, failures);
+    for line in record_lines(&a.log, a.killed) {
+        let Ok(r) = serde_json::from_str::<ObservationRecord>(&line) else {
             failures.push(format!("{}: unreadable log line {line:?}", a.log.display()));
             continue;
         };
@@ -172,22 +172,59 @@ fn check_log(
             continue;
         }
         books.logged += 1;
+        // a live agent exits with everything acknowledged (its summary says so)
+        let acknowledged = !a.killed || acked_through.is_some_and(|t| r.seq <= t);
+        books.acknowledged += u64::from(acknowledged);
         match by_key.get(&(r.agent, r.seq)) {
             Some(landmarks) if *landmarks == sorted(&r.landmarks) => {}
             Some(landmarks) => failures.push(format!(
                 "agent {} seq {}: stored {landmarks:?}, logged {:?}",
                 r.agent, r.seq, r.landmarks
             )),
-            None if a.killed => books.died_in_outbox += 1,
+            None if !acknowledged => books.died_in_outbox += 1,
             None => {
                 books.lost += 1;
+                let how = if a.killed {
+                    "acknowledged (its acknowledgements log says so)"
+                } else {
+                    "acknowledged at exit"
+                };
                 failures.push(format!(
-                    "agent {} seq {} was logged, acknowledged at exit, and is not stored",
+                    "agent {} seq {} was logged, {how}, and is not stored",
                     r.agent, r.seq
                 ));
             }
         }
     }
+}
+
+/// The highest sequence number an agent's acknowledgements log covers
+/// (`None`: no acknowledgement, or no log).
+fn acked_through(a: &AgentRecord, failures: &mut Vec<String>) -> Option<u64> {
+    let mut highest = None;
+    for line in record_lines(&a.acks, a.killed) {
+        match serde_json::from_str::<AckRecord>(&line) {
+            Ok(r) => highest = highest.max(Some(r.acked_through)),
+            Err(_) => failures.push(format!("{}: unreadable line {line:?}", a.acks.display())),
+        }
+    }
+    highest
+}
+
+/// The lines of one of an agent's JSON-lines files (none when it is
+/// missing). A killed agent may have died half-way through its last line,
+/// which is then left out.
+fn record_lines(path: &std::path::Path, killed: bool) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    if killed
+        && lines
+            .last()
+            .is_some_and(|l| serde_json::from_str::<serde_json::Value>(l).is_err())
+    {
+        lines.pop();
+    }
+    lines
 }
 
 /// The server's complex is the complex of what it stored.
@@ -244,4 +281,137 @@ fn sorted(ids: &[u32]) -> Vec<u32> {
     ids.sort_unstable();
     ids.dedup();
     ids
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Writes an agent's records: observations `1..=logged` (landmarks
+    /// `[seq, seq + 1]`) and one acknowledgement per entry of `acks`.
+    fn agent(
+        dir: &std::path::Path,
+        id: u64,
+        logged: u64,
+        acks: &[u64],
+        killed: bool,
+    ) -> AgentRecord {
+        let log = dir.join(format!("agent-{id}.jsonl"));
+        let acks_path = dir.join(format!("agent-{id}.acks.jsonl"));
+        let mut text = String::new();
+        for seq in 1..=logged {
+            let r = ObservationRecord {
+                agent: id,
+                landmarks: vec![seq as u32, seq as u32 + 1],
+                seq,
+            };
+            text.push_str(&serde_json::to_string(&r).unwrap());
+            text.push('\n');
+        }
+        std::fs::write(&log, text).unwrap();
+        let mut text = String::new();
+        for &through in acks {
+            let r = AckRecord {
+                agent: id,
+                acked_through: through,
+            };
+            text.push_str(&serde_json::to_string(&r).unwrap());
+            text.push('\n');
+        }
+        std::fs::write(&acks_path, text).unwrap();
+        AgentRecord {
+            log,
+            acks: acks_path,
+            replica: dir.join(format!("agent-{id}.replica.json")),
+            killed,
+        }
+    }
+
+    fn stored(id: u64, seqs: impl Iterator<Item = u64>) -> Vec<StoredObservation> {
+        seqs.map(|seq| StoredObservation {
+            agent: id,
+            seq,
+            landmarks: vec![seq as u32, seq as u32 + 1],
+            tick: None,
+        })
+        .collect()
+    }
+
+    /// The books of one killed agent that logged 10 observations, was
+    /// acknowledged through seq 6, and of which the server holds `held`.
+    fn killed_agent_books(held: impl Iterator<Item = u64>) -> (Books, Vec<String>) {
+        let dir = tempfile::tempdir().unwrap();
+        let records = AgentRecords(vec![agent(dir.path(), 5, 10, &[3, 6], true)]);
+        let stored = stored(5, held);
+        let mut server = LandmarkComplex::new();
+        for o in &stored {
+            let _ = server.insert_observation(&o.landmarks);
+        }
+        let mut failures = Vec::new();
+        let books = check(&records, &stored, &server, &mut failures);
+        (books, failures)
+    }
+
+    #[test]
+    fn a_killed_agents_unacknowledged_tail_died_in_its_outbox() {
+        let (books, failures) = killed_agent_books(1..=7);
+        assert!(failures.is_empty(), "{failures:?}");
+        assert_eq!((books.logged, books.acknowledged), (10, 6));
+        assert_eq!((books.died_in_outbox, books.lost), (3, 0));
+    }
+
+    #[test]
+    fn an_acknowledged_observation_the_server_lost_fails_the_soak() {
+        // seq 4 was acknowledged (through 6) and then lost by the server
+        let (books, failures) = killed_agent_books((1..=7).filter(|&s| s != 4));
+        assert_eq!(books.lost, 1);
+        assert_eq!(books.died_in_outbox, 3);
+        assert!(
+            failures
+                .iter()
+                .any(|f| f.contains("seq 4") && f.contains("acknowledgements log")),
+            "{failures:?}"
+        );
+    }
+
+    #[test]
+    fn a_live_agents_missing_observation_is_lost_and_a_stranger_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let live = agent(dir.path(), 1, 3, &[], false);
+        let replica = ReplicaFile {
+            agent: 1,
+            version: 0,
+            simplices: Vec::new(),
+        };
+        std::fs::write(&live.replica, serde_json::to_vec(&replica).unwrap()).unwrap();
+        let records = AgentRecords(vec![live]);
+        let mut stored = stored(1, [1, 3].into_iter());
+        stored.extend(super::tests::stored(9, 1..=1));
+        let mut server = LandmarkComplex::new();
+        for o in &stored {
+            let _ = server.insert_observation(&o.landmarks);
+        }
+        let mut failures = Vec::new();
+        let books = check(&records, &stored, &server, &mut failures);
+        assert_eq!((books.lost, books.acknowledged), (1, 3));
+        assert!(failures.iter().any(|f| f.contains("seq 2")), "{failures:?}");
+        assert!(
+            failures
+                .iter()
+                .any(|f| f.contains("1 stored observations no agent logged")),
+            "{failures:?}"
+        );
+    }
+
+    #[test]
+    fn a_half_written_last_line_of_a_killed_agent_is_left_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = agent(dir.path(), 2, 2, &[2], true);
+        let mut acks = std::fs::read_to_string(&a.acks).unwrap();
+        acks.push_str("{\"agent\":2,\"acked_thr");
+        std::fs::write(&a.acks, acks).unwrap();
+        let mut failures = Vec::new();
+        assert_eq!(acked_through(&a, &mut failures), Some(2));
+        assert!(failures.is_empty(), "{failures:?}");
+    }
 }

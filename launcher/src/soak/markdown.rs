@@ -32,6 +32,10 @@ pub fn markdown(r: &SoakReport) -> String {
         r.stored, r.logged, r.target
     ));
     s.push_str(&format!(
+        "| acknowledged, by the agents' records | {} |\n",
+        r.acknowledged
+    ));
+    s.push_str(&format!(
         "| died in a killed agent's outbox (never acknowledged) | {} |\n",
         r.died_in_outbox
     ));

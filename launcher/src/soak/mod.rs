@@ -97,10 +97,14 @@ pub struct SoakReport {
     pub stored: u64,
     /// Distinct (agent, seq) the agents logged.
     pub logged: u64,
-    /// Logged by a killed agent and never acknowledged (died in its outbox).
+    /// Of those, the ones the agents' records say were acknowledged.
+    pub acknowledged: u64,
+    /// Logged by a killed agent, never acknowledged, and not stored (died
+    /// in its outbox).
     pub died_in_outbox: u64,
-    /// Observations acknowledged (agents' summaries plus what killed agents
-    /// had stored) that the server does not hold: the target is 0.
+    /// Observations acknowledged (a live agent's at its exit, a killed
+    /// one's by its acknowledgements log) that the server does not hold:
+    /// the target is 0.
     pub lost: u64,
     pub simplices: [u64; 3],
     pub agent_requests: u64,
@@ -167,6 +171,7 @@ pub async fn soak(settings: &SoakSettings, out: &Path) -> anyhow::Result<SoakRep
         wall_s: started.elapsed().as_secs_f64(),
         stored: stored.len() as u64,
         logged: books.logged,
+        acknowledged: books.acknowledged,
         died_in_outbox: books.died_in_outbox,
         lost: books.lost,
         simplices: server_complex.counts(),
