@@ -31,6 +31,7 @@
 //! Nothing acknowledged is ever lost (it is on the server), and nothing
 //! that entered the outbox leaves it unacknowledged.
 
+use std::borrow::Cow;
 use std::collections::{HashMap, VecDeque};
 
 use lcx_proto::agent_api::ServerCondition;
@@ -41,6 +42,33 @@ use lcx_proto::server_api::{
 
 /// Most pending observations.
 pub const OUTBOX_CAP: usize = MAX_BATCH_OBSERVATIONS;
+
+/// Most simplices the replica holds: 1,048,576, about 90 MB of replica (90
+/// bytes a simplex, homology included), 2.6 times the largest complex the
+/// project has built (395,000 simplices, by a probe; a 4-agent soak's is
+/// 28,000). It takes the first of the server's log up to there, in log
+/// order (a prefix, like any replica), and pulls no further: a server that
+/// claims an endless complex cannot grow the agent without bound.
+pub const MAX_REPLICA_SIMPLICES: u64 = 1 << 20;
+
+/// `delta` cut at [`MAX_REPLICA_SIMPLICES`] (the part before the cap of a
+/// well-formed delta; one that is not is left for `apply_delta` to refuse),
+/// and whether it was cut.
+fn within_cap(delta: &Delta) -> (Cow<'_, Delta>, bool) {
+    let well_formed = delta.to >= delta.from
+        && usize::try_from(delta.to - delta.from).is_ok_and(|n| n == delta.simplices.len());
+    if !well_formed || delta.to <= MAX_REPLICA_SIMPLICES {
+        return (Cow::Borrowed(delta), false);
+    }
+    let to = MAX_REPLICA_SIMPLICES.max(delta.from);
+    let keep = (to - delta.from) as usize;
+    let cut = Delta {
+        from: delta.from,
+        to,
+        simplices: delta.simplices[..keep].to_vec(),
+    };
+    (Cow::Owned(cut), true)
+}
 
 /// What happened to an observation offered to the outbox.
 #[derive(Debug, PartialEq, Eq)]
@@ -165,6 +193,10 @@ impl Outbox {
     }
     pub fn replica(&self) -> &LandmarkComplex {
         &self.replica
+    }
+    /// The replica holds [`MAX_REPLICA_SIMPLICES`] and takes no more.
+    pub fn replica_full(&self) -> bool {
+        self.replica.version() >= MAX_REPLICA_SIMPLICES
     }
     /// The replica is a prefix of the server's complex and the server has
     /// said so: the uplink pulls the rest with `GET /complex?since=V`.
@@ -317,10 +349,11 @@ impl Outbox {
                 have,
             })
         } else {
-            match self.replica.apply_delta(&ack.update) {
+            let (update, cut) = within_cap(&ack.update);
+            match self.replica.apply_delta(&update) {
                 Ok(a) => {
                     replica_added = a.new;
-                    self.behind = ack.more;
+                    self.behind = ack.more && !cut;
                     None
                 }
                 Err(e) => Some(UpdateRefused::BadDelta(e)),
@@ -346,8 +379,10 @@ impl Outbox {
     /// Replaces the replica with the one built from `delta` (which must
     /// start at 0); `more` says the server has changes after it.
     pub fn reset_replica(&mut self, delta: &Delta, more: bool) -> Result<(), ComplexError> {
+        let (delta, cut) = within_cap(delta);
+        let more = more && !cut;
         let mut fresh = LandmarkComplex::new();
-        fresh.apply_delta(delta)?;
+        fresh.apply_delta(&delta)?;
         self.replica = fresh;
         self.replica_vertex_bits.clear();
         self.replica_vertex_bits_upto = 0;
@@ -360,9 +395,10 @@ impl Outbox {
     /// Applies one page pulled with `GET /complex?since=V`; a page that
     /// does not fit the replica marks it for a rebuild from version 0.
     pub fn apply_page(&mut self, delta: &Delta, more: bool) -> Result<[u64; 3], UpdateRefused> {
-        match self.replica.apply_delta(delta) {
+        let (delta, cut) = within_cap(delta);
+        match self.replica.apply_delta(&delta) {
             Ok(added) => {
-                self.behind = more;
+                self.behind = more && !cut;
                 Ok(added.new)
             }
             Err(e) => {
@@ -504,5 +540,46 @@ mod tests {
         ob.reset_replica(&fresh.delta_since(0), false).unwrap();
         assert_eq!(ob.replica(), &fresh);
         assert!(!ob.needs_resync());
+    }
+
+    #[test]
+    fn deltas_past_the_replica_cap_keep_their_prefix() {
+        use lcx_proto::complex::Simplex;
+        let vertices = |from: u64, to: u64| Delta {
+            from,
+            to,
+            simplices: (from..to).map(|i| Simplex::Vertex(i as u32)).collect(),
+        };
+        let cap = MAX_REPLICA_SIMPLICES;
+        let mut ob = Outbox::new(1);
+        ob.reset_replica(&vertices(0, cap - 2), true).unwrap();
+        assert!(ob.is_behind() && !ob.replica_full());
+        // a page past the cap: its first two simplices are taken, and no more is pulled
+        ob.apply_page(&vertices(cap - 2, cap + 5), true).unwrap();
+        assert_eq!(ob.replica().version(), cap);
+        assert!(ob.replica_full() && !ob.is_behind() && !ob.needs_resync());
+        // an ack's update from the cap on is taken as nothing, and is no reason to resync
+        ob.push(&[7]);
+        let b = ob.batch(1).unwrap();
+        let ack = ObservationAck {
+            version: cap + 10,
+            accepted: 1,
+            duplicates: 0,
+            added: DimCounts::default(),
+            update: vertices(cap, cap + 10),
+            more: true,
+        };
+        let out = ob.acknowledge(1, b.since, &ack);
+        assert_eq!((out.acked, out.needs_resync), (1, false));
+        assert_eq!(ob.replica().version(), cap);
+        assert!(!ob.is_behind());
+        // a resync from a server past the cap keeps the first `cap` simplices
+        ob.reset_replica(&vertices(0, cap + 3), true).unwrap();
+        assert_eq!(ob.replica().version(), cap);
+        assert!(!ob.is_behind());
+        // a malformed delta past the cap is still refused whole
+        let mut bad = vertices(cap, cap + 3);
+        bad.to += 1;
+        assert!(ob.apply_page(&bad, false).is_err() && ob.needs_resync());
     }
 }

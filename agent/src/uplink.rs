@@ -34,11 +34,13 @@ use tokio::sync::{Notify, watch};
 
 use crate::answer::AnswerError;
 use crate::auth::SharedToken;
-use crate::backoff::{Backoff, Sparse};
 use crate::metrics::AgentMetrics;
 use crate::outbox::{Outbox, PushOutcome};
 
 mod exchange;
+mod pacing;
+
+use pacing::{Job, Pacing, after_exchange, next_job, retry_due};
 
 /// Most `GET /complex?since=V` pages after the replica's version the
 /// uplink pulls per decision of the driving loop: 4 pages of
@@ -317,113 +319,6 @@ impl Uplink {
     }
 }
 
-/// The next exchange the uplink owes the server.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Job {
-    /// Rebuild the replica from version 0.
-    Resync,
-    /// Send the outbox.
-    Flush,
-    /// Pull the next page after the replica's version.
-    Page,
-}
-
-/// What is owed, if anything. While stopping only the outbox counts (a
-/// resync only where the outbox cannot be sent without one).
-fn next_job(shared: &Shared, stopping: bool) -> Option<Job> {
-    let ob = shared.outbox();
-    let pending = ob.pending_len() > 0;
-    if stopping && !pending {
-        None
-    } else if ob.needs_resync() {
-        Some(Job::Resync)
-    } else if pending {
-        Some(Job::Flush)
-    } else if ob.is_behind() && !stopping {
-        Some(Job::Page)
-    } else {
-        None
-    }
-}
-
-/// Pages pulled at one decision of the driving loop.
-#[derive(Debug)]
-struct PageBudget {
-    step: u64,
-    /// When the budget was last renewed.
-    renewed: Instant,
-    used: u32,
-}
-
-impl PageBudget {
-    fn new() -> Self {
-        Self {
-            step: 0,
-            renewed: Instant::now(),
-            used: 0,
-        }
-    }
-
-    /// Takes one page at decision `step`; false when its budget is spent.
-    fn take(&mut self, step: u64) -> bool {
-        if step != self.step || self.renewed.elapsed() >= PAGE_REFILL {
-            self.step = step;
-            self.renewed = Instant::now();
-            self.used = 0;
-        }
-        if self.used >= PAGES_PER_DECISION {
-            return false;
-        }
-        self.used += 1;
-        true
-    }
-}
-
-/// When the uplink may next talk to the server, and what it logs.
-struct Pacing {
-    /// Retries of failed exchanges; reset by any success.
-    backoff: Backoff,
-    retry_at: Option<Instant>,
-    /// Resyncs; reset only by an ack that applied cleanly.
-    resync_backoff: Backoff,
-    /// When the resync now owed is due (set when it is first owed).
-    resync_at: Option<Instant>,
-    pages: PageBudget,
-    resync_log: Sparse,
-    refused_log: Sparse,
-}
-
-impl Pacing {
-    fn new(config: &UplinkConfig) -> Self {
-        Self {
-            backoff: Backoff::new(config.backoff_base, config.backoff_max),
-            retry_at: None,
-            resync_backoff: Backoff::new(config.backoff_base, config.backoff_max),
-            resync_at: None,
-            pages: PageBudget::new(),
-            resync_log: Sparse::default(),
-            refused_log: Sparse::default(),
-        }
-    }
-
-    /// When `job` may go (`None`: now). A resync first owed now is given
-    /// its backoff window. While stopping, a retry is due within
-    /// [`STOPPING_RETRY`] (until the final flush's deadline); a resync keeps
-    /// its window.
-    fn due(&mut self, job: Job, stopping: bool) -> Option<Instant> {
-        let now = Instant::now();
-        if job == Job::Resync && self.resync_at.is_none() {
-            self.resync_at = Some(now + self.resync_backoff.fail());
-        }
-        let resync_at = self.resync_at.filter(|_| job == Job::Resync);
-        let retry_at = match self.retry_at {
-            Some(at) if stopping => Some(at.min(now + STOPPING_RETRY)),
-            at => at,
-        };
-        retry_at.max(resync_at)
-    }
-}
-
 async fn run_uplink(
     shared: Arc<Shared>,
     config: UplinkConfig,
@@ -497,103 +392,4 @@ async fn wait_for_next_decision(shared: &Shared, step: u64, stop: &mut watch::Re
         _ = stop.changed() => {}
         _ = tokio::time::sleep(PAGE_POLL) => {}
     }
-}
-
-/// Books the outcome of one exchange: resets or advances the backoffs, logs
-/// (sparingly), counts. `Err` with the server's message when it refused the
-/// observations for good.
-/// `cause` is why a resync was owed, for its log line.
-fn after_exchange(
-    shared: &Shared,
-    pace: &mut Pacing,
-    (job, cause): (Job, Option<ServerCondition>),
-    result: Result<(), UplinkError>,
-) -> Result<(), String> {
-    match result {
-        Ok(()) => {
-            pace.backoff.reset();
-            pace.retry_at = None;
-            if job == Job::Resync {
-                pace.resync_at = None;
-                log_resync(shared, &mut pace.resync_log, cause);
-            }
-            if job == Job::Flush && !shared.outbox().needs_resync() {
-                pace.resync_backoff.reset();
-            }
-            Ok(())
-        }
-        Err(UplinkError::Refused(message)) => Err(message),
-        Err(e) => {
-            if let Some(condition) = e.refused_answer() {
-                AgentMetrics::add(&shared.metrics.answers_refused, 1);
-                shared.metrics.note_condition(condition);
-                if let Some(n) = pace.refused_log.note() {
-                    tracing::warn!(
-                        error = &e as &dyn Error,
-                        %condition,
-                        refused = n,
-                        "refused the server's answer; retrying with backoff"
-                    );
-                }
-            }
-            pace.retry_at = Some(Instant::now() + note_failure(shared, &mut pace.backoff, &e));
-            Ok(())
-        }
-    }
-}
-
-/// The line of a resync, logged sparingly (the 1st, 2nd, 4th, 8th, ... and
-/// at least once a minute while they go on).
-fn log_resync(shared: &Shared, log: &mut Sparse, cause: Option<ServerCondition>) {
-    let resyncs = shared.metrics.resyncs.load(Relaxed);
-    if log.note().is_none() {
-        return;
-    }
-    let (version, behind) = {
-        let ob = shared.outbox();
-        (ob.replica().version(), ob.is_behind())
-    };
-    tracing::info!(
-        version,
-        more = behind,
-        resyncs,
-        cause = cause.map_or("", ServerCondition::as_str),
-        "replica resynced from version 0"
-    );
-}
-
-/// Waits for the time `at`, if one is set and not reached, or for `stop`
-/// to change; true when the next exchange is due now.
-async fn retry_due(at: Option<Instant>, stop: &mut watch::Receiver<bool>) -> bool {
-    let Some(at) = at else {
-        return true;
-    };
-    if Instant::now() >= at {
-        return true;
-    }
-    tokio::select! {
-        _ = tokio::time::sleep_until(at.into()) => {}
-        _ = stop.changed() => {}
-    }
-    Instant::now() >= at
-}
-
-/// Counts a failed exchange and logs it (a warning at the fifth failure in
-/// a row); returns how long to wait before the next.
-fn note_failure(shared: &Shared, backoff: &mut Backoff, e: &UplinkError) -> Duration {
-    AgentMetrics::add(&shared.metrics.retries, 1);
-    let wait = backoff.fail();
-    tracing::debug!(
-        error = e as &dyn Error,
-        wait_ms = wait.as_millis() as u64,
-        failures = backoff.failures(),
-        "server exchange failed; retrying"
-    );
-    if backoff.failures() == 5 {
-        tracing::warn!(
-            error = e as &dyn Error,
-            "server unreachable or failing; observations are kept and resent"
-        );
-    }
-    wait
 }

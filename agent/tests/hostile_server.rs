@@ -8,23 +8,22 @@
 mod common;
 
 use std::sync::Arc;
-use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use common::fake_sim;
 use common::hostile::{
-    GetMode, Hostile, HostileShared, PlanMode, PostMode, Route, Spoil, hostile_server, huge,
+    GetMode, Hostile, HostileShared, PlanMode, PostMode, Route, Spoil, assert_backs_off,
+    greedy_run, hostile_server, huge, series, set, wait_until,
 };
 use lcx_agent::answer::{AnswerError, MAX_ANSWER_BYTES};
 use lcx_agent::metrics::AgentMetrics;
-use lcx_agent::outbox::Outbox;
-use lcx_agent::policy::greedy::GreedyPolicy;
+use lcx_agent::outbox::{MAX_REPLICA_SIMPLICES, Outbox};
 use lcx_agent::policy::lcca::{PlanError, Planner};
 use lcx_agent::policy::lcca_http::HttpPlanner;
-use lcx_agent::runner::{RunConfig, run};
 use lcx_agent::uplink::{PAGES_PER_DECISION, Uplink, UplinkConfig};
-use lcx_proto::agent_api::{RunSummary, ServerCondition, StopReason};
-use tokio::sync::watch;
+use lcx_proto::LandmarkComplex;
+use lcx_proto::agent_api::{ServerCondition, StopReason};
+use lcx_proto::server_api::MAX_DELTA_SIMPLICES;
 
 /// The agent's cap on what it reads of one answer.
 const CAP: u64 = MAX_ANSWER_BYTES as u64;
@@ -34,6 +33,11 @@ const PAGES: usize = PAGES_PER_DECISION as usize;
 /// agent read: the loopback socket's buffers on both sides and the server's
 /// own.
 const SOCKET_SLACK: u64 = 24 << 20;
+/// What the agent may read of an answer past the cap: the chunk that
+/// crossed it (at most the HTTP client's read buffer).
+const CHUNK_SLACK: u64 = 1 << 20;
+/// The most an honest answer of these tests is.
+const SMALL_ANSWER: u64 = 64 << 10;
 
 fn uplink_config(url: &str, base_ms: u64, max_ms: u64) -> UplinkConfig {
     let mut c = UplinkConfig::new(url);
@@ -42,38 +46,6 @@ fn uplink_config(url: &str, base_ms: u64, max_ms: u64) -> UplinkConfig {
     c.backoff_base = Duration::from_millis(base_ms);
     c.backoff_max = Duration::from_millis(max_ms);
     c
-}
-
-/// Waits (at most `limit`, polling) until `f` holds; returns whether it did.
-async fn wait_until(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
-    let t = Instant::now();
-    while t.elapsed() < limit {
-        if f() {
-            return true;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    f()
-}
-
-/// Each gap between consecutive `times` is at least the shortest wait an
-/// exponential backoff (`base` doubling to `max`, jitter x [0.5, 1]) allows
-/// after as many failures in a row: a lower bound, which a slow machine only
-/// makes easier to meet.
-fn assert_backs_off(what: &str, times: &[Instant], base: Duration, max: Duration) {
-    for (k, pair) in times.windows(2).enumerate() {
-        let floor = base.saturating_mul(1 << k.min(20)).min(max).mul_f64(0.45);
-        let gap = pair[1] - pair[0];
-        assert!(
-            gap >= floor,
-            "{what}: gap {k} was {gap:?}, the backoff allows no less than {floor:?} ({} in all)",
-            times.len()
-        );
-    }
-}
-
-fn set(state: &HostileShared, f: impl FnOnce(&mut Hostile)) {
-    f(&mut state.lock().unwrap());
 }
 
 /// Answers of 400 MB (announced or chunked, as a success, an error, or a
@@ -113,24 +85,12 @@ async fn oversize_case(post: PostMode, get: GetMode) {
         state.lock().unwrap().count(route) >= 3 && metrics.snapshot("t").retries >= 3
     })
     .await;
-    let (attempts, most) = {
-        let s = state.lock().unwrap();
-        (s.produced.len() as u64, s.most_produced())
-    };
     assert!(
         asked,
-        "{what}: only {attempts} large answers asked for in 60 s"
+        "{what}: the large answers were not asked for 3 times in 60 s"
     );
-    assert!(
-        most <= CAP + SOCKET_SLACK,
-        "{what}: one answer handed {most} bytes to the agent's connection (cap {CAP})"
-    );
+    assert_read_within_cap(&what, &state, &metrics);
     let snap = metrics.snapshot("t");
-    assert!(
-        snap.bytes_down <= attempts * (CAP + (64 << 10)),
-        "{what}: the agent read {} bytes of {attempts} answers",
-        snap.bytes_down
-    );
     if post == PostMode::Huge(huge(503, false)) {
         // an error's body is cut at its own cap; the status is what counts
         assert_eq!(snap.answers_refused, 0, "{what}");
@@ -168,6 +128,35 @@ async fn oversize_case(post: PostMode, get: GetMode) {
     assert_eq!(uplink.shutdown(Duration::from_secs(2)).await, 0);
 }
 
+/// What the agent read of the large answers: at most the cap (and the
+/// chunk that crossed it) of each, and the connection was handed little
+/// more before it hung up.
+fn assert_read_within_cap(what: &str, state: &HostileShared, metrics: &AgentMetrics) {
+    let (attempts, most, others) = {
+        let s = state.lock().unwrap();
+        let attempts = s.produced.len() as u64;
+        (
+            attempts,
+            s.most_produced(),
+            s.requests.len() as u64 - attempts,
+        )
+    };
+    assert!(
+        most <= CAP + SOCKET_SLACK,
+        "{what}: one answer handed {most} bytes to the agent's connection (cap {CAP})"
+    );
+    let snap = metrics.snapshot("t");
+    println!(
+        "{what}: {attempts} answers, at most {most} bytes of one handed over, {} read",
+        snap.bytes_down
+    );
+    assert!(
+        snap.bytes_down <= attempts * (CAP + CHUNK_SLACK) + others * SMALL_ANSWER,
+        "{what}: the agent read {} bytes of {attempts} large answers and {others} others",
+        snap.bytes_down
+    );
+}
+
 /// LCCA's plan answers past the cap (a success or an error) fail the plan
 /// without being read whole; an honest planner then answers.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -190,6 +179,7 @@ async fn a_plan_answer_past_the_size_cap_fails_the_plan_without_being_read_whole
         };
         assert!(refused, "{body:?}: {answer:?}");
         let most = state.lock().unwrap().most_produced();
+        println!("plan {body:?}: at most {most} bytes handed over");
         assert!(
             most <= CAP + SOCKET_SLACK,
             "{body:?}: the plan answer handed {most} bytes to the planner's connection (cap {CAP})"
@@ -203,50 +193,6 @@ async fn a_plan_answer_past_the_size_cap_fails_the_plan_without_being_read_whole
     }
 }
 
-fn quick(sim: &str, server: &str, decisions: u64) -> RunConfig {
-    let mut c = RunConfig::new(sim, server);
-    c.max_decisions = Some(decisions);
-    c.server_timeout = Duration::from_millis(500);
-    c.final_flush = Duration::from_secs(10);
-    c
-}
-
-/// A lockstep greedy run of `decisions` against `server`, at most 60 s;
-/// its summary, and when the sim answered its last act (the final flush
-/// comes after).
-async fn greedy_run(server: &str, state: &HostileShared, decisions: u64) -> (RunSummary, Instant) {
-    let (sim, sim_state) = fake_sim(u64::MAX, 50).await;
-    let (_tx, rx) = watch::channel(false);
-    let metrics = Arc::new(AgentMetrics::new());
-    let watcher = tokio::spawn(async move {
-        let t = Instant::now();
-        while sim_state.lock().unwrap().acts < decisions && t.elapsed() < Duration::from_secs(60) {
-            tokio::time::sleep(Duration::from_millis(1)).await;
-        }
-        Instant::now()
-    });
-    let ran = tokio::time::timeout(
-        Duration::from_secs(60),
-        run(
-            quick(&sim, server, decisions),
-            Box::new(GreedyPolicy::new(1)),
-            metrics.clone(),
-            rx,
-        ),
-    )
-    .await;
-    let Ok(ran) = ran else {
-        let s = state.lock().unwrap();
-        panic!(
-            "{decisions} decisions not done in 60 s: {} made, {} requests ({} pages)",
-            metrics.decisions.load(Relaxed),
-            s.requests.len(),
-            s.count(Route::Get(0)),
-        );
-    };
-    (ran.unwrap(), watcher.await.unwrap())
-}
-
 /// Every answer says `more: true`, with something new on each page or with
 /// nothing: the agent pulls at most a few pages per decision, decides on,
 /// and every observation is acknowledged.
@@ -255,7 +201,7 @@ async fn a_server_that_always_says_more_gets_a_few_pages_per_decision() {
     for grow in [false, true] {
         let (url, state) = hostile_server(Hostile {
             more_forever: true,
-            grow_per_page: grow,
+            grow_per_page: u32::from(grow),
             ..Default::default()
         })
         .await;
@@ -268,6 +214,13 @@ async fn a_server_that_always_says_more_gets_a_few_pages_per_decision() {
         );
         let st = state.lock().unwrap();
         let pages = st.count(Route::Get(0));
+        println!(
+            "more forever, grow {grow}: {pages} pages, {} requests for {} decisions; {} deferred, {} refused",
+            st.requests.len(),
+            m.decisions,
+            m.pages_deferred,
+            m.answers_refused
+        );
         assert!(
             pages <= PAGES * (m.decisions as usize + 1),
             "grow {grow}: {pages} pages for {} decisions",
@@ -290,6 +243,43 @@ async fn a_server_that_always_says_more_gets_a_few_pages_per_decision() {
             assert_eq!(m.last_server_condition, Some(ServerCondition::NoProgress));
         }
     }
+}
+
+/// Pages without end, each with a page's worth of new simplices: the
+/// replica fills to its cap and no further, paging stops there, the run
+/// decides on, and every observation is acknowledged.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_endless_complex_fills_the_replica_to_its_cap_and_no_further() {
+    let (url, state) = hostile_server(Hostile {
+        more_forever: true,
+        grow_per_page: MAX_DELTA_SIMPLICES as u32,
+        complex: LandmarkComplex::without_homology(),
+        ..Default::default()
+    })
+    .await;
+    let (s, _) = greedy_run(&url, &state, 300).await;
+    let m = &s.metrics;
+    assert_eq!((s.stop, m.decisions), (StopReason::MaxDecisions, 300));
+    assert_eq!(m.replica_version, MAX_REPLICA_SIMPLICES);
+    assert_eq!(m.last_server_condition, Some(ServerCondition::ReplicaFull));
+    let st = state.lock().unwrap();
+    let pages = st.count(Route::Get(0));
+    // the pages it takes to fill the cap, and at most one decision's more
+    let to_fill = MAX_REPLICA_SIMPLICES.div_ceil(MAX_DELTA_SIMPLICES as u64) as usize;
+    println!(
+        "endless complex: {pages} pages, replica {} simplices, server {}",
+        m.replica_version,
+        st.complex.version()
+    );
+    assert!(
+        pages <= to_fill + PAGES,
+        "{pages} pages, {to_fill} fill the replica"
+    );
+    let answers = (pages + st.count(Route::Post)) as u64;
+    assert!(m.bytes_down <= answers * CAP, "{m:?}");
+    assert_eq!(s.unacked_at_exit, 0);
+    assert_eq!(st.stored.len() as u64, m.observations);
+    assert_eq!(m.observations_acked, m.observations);
 }
 
 /// 409 `ahead_of_server` to every post: resyncs back off (each gap at
@@ -321,6 +311,11 @@ async fn ahead_of_server_forever_costs_resyncs_that_back_off() {
         (s.resyncs(), s.count(Route::Post))
     };
     assert!(seen, "only {} resyncs in 60 s", resyncs.len());
+    println!(
+        "ahead forever: {} resyncs, {posts} posts over {:?}",
+        resyncs.len(),
+        resyncs[resyncs.len() - 1] - resyncs[0]
+    );
     assert_backs_off("resyncs", &resyncs, base, max);
     // one post (answered 409) per resync, and the first
     assert!(
@@ -417,6 +412,12 @@ async fn spoiled_acks_cost_backed_off_resyncs_and_lose_nothing() {
         assert!(!resyncs.is_empty(), "{spoil:?}: never resynced");
         assert_eq!(m.resyncs, resyncs.len() as u64, "{spoil:?}");
         // while deciding (the final flush retries at short intervals until its deadline)
+        println!(
+            "{spoil:?}: {} resyncs, {} requests, {} observations, all acknowledged",
+            resyncs.len(),
+            st.requests.len(),
+            m.observations
+        );
         let deciding: Vec<Instant> = resyncs.into_iter().filter(|t| *t < decided_at).collect();
         assert_backs_off(
             &format!("{spoil:?}"),
@@ -426,15 +427,6 @@ async fn spoiled_acks_cost_backed_off_resyncs_and_lose_nothing() {
         );
         assert!(st.count(Route::Get(0)) <= PAGES * (m.decisions as usize + 1));
     }
-}
-
-/// The value of the series `name` on a Prometheus page (0 when absent).
-fn series(page: &str, name: &str) -> u64 {
-    page.lines()
-        .find(|l| l.starts_with(name))
-        .and_then(|l| l.rsplit(' ').next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0)
 }
 
 /// The binary against a 409 `ahead_of_server` forever: its `/metrics` and
@@ -512,6 +504,10 @@ fn the_binary_reports_resyncs_and_logs_them_sparingly() {
         "{v}"
     );
     let lines = stderr.lines().filter(|l| l.contains("resync")).count();
+    println!(
+        "binary, ahead forever: {resyncs} resyncs, {lines} resync lines, {} decisions",
+        v["decisions"]
+    );
     let allowed = (resyncs as f64).log2().floor() as usize + 2;
     assert!(
         lines <= allowed,

@@ -2,12 +2,16 @@
 //! large, that never end, that point the wrong way, or that refuse forever.
 //! It counts every request it gets and every byte of a large body it hands
 //! to the connection, so a test can bound what the agent asked for and what
-//! it read.
+//! it read. Below it, what the tests against it share (waits, the backoff
+//! check, a greedy run against the fake sim).
 
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use tokio::sync::watch;
+
+use super::fake_sim;
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use axum::Json;
 use axum::body::{Body, Bytes};
@@ -15,10 +19,15 @@ use axum::extract::{Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
+use lcx_agent::metrics::AgentMetrics;
+use lcx_agent::policy::greedy::GreedyPolicy;
+use lcx_agent::runner::{RunConfig, run};
 use lcx_proto::LandmarkComplex;
+use lcx_proto::agent_api::RunSummary;
 use lcx_proto::complex::{Delta, Simplex};
 use lcx_proto::server_api::{
-    CODE_AHEAD_OF_SERVER, ComplexSnapshot, DimCounts, ObservationAck, ObservationBatch,
+    CODE_AHEAD_OF_SERVER, ComplexSnapshot, DimCounts, MAX_DELTA_SIMPLICES, ObservationAck,
+    ObservationBatch,
 };
 
 /// The size of a large answer: 400 MB, the probe's.
@@ -103,9 +112,9 @@ pub struct Hostile {
     pub plan: PlanMode,
     /// Every answer (ack or page) says `more: true`.
     pub more_forever: bool,
-    /// With `more_forever`: each page first adds a fresh vertex to the
-    /// complex, so every page carries something new.
-    pub grow_per_page: bool,
+    /// With `more_forever`: each page first adds this many fresh vertices
+    /// to the complex, so every page carries something new.
+    pub grow_per_page: u32,
     pub complex: LandmarkComplex,
     /// (agent, seq) committed.
     pub seen: HashSet<(u64, u64)>,
@@ -200,15 +209,26 @@ impl Hostile {
                 duplicates += 1;
             }
         }
+        let (update, cut) = page_since(&self.complex, batch.since);
         ObservationAck {
             version: self.complex.version(),
             accepted,
             duplicates,
             added: DimCounts::from(added),
-            update: self.complex.delta_since(batch.since),
-            more: self.more_forever,
+            update,
+            more: self.more_forever || cut,
         }
     }
+}
+
+/// The changes after `since`, cut to a page as the real server cuts them;
+/// whether it was cut.
+fn page_since(complex: &LandmarkComplex, since: u64) -> (Delta, bool) {
+    let mut update = complex.delta_since(since);
+    let cut = update.simplices.len() > MAX_DELTA_SIMPLICES;
+    update.simplices.truncate(MAX_DELTA_SIMPLICES);
+    update.to = update.from + update.simplices.len() as u64;
+    (update, cut)
 }
 
 pub type HostileShared = Arc<Mutex<Hostile>>;
@@ -268,18 +288,21 @@ async fn get_complex(State(st): State<HostileShared>, Query(q): Query<SinceQuery
     if since > s.complex.version() {
         return ahead();
     }
-    if s.more_forever && s.grow_per_page {
-        let fresh = 1_000_000 + s.complex.version() as u32;
-        s.complex.insert_observation(&[fresh]).unwrap();
+    if s.more_forever {
+        for _ in 0..s.grow_per_page {
+            let fresh = 1_000_000 + s.complex.version() as u32;
+            s.complex.insert_observation(&[fresh]).unwrap();
+        }
     }
     let c = &s.complex;
+    let (update, cut) = page_since(c, since);
     Json(ComplexSnapshot {
         version: c.version(),
         observations: c.observations(),
         counts: c.counts().into(),
         simplices: None,
-        update: Some(c.delta_since(since)),
-        more: s.more_forever,
+        update: Some(update),
+        more: s.more_forever || cut,
     })
     .into_response()
 }
@@ -316,4 +339,97 @@ pub async fn hostile_server(state: Hostile) -> (String, HostileShared) {
         axum::serve(listener, app).await.unwrap();
     });
     (url, state)
+}
+
+// What the tests against this server share.
+
+/// Waits (at most `limit`, polling) until `f` holds; returns whether it did.
+pub async fn wait_until(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let t = Instant::now();
+    while t.elapsed() < limit {
+        if f() {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    f()
+}
+
+/// Each gap between consecutive `times` is at least the shortest wait an
+/// exponential backoff (`base` doubling to `max`, jitter x [0.5, 1]) allows
+/// after as many failures in a row: a lower bound, which a slow machine only
+/// makes easier to meet.
+pub fn assert_backs_off(what: &str, times: &[Instant], base: Duration, max: Duration) {
+    for (k, pair) in times.windows(2).enumerate() {
+        let floor = base.saturating_mul(1 << k.min(20)).min(max).mul_f64(0.45);
+        let gap = pair[1] - pair[0];
+        assert!(
+            gap >= floor,
+            "{what}: gap {k} was {gap:?}, the backoff allows no less than {floor:?} ({} in all)",
+            times.len()
+        );
+    }
+}
+
+/// Changes the server's behaviour.
+pub fn set(state: &HostileShared, f: impl FnOnce(&mut Hostile)) {
+    f(&mut state.lock().unwrap());
+}
+
+/// A run of `decisions` against the fake sim `sim` and `server`.
+pub fn quick(sim: &str, server: &str, decisions: u64) -> RunConfig {
+    let mut c = RunConfig::new(sim, server);
+    c.max_decisions = Some(decisions);
+    c.server_timeout = Duration::from_millis(500);
+    c.final_flush = Duration::from_secs(10);
+    c
+}
+
+/// A lockstep greedy run of `decisions` against `server`, at most 60 s;
+/// its summary, and when the sim answered its last act (the final flush
+/// comes after).
+pub async fn greedy_run(
+    server: &str,
+    state: &HostileShared,
+    decisions: u64,
+) -> (RunSummary, Instant) {
+    let (sim, sim_state) = fake_sim(u64::MAX, 50).await;
+    let (_tx, rx) = watch::channel(false);
+    let metrics = Arc::new(AgentMetrics::new());
+    let watcher = tokio::spawn(async move {
+        let t = Instant::now();
+        while sim_state.lock().unwrap().acts < decisions && t.elapsed() < Duration::from_secs(60) {
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        Instant::now()
+    });
+    let ran = tokio::time::timeout(
+        Duration::from_secs(60),
+        run(
+            quick(&sim, server, decisions),
+            Box::new(GreedyPolicy::new(1)),
+            metrics.clone(),
+            rx,
+        ),
+    )
+    .await;
+    let Ok(ran) = ran else {
+        let s = state.lock().unwrap();
+        panic!(
+            "{decisions} decisions not done in 60 s: {} made, {} requests ({} pages)",
+            metrics.decisions.load(Relaxed),
+            s.requests.len(),
+            s.count(Route::Get(0)),
+        );
+    };
+    (ran.unwrap(), watcher.await.unwrap())
+}
+
+/// The value of the series `name` on a Prometheus page (0 when absent).
+pub fn series(page: &str, name: &str) -> u64 {
+    page.lines()
+        .find(|l| l.starts_with(name))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
 }
