@@ -28,6 +28,9 @@
 //!   `observations_refused_full`), and the agent masks the observe action
 //!   until an acknowledgement frees room.
 //!
+//! The replica holds at most [`MAX_REPLICA_SIMPLICES`], the first of the
+//! server's log: a server that claims more is paged no further.
+//!
 //! Nothing acknowledged is ever lost (it is on the server), and nothing
 //! that entered the outbox leaves it unacknowledged.
 
