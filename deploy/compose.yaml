@@ -10,8 +10,10 @@
 # `docker compose logs`); the server and the sim keep serving so that the map
 # can be read from the host: curl localhost:7700/complex. Writes need the
 # posting agent's token: the server creates one per agent on first start
-# (the `tokens` volume, owner-only), and each agent reads its own line. Reads
-# are open; the ports are published on the host's loopback only, and
+# (the `tokens` volume, owner-only), and each agent reads its own line. The
+# sim reads the same file (read-only): registering and acting need the
+# agent's token, which makes agent-N agent N in the sim too. Reads are open;
+# the ports are published on the host's loopback only, and
 # LCX_SERVER_PORT=0.0.0.0:7700 publishes the server on every interface.
 
 x-agent: &agent
@@ -87,8 +89,16 @@ services:
       - "${LCX_OBSTACLES:-10}"
       - --destroy
       - "${LCX_DESTROY:-0}"
+      - --tokens
+      - /tokens/tokens
     user: "10001:10001"
     read_only: true
+    # the server writes the tokens file on its first start
+    depends_on:
+      server:
+        condition: service_healthy
+    volumes:
+      - tokens:/tokens:ro
     tmpfs:
       - /tmp
     environment:
