@@ -67,7 +67,10 @@ async fn admit(
         Method::GET | Method::HEAD => {
             matches!(path, "/healthz" | "/metrics")
                 || (path == "/complex"
-                    && req.uri().query().is_some_and(|q| q.contains("since="))
+                    && req
+                        .uri()
+                        .query()
+                        .is_some_and(|q| q.split('&').any(|p| p.starts_with("since=")))
                     && state.is_agent(req.headers()))
         }
         _ => false,
