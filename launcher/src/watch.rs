@@ -87,9 +87,14 @@ pub async fn watch(run: &mut Run, started: Instant) -> Watched {
         {
             break;
         }
-        if let Some(stalled) = stall.check(observations, watched.ticks) {
-            watched.failures.push(stalled);
-            break;
+        match polled.observations {
+            Some(o) => {
+                if let Some(stalled) = stall.check(o, watched.ticks) {
+                    watched.failures.push(stalled);
+                    break;
+                }
+            }
+            None => stall.reset(watched.ticks),
         }
         if started.elapsed() > Duration::from_secs(settings.max_seconds) {
             watched.failures.push(format!(
@@ -116,15 +121,24 @@ fn progress_bar(settings: &RunSettings) -> ProgressBar {
     bar
 }
 
-/// Whether a run still makes progress: the sim tick of the last new
-/// observation seen, against [`RunSettings::stall_ticks`].
+/// Whether a run still makes progress: the sim tick and the time of the
+/// last new observation the server reported, against
+/// [`RunSettings::stall_ticks`]. The server counts what it stored, so an
+/// uplink in backoff or a restarting server looks like a team that stopped
+/// observing; a stall therefore also needs [`STALL_WALL`] of wall time with
+/// the server answering, and the count starts again whenever it does not.
 pub struct Stall {
     limit: Option<u64>,
     policy: PolicyChoice,
     target: u64,
     observations: u64,
     since_tick: u64,
+    since: Instant,
 }
+
+/// The least wall time a stall takes: longer than an agent's longest retry
+/// wait and a server's restart, so neither passes for a stall.
+pub const STALL_WALL: Duration = Duration::from_secs(15);
 
 impl Stall {
     pub fn new(settings: &RunSettings) -> Self {
@@ -134,21 +148,30 @@ impl Stall {
             target: settings.observations,
             observations: 0,
             since_tick: 0,
+            since: Instant::now(),
         }
     }
 
+    /// Starts counting again from `tick`: the server did not answer, or was
+    /// just started again.
+    pub fn reset(&mut self, tick: u64) {
+        self.since_tick = tick;
+        self.since = Instant::now();
+    }
+
     /// Takes the server's observations and the sim's tick now; the failure
-    /// line once the run has gone `stall_ticks` ticks with no new
-    /// observation, saying which policy stopped and what to change.
+    /// line once the run has gone `stall_ticks` ticks (and [`STALL_WALL`])
+    /// with no new observation, saying which policy stopped and what to
+    /// change.
     pub fn check(&mut self, observations: u64, tick: u64) -> Option<String> {
         if observations > self.observations || tick < self.since_tick {
             self.observations = observations;
-            self.since_tick = tick;
+            self.reset(tick);
             return None;
         }
         let limit = self.limit?;
         let idle = tick - self.since_tick;
-        (idle >= limit).then(|| {
+        (idle >= limit && self.since.elapsed() >= STALL_WALL).then(|| {
             format!(
                 "no new observation in {idle} ticks ({:.0} s of robot time) after {} of the {} observations asked for: {}",
                 idle as f64 * f64::from(lcx_proto::drive::DECISION_PERIOD_S),

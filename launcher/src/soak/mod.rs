@@ -226,10 +226,14 @@ async fn drive(
         }
         let polled = run.poll().await;
         let observations = polled.observations.unwrap_or(0);
-        if let (Some(o), Some(tick)) = (polled.observations, polled.tick)
-            && let Some(stalled) = stall.check(o, tick)
-        {
-            return Ok(vec![stalled]);
+        let tick = polled.tick.unwrap_or(0);
+        match polled.observations {
+            Some(o) => {
+                if let Some(stalled) = stall.check(o, tick) {
+                    return Ok(vec![stalled]);
+                }
+            }
+            None => stall.reset(tick),
         }
         if last_log.elapsed() > Duration::from_secs(5) {
             tracing::info!(
@@ -259,6 +263,7 @@ async fn drive(
             kills.server += 1;
             tracing::info!(observations, "SIGKILL the server, then start it again");
             run.kill_server().await?;
+            stall.reset(run.poll().await.tick.unwrap_or(tick));
         } else {
             let victim = kills.agent as usize % settings.agents as usize;
             kills.agent += 1;
