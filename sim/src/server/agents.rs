@@ -186,17 +186,21 @@ impl SimServer {
     }
 
     /// Gives place `idx` to a registering agent, live and due now; returns
-    /// where its body is (its start pose on a place nobody had).
+    /// where its body is: the start pose as the map has it while the body
+    /// stands there, else where it is now.
     fn claim(&self, g: &mut Inner, idx: usize, name: Option<String>) -> Pose {
         let tick = g.tick;
         let fresh = !g.agents[idx].claimed;
-        let start = if fresh {
-            g.world.start_pose(idx)
-        } else {
+        if !fresh {
             // what the previous agent here ran into is not the new one's
             g.world.clear_events(idx);
             g.world.set_action(idx, [0.0; 3]);
-            g.world.pose(idx)
+        }
+        let (put, now) = (g.world.start_pose(idx), g.world.pose(idx));
+        let start = if fresh && (put.x, put.y) == (now.x, now.y) {
+            put
+        } else {
+            now
         };
         tracing::info!(agent = idx, name = ?name, taken_over = !fresh, "agent registered");
         let a = &mut g.agents[idx];
