@@ -49,21 +49,31 @@ use tower::ServiceExt;
 /// Inputs when `LCX_FUZZ_CASES` is not set (a few seconds in a debug build).
 const DEFAULT_CASES: u32 = 256;
 
+/// `LCX_FUZZ_CASES`, or [`DEFAULT_CASES`] when it is not set; panics on 0
+/// or on a value that is not a number (no setting passes without trying).
 fn cases() -> u32 {
-    std::env::var("LCX_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.trim().parse().ok())
-        .unwrap_or(DEFAULT_CASES)
+    match std::env::var("LCX_FUZZ_CASES") {
+        Err(_) => DEFAULT_CASES,
+        Ok(v) => match v.trim().parse() {
+            Ok(n) if n > 0 => n,
+            _ => panic!("LCX_FUZZ_CASES={v:?}: give a number of inputs of 1 or more"),
+        },
+    }
 }
 
+/// `LCX_FUZZ_SEED`, or a fresh seed when it is not set; panics on a value
+/// that is not a decimal u64.
 fn seed() -> u64 {
-    std::env::var("LCX_FUZZ_SEED")
-        .ok()
-        .and_then(|v| v.trim().parse().ok())
-        .unwrap_or_else(|| {
+    match std::env::var("LCX_FUZZ_SEED") {
+        Err(_) => {
             use std::hash::{BuildHasher, RandomState};
             RandomState::new().hash_one("fuzz_http")
-        })
+        }
+        Ok(v) => v
+            .trim()
+            .parse()
+            .unwrap_or_else(|_| panic!("LCX_FUZZ_SEED={v:?} is not a decimal u64")),
+    }
 }
 
 // ---------------------------------------------------------------- routes
@@ -1432,7 +1442,7 @@ fn the_http_api_survives_fuzzed_requests_and_stores_only_what_it_acknowledged() 
         println!("fuzz_http:   {route:<18} {}", counts.join(", "));
     }
     if let Err(e) = result {
-        panic!("fuzz_http: {e}");
+        panic!("fuzz_http (replay with LCX_FUZZ_SEED={seed}): {e}");
     }
     check_final(&mut h).unwrap();
 }

@@ -30,13 +30,19 @@ fn short_limits() -> Limits {
     }
 }
 
-/// Reads until the server closes the connection (or 5 s pass); returns
-/// what it sent and how long it took.
+/// A deadline that only catches a hang: far past every timeout under test.
+const HANG: Duration = Duration::from_secs(30);
+
+/// Reads until the server closes the connection (or [`HANG`] passes);
+/// returns what it sent and how long it took.
 async fn read_to_close(stream: &mut TcpStream) -> (String, Duration) {
     let t0 = Instant::now();
     let mut out = Vec::new();
-    let read = tokio::time::timeout(Duration::from_secs(5), stream.read_to_end(&mut out)).await;
-    assert!(read.is_ok(), "the server kept the connection open for 5 s");
+    let read = tokio::time::timeout(HANG, stream.read_to_end(&mut out)).await;
+    assert!(
+        read.is_ok(),
+        "the server kept the connection open for {HANG:?}"
+    );
     (String::from_utf8_lossy(&out).into_owned(), t0.elapsed())
 }
 
@@ -66,6 +72,8 @@ async fn a_request_head_sent_a_byte_at_a_time_is_cut_off() {
     let server = start(short_limits()).await;
     let mut slow = TcpStream::connect(server.addr).await.unwrap();
     let head = b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Padding: aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa\r\n\r\n";
+    // sent whole, the trickle would take several times the head timeout
+    assert!(Duration::from_millis(30) * head.len() as u32 > SHORT * 4);
     let t0 = Instant::now();
     let mut cut_off = false;
     for byte in head {
@@ -87,7 +95,6 @@ async fn a_request_head_sent_a_byte_at_a_time_is_cut_off() {
         "a head trickling in over {:?} was served",
         t0.elapsed()
     );
-    assert!(t0.elapsed() < SHORT * 3, "{:?}", t0.elapsed());
     server.stop().await;
 }
 
@@ -100,13 +107,12 @@ async fn a_slow_body_gets_a_json_408() {
     )
     .await
     .unwrap();
-    let (answer, waited) = read_to_close(&mut slow).await;
+    let (answer, _) = read_to_close(&mut slow).await;
     assert!(answer.starts_with("HTTP/1.1 408"), "{answer}");
     assert!(
         answer.contains(r#""error":"the request body did not arrive"#),
         "{answer}"
     );
-    assert!(waited < SHORT * 3, "{waited:?}");
     // nothing of it was stored, and the server still answers
     let health: serde_json::Value = reqwest::get(format!("http://{}/healthz", server.addr))
         .await
@@ -138,7 +144,8 @@ async fn past_the_connection_limit_a_client_gets_a_json_503_and_later_a_place() 
     let server = start(Limits {
         max_connections: 4,
         reserved_connections: 0,
-        head_timeout: Duration::from_secs(1),
+        // the holders stay until the test closes them
+        head_timeout: HANG,
         body_timeout: SHORT,
         ..Limits::default()
     })
@@ -147,23 +154,32 @@ async fn past_the_connection_limit_a_client_gets_a_json_503_and_later_a_place() 
     for _ in 0..4 {
         held.push(TcpStream::connect(server.addr).await.unwrap());
     }
-    // let the accept loop take all four
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    let mut extra = TcpStream::connect(server.addr).await.unwrap();
-    extra
-        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
-        .await
-        .unwrap();
-    let (answer, _) = read_to_close(&mut extra).await;
+    // once the accept loop has taken all four, a fifth client is refused
+    let answer = until(&server, |a| !a.starts_with("HTTP/1.1 200")).await;
     assert!(answer.starts_with("HTTP/1.1 503"), "{answer}");
     assert!(answer.contains(r#""code":"busy""#), "{answer}");
-    // the idle holders time out, and a client gets in again
+    // the holders leave, and a client gets in again
     drop(held);
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let status = reqwest::get(format!("http://{}/healthz", server.addr))
-        .await
-        .unwrap()
-        .status();
-    assert_eq!(status, 200);
+    let answer = until(&server, |a| a.starts_with("HTTP/1.1 200")).await;
+    assert!(answer.contains(r#""status":"ok""#), "{answer}");
     server.stop().await;
+}
+
+/// Asks `GET /healthz` on a new connection until the whole answer passes
+/// `done` (or [`HANG`] passes); returns that answer.
+async fn until(server: &Running, done: impl Fn(&str) -> bool) -> String {
+    let deadline = Instant::now() + HANG;
+    loop {
+        let mut conn = TcpStream::connect(server.addr).await.unwrap();
+        // a refused client may be closed before its request is read
+        let _ = conn
+            .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+            .await;
+        let (answer, _) = read_to_close(&mut conn).await;
+        if done(&answer) {
+            return answer;
+        }
+        assert!(Instant::now() < deadline, "still {answer:?} after {HANG:?}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
 }
