@@ -209,14 +209,16 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     .await;
     let waited = t.elapsed();
     assert_eq!(r.tick, 6);
+    // not before the 300 ms timeout; the upper bound only catches a hang
     assert!(
-        waited >= Duration::from_millis(200) && waited < Duration::from_millis(1500),
+        waited >= Duration::from_millis(200) && waited < Duration::from_secs(30),
         "{waited:?}"
     );
     let w = s.world_state();
     assert!(!w.agents[1].live);
     assert_eq!(w.agents[1].action, [0.0; 3]);
-    // once stopped, agent 0 alone drives the clock at full speed
+    // once stopped, agent 0 alone drives the clock at full speed: 20 ticks
+    // in less time than 20 timeouts of a world still waiting for agent 1
     let t = Instant::now();
     for k in 7..=26u64 {
         let r: ActResponse = post(
@@ -227,7 +229,11 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
         .await;
         assert_eq!(r.tick, k);
     }
-    assert!(t.elapsed() < Duration::from_millis(2000));
+    assert!(
+        t.elapsed() < 20 * Duration::from_millis(300),
+        "{:?}",
+        t.elapsed()
+    );
     // agent 1 comes back: live again, the world waits for it again
     // (agent 1 acts first: agent 0 is live and owes an action, so the world waits)
     let c1 = c.clone();
@@ -235,7 +241,7 @@ async fn lockstep_advances_when_all_act_and_times_out_dead_agents() {
     let fb = tokio::spawn(async move {
         post::<ActResponse>(&c1, format!("{b1}/v1/act"), &ActRequest::new(1, [0.0; 3])).await
     });
-    tokio::time::sleep(Duration::from_millis(50)).await;
+    wait_for(|| s.world_state().agents[1].live).await;
     assert_eq!(s.tick(), 26);
     let ra: ActResponse = post(&c, format!("{base}/v1/act"), &ActRequest::new(0, [0.0; 3])).await;
     let rb = fb.await.unwrap();
@@ -289,9 +295,10 @@ async fn realtime_clock_runs_at_50_hz() {
         &RegisterRequest::default(),
     )
     .await;
-    let t = Instant::now();
     let mut last = 0;
-    for _ in 0..5 {
+    let (t0, steps0) = (Instant::now(), s.world_state().step);
+    // about a second of decisions (10 Hz): each answered at a later tick
+    for _ in 0..10 {
         let r: ActResponse = post(
             &c,
             format!("{base}/v1/act"),
@@ -301,12 +308,15 @@ async fn realtime_clock_runs_at_50_hz() {
         assert!(r.tick > last);
         last = r.tick;
     }
-    let el = t.elapsed().as_secs_f64();
-    let steps = s.world_state().step as f64;
-    // about 50 steps per second (generous bounds for a loaded machine)
-    let total = t.elapsed().as_secs_f64() + 0.0;
-    assert!(el > 0.3, "5 decisions at 10 Hz take about 0.5 s, took {el}");
-    assert!(steps / total < 80.0, "{steps} steps in {total} s");
+    let (el, steps) = (t0.elapsed().as_secs_f64(), s.world_state().step - steps0);
+    // 50 physics steps per second, bounded both ways (a 5 Hz or a 100 Hz
+    // clock fails; the slack is for a loaded machine, where late ticks are
+    // skipped rather than run in a burst)
+    let rate = steps as f64 / el;
+    assert!(
+        (30.0..=70.0).contains(&rate),
+        "{steps} steps in {el:.2} s: {rate:.1} per second"
+    );
     let _ = stop.send(());
     handle.await.unwrap().unwrap();
 }
@@ -363,11 +373,14 @@ async fn lockstep_waits_for_the_expected_agents_before_the_first_tick() {
             .await
         }
     });
-    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
-    assert!(
-        !early.is_finished(),
+    // once agent 0's act has reached the world, tick 0 must still hold
+    wait_for(|| s.world_state().agents[0].action == [1.0, 0.0, 0.0]).await;
+    assert_eq!(
+        s.tick(),
+        0,
         "tick 0 advanced before the second agent registered"
     );
+    assert!(!early.is_finished());
     let second = s
         .register(lcx_proto::sim_api::RegisterRequest::default())
         .await
@@ -453,8 +466,9 @@ async fn lockstep_runs_the_other_agents_through_a_hold() {
         let s = s.clone();
         async move { s.act(ActRequest::new(0, [0.0; 3])).await.unwrap() }
     });
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    assert!(!next.is_finished(), "tick 10 advanced without agent 1");
+    wait_for(|| s.world_state().agents[0].action == [0.0; 3]).await;
+    assert_eq!(s.tick(), 10, "tick 10 advanced without agent 1");
+    assert!(!next.is_finished());
     assert_eq!(s.act(ActRequest::new(1, [0.0; 3])).await.unwrap().tick, 11);
     assert_eq!(next.await.unwrap().tick, 11);
 }
@@ -807,4 +821,14 @@ async fn in_turn_answers_come_in_id_order_within_a_tick() {
     let zero = act(0);
     assert_eq!(one.await.unwrap().tick, 7);
     drop(zero);
+}
+
+/// Waits until `done` holds (checked every few ms); the deadline only
+/// catches a hang.
+async fn wait_for(done: impl Fn() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !done() {
+        assert!(Instant::now() < deadline, "not within 30 s");
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
 }
