@@ -316,14 +316,32 @@ pub struct Proxy {
     pub lossy: Arc<AtomicBool>,
 }
 
+/// The seed of the proxy's kills: `LCX_FUZZ_SEED` (a decimal u64) or a
+/// fresh one, printed either way (a failing test shows it). The draws
+/// replay with the seed; which chunk meets which draw still depends on
+/// timing.
+fn proxy_seed() -> u64 {
+    let seed = match std::env::var("LCX_FUZZ_SEED") {
+        Ok(v) => v
+            .trim()
+            .parse()
+            .unwrap_or_else(|_| panic!("LCX_FUZZ_SEED={v:?} is not a decimal u64")),
+        Err(_) => rand::random(),
+    };
+    println!("lossy proxy: LCX_FUZZ_SEED={seed}");
+    seed
+}
+
 /// Forwards to `upstream`; each chunk in either direction kills the
-/// connection with probability `p` while `lossy` is on.
+/// connection with probability `p` while `lossy` is on, drawn from one
+/// seeded generator ([`proxy_seed`]).
 pub async fn proxy(upstream: String, p: f64) -> Proxy {
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
     let killed = Arc::new(AtomicU64::new(0));
     let up = Arc::new(std::sync::Mutex::new(upstream));
     let lossy = Arc::new(AtomicBool::new(true));
+    let draws = Arc::new(Mutex::new(rand::rngs::StdRng::seed_from_u64(proxy_seed())));
     let (k, u, l) = (killed.clone(), up.clone(), lossy.clone());
     tokio::spawn(async move {
         loop {
@@ -331,15 +349,21 @@ pub async fn proxy(upstream: String, p: f64) -> Proxy {
                 return;
             };
             let target = u.lock().unwrap().clone();
-            let (k, l) = (k.clone(), l.clone());
+            let (k, l, d) = (k.clone(), l.clone(), draws.clone());
             tokio::spawn(async move {
                 let Ok(server) = TcpStream::connect(&target).await else {
                     return;
                 };
                 let (cr, cw) = client.into_split();
                 let (sr, sw) = server.into_split();
-                let up = tokio::spawn(pump(cr, sw, p, k.clone(), l.clone()));
-                pump(sr, cw, p, k, l).await;
+                let kill = Kill {
+                    p,
+                    killed: k,
+                    lossy: l,
+                    draws: d,
+                };
+                let up = tokio::spawn(pump(cr, sw, kill.clone()));
+                pump(sr, cw, kill).await;
                 up.abort();
             });
         }
@@ -352,15 +376,22 @@ pub async fn proxy(upstream: String, p: f64) -> Proxy {
     }
 }
 
-/// Copies `from` to `to` chunk by chunk until either side closes, or until a
-/// chunk draws the kill (probability `p` while `lossy` is on): then both
-/// halves are dropped without forwarding it.
-async fn pump(
-    mut from: tokio::net::tcp::OwnedReadHalf,
-    mut to: tokio::net::tcp::OwnedWriteHalf,
+/// How a connection of the proxy is killed: with probability `p` per
+/// chunk while `lossy` is on, drawn from `draws`.
+#[derive(Clone)]
+struct Kill {
     p: f64,
     killed: Arc<AtomicU64>,
     lossy: Arc<AtomicBool>,
+    draws: Arc<Mutex<rand::rngs::StdRng>>,
+}
+
+/// Copies `from` to `to` chunk by chunk until either side closes, or until a
+/// chunk draws the kill: then both halves are dropped without forwarding it.
+async fn pump(
+    mut from: tokio::net::tcp::OwnedReadHalf,
+    mut to: tokio::net::tcp::OwnedWriteHalf,
+    kill: Kill,
 ) {
     let mut buf = vec![0u8; 1 << 16];
     loop {
@@ -368,8 +399,8 @@ async fn pump(
             Ok(0) | Err(_) => return,
             Ok(n) => n,
         };
-        if lossy.load(Relaxed) && rand::rng().random_bool(p) {
-            killed.fetch_add(1, Relaxed);
+        if kill.lossy.load(Relaxed) && kill.draws.lock().unwrap().random_bool(kill.p) {
+            kill.killed.fetch_add(1, Relaxed);
             return;
         }
         if to.write_all(&buf[..n]).await.is_err() {
