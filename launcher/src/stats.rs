@@ -18,8 +18,22 @@ pub fn mean_ci(values: &[f64]) -> (f64, f64) {
         return (mean, 0.0);
     }
     let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-    let t = T975.get(n - 2).copied().unwrap_or(1.96);
-    (mean, t * (var / n as f64).sqrt())
+    (mean, t975(n - 1) * (var / n as f64).sqrt())
+}
+
+/// The two-sided 97.5% quantile of Student's t with `df` degrees of
+/// freedom: the table up to 30, then the Cornish-Fisher expansion around
+/// the normal quantile (within 1e-4 of the exact value from 31 on: 2.0227
+/// at 39, 2.0086 at 50, 1.9840 at 100).
+fn t975(df: usize) -> f64 {
+    if let Some(&t) = T975.get(df.wrapping_sub(1)) {
+        return t;
+    }
+    let (z, v): (f64, f64) = (1.959_964, df as f64);
+    let (z3, z5, z7) = (z * z * z, z.powi(5), z.powi(7));
+    z + (z3 + z) / (4.0 * v)
+        + (5.0 * z5 + 16.0 * z3 + 3.0 * z) / (96.0 * v * v)
+        + (3.0 * z7 + 19.0 * z5 + 17.0 * z3 - 15.0 * z) / (384.0 * v * v * v)
 }
 
 #[cfg(test)]
@@ -33,5 +47,19 @@ mod tests {
         // s = 1.2910, s/sqrt(4) = 0.6455, t(3) = 3.182
         assert!((h - 3.182 * 0.645_497).abs() < 1e-3, "{h}");
         assert_eq!(mean_ci(&[7.0]), (7.0, 0.0));
+    }
+
+    #[test]
+    fn the_quantile_past_the_table_is_students_not_the_normal() {
+        for (df, exact) in [
+            (30, 2.0423),
+            (31, 2.0395),
+            (39, 2.0227),
+            (50, 2.0086),
+            (100, 1.9840),
+        ] {
+            assert!((t975(df) - exact).abs() < 5e-4, "t975({df}) = {}", t975(df));
+        }
+        assert!(t975(100_000) > 1.95996 && t975(100_000) < 1.9601);
     }
 }
