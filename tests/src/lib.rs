@@ -3,7 +3,9 @@
 //!
 //! The binaries are the workspace's own debug builds (`target/debug/`);
 //! `scripts/test.sh` builds them (`cargo build --workspace --bins`) before
-//! running the tests. A missing binary is a clear failure, never a skip.
+//! running the tests. A missing binary is a clear failure, never a skip; a
+//! missing tool (Chromium) is a failure under CI and a reported skip
+//! elsewhere ([`skip`]).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -97,4 +99,54 @@ pub fn terminate(child: &mut Child, grace: Duration) -> bool {
     let _ = child.kill();
     let _ = child.wait();
     false
+}
+
+/// Whether this is CI's run (`CI=true`, which CI sets): there every test
+/// must run, and a missing tool is a failure rather than a skip.
+pub fn in_ci() -> bool {
+    std::env::var("CI")
+        .is_ok_and(|v| matches!(v.trim().to_ascii_lowercase().as_str(), "true" | "1" | "yes"))
+}
+
+/// Says that `test` cannot run here because of `why`; the caller returns
+/// right after. Under CI ([`in_ci`]) it panics with that instead. Elsewhere
+/// it prints one line to stderr and appends it to the file `LCX_SKIP_LOG`
+/// names, if any (`scripts/test.sh` prints that file in its final summary).
+pub fn skip(test: &str, why: &str) {
+    assert!(
+        !in_ci(),
+        "required under CI=true, but {test} cannot run: {why}"
+    );
+    let line = format!("SKIPPED {test}: {why}");
+    eprintln!("{line}");
+    if let Ok(path) = std::env::var("LCX_SKIP_LOG") {
+        use std::io::Write as _;
+        let written = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .and_then(|mut f| writeln!(f, "cargo test: {line}"));
+        if let Err(e) = written {
+            eprintln!("cannot append to LCX_SKIP_LOG={path}: {e}");
+        }
+    }
+}
+
+/// `text` without the terminal colour sequences (`ESC [ ... m`) the
+/// binaries' logs carry.
+pub fn strip_ansi(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }

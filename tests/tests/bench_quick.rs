@@ -5,7 +5,7 @@
 use std::process::Command;
 use std::time::SystemTime;
 
-use lcx_tests::binary;
+use lcx_tests::{binary, strip_ansi};
 
 const OBS: usize = 40;
 
@@ -150,10 +150,18 @@ fn quick_sweep_writes_consistent_csvs_and_plots_and_resumes() {
     // A second run finds everything done and redoes nothing.
     let marker = out.join("runs/occ-0/lcca/seed-1/summary.json");
     let before: SystemTime = std::fs::metadata(&marker).unwrap().modified().unwrap();
-    let log = run_bench(&out);
+    let log = strip_ansi(&run_bench(&out));
+    let sweep_line = log
+        .lines()
+        .find(|l| l.contains(" sweep ") || l.ends_with(" sweep"))
+        .unwrap_or_else(|| panic!("no sweep line:\n{log}"));
     assert!(
-        log.contains("already_done") && log.contains("12"),
-        "resume not reported:\n{log}"
+        sweep_line.contains("runs=12") && sweep_line.contains("already_done=12"),
+        "resume not reported as 12 of 12 runs done: {sweep_line}\n{log}"
+    );
+    assert!(
+        !log.contains("run finished"),
+        "a run was started on a finished folder:\n{log}"
     );
     assert_eq!(
         std::fs::metadata(&marker).unwrap().modified().unwrap(),

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use lcx_tests::{bin_dir, binary};
+use lcx_tests::{bin_dir, binary, strip_ansi};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
@@ -66,27 +66,103 @@ fn alive(pid: u32) -> bool {
         .unwrap_or(false)
 }
 
-/// Waits until `lcx` has started its server, sim and 4 agents and the
-/// server has committed observations; returns the children.
+/// A generous deadline: it only catches a run that hangs.
+const HANG: Duration = Duration::from_secs(120);
+
+/// Waits until `lcx` has started its server, sim and 4 agents, the server
+/// holds a few observations, and `lcx up`'s watch has read the curve since;
+/// returns the children.
 fn wait_until_running(lcx: &Child, out: &Path) -> Vec<(u32, String)> {
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
+    let deadline = Instant::now() + HANG;
+    let (kids, server) = loop {
         let kids = children(lcx.id());
         let agents = kids
             .iter()
             .filter(|(_, c)| c.starts_with("lcx-agent"))
             .count();
-        let observed = std::fs::read_to_string(out.join("server.log"))
-            .is_ok_and(|log| log.contains("lcx-server listening"))
-            && std::fs::read_to_string(out.join("agent-0.log"))
-                .is_ok_and(|log| log.contains("registered"));
-        if agents == 4 && kids.len() >= 6 && observed {
-            // let the run commit a few observations and the watch read a curve
-            std::thread::sleep(Duration::from_secs(6));
-            return kids;
+        let server = std::fs::read_to_string(out.join("server.log"))
+            .ok()
+            .and_then(|log| server_url(&log));
+        if let Some(server) = server
+            && agents == 4
+            && kids.len() >= 6
+        {
+            break (kids, server);
         }
         assert!(Instant::now() < deadline, "the run did not start: {kids:?}");
         std::thread::sleep(Duration::from_millis(200));
+    };
+    let http = reqwest::blocking::Client::builder()
+        .timeout(Duration::from_secs(5))
+        .build()
+        .unwrap();
+    let until = |what: &str, done: &dyn Fn() -> bool| {
+        while !done() {
+            assert!(Instant::now() < deadline, "{what} within {HANG:?}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    until("the server held no observations", &|| {
+        observations(&http, &server) >= 5
+    });
+    let reads = curve_reads(&http, &server);
+    until("lcx up's watch did not read the curve", &|| {
+        curve_reads(&http, &server) > reads
+    });
+    kids
+}
+
+/// The server's URL from its log line `lcx-server listening addr=HOST:PORT`.
+fn server_url(log: &str) -> Option<String> {
+    let log = strip_ansi(log);
+    let line = log.lines().find(|l| l.contains("lcx-server listening"))?;
+    let addr = line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("addr="))?;
+    Some(format!("http://{addr}"))
+}
+
+/// Observations the server holds (0 while it does not answer).
+fn observations(http: &reqwest::blocking::Client, server: &str) -> u64 {
+    http.get(format!("{server}/healthz"))
+        .send()
+        .and_then(|r| r.json::<serde_json::Value>())
+        .ok()
+        .and_then(|h| h["observations"].as_u64())
+        .unwrap_or(0)
+}
+
+/// Answered `GET /complex/curve` requests, by the server's own counter.
+fn curve_reads(http: &reqwest::blocking::Client, server: &str) -> u64 {
+    let text = http
+        .get(format!("{server}/metrics"))
+        .send()
+        .and_then(|r| r.text())
+        .unwrap_or_default();
+    text.lines()
+        .filter(|l| {
+            l.starts_with("lcx_http_requests_total{")
+                && l.contains(r#"route="/complex/curve""#)
+                && l.contains(r#"method="GET""#)
+                && l.contains(r#"status="200""#)
+        })
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum::<f64>() as u64
+}
+
+/// Waits (up to [`HANG`]) until none of `kids` is alive.
+fn wait_until_gone(kids: &[(u32, String)], after: &str) {
+    let deadline = Instant::now() + HANG;
+    loop {
+        let left: Vec<&(u32, String)> = kids.iter().filter(|(pid, _)| alive(*pid)).collect();
+        if left.is_empty() {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "still running {HANG:?} after {after}: {left:?}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
     }
 }
 
@@ -95,7 +171,7 @@ fn with_restart_server_a_killed_server_comes_back_and_the_run_finishes() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let lcx = start_up_with(&out, &["--observations", "150", "--restart-server"]);
-    let deadline = Instant::now() + Duration::from_secs(120);
+    let deadline = Instant::now() + HANG;
     let server = loop {
         let kids = children(lcx.id());
         let started = std::fs::read_to_string(out.join("agent-0.log"))
@@ -179,10 +255,7 @@ fn a_killed_server_is_reported_and_the_outputs_are_still_written() {
         "the curve read during the run was not kept:\n{curve}"
     );
     // Nothing of the run is left behind.
-    std::thread::sleep(Duration::from_secs(1));
-    for (pid, comm) in &kids {
-        assert!(!alive(*pid), "{comm} ({pid}) still runs after lcx exited");
-    }
+    wait_until_gone(&kids, "lcx exited");
 }
 
 #[test]
@@ -193,16 +266,5 @@ fn children_stop_by_themselves_when_lcx_is_killed() {
     let kids = wait_until_running(&lcx, &out);
     lcx.kill().unwrap(); // SIGKILL: no handler runs in lcx
     lcx.wait().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let left: Vec<&(u32, String)> = kids.iter().filter(|(pid, _)| alive(*pid)).collect();
-        if left.is_empty() {
-            break;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "orphans still running 30 s after lcx was killed: {left:?}"
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    wait_until_gone(&kids, "lcx was killed");
 }

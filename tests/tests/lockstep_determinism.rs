@@ -8,6 +8,12 @@
 //! answering them in id order, the delayed run's agents decide on replicas
 //! that miss their last answers, and the two curves part within a few
 //! dozen observations.
+//!
+//! The LCCA curve is also compared with a committed one,
+//! `tests/fixtures/lockstep-lcca-seed4.csv`, so that "the same on any
+//! machine" is checked across machines, not only between two runs on one.
+//! A change that means to change the run rewrites it:
+//! `LCX_WRITE_FIXTURES=1 cargo test -p lcx-tests --test lockstep_determinism`.
 
 use std::path::Path;
 use std::process::Command;
@@ -34,7 +40,18 @@ fn up(policy: &str, out: &Path, extra: &[&str]) -> serde_json::Value {
     serde_json::from_str(&summary).expect("summary.json parses")
 }
 
-fn same_run_pinned_and_delayed(policy: &str) {
+/// The first line where `a` and `b` differ, both sides shown.
+fn first_difference(a: &str, b: &str, names: [&str; 2]) -> String {
+    a.lines()
+        .zip(b.lines())
+        .enumerate()
+        .find(|(_, (x, y))| x != y)
+        .map(|(i, (x, y))| format!("line {}: {}: {x}\n{}: {y}", i + 1, names[0], names[1]))
+        .unwrap_or_else(|| "one curve is longer".into())
+}
+
+/// Returns the pinned run's curve.csv.
+fn same_run_pinned_and_delayed(policy: &str) -> String {
     let dir = tempfile::tempdir().unwrap();
     let (pinned, delayed) = (dir.path().join("pinned"), dir.path().join("delayed"));
     let a = up(policy, &pinned, &["--cpus", "0"]);
@@ -44,12 +61,7 @@ fn same_run_pinned_and_delayed(policy: &str) {
     let rows = curve_a.lines().filter(|l| !l.starts_with('#')).count() - 1;
     assert_eq!(rows.to_string(), TARGET, "the curve stops at the target");
     if curve_a != curve_b {
-        let first = curve_a
-            .lines()
-            .zip(curve_b.lines())
-            .find(|(x, y)| x != y)
-            .map(|(x, y)| format!("pinned: {x}\ndelayed: {y}"))
-            .unwrap_or_else(|| "one curve is longer".into());
+        let first = first_difference(&curve_a, &curve_b, ["pinned", "delayed"]);
         panic!("{policy}: the curves differ; first difference\n{first}");
     }
     assert_eq!(a["ticks_at_target"], b["ticks_at_target"]);
@@ -60,11 +72,26 @@ fn same_run_pinned_and_delayed(policy: &str) {
         "the proxy delayed nothing: {}",
         b["faults"]
     );
+    curve_a
 }
 
 #[test]
-fn lcca_runs_are_byte_identical_pinned_and_with_a_slow_server() {
-    same_run_pinned_and_delayed("lcca");
+fn lcca_runs_are_byte_identical_pinned_and_with_a_slow_server_and_to_the_committed_curve() {
+    let curve = same_run_pinned_and_delayed("lcca");
+    let fixture = repo_root().join("tests/fixtures/lockstep-lcca-seed4.csv");
+    if std::env::var_os("LCX_WRITE_FIXTURES").is_some() {
+        std::fs::write(&fixture, &curve).unwrap();
+        eprintln!("wrote {}", fixture.display());
+    }
+    let committed =
+        std::fs::read_to_string(&fixture).unwrap_or_else(|e| panic!("{}: {e}", fixture.display()));
+    if curve != committed {
+        let first = first_difference(&committed, &curve, ["committed", "this machine"]);
+        panic!(
+            "the lockstep LCCA run differs from the committed curve {}; first difference\n{first}",
+            fixture.display()
+        );
+    }
 }
 
 #[test]

@@ -15,8 +15,9 @@
 //! LCX_VIEWER_WAIT_S=5 LCX_VIEWER_SCREENSHOT=docs/viewer.png cargo test -p lcx-tests
 //! --test viewer_browser` (after `cargo build --release`).
 //!
-//! Skipped, with a message, only where no Chromium is installed
-//! (`scripts/test.sh` installs Debian's `chromium` where it can).
+//! Without Chromium it fails under `CI=true` and is skipped elsewhere, with
+//! one line in `scripts/test.sh`'s final summary (see `lcx_tests::skip`;
+//! `scripts/test.sh` installs Debian's `chromium` where it can).
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -248,8 +249,9 @@ fn start_lcx_up(dir: &std::path::Path) -> (String, Guard) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_viewer_shows_the_servers_complex_live_and_resumes_after_a_reload() {
     let Some(chrome) = chromium() else {
-        eprintln!(
-            "SKIPPED: no Chromium found (install Debian's `chromium`, or set LCX_CHROMIUM); the viewer was not tested in a browser"
+        lcx_tests::skip(
+            "viewer_browser",
+            "no Chromium found (install Debian's `chromium`, or set LCX_CHROMIUM); the viewer was not tested in a browser",
         );
         return;
     };
