@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The docker compose deployment, end to end, on this machine (run by
-# scripts/test.sh when a Docker engine answers; skipped with a message when
-# not). Steps:
+# scripts/test.sh when a Docker engine answers; without one, scripts/test.sh
+# fails under CI=true and lists the skip in its summary elsewhere; run by
+# hand without one, this script stops at once saying so). Steps:
 #   1. build lcx:local offline (deploy/build-images.sh; LCX_PROFILE=debug by
 #      default here: the binaries the test suite already built);
 #   2. a short run on a project of its own: the agents stop by themselves at
@@ -39,6 +40,7 @@ cleanup() {
 trap cleanup EXIT
 
 fail() { echo "test-compose: FAILED: $*" >&2; exit 1; }
+docker info >/dev/null 2>&1 || fail "no Docker engine answers \`docker info\` here"
 figure() { echo "figure: $*"; }
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 get() { curl -sf --max-time 10 "http://127.0.0.1:$SERVER_PORT$1"; }

@@ -9,7 +9,10 @@
 # and final stats; its whole log is fuzz/artifacts/TARGET/last-run.log and a
 # crashing input is saved under fuzz/artifacts/TARGET/ (replay it with
 # `cargo fuzz run --fuzz-dir fuzz -O TARGET FILE`). The corpus grows in
-# fuzz/corpus/TARGET (not in git), seeded from fuzz/seeds/TARGET.
+# fuzz/corpus/TARGET (not in git), seeded from fuzz/seeds/TARGET. Each run
+# prints libFuzzer's random seed (`INFO: Seed: N`); LCX_FUZZ_SEED=N makes
+# the runs use N (libFuzzer's -seed=N), as it does for the property fuzzers
+# in `cargo test`. SECONDS_PER_TARGET must be 1 or more.
 #
 # cargo-fuzz passes nightly-only flags (-Zsanitizer=address); the project's
 # stable toolchain accepts them with RUSTC_BOOTSTRAP=1, set here for these
@@ -20,6 +23,11 @@ cd "$(dirname "$0")/.."
 
 secs=${1:-60}
 [ $# -gt 0 ] && shift
+[[ "$secs" =~ ^[0-9]+$ && "$secs" -gt 0 ]] || { echo "fuzz.sh: SECONDS_PER_TARGET must be 1 or more, got '$secs'" >&2; exit 2; }
+if [[ -n "${LCX_FUZZ_SEED:-}" && ! "$LCX_FUZZ_SEED" =~ ^[0-9]+$ ]]; then
+    echo "fuzz.sh: LCX_FUZZ_SEED must be a decimal number, got '$LCX_FUZZ_SEED'" >&2
+    exit 2
+fi
 targets=("$@")
 [ ${#targets[@]} -gt 0 ] || targets=(batch_decode complex_ops)
 
@@ -35,6 +43,8 @@ for t in "${targets[@]}"; do
     fi
     extra=()
     [ -f "fuzz/$t.dict" ] && extra+=("-dict=fuzz/$t.dict")
+    # libFuzzer takes a 32-bit seed: the low 32 bits
+    [ -n "${LCX_FUZZ_SEED:-}" ] && extra+=("-seed=$(( LCX_FUZZ_SEED & 0xFFFFFFFF ))")
     echo "== $t: ${secs} s"
     # -timeout: an input taking over 10 s is reported as a hang (a finding too)
     if ! cargo fuzz run --fuzz-dir fuzz -O "$t" "fuzz/corpus/$t" -- \
@@ -43,7 +53,7 @@ for t in "${targets[@]}"; do
         status=1
         echo "== $t: CRASH (see fuzz/artifacts/$t/last-run.log)"
     fi
-    grep -E '^#[0-9]+[[:space:]]+(INITED|DONE)|^stat::|^Done|SUMMARY|panicked|deadly signal|Test unit written' \
+    grep -E '^INFO: Seed:|^#[0-9]+[[:space:]]+(INITED|DONE)|^stat::|^Done|SUMMARY|panicked|deadly signal|Test unit written' \
         "fuzz/artifacts/$t/last-run.log" | tail -n 12
 done
 exit $status

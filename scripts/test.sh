@@ -7,9 +7,43 @@
 # PyPI; then, where a Docker engine answers, the docker compose deployment
 # end to end (deploy/test-compose.sh). Debian's chromium is installed first
 # (as root, with apt-get) for the live viewer's browser test.
+#
+# Under CI=true (CI sets it) every part is required: a missing Chromium,
+# Docker engine, gudhi or agent binary fails the run with a message saying
+# which. Elsewhere a part that cannot run is skipped, and every skip (of
+# this script, of a Rust test through lcx_tests::skip, of pytest) is listed
+# in the final summary, one line each.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
+
+CI_RUN=0
+case "${CI:-}" in true | TRUE | True | 1 | yes) CI_RUN=1 ;; esac
+# every part appends the tests it skipped here; printed at the end, whatever the outcome
+LCX_SKIP_LOG="$(mktemp)"
+export LCX_SKIP_LOG
+STARTED=$(date +%s)
+summary() {
+    local rc=$?
+    echo "== summary: $(( $(date +%s) - STARTED )) s, exit $rc"
+    if [[ -s "$LCX_SKIP_LOG" ]]; then
+        echo "skipped (each would fail under CI=true):"
+        sed 's/^/  /' "$LCX_SKIP_LOG"
+    elif [[ $rc == 0 ]]; then
+        echo "nothing skipped"
+    fi
+    rm -f "$LCX_SKIP_LOG"
+}
+trap summary EXIT
+# skipped WHAT: a part that cannot run here; fatal under CI=true
+skipped() {
+    if [[ $CI_RUN == 1 ]]; then
+        echo "FAILED: required under CI=true: $1" >&2
+        exit 1
+    fi
+    echo "SKIPPED: $1"
+    echo "test.sh: SKIPPED $1" >> "$LCX_SKIP_LOG"
+}
 
 echo "== set-up: Python venv with onnxruntime"
 ORT_DYLIB_PATH="$(scripts/setup-python.sh | tail -n 1)"
@@ -23,10 +57,18 @@ elif [[ $(id -u) == 0 ]] && command -v apt-get >/dev/null 2>&1; then
     export DEBIAN_FRONTEND=noninteractive
     apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1 \
         || { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1; } \
-        || echo "WARNING: could not install Debian's chromium: the viewer's browser test will be SKIPPED"
-    command -v chromium >/dev/null 2>&1 && echo "chromium installed: $(command -v chromium)"
+        || echo "WARNING: could not install Debian's chromium"
+    if command -v chromium >/dev/null 2>&1; then
+        echo "chromium installed: $(command -v chromium)"
+    elif [[ $CI_RUN == 1 ]]; then
+        echo "FAILED: required under CI=true: Chromium for tests/tests/viewer_browser.rs (apt-get install chromium failed)" >&2
+        exit 1
+    fi
+elif [[ $CI_RUN == 1 ]]; then
+    echo "FAILED: required under CI=true: Chromium for tests/tests/viewer_browser.rs (none installed, no root apt-get)" >&2
+    exit 1
 else
-    echo "WARNING: no chromium and no root apt-get to install it: the viewer's browser test will be SKIPPED"
+    echo "WARNING: no chromium and no root apt-get to install it: the viewer's browser test will be skipped"
 fi
 
 echo "== cargo fmt --check (the workspace and the bindings)"
@@ -62,5 +104,5 @@ if docker info >/dev/null 2>&1; then
     # the debug binaries the steps above built, not a release build of its own
     LCX_PROFILE=debug LCX_BIN_DIR="$ROOT/target/debug" deploy/test-compose.sh
 else
-    echo "SKIPPED: no Docker engine answers \`docker info\` here; deploy/test-compose.sh did not run"
+    skipped "deploy/test-compose.sh: no Docker engine answers \`docker info\` here"
 fi
