@@ -28,7 +28,7 @@ CRATES = ["common", "proto", "server", "sim", "agent", "launcher", "faults", "te
 
 def strip(text: str) -> str:
     """Code without comments, strings and trailing #[cfg(test)] modules."""
-    cut = re.search(r"^#\[cfg\(test\)\]\s*\n\s*mod \w+\s*\{", text, re.M)
+    cut = re.search(r"^#\[cfg\(test\)\]\s*\n\s*(?:pub(?:\(\w+\))? )?mod \w+\s*[{;]", text, re.M)
     if cut:
         text = text[: cut.start()]
     text = re.sub(r"//[^\n]*", "", text)
