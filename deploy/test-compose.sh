@@ -127,6 +127,11 @@ code=$(curl -s -o /dev/null -w '%{http_code}' --max-time 10 -X POST -H 'Content-
     -d '{"agent":0,"observations":[{"seq":999999,"landmarks":[1]}]}' "http://127.0.0.1:$SERVER_PORT/v1/observations")
 [[ "$code" == 401 ]] || fail "a post without a token got $code, not 401"
 figure "a post as agent 0 without its token: 401"
+# and so does the sim: a registration from the host without a token is refused
+code=$(curl -s -o /dev/null -w '%{http_code}' --max-time 10 -X POST -H 'Content-Type: application/json' \
+    -d '{}' "http://127.0.0.1:$SIM_PORT/v1/register")
+[[ "$code" == 401 ]] || fail "a sim registration without a token got $code, not 401"
+figure "a sim registration without a token: 401"
 
 # --- 4. server restart, then SIGKILL -----------------------------------------
 # survives WHAT CMD...: runs CMD against the server, then checks that every

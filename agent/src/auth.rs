@@ -1,7 +1,11 @@
-//! The agent's token for a server started with `--tokens`: given directly
-//! (`--token`, `LCX_TOKEN`) or read from the tokens file for this agent's id
-//! (`--tokens-file`, `LCX_TOKENS_FILE`), which is known only after
-//! registration with the sim.
+//! The agent's token for a server (and a sim) started with `--tokens`: given
+//! directly (`--token`, `LCX_TOKEN`) or read from the tokens file's line for
+//! this agent's id (`--tokens-file`, `LCX_TOKENS_FILE`). With `--agent-id`
+//! (the launcher and the compose file always pass it) the id is known before
+//! registration, and the token is read then and sent with it: a sim with
+//! tokens registers an agent only with its token. Without `--agent-id` the
+//! id is the one the sim assigns, so the token is read only after
+//! registration (a sim with tokens refuses that registration).
 
 use std::path::Path;
 use std::sync::Arc;
