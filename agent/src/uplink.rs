@@ -5,7 +5,7 @@
 //!   (`POST /v1/observations`), and what is queued meanwhile goes with the
 //!   next one.
 //! - Every request has a timeout; failures back off exponentially with
-//!   jitter ([`Backoff`]) and are retried, and the driving loop never waits
+//!   jitter ([`Backoff`](crate::backoff::Backoff)) and are retried, and the driving loop never waits
 //!   for the network (it only takes the outbox lock to encode and to push).
 //! - A replica marked stale is rebuilt from `GET /complex?since=0`. Rebuilds
 //!   back off too (a backoff of their own, reset only by an ack that applies
