@@ -135,7 +135,10 @@ def test_the_trainer_bench_times_whole_updates_and_accounts_for_the_time(monkeyp
     assert len(updates_seen) == 3, "one warm-up update, then the 2 measured"
     # 2 worlds x 4 agents x 16 decisions per update, less the reset steps
     assert 0 < res["agent_steps"] <= 2 * 2 * 4 * 16
-    assert res["agent_steps_per_s"] == pytest.approx(res["agent_steps"] / res["wall_s"], rel=0.02, abs=0.1)
+    # wall_s is rounded to 0.01 s: the rate must lie within what that rounding allows
+    low_wall, high_wall = max(res["wall_s"] - 0.005, 1e-9), res["wall_s"] + 0.005
+    rate = res["agent_steps_per_s"]
+    assert res["agent_steps"] / high_wall - 0.1 <= rate <= res["agent_steps"] / low_wall + 0.1, res
     sec = res["seconds"]
     assert ours["minibatch"][1] > 0 and ours["advantages"][1] > 0, ours
     assert sec["minibatch_s"] == pytest.approx(ours["minibatch"][0], rel=0.05, abs=0.011), (sec, ours)
