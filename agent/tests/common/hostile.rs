@@ -192,23 +192,8 @@ impl Hostile {
 
     /// Commits the batch; returns the ack an honest server would send.
     fn commit(&mut self, batch: &ObservationBatch) -> ObservationAck {
-        let mut added = [0u64; 3];
-        let (mut accepted, mut duplicates) = (0, 0);
-        for o in &batch.observations {
-            if self.seen.insert((batch.agent, o.seq)) {
-                let a = self.complex.insert_observation(&o.landmarks).unwrap();
-                for (sum, n) in added.iter_mut().zip(a.new) {
-                    *sum += n;
-                }
-                let mut ids = o.landmarks.clone();
-                ids.sort_unstable();
-                ids.dedup();
-                self.stored.push(((batch.agent, o.seq), ids));
-                accepted += 1;
-            } else {
-                duplicates += 1;
-            }
-        }
+        let (accepted, duplicates, added) =
+            super::store_batch(&mut self.complex, &mut self.seen, &mut self.stored, batch);
         let (update, cut) = page_since(&self.complex, batch.since);
         ObservationAck {
             version: self.complex.version(),

@@ -94,23 +94,9 @@ async fn post_obs(State(st): State<Shared>, Json(batch): Json<ObservationBatch>)
     if batch.since > s.complex.version() {
         return (StatusCode::CONFLICT, "{\"error\":\"ahead\"}").into_response();
     }
-    let mut added = [0u64; 3];
-    let (mut accepted, mut duplicates) = (0, 0);
-    for o in &batch.observations {
-        if s.seen.insert((batch.agent, o.seq)) {
-            let a = s.complex.insert_observation(&o.landmarks).unwrap();
-            for (sum, n) in added.iter_mut().zip(a.new) {
-                *sum += n;
-            }
-            let mut ids = o.landmarks.clone();
-            ids.sort_unstable();
-            ids.dedup();
-            s.observations.push(((batch.agent, o.seq), ids));
-            accepted += 1;
-        } else {
-            duplicates += 1;
-        }
-    }
+    let s = &mut *s;
+    let (accepted, duplicates, added) =
+        store_batch(&mut s.complex, &mut s.seen, &mut s.observations, &batch);
     if matches!(plan, Plan::LoseAck) {
         s.failed += 1;
         return (
@@ -449,4 +435,33 @@ pub async fn start_server_with_tokens(
         .unwrap();
     });
     (addr, tx, h)
+}
+
+/// Stores `batch` as the real server does: each (agent, seq) once, its
+/// landmarks sorted and without repeats, into `complex` and `stored`.
+/// Returns (accepted, duplicates, simplices added per dimension).
+pub fn store_batch(
+    complex: &mut LandmarkComplex,
+    seen: &mut HashSet<(u64, u64)>,
+    stored: &mut Vec<((u64, u64), Vec<u32>)>,
+    batch: &ObservationBatch,
+) -> (u64, u64, [u64; 3]) {
+    let mut added = [0u64; 3];
+    let (mut accepted, mut duplicates) = (0, 0);
+    for o in &batch.observations {
+        if seen.insert((batch.agent, o.seq)) {
+            let a = complex.insert_observation(&o.landmarks).unwrap();
+            for (sum, n) in added.iter_mut().zip(a.new) {
+                *sum += n;
+            }
+            let mut ids = o.landmarks.clone();
+            ids.sort_unstable();
+            ids.dedup();
+            stored.push(((batch.agent, o.seq), ids));
+            accepted += 1;
+        } else {
+            duplicates += 1;
+        }
+    }
+    (accepted, duplicates, added)
 }
