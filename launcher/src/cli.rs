@@ -169,14 +169,6 @@ impl UpArgs {
     }
 }
 
-/// `--jobs`: 1 or more.
-fn positive_usize(text: &str) -> Result<usize, String> {
-    match text.trim().parse::<usize>() {
-        Ok(n) if n > 0 => Ok(n),
-        _ => Err(format!("a count of 1 or more, got `{text}`")),
-    }
-}
-
 /// An occupancy when one is given, else a count.
 fn obstacles(occupancy: Option<f64>, count: u32) -> Obstacles {
     occupancy.map_or(Obstacles::Count(count), Obstacles::Occupancy)
@@ -209,7 +201,7 @@ pub struct BenchArgs {
     #[arg(long, allow_negative_numbers = true, default_value_t = 1500, value_parser = clap::value_parser!(u64).range(1..))]
     pub observations: u64,
     /// Runs at once, 1 or more (default: the number of CPUs this process may use).
-    #[arg(long, allow_negative_numbers = true, value_parser = positive_usize)]
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::positive_count)]
     pub jobs: Option<usize>,
     /// Let the OS move every run's processes over every CPU, instead of
     /// pinning each concurrent run to CPUs of its own (pinning is faster:

@@ -41,6 +41,14 @@ pub fn probability(text: &str) -> Result<f64, String> {
     }
 }
 
+/// `--jobs`: a count of 1 or more.
+pub fn positive_count(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => Err(format!("a count of 1 or more, got `{text}`")),
+    }
+}
+
 fn number(text: &str) -> Result<f64, String> {
     let value: f64 = text
         .trim()
