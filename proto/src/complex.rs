@@ -34,7 +34,7 @@ pub const MAX_OBSERVATION_LANDMARKS: usize = 24;
 pub const MAX_DIM: usize = 2;
 
 /// Errors from building or updating a complex.
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq, Eq)]
 pub enum ComplexError {
     #[error("an observation holds at most {max} landmarks, this one holds {got}")]
     TooManyLandmarks { got: usize, max: usize },

@@ -24,6 +24,10 @@
 //! - [`grid_sensor`]: the same grid in ML-Agents' GridSensor layout (the
 //!   paper's, and the default), and [`grid_sensor::EncoderLayout`], which
 //!   picks one of the two.
+//! - [`radio`]: the radio model of `--comms radio` (range cut by obstacles,
+//!   seeded loss, a per-robot budget) and its settings.
+//! - [`team`]: what robots share by radio: the grow-only observation set
+//!   (a CRDT), its version vector and the anti-entropy messages.
 //! - [`preset`]: [`preset::WorldPreset`], a drive and an encoder layout
 //!   together, and the one place their defaults are defined.
 
@@ -37,10 +41,12 @@ pub mod holes;
 pub mod homology;
 mod id_hash;
 pub mod preset;
+pub mod radio;
 pub mod run_report;
 pub mod sensor;
 pub mod server_api;
 pub mod sim_api;
+pub mod team;
 
 pub use complex::{Delta, LandmarkComplex, LandmarkId, Simplex};
 

@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::drive::Drive;
 use crate::grid_sensor::EncoderLayout;
 use crate::sensor::Scan;
+use crate::team::TeamMessage;
 
 /// A planar pose: position in metres, heading in radians (counter-clockwise
 /// from +x, seen from above).
@@ -102,6 +103,67 @@ pub struct RegisterResponse {
     /// The grid layout the policy's observation must use in this world
     /// (the scan reaches as far as it needs).
     pub encoder: EncoderLayout,
+    /// Present when the world runs `--comms radio`: what this robot's
+    /// radio may send. Its answers then carry a [`RadioInbox`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radio: Option<RadioLink>,
+}
+
+/// A robot's radio as the sim lends it (`--comms radio`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioLink {
+    /// Bytes the robot may send per tick (the JSON of its messages).
+    pub bytes_per_tick: u32,
+    /// Ticks of unspent budget it may save up over a hold.
+    pub burst_ticks: u32,
+}
+
+/// Most radio messages one act may carry.
+pub const MAX_RADIO_MESSAGES: usize = 8;
+/// Most bytes (JSON) of one radio message.
+pub const MAX_RADIO_MESSAGE_BYTES: usize = 16 * 1024;
+/// Most frames a robot's inbox keeps between two of its answers (a robot
+/// on a long hold loses the oldest past this).
+pub const MAX_INBOX_FRAMES: usize = 256;
+
+/// One frame heard on the radio.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioFrame {
+    /// The sim id of the robot that sent it.
+    pub from: u32,
+    /// The tick it was sent at.
+    pub tick: u64,
+    pub message: TeamMessage,
+}
+
+/// What a robot's radio tells it, in each answer of a `--comms radio`
+/// world. Never a position.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioInbox {
+    /// The peers (sim ids) this robot hears at the answer's tick, in order.
+    pub heard: Vec<u32>,
+    /// The base station (the server) is in reach at the answer's tick.
+    pub base: bool,
+    /// Frames that arrived since the previous answer, in the order sent
+    /// (tick, sender, place in the act).
+    pub frames: Vec<RadioFrame>,
+    /// Bytes of budget this robot may spend with its next act.
+    pub budget: u32,
+    /// This robot's messages the sim did not send since the previous
+    /// answer: over the budget, too large or too many in one act.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub refused: u32,
+    /// Frames to this robot dropped since the previous answer because
+    /// its inbox was full ([`MAX_INBOX_FRAMES`]).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub overflowed: u32,
+}
+
+fn is_zero(v: &u32) -> bool {
+    *v == 0
 }
 
 /// Longest hold one `act` may ask for, in decision ticks (1000 s of world time).
@@ -145,6 +207,11 @@ pub struct ActRequest {
     /// of a lower agent, which such a client sends only after every answer).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub in_turn: bool,
+    /// Messages to broadcast on the radio (`--comms radio` only): they
+    /// leave at this tick and reach the robots in range in their next
+    /// answers, within the sender's budget ([`RadioInbox::budget`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub radio: Vec<TeamMessage>,
 }
 
 /// Sets bit `id` of a [`ActRequest::known_landmarks`] bitset, growing it.
@@ -180,6 +247,7 @@ impl ActRequest {
             wake: WakeOn::default(),
             known_landmarks: Vec::new(),
             in_turn: false,
+            radio: Vec::new(),
         }
     }
 }
@@ -196,12 +264,16 @@ pub struct WakeOn {
     /// An obstacle or wall comes within this distance of the agent's centre, metres.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub obstacle_within_m: Option<f32>,
+    /// `--comms radio`: a frame arrives, or the peers heard or the base's
+    /// reach change.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub radio_change: bool,
 }
 
 impl WakeOn {
     /// No condition set: the hold runs its full length.
     pub fn is_never(&self) -> bool {
-        !self.landmark_enters_range && self.obstacle_within_m.is_none()
+        !self.landmark_enters_range && self.obstacle_within_m.is_none() && !self.radio_change
     }
 }
 
@@ -235,6 +307,9 @@ pub struct ActResponse {
     pub collisions: Vec<CollisionEvent>,
     /// The world is finished (tick limit reached); further actions are refused.
     pub done: bool,
+    /// `--comms radio` only: what the robot's radio heard.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radio: Option<RadioInbox>,
 }
 
 /// One agent in `/world`.
@@ -378,6 +453,7 @@ mod tests {
             wake: WakeOn {
                 landmark_enters_range: true,
                 obstacle_within_m: Some(4.5),
+                radio_change: false,
             },
             ..ActRequest::new(2, [1.0, 0.0, 0.5])
         };

@@ -185,6 +185,7 @@ fn largest_act(agent: u32) -> ActRequest {
         wake: WakeOn {
             landmark_enters_range: true,
             obstacle_within_m: Some(f32::MAX),
+            radio_change: false,
         },
         known_landmarks: vec![u32::MAX; MAX_KNOWN_WORDS],
         in_turn: true,

@@ -238,6 +238,7 @@ impl GreedyPolicy {
             WakeOn {
                 landmark_enters_range: self.given_up == 0,
                 obstacle_within_m: Some(GREEDY_WAKE_OBSTACLE_M),
+                radio_change: false,
             }
         } else {
             WakeOn::default()

@@ -236,6 +236,7 @@ async fn sim_register(
         clock: "lockstep".into(),
         drive: Default::default(),
         encoder: Default::default(),
+        radio: None,
     })
 }
 
@@ -262,6 +263,7 @@ async fn sim_act(State(st): State<SimShared>, Json(r): Json<ActRequest>) -> Resp
         scan: scan_at(s.tick, s.landmarks),
         collisions: vec![],
         done: s.tick >= s.ticks,
+        radio: None,
     })
     .into_response()
 }

@@ -182,6 +182,7 @@ impl SimServer {
             clock: self.cfg.clock.as_str().into(),
             drive: self.cfg.world.drive,
             encoder: self.cfg.world.encoder,
+            radio: None,
         })
     }
 
@@ -261,6 +262,7 @@ impl SimServer {
             scan: g.world.scan(idx),
             collisions,
             done: g.done,
+            radio: None,
         })
     }
 }
