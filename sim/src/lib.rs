@@ -9,6 +9,8 @@
 //!   `server::run`).
 //! - [`render`] (feature `render`): PNG pictures of a map and of an encoded
 //!   observation.
+//! - [`cli`] (feature `cli`): the `lcx-sim` command line, every numeric
+//!   flag checked where it is parsed.
 //!
 //! Features, in the manner of rapier: `server` (axum, tokio), `render`
 //! (plotters) and `cli` (the `lcx-sim` binary: both, plus clap), all on by
@@ -18,6 +20,8 @@
 //!
 //! The reference is `docs/sim.md`.
 
+#[cfg(feature = "cli")]
+pub mod cli;
 pub mod curriculum;
 pub mod env;
 pub mod geom;

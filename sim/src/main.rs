@@ -1,268 +1,16 @@
 //! `lcx-sim`: generate scenarios, render an agent's sensor grid, serve the
-//! world over HTTP.
+//! world over HTTP. The flags are [`lcx_sim::cli`]'s.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::Parser;
 use lcx_common::tokens::Tokens;
-use lcx_proto::drive::Drive;
-use lcx_proto::grid_sensor::EncoderLayout;
-use lcx_proto::preset::WorldPreset;
 use lcx_proto::sim_api::Pose;
-use lcx_sim::server::{Clock, Limits, ServerConfig, SimServer};
-use lcx_sim::{LandmarkMode, MapFile, ObstacleSpec, ScenarioConfig, WorldConfig};
-
-#[derive(Parser)]
-#[command(
-    name = "lcx-sim",
-    version,
-    about = "LCX world: scenarios, sensor grids, sim server"
-)]
-struct Cli {
-    #[command(subcommand)]
-    cmd: Cmd,
-}
-
-#[derive(Subcommand)]
-enum Cmd {
-    /// Generate a map file (and optionally a PNG) from a seed.
-    Scenario {
-        #[command(flatten)]
-        scen: GenArgs,
-        /// Write the map JSON here.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Render the map to this PNG.
-        #[arg(long)]
-        png: Option<PathBuf>,
-        /// PNG pixels per metre.
-        #[arg(long, default_value_t = 3.0)]
-        scale: f32,
-    },
-    /// Encode one agent's sensor grid at a pose and render it (heading up).
-    Grid {
-        #[command(flatten)]
-        scen: GenArgs,
-        /// Load this map file instead of generating one.
-        #[arg(long)]
-        map: Option<PathBuf>,
-        /// Pose of agent 0 (the other agents stand at their start poses).
-        #[arg(long, allow_hyphen_values = true)]
-        x: f32,
-        /// (with --x) metres, world frame.
-        #[arg(long, allow_hyphen_values = true)]
-        y: f32,
-        /// Heading, degrees counter-clockwise from +x.
-        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-        heading: f32,
-        /// Write the picture of the grid here.
-        #[arg(long)]
-        png: PathBuf,
-        /// Pixels per cell.
-        #[arg(long, default_value_t = 16)]
-        cell_px: u32,
-        #[command(flatten)]
-        preset: PresetArgs,
-    },
-    /// Serve one shared world over HTTP.
-    Serve(ServeArgs),
-}
-
-#[derive(Args)]
-struct ServeArgs {
-    /// Load this map file (otherwise generate one from the scenario flags).
-    #[arg(long)]
-    map: Option<PathBuf>,
-    #[command(flatten)]
-    scen: GenArgs,
-    /// `lockstep` (a tick when every live agent has acted) or `realtime`
-    /// (50 Hz physics, a tick every 5 steps).
-    #[arg(long, default_value_t = Clock::Lockstep)]
-    clock: Clock,
-    /// TCP address to serve on (port 0: any free port; the address line
-    /// on stdout names it).
-    #[arg(long, default_value = "127.0.0.1:7100", env = "LCX_SIM_LISTEN")]
-    listen: String,
-    /// Also serve the API on this Unix socket (agents on this machine:
-    /// `lcx-agent --sim-socket PATH`); a stale socket file is replaced,
-    /// and the file is removed on exit.
-    #[arg(long, env = "LCX_SIM_SOCKET")]
-    socket: Option<std::path::PathBuf>,
-    /// Most agents that may register.
-    #[arg(long, default_value_t = 4)]
-    agents: usize,
-    /// Seconds of silence after which an agent counts as stopped.
-    #[arg(long, default_value_t = 2.0)]
-    timeout: f64,
-    /// The world is done after this many decision ticks.
-    #[arg(long)]
-    max_ticks: Option<u64>,
-    /// Rapier solver iterations.
-    #[arg(long, default_value_t = 4)]
-    solver_iterations: usize,
-    /// Lockstep: hold tick 0 until this many agents have registered (at
-    /// most 30 s), so nobody gets a head start. 0 = no wait.
-    #[arg(long, default_value_t = 0)]
-    wait_for: usize,
-    /// Per-agent tokens, one `<agent id> <token>` line each (the server's
-    /// tokens file): registering, acting and opening the act stream then
-    /// need `Authorization: Bearer <token>`, and the token names the agent.
-    /// Without it the sim is open: any client may register and act for any
-    /// agent (a warning says so).
-    #[arg(long, env = "LCX_SIM_TOKENS")]
-    tokens: Option<PathBuf>,
-    #[command(flatten)]
-    limits: LimitArgs,
-    #[command(flatten)]
-    preset: PresetArgs,
-}
-
-/// The connection limits and timeouts ([`Limits`]).
-#[derive(Args)]
-struct LimitArgs {
-    /// Connections served at once on each listener; more get a 503 and are
-    /// closed. Two more per agent (`--agents`) are kept for registrations,
-    /// acts and act streams. Keep the sum below `ulimit -n`.
-    #[arg(long, default_value_t = Limits::default().max_connections)]
-    max_connections: usize,
-    /// Seconds a request head, or the next act on the stream, may take to
-    /// arrive; also how long a kept-alive connection may stay idle.
-    #[arg(long, default_value_t = Limits::default().head_timeout.as_secs_f64())]
-    head_timeout: f64,
-    /// Seconds a request body may take to arrive (then 408).
-    #[arg(long, default_value_t = Limits::default().body_timeout.as_secs_f64())]
-    body_timeout: f64,
-    /// Seconds a client may take nothing of what it is sent before its
-    /// connection is closed.
-    #[arg(long, default_value_t = Limits::default().write_timeout.as_secs_f64())]
-    write_timeout: f64,
-}
-
-impl LimitArgs {
-    fn limits(&self) -> anyhow::Result<Limits> {
-        anyhow::ensure!(
-            self.max_connections > 0,
-            "--max-connections must be positive"
-        );
-        Ok(Limits {
-            max_connections: self.max_connections,
-            head_timeout: seconds(self.head_timeout, "--head-timeout")?,
-            body_timeout: seconds(self.body_timeout, "--body-timeout")?,
-            write_timeout: seconds(self.write_timeout, "--write-timeout")?,
-            ..Limits::default()
-        })
-    }
-}
-
-/// A positive, finite number of seconds given as `flag`.
-fn seconds(secs: f64, flag: &str) -> anyhow::Result<Duration> {
-    anyhow::ensure!(
-        secs > 0.0 && secs.is_finite(),
-        "{flag} must be a positive number of seconds"
-    );
-    Ok(Duration::from_secs_f64(secs))
-}
-
-/// The world's preset ([`WorldPreset`]) on the command line: how actions
-/// move robots and which grid layout the agents encode (the sim tells each
-/// agent both when it registers). The defaults are [`WorldPreset::default`].
-#[derive(Args, Clone, Copy)]
-struct PresetArgs {
-    /// `unity` (the authors' Unity rigid body, about 33 m/s) or `bounded`
-    /// (a 2 m/s velocity command, realistic robots).
-    #[arg(long, default_value_t = WorldPreset::default().drive)]
-    drive: Drive,
-    /// `gridsensor` (ML-Agents' GridSensor, the paper's) or `lcx` (row 0
-    /// ahead, column 0 left, point landmarks, a 15 m disk).
-    #[arg(long, default_value_t = WorldPreset::default().encoder)]
-    encoder: EncoderLayout,
-}
-
-impl PresetArgs {
-    fn preset(self) -> WorldPreset {
-        WorldPreset {
-            drive: self.drive,
-            encoder: self.encoder,
-        }
-    }
-
-    fn world(self) -> WorldConfig {
-        WorldConfig::with_preset(self.preset())
-    }
-}
-
-/// Landmark placement on the command line ([`LandmarkMode`]).
-#[derive(ValueEnum, Clone, Copy, PartialEq, Eq, Debug)]
-enum ModeArg {
-    /// The papers' LPA: a grid point gets a landmark only when no landmark
-    /// within the footprint radius is visible from it.
-    Lpa,
-    /// A landmark on every free grid point of every footprint (what the
-    /// authors' Unity code produces).
-    GridUnion,
-}
-
-impl From<LandmarkMode> for ModeArg {
-    fn from(m: LandmarkMode) -> Self {
-        match m {
-            LandmarkMode::Lpa => ModeArg::Lpa,
-            LandmarkMode::GridUnion => ModeArg::GridUnion,
-        }
-    }
-}
-
-impl From<ModeArg> for LandmarkMode {
-    fn from(m: ModeArg) -> Self {
-        match m {
-            ModeArg::Lpa => LandmarkMode::Lpa,
-            ModeArg::GridUnion => LandmarkMode::GridUnion,
-        }
-    }
-}
-
-#[derive(Args, Clone)]
-struct GenArgs {
-    /// Seed of the map (obstacles and destruction are separate streams of it).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Number of obstacles.
-    #[arg(long, default_value_t = 0, conflicts_with = "occupancy")]
-    obstacles: usize,
-    /// Target obstacle occupancy: a fraction of the arena (0.227) or, above 1, a percentage (22.7).
-    #[arg(long)]
-    occupancy: Option<f32>,
-    /// Landmark destruction probability p_l.
-    #[arg(long, default_value_t = 0.0)]
-    destroy: f32,
-    /// Landmark placement.
-    #[arg(long, value_enum, default_value_t = ModeArg::from(LandmarkMode::default()))]
-    mode: ModeArg,
-    /// Footprint radii B, comma separated.
-    #[arg(long, default_value = "20,23,15", value_delimiter = ',')]
-    footprints: Vec<f32>,
-    /// Start poses to generate.
-    #[arg(long = "starts", default_value_t = 4)]
-    starts: usize,
-}
-
-impl GenArgs {
-    fn config(&self) -> ScenarioConfig {
-        ScenarioConfig {
-            seed: self.seed,
-            obstacles: match self.occupancy {
-                Some(f) => ObstacleSpec::Occupancy(if f > 1.0 { f / 100.0 } else { f }),
-                None => ObstacleSpec::Count(self.obstacles),
-            },
-            landmark_mode: self.mode.into(),
-            footprints: self.footprints.clone(),
-            destroy: self.destroy,
-            agents: self.starts,
-            ..Default::default()
-        }
-    }
-}
+use lcx_sim::cli::{Cli, Cmd, GenArgs, PresetArgs, ServeArgs};
+use lcx_sim::server::{ServerConfig, SimServer};
+use lcx_sim::{MapFile, WorldConfig};
 
 fn main() -> anyhow::Result<()> {
     lcx_common::logging::init();
@@ -351,6 +99,7 @@ fn grid(
 /// `lcx-sim serve`: the map, the server's settings, then serving on one
 /// thread until a shutdown signal.
 fn serve(mut args: ServeArgs) -> anyhow::Result<()> {
+    args.check()?;
     let map = match &args.map {
         Some(p) => MapFile::load(p)?,
         None => {
@@ -382,7 +131,7 @@ fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     };
     Ok(ServerConfig {
         clock: args.clock,
-        timeout: seconds(args.timeout, "--timeout")?,
+        timeout: Duration::from_secs_f64(args.timeout),
         max_agents: args.agents,
         max_ticks: args.max_ticks,
         wait_for: args.wait_for,
@@ -392,7 +141,7 @@ fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
             ..args.preset.world()
         },
         tokens,
-        limits: args.limits.limits()?,
+        limits: args.limits.limits(),
     })
 }
 

@@ -39,6 +39,12 @@ pub const START_INSET: f32 = 5.0;
 pub const START_CLEARANCE: f32 = 15.0;
 /// Landmarks are never closer than this to each other.
 pub const MIN_LANDMARK_SPACING: f32 = 0.5;
+/// Most agents (start poses) one scenario has.
+pub const MAX_AGENTS: usize = 64;
+/// An occupancy target is a fraction of the arena below this.
+pub const MAX_OCCUPANCY: f32 = 0.9;
+/// The smallest footprint radius B, metres.
+pub const MIN_FOOTPRINT: f32 = 1.0;
 
 /// How landmarks are placed (docs/design.md#4-landmark-placement).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -118,11 +124,11 @@ impl ScenarioConfig {
             || self
                 .footprints
                 .iter()
-                .any(|r| !(r.is_finite() && *r >= 1.0))
+                .any(|r| !(r.is_finite() && *r >= MIN_FOOTPRINT))
         {
-            return Err(SimError::Config(
-                "footprints must be a non-empty list of radii >= 1 m".into(),
-            ));
+            return Err(SimError::Config(format!(
+                "footprints must be a non-empty list of radii >= {MIN_FOOTPRINT} m"
+            )));
         }
         if !(0.0..=1.0).contains(&self.destroy) {
             return Err(SimError::Config(format!(
@@ -131,15 +137,15 @@ impl ScenarioConfig {
             )));
         }
         if let ObstacleSpec::Occupancy(f) = self.obstacles
-            && !(0.0..0.9).contains(&f)
+            && !(0.0..MAX_OCCUPANCY).contains(&f)
         {
             return Err(SimError::Config(format!(
-                "occupancy must be in [0, 0.9), got {f}"
+                "occupancy must be in [0, {MAX_OCCUPANCY}), got {f}"
             )));
         }
-        if self.agents == 0 || self.agents > 64 {
+        if self.agents == 0 || self.agents > MAX_AGENTS {
             return Err(SimError::Config(format!(
-                "agents must be in 1..=64, got {}",
+                "agents must be in 1..={MAX_AGENTS}, got {}",
                 self.agents
             )));
         }
