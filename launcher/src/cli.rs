@@ -19,6 +19,19 @@ use crate::settings::{
 };
 use crate::soak::SoakSettings;
 
+mod radio;
+
+pub use radio::RadioArgs;
+
+/// A command line whose flags are each in range but do not make one run.
+#[derive(Debug, thiserror::Error)]
+pub enum SettingsError {
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    #[error("{0}")]
+    Radio(String),
+}
+
 /// `--drive` and `--encoder`: the world's preset, defaulting to
 /// [`WorldPreset::default`] (the paper's).
 #[derive(Debug, Clone, Copy, clap::Args)]
@@ -128,15 +141,25 @@ pub struct UpArgs {
     pub restart_server: bool,
     #[command(flatten)]
     pub preset: PresetArgs,
+    #[command(flatten)]
+    pub radio: RadioArgs,
 }
 
 impl UpArgs {
     /// The run's settings and its folder.
-    pub fn settings(self) -> Result<(RunSettings, PathBuf), PolicyError> {
+    pub fn settings(self) -> Result<(RunSettings, PathBuf), SettingsError> {
         let policy = match &self.policy {
             Some(name) => PolicyChoice::parse(name, Path::new(""))?,
             None => PolicyChoice::default_for(Path::new("")),
         };
+        let (_, radio) = self.radio.settings().map_err(SettingsError::Radio)?;
+        if radio.is_some() && policy == PolicyChoice::Lcca {
+            return Err(SettingsError::Radio(
+                "lcca plans on the server, which --comms radio puts out of reach: \
+                 use --policy learned or greedy"
+                    .into(),
+            ));
+        }
         let settings = RunSettings {
             policy,
             stochastic: self.stochastic,
@@ -162,11 +185,28 @@ impl UpArgs {
             faults: self.faults,
             restart_server: self.restart_server,
             preset: self.preset.into(),
+            radio,
             ..RunSettings::default()
         };
+        let settings = radio_run_limits(settings);
         let out = self.out.unwrap_or_else(|| crate::up::default_out(""));
         Ok((settings, out))
     }
+}
+
+/// Ticks a radio run lasts when no `--ticks` is given: what the shipped
+/// policy needs for 1500 observations with global comms, doubled.
+pub const RADIO_RUN_TICKS: u64 = 8000;
+
+/// A radio run ends at its tick limit ([`RADIO_RUN_TICKS`] unless
+/// `--ticks` says otherwise) and not on a stall: the base may hear nothing
+/// new for long while the robots explore out of its reach.
+fn radio_run_limits(mut settings: RunSettings) -> RunSettings {
+    if settings.radio.is_some() {
+        settings.ticks = settings.ticks.or(Some(RADIO_RUN_TICKS));
+        settings.stall_ticks = None;
+    }
+    settings
 }
 
 /// An occupancy when one is given, else a count.

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use lcx_proto::agent_api::SimTransport;
 use lcx_proto::preset::WorldPreset;
+use lcx_proto::radio::RadioSettings;
 
 use crate::settings::{Obstacles, RunSettings, Transport};
 
@@ -91,6 +92,9 @@ impl SimPlan<'_> {
             argv.extend(["--socket".into(), path.display().to_string()]);
         }
         argv.extend(preset_args(&s.preset));
+        if let Some(radio) = &s.radio {
+            argv.extend(radio_args(radio));
+        }
         argv
     }
 
@@ -141,6 +145,36 @@ impl SimPlan<'_> {
         }
         argv
     }
+}
+
+/// `lcx-sim serve`'s radio flags for `radio`.
+fn radio_args(radio: &RadioSettings) -> Vec<String> {
+    let range = radio.range_m.map_or("inf".to_owned(), |r| r.to_string());
+    vec![
+        "--comms".into(),
+        "radio".into(),
+        "--radio-range".into(),
+        range,
+        "--radio-obstacle-factor".into(),
+        radio.obstacle_factor.to_string(),
+        "--radio-loss".into(),
+        radio.loss.to_string(),
+        "--radio-bytes-per-tick".into(),
+        radio.bytes_per_tick.to_string(),
+        // one word, so a negative X is not taken for a flag
+        format!("--base={},{}", radio.base[0], radio.base[1]),
+    ]
+}
+
+/// `lcx-agent` flags that make agent `i` write its team replica at exit
+/// into `out` (radio mode).
+pub fn team_out_args(out: &Path, i: u32) -> Vec<String> {
+    vec![
+        "--team-out".into(),
+        out.join(format!("agent-{i}.team.json"))
+            .display()
+            .to_string(),
+    ]
 }
 
 /// `lcx-agent` flags that make agent `i` keep its records in `out`: its

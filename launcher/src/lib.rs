@@ -17,6 +17,7 @@ pub mod command_lines;
 pub mod fault_proxy;
 pub mod http;
 pub mod plot;
+pub mod radio_report;
 pub mod ranges;
 pub mod report;
 pub mod run;

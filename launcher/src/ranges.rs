@@ -49,6 +49,57 @@ pub fn positive_count(text: &str) -> Result<usize, String> {
     }
 }
 
+/// `--radio-range`: metres in (0, [`MAX_RANGE_M`]], or `inf` (unlimited).
+///
+/// [`MAX_RANGE_M`]: lcx_proto::radio::MAX_RANGE_M
+pub fn radio_range(text: &str) -> Result<f32, String> {
+    let max = lcx_proto::radio::MAX_RANGE_M;
+    if matches!(
+        text.trim().to_ascii_lowercase().as_str(),
+        "inf" | "infinity"
+    ) {
+        return Ok(f32::INFINITY);
+    }
+    let value = number(text)?;
+    if value > 0.0 && value <= f64::from(max) {
+        Ok(value as f32)
+    } else {
+        Err(format!(
+            "a radio range is in (0, {max}] metres, or inf, got {value}"
+        ))
+    }
+}
+
+/// `--radio-obstacle-factor`: a fraction in [0, 1].
+pub fn fraction(text: &str) -> Result<f32, String> {
+    let value = number(text)?;
+    if (0.0..=1.0).contains(&value) {
+        Ok(value as f32)
+    } else {
+        Err(format!("a factor in [0, 1], got {value}"))
+    }
+}
+
+/// `--radio-loss`: a probability in [0, 1) (a radio that loses every
+/// frame is no radio).
+pub fn loss(text: &str) -> Result<f32, String> {
+    let value = number(text)?;
+    if (0.0..1.0).contains(&value) {
+        Ok(value as f32)
+    } else {
+        Err(format!("a loss probability is in [0, 1), got {value}"))
+    }
+}
+
+/// `--base`: a point `X,Y` in metres.
+pub fn point(text: &str) -> Result<[f32; 2], String> {
+    let parts: Vec<&str> = text.split(',').collect();
+    let [x, y] = parts.as_slice() else {
+        return Err(format!("a point is X,Y in metres, got `{text}`"));
+    };
+    Ok([number(x)? as f32, number(y)? as f32])
+}
+
 fn number(text: &str) -> Result<f64, String> {
     let value: f64 = text
         .trim()

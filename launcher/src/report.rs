@@ -58,6 +58,7 @@ pub fn report(settings: &RunSettings, outcome: Outcome) -> RunReport {
         world: None,
         warnings: Vec::new(),
         failures,
+        radio: None,
     }
 }
 

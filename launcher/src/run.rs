@@ -186,6 +186,9 @@ impl Run {
         if self.settings.agent_records {
             argv.extend(command_lines::agent_record_args(&self.out, index));
         }
+        if self.settings.radio.is_some() {
+            argv.extend(command_lines::team_out_args(&self.out, index));
+        }
         let name = format!("agent-{index}");
         let log = format!("{name}.log");
         let proc = spawn(&self.settings, &self.out, &name, "lcx-agent", &argv, &log)?;

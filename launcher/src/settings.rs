@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use lcx_common::child::CpuList;
 use lcx_proto::faults_api::FaultConfig;
 use lcx_proto::preset::WorldPreset;
+use lcx_proto::radio::RadioSettings;
 use lcx_proto::sim_api::Clock;
 
 /// Where the shipped policy lies, relative to the repository root (the
@@ -74,6 +75,9 @@ pub struct RunSettings {
     pub agent_records: bool,
     /// The world's drive and encoder layout.
     pub preset: WorldPreset,
+    /// `Some`: `--comms radio` with this radio (robots reach each other
+    /// and the server only within range); `None`: global comms.
+    pub radio: Option<RadioSettings>,
 }
 
 impl Default for RunSettings {
@@ -101,6 +105,7 @@ impl Default for RunSettings {
             restart_server: false,
             agent_records: false,
             preset: WorldPreset::default(),
+            radio: None,
         }
     }
 }

@@ -7,11 +7,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use lcx_proto::agent_api::RunSummary;
 use lcx_proto::holes::obstacle_topology;
-use lcx_proto::run_report::RunReport;
+use lcx_proto::radio::RadioSettings;
+use lcx_proto::run_report::{RadioReport, RunReport};
 use lcx_proto::server_api::Curve;
 use lcx_proto::sim_api::WorldState;
 
 use crate::http::{get_json, get_text};
+use crate::radio_report::radio_report;
 use crate::report::{self, Outcome};
 use crate::run::{AgentExit, Run};
 use crate::settings::{Progress, RunSettings};
@@ -44,6 +46,10 @@ pub async fn up(settings: &RunSettings, out: &Path) -> anyhow::Result<RunReport>
     failures.extend(proxy_failure);
     let summaries = judge_agents(&exits, judge, &mut failures);
     let collected = collect(&run).await;
+    let radio = match settings.radio {
+        Some(radio) => Some(collect_radio(&run, radio, &summaries, &mut failures).await),
+        None => None,
+    };
     let faults = run.faults_status().await;
     let server_restarts = run.server_restarts;
     let server_status = run.shutdown(SERVER_GRACE).await;
@@ -78,6 +84,7 @@ pub async fn up(settings: &RunSettings, out: &Path) -> anyhow::Result<RunReport>
     });
     report.server_restarts = server_restarts;
     report.faults = faults;
+    report.radio = radio;
     if let Some(world) = &collected.world {
         let facts = report::world_facts(world);
         report.warnings = report::world_warnings(settings, &facts);
@@ -147,6 +154,23 @@ struct Collected {
 
 /// Reads the curve, and saves the map and the world it describes
 /// (`complex.json`, `world.json`) for inspection and the topology figures.
+/// A radio run's report: the robots' team files against what the base stored.
+async fn collect_radio(
+    run: &Run,
+    radio: RadioSettings,
+    summaries: &[RunSummary],
+    failures: &mut Vec<String>,
+) -> RadioReport {
+    let base = crate::http::pull_observations(&run.client, &run.server_url)
+        .await
+        .unwrap_or_else(|e| {
+            failures.push(format!("could not read the base's observations: {e}"));
+            Vec::new()
+        });
+    let agents = run.settings.agents;
+    radio_report(radio, &run.out, agents, summaries, &base, failures)
+}
+
 async fn collect(run: &Run) -> Collected {
     let curve = get_json(&run.client, &format!("{}/complex/curve", run.server_url)).await;
     let complex = get_text(&run.client, &format!("{}/complex", run.server_url)).await;

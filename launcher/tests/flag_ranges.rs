@@ -48,6 +48,29 @@ const CASES: &[(&str, &str, &str, bool)] = &[
     ("up", "--max-seconds", "0", false),
     ("up", "--stall-ticks", "1", true),
     ("up", "--stall-ticks", "0", false),
+    ("up", "--radio-range", "40", true),
+    ("up", "--radio-range", "100000", true),
+    ("up", "--radio-range", "inf", true),
+    ("up", "--radio-range", "0", false),
+    ("up", "--radio-range", "-5", false),
+    ("up", "--radio-range", "100001", false),
+    ("up", "--radio-range", "NaN", false),
+    ("up", "--radio-obstacle-factor", "0", true),
+    ("up", "--radio-obstacle-factor", "1", true),
+    ("up", "--radio-obstacle-factor", "1.5", false),
+    ("up", "--radio-obstacle-factor", "-0.1", false),
+    ("up", "--radio-loss", "0", true),
+    ("up", "--radio-loss", "0.99", true),
+    ("up", "--radio-loss", "1", false),
+    ("up", "--radio-loss", "-0.1", false),
+    ("up", "--radio-bytes-per-tick", "1", true),
+    ("up", "--radio-bytes-per-tick", "1048576", true),
+    ("up", "--radio-bytes-per-tick", "0", false),
+    ("up", "--radio-bytes-per-tick", "1048577", false),
+    ("up", "--base", "-10.5,20", true),
+    ("up", "--base", "10", false),
+    ("up", "--base", "1,2,3", false),
+    ("up", "--base", "inf,0", false),
     ("bench", "--seeds", "1", true),
     ("bench", "--seeds", "0", false),
     ("bench", "--observations", "1", true),
@@ -122,6 +145,43 @@ fn accepted_values_reach_the_settings_unchanged() {
         (settings.destroy, settings.agents, settings.seed),
         (0.25, 64, 7)
     );
+}
+
+#[test]
+fn radio_settings_need_radio_comms_and_a_policy_that_plans_on_board() {
+    let parse = |extra: &[&str]| {
+        let mut argv = vec!["lcx", "up"];
+        argv.extend_from_slice(extra);
+        let Ok(Lcx::Up(args)) = Lcx::try_parse_from(argv) else {
+            panic!("each flag alone is in range: {extra:?}");
+        };
+        args.settings().map(|(s, _)| s).map_err(|e| e.to_string())
+    };
+    let e = parse(&["--radio-range", "20"]).unwrap_err();
+    assert!(e.contains("--radio-range needs --comms radio"), "{e}");
+    let e = parse(&["--comms", "radio", "--policy", "lcca"]).unwrap_err();
+    assert!(e.contains("lcca plans on the server"), "{e}");
+    let s = parse(&[
+        "--comms",
+        "radio",
+        "--policy",
+        "greedy",
+        "--radio-range",
+        "inf",
+        "--base=-3,4",
+    ])
+    .unwrap();
+    let radio = s.radio.expect("radio mode");
+    assert_eq!((radio.range_m, radio.base), (None, [-3.0, 4.0]));
+    assert_eq!(radio.loss, lcx_proto::radio::DEFAULT_LOSS);
+    assert_eq!(
+        s.ticks,
+        Some(lcx::cli::RADIO_RUN_TICKS),
+        "a radio run ends at its tick limit"
+    );
+    assert_eq!(s.stall_ticks, None);
+    let global = parse(&["--policy", "greedy"]).unwrap();
+    assert!(global.radio.is_none() && global.ticks.is_none());
 }
 
 #[test]

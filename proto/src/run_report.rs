@@ -9,6 +9,7 @@ use crate::agent_api::RunSummary;
 use crate::faults_api::FaultsStatus;
 use crate::holes::ObstacleTopology;
 use crate::preset::WorldPreset;
+use crate::radio::RadioSettings;
 
 /// The layout of [`RunReport`] this build writes and reads.
 pub const RUN_REPORT_SCHEMA: u32 = 1;
@@ -65,6 +66,37 @@ pub struct RunReport {
     pub warnings: Vec<String>,
     /// Why the run failed, one line each (empty: it succeeded).
     pub failures: Vec<String>,
+    /// `--comms radio`: the radio and what each replica and the team knew
+    /// at the end. Absent with global comms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radio: Option<RadioReport>,
+}
+
+/// What a radio run's robots knew at the end, beside what reached the
+/// base (the server: the report's counts and curve).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RadioReport {
+    pub settings: RadioSettings,
+    /// Observations in the union of the robots' team replicas (everything
+    /// the team made, whether or not it reached the base).
+    pub union_observations: u64,
+    /// Simplex counts of the union's complex.
+    pub union_counts: [u64; 3],
+    /// Each robot's team replica: observations and simplex counts, in agent order.
+    pub replica_observations: Vec<u64>,
+    pub replica_counts: Vec<[u64; 3]>,
+    /// Observations the base holds that no replica holds (nothing may be
+    /// invented: 0 in a sound run).
+    pub base_not_in_union: u64,
+    /// All robots together: messages and bytes put on the radio, frames
+    /// heard, contacts (a peer coming into hearing), base contacts.
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+    pub frames_received: u64,
+    pub contacts: u64,
+    pub base_contacts: u64,
+    /// Radio bytes sent per observation the team made.
+    pub bytes_per_observation: f64,
 }
 
 /// The world a run really had.

@@ -110,6 +110,7 @@ fn report(policy: &str, seed: u64, r: &Run) -> RunReport {
         world: None,
         warnings: Vec::new(),
         failures: Vec::new(),
+        radio: None,
     }
 }
 

@@ -19,7 +19,7 @@ use anyhow::Context;
 use lcx_proto::LandmarkComplex;
 use lcx_proto::agent_api::{AckRecord, ObservationRecord, ReplicaFile};
 use lcx_proto::complex::Delta;
-use lcx_proto::server_api::{ComplexSnapshot, ObservationPage, StoredObservation};
+use lcx_proto::server_api::{ComplexSnapshot, StoredObservation};
 
 use crate::run::Run;
 
@@ -91,30 +91,6 @@ pub async fn pull_complex(
         if !snap.more {
             return Ok(complex);
         }
-    }
-}
-
-/// Every observation the server stored, in storage order, page by page.
-pub async fn pull_observations(
-    client: &reqwest::Client,
-    server: &str,
-) -> anyhow::Result<Vec<StoredObservation>> {
-    let mut all = Vec::new();
-    let mut after = 0;
-    loop {
-        let url = format!("{server}/observations?after={after}");
-        let page: ObservationPage = client
-            .get(url)
-            .send()
-            .await?
-            .error_for_status()?
-            .json()
-            .await?;
-        all.extend(page.observations);
-        if !page.more {
-            return Ok(all);
-        }
-        after = page.next;
     }
 }
 

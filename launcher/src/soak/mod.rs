@@ -140,7 +140,7 @@ pub async fn soak(settings: &SoakSettings, out: &Path) -> anyhow::Result<SoakRep
     failures.extend(proxy_failure);
     let summaries = judge_agents(&exits, &mut failures);
     let server_complex = books::pull_complex(&run.client, &run.server_url).await;
-    let stored = books::pull_observations(&run.client, &run.server_url).await;
+    let stored = crate::http::pull_observations(&run.client, &run.server_url).await;
     let proxy = run.faults_status().await;
     if let Some(f) = &run.faults {
         peaks.note("faults", &f.proc);

@@ -1,0 +1,80 @@
+//! `--comms` and the radio's flags, shared by `lcx up` and `lcx bench`.
+
+use lcx_proto::radio::{
+    Comms, DEFAULT_BASE, DEFAULT_BYTES_PER_TICK, DEFAULT_LOSS, DEFAULT_OBSTACLE_FACTOR,
+    DEFAULT_RANGE_M, RadioSettings,
+};
+
+use crate::ranges;
+
+/// How the team's knowledge travels, and the radio's model when it is by radio.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct RadioArgs {
+    /// `global`: every robot reaches the server from anywhere, at every
+    /// tick. `radio`: robots reach each other and the base station (the
+    /// server) only within radio range, and share observations when they
+    /// meet.
+    #[arg(long, default_value_t = Comms::Global)]
+    pub comms: Comms,
+    /// Radio range on a clear line, metres, in (0, 100000], or `inf`
+    /// (default 40).
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::radio_range)]
+    pub radio_range: Option<f32>,
+    /// Range factor per obstacle the line between two radios crosses, in
+    /// [0, 1]; 0 makes obstacles opaque (default 0.5).
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::fraction)]
+    pub radio_obstacle_factor: Option<f32>,
+    /// Probability that one frame is lost at one receiver, in [0, 1)
+    /// (default 0.1).
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::loss)]
+    pub radio_loss: Option<f32>,
+    /// Bytes a robot may send per tick, 1 to 1048576 (default 1024).
+    #[arg(long, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u32).range(1..=i64::from(lcx_proto::radio::MAX_BYTES_PER_TICK)))]
+    pub radio_bytes_per_tick: Option<u32>,
+    /// Where the base station stands, `X,Y` in metres (default `0,0`, the
+    /// arena's centre).
+    #[arg(long, allow_hyphen_values = true, value_parser = ranges::point)]
+    pub base: Option<[f32; 2]>,
+}
+
+impl RadioArgs {
+    /// The comms mode and, in radio mode, the radio's settings. A radio
+    /// flag without `--comms radio` is refused: it would change nothing.
+    pub fn settings(&self) -> Result<(Comms, Option<RadioSettings>), String> {
+        if self.comms == Comms::Global {
+            let given = [
+                ("--radio-range", self.radio_range.is_some()),
+                (
+                    "--radio-obstacle-factor",
+                    self.radio_obstacle_factor.is_some(),
+                ),
+                ("--radio-loss", self.radio_loss.is_some()),
+                (
+                    "--radio-bytes-per-tick",
+                    self.radio_bytes_per_tick.is_some(),
+                ),
+                ("--base", self.base.is_some()),
+            ];
+            if let Some((flag, _)) = given.iter().find(|(_, set)| *set) {
+                return Err(format!("{flag} needs --comms radio"));
+            }
+            return Ok((Comms::Global, None));
+        }
+        let settings = RadioSettings {
+            range_m: match self.radio_range {
+                Some(r) if r.is_infinite() => None,
+                Some(r) => Some(r),
+                None => Some(DEFAULT_RANGE_M),
+            },
+            obstacle_factor: self
+                .radio_obstacle_factor
+                .unwrap_or(DEFAULT_OBSTACLE_FACTOR),
+            loss: self.radio_loss.unwrap_or(DEFAULT_LOSS),
+            bytes_per_tick: self.radio_bytes_per_tick.unwrap_or(DEFAULT_BYTES_PER_TICK),
+            base: self.base.unwrap_or(DEFAULT_BASE),
+        };
+        settings.validate().map_err(|e| e.to_string())?;
+        Ok((Comms::Radio, Some(settings)))
+    }
+}
