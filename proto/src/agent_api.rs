@@ -112,6 +112,52 @@ pub struct RunSummary {
     /// chases given up). Absent when the policy has none.
     #[serde(default, skip_serializing_if = "serde_json::Value::is_null")]
     pub policy_stats: serde_json::Value,
+    /// `--comms radio`: what the robot's radio did and what its team
+    /// replica holds. Absent in global mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub team: Option<TeamSummary>,
+}
+
+/// A robot's radio and team replica over a run (`--comms radio`).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TeamSummary {
+    /// Observations in the team replica (its own and its peers').
+    pub observations: u64,
+    /// Of them, made by peers.
+    pub from_peers: u64,
+    /// Simplex counts of the team replica's complex.
+    pub counts: [u64; 3],
+    /// Messages the robot put on the radio, and their bytes (JSON).
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+    /// Frames heard, and their bytes.
+    pub frames_received: u64,
+    pub bytes_received: u64,
+    /// Observations heard that the replica held already.
+    pub duplicates: u64,
+    /// Observations heard that contradict one held (same origin and seq,
+    /// other landmarks): refused.
+    pub conflicts: u64,
+    /// Times a peer came into hearing.
+    pub contacts: u64,
+    /// Times the base station came into reach.
+    pub base_contacts: u64,
+    /// Decisions taken with the base in reach.
+    pub decisions_at_base: u64,
+    /// Messages the sim did not send (over budget), and frames dropped
+    /// from a full inbox.
+    pub refused: u64,
+    pub overflowed: u64,
+}
+
+/// The `--team-out` file: a robot's team replica at exit, every
+/// observation it holds in `(origin, seq)` order.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TeamFile {
+    pub agent: u64,
+    pub observations: Vec<crate::team::TeamObservation>,
+    /// Simplex counts of their complex.
+    pub counts: [u64; 3],
 }
 
 /// Why the agent stopped trusting an answer of the server (the summary's

@@ -1,5 +1,5 @@
 //! The team's knowledge when robots share it by radio
-//! (docs/design.md#13-radio): a grow-only set of observations keyed by
+//! (docs/design.md#15-radio): a grow-only set of observations keyed by
 //! `(origin, seq)`, the version vector that sums it up, and the two
 //! anti-entropy messages replicas exchange when they meet.
 //!
@@ -86,6 +86,15 @@ impl VersionVector {
 
     pub fn is_empty(&self) -> bool {
         self.0.is_empty()
+    }
+
+    /// Counts `origin`'s `seq` as held when it extends the gap-free prefix
+    /// (what a sender assumes of a peer it just sent `seq` to; the peer's
+    /// next digest corrects it if the frame was lost).
+    pub fn advance(&mut self, origin: u64, seq: u64) {
+        if seq == self.get(origin).saturating_add(1) {
+            self.0.insert(origin, seq);
+        }
     }
 
     /// Whether every observation this vector counts is also counted by `other`.
