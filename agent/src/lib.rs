@@ -12,7 +12,8 @@
 //! `sim_link` uses `backoff` and `metrics`; the policies use `policy`'s
 //! types (and the ONNX one `runtime`), never the loop or the network tasks;
 //! only `main.rs` uses `runner`. `outbox`, `backoff`, `metrics` and
-//! `runtime` use no other module.
+//! `runtime` use no other module; `cli` (the flags of `lcx-agent`) uses
+//! only `policy`'s `PolicySpec`.
 //!
 //! What the process reports (the summary line, the metrics snapshot, the
 //! observations log's lines, the replica file) and `SimTransport` are types
@@ -23,6 +24,7 @@
 pub mod answer;
 pub mod auth;
 pub mod backoff;
+pub mod cli;
 pub mod metrics;
 pub mod outbox;
 pub mod policy;
