@@ -13,8 +13,11 @@
 //!   whole), [`serve`] the accept loop with its timeouts, connection
 //!   limit and places kept for the agents, [`connection`] what one
 //!   connection's socket adds (the write timeout, JSON bodies on hyper's
-//!   own refusals).
+//!   own refusals);
+//!   [`cli`] the flags of `lcx-server`, each numeric one checked where it
+//!   is parsed.
 
+pub mod cli;
 pub mod connection;
 pub mod error;
 pub mod ingest;
