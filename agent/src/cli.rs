@@ -97,6 +97,11 @@ pub struct Cli {
     /// Write the local replica to this file on exit (JSON: agent, version, simplices).
     #[arg(long)]
     pub replica_out: Option<std::path::PathBuf>,
+    /// In a world served with `--comms radio`: write the team replica (every
+    /// observation this robot holds, its own and its peers', with their
+    /// simplex counts) to this file on exit (JSON).
+    #[arg(long)]
+    pub team_out: Option<std::path::PathBuf>,
     /// Decide at every tick, even where the policy could hold its command
     /// over several ticks in one sim request (LCCA segments, greedy wander).
     /// Same behaviour, many more requests: for comparisons and debugging.

@@ -31,6 +31,7 @@ pub mod policy;
 pub mod runner;
 pub mod runtime;
 pub mod sim_link;
+pub mod team;
 pub mod uplink;
 
 pub use policy::greedy::GreedyPolicy;

@@ -167,6 +167,7 @@ fn run_config(cli: Cli, token: lcx_agent::auth::SharedToken) -> RunConfig {
     config.observations_log = cli.observations_log;
     config.acks_log = cli.acks_log;
     config.replica_out = cli.replica_out;
+    config.team_out = cli.team_out;
     config.holds = !cli.no_hold;
     config.sim_transport = cli.sim_transport;
     config.sim_socket = cli.sim_socket;

@@ -22,6 +22,7 @@ use crate::metrics::AgentMetrics;
 use crate::outbox::{Outbox, PushOutcome};
 use crate::policy::{Action, ActionMask, Policy, PolicyError, Registration, Sensed};
 use crate::sim_link::{ActOutcome, RegisterError, SimCallError, SimLink};
+use crate::team::Team;
 use crate::uplink::{Uplink, UplinkConfig};
 
 /// Settings of one robot run.
@@ -64,6 +65,10 @@ pub struct RunConfig {
     pub acks_log: Option<PathBuf>,
     /// Write the replica here on exit: `{"agent":A,"version":V,"simplices":[[...],...]}`.
     pub replica_out: Option<PathBuf>,
+    /// Radio mode: write the team replica here on exit ([`TeamFile`]).
+    ///
+    /// [`TeamFile`]: lcx_proto::agent_api::TeamFile
+    pub team_out: Option<PathBuf>,
     /// Send a policy's hold hints to the sim (one request per open-loop leg);
     /// false decides at every tick (`--no-hold`).
     pub holds: bool,
@@ -101,6 +106,7 @@ impl RunConfig {
             observations_log: None,
             acks_log: None,
             replica_out: None,
+            team_out: None,
             holds: true,
             sim_transport: SimTransport::Ws,
             sim_socket: None,
@@ -131,6 +137,10 @@ pub enum RunError {
     },
     #[error("the policy failed")]
     Policy(#[source] PolicyError),
+    #[error(
+        "the policy {policy} plans on the server, which a world served with --comms radio puts out of reach; use an ONNX policy or greedy"
+    )]
+    PlannerOutOfReach { policy: String },
     #[error("no token for this agent")]
     Token(#[from] lcx_common::tokens::TokensError),
     #[error("cannot write {}", path.display())]
@@ -170,6 +180,11 @@ pub async fn run(
             return Ok(summary(StopReason::Shutdown, 0, Instant::now(), &metrics, policy.as_ref(), [0; 3]));
         }
     };
+    if reg.radio.is_some() && policy.plans_on_the_server() {
+        return Err(RunError::PlannerOutOfReach {
+            policy: policy.name().to_owned(),
+        });
+    }
     let agent = config.agent_id.unwrap_or(u64::from(reg.agent));
     crate::auth::resolve(&config.token, config.tokens_file.as_deref(), agent)?;
     metrics.agent.store(agent, Relaxed);
@@ -209,6 +224,9 @@ struct Robot<'a> {
     metrics: Arc<AgentMetrics>,
     link: SimLink,
     uplink: Uplink,
+    /// Radio mode (the sim lent a radio): the team replica and the radio's
+    /// state; `None` in global mode.
+    team: Option<Team>,
     observations_log: Option<ObservationsLog>,
     /// The id used with the server.
     agent: u64,
@@ -255,6 +273,11 @@ impl<'a> Robot<'a> {
             uplink_cfg.acks_log = Some(Arc::new(std::sync::Mutex::new(file)));
         }
         let uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
+        let team = reg.radio.map(|link| Team::new(agent, link));
+        if team.is_some() {
+            // out of the base's reach until an answer says otherwise
+            uplink.set_reachable(false);
+        }
         let encoder = policy.encoder(reg.encoder);
         Ok(Self {
             config,
@@ -262,6 +285,7 @@ impl<'a> Robot<'a> {
             metrics,
             link,
             uplink,
+            team,
             observations_log,
             agent,
             sim_agent: reg.agent,
@@ -298,14 +322,16 @@ impl<'a> Robot<'a> {
     /// (after a final flush).
     async fn decide(&mut self) -> Result<Action, RunError> {
         let t0 = Instant::now();
+        let team = self.team.as_ref();
         let (undetected_in_sight, full) = self.uplink.with_outbox(|ob| {
+            let detected = |id| ob.is_detected(id) || team.is_some_and(|t| t.is_detected(id));
             self.encoder
-                .encode_into(&self.scan, |id| ob.is_detected(id), &mut self.obs[..]);
+                .encode_into(&self.scan, detected, &mut self.obs[..]);
             let n = self
                 .scan
                 .landmarks
                 .iter()
-                .filter(|l| l.in_sight && !ob.is_detected(l.id))
+                .filter(|l| l.in_sight && !detected(l.id))
                 .count();
             (n, ob.is_full())
         });
@@ -347,6 +373,9 @@ impl<'a> Robot<'a> {
         let ids = self.scan.visible_ids();
         if let PushOutcome::Queued(seq) = self.uplink.push_at(&ids, Some(self.tick)) {
             tracing::trace!(seq, "observation queued");
+            if let Some(team) = &mut self.team {
+                team.record_own(seq, &ids, Some(self.tick));
+            }
             if let Some(log) = &mut self.observations_log
                 && !log.append(self.agent, seq, &ids)
             {
@@ -372,17 +401,25 @@ impl<'a> Robot<'a> {
     }
 
     /// The act for `action`: its command, and its hold when holds are on.
-    fn act_request(&self, action: &Action) -> ActRequest {
+    fn act_request(&mut self, action: &Action) -> ActRequest {
         let mut req = ActRequest::new(self.sim_agent, action.command());
         // answered in id order within a tick (lockstep; the sim ignores it in realtime)
         req.in_turn = true;
         if self.config.holds && action.hold > 1 {
             req.hold = action.hold.min(MAX_HOLD_TICKS);
             req.wake = action.wake;
+            // a robot on the radio answers what it hears without waiting out the hold
+            req.wake.radio_change = self.team.is_some();
             if req.wake.landmark_enters_range {
                 // only landmarks new to this robot should end the hold
                 req.known_landmarks = self.uplink.with_outbox(|ob| ob.detected_bitset());
+                if let Some(team) = &mut self.team {
+                    team.add_detected_bits(&mut req.known_landmarks);
+                }
             }
+        }
+        if let Some(team) = &mut self.team {
+            req.radio = team.outgoing(self.tick);
         }
         req
     }
@@ -428,6 +465,11 @@ impl<'a> Robot<'a> {
         self.tick = resp.tick;
         AgentMetrics::add(&m.ticks, u64::from(self.elapsed));
         self.scan = resp.scan;
+        if let (Some(team), Some(inbox)) = (&mut self.team, resp.radio) {
+            team.take_inbox(inbox);
+            team.count_decision();
+            self.uplink.set_reachable(team.base_in_reach());
+        }
         resp.done
     }
 
@@ -465,6 +507,9 @@ impl<'a> Robot<'a> {
         if let Some(path) = &self.config.replica_out {
             self.write_replica(path)?;
         }
+        if let (Some(path), Some(team)) = (&self.config.team_out, &self.team) {
+            write_json_file(path, &team.file())?;
+        }
         if unacked > 0 {
             tracing::warn!(
                 unacked,
@@ -485,20 +530,27 @@ impl<'a> Robot<'a> {
     }
 
     fn summary(&self, stop: StopReason, unacked: usize, replica_counts: [u64; 3]) -> RunSummary {
-        summary(
+        let mut s = summary(
             stop,
             unacked,
             self.started,
             &self.metrics,
             self.policy.as_ref(),
             replica_counts,
-        )
+        );
+        s.team = self.team.as_ref().map(Team::summary);
+        s
     }
 }
 
 /// Writes a `--replica-out` file.
 fn write_replica_file(path: &Path, file: &ReplicaFile) -> Result<(), RunError> {
-    let written = serde_json::to_vec(file)
+    write_json_file(path, file)
+}
+
+/// Writes `value` as the JSON of file `path`.
+fn write_json_file(path: &Path, value: &impl serde::Serialize) -> Result<(), RunError> {
+    let written = serde_json::to_vec(value)
         .map_err(std::io::Error::from)
         .and_then(|body| std::fs::write(path, body));
     written.map_err(|source| RunError::Output {
@@ -590,5 +642,6 @@ fn summary(
         metrics: m,
         replica_counts,
         policy_stats: policy.stats(),
+        team: None,
     }
 }

@@ -166,6 +166,10 @@ struct Shared {
     /// One more than the decision count at which the page budget was spent
     /// (0: never): the replica is as far as it gets at that decision.
     pages_spent_at: AtomicU64,
+    /// The server can be reached (always in global mode; in radio mode
+    /// while the base station is in reach). Out of reach the uplink starts
+    /// no exchange and there is nothing to settle.
+    reachable: AtomicBool,
 }
 
 impl Shared {
@@ -202,6 +206,7 @@ impl Uplink {
             exchanged: watch::channel(0).0,
             failing: AtomicBool::new(false),
             pages_spent_at: AtomicU64::new(0),
+            reachable: AtomicBool::new(true),
         });
         let (stop, stop_rx) = watch::channel(false);
         let client = reqwest::Client::builder()
@@ -226,6 +231,14 @@ impl Uplink {
     /// Runs `f` on the outbox (briefly; never across an await).
     pub fn with_outbox<R>(&self, f: impl FnOnce(&mut Outbox) -> R) -> R {
         f(&mut self.shared.outbox())
+    }
+
+    /// Whether the server can be reached (radio mode: the base station is in
+    /// reach). Coming into reach wakes the task to flush what waited.
+    pub fn set_reachable(&self, reachable: bool) {
+        if !self.shared.reachable.swap(reachable, Relaxed) && reachable {
+            self.shared.notify.notify_one();
+        }
     }
 
     /// Offers an observation and wakes the task to flush it.
@@ -263,11 +276,15 @@ impl Uplink {
     /// page budget pulled), at most `limit`. True when settled; false on the
     /// limit, at once while the uplink waits out a backoff (an outage costs
     /// one `limit`, not one per decision), or when the task stopped
-    /// (refused, shut down) with something still pending.
+    /// (refused, shut down) with something still pending. True at once
+    /// while the server is out of reach: nothing can be exchanged.
     ///
     /// A lockstep agent settles before it acts, so its next decision sees
     /// the server's answer to everything it sent before.
     pub async fn settle(&self, limit: Duration) -> bool {
+        if !self.shared.reachable.load(Relaxed) {
+            return true;
+        }
         let mut changed = self.shared.exchanged.subscribe();
         // a new decision: a page budget spent at the last one is renewed
         self.shared.notify.notify_one();

@@ -251,6 +251,10 @@ impl LccaPolicy {
 }
 
 impl Policy for LccaPolicy {
+    fn plans_on_the_server(&self) -> bool {
+        true
+    }
+
     fn name(&self) -> &str {
         "lcca"
     }

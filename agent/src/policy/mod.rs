@@ -158,6 +158,12 @@ pub trait Policy: Send {
     fn stats(&self) -> serde_json::Value {
         serde_json::Value::Null
     }
+    /// The policy asks the server at every decision (LCCA's planner), so
+    /// it cannot run where the server is reachable only near the base
+    /// (`--comms radio`).
+    fn plans_on_the_server(&self) -> bool {
+        false
+    }
 }
 
 #[cfg(test)]

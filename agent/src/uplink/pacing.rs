@@ -25,8 +25,12 @@ pub(super) enum Job {
 }
 
 /// What is owed, if anything. While stopping only the outbox counts (a
-/// resync only where the outbox cannot be sent without one).
+/// resync only where the outbox cannot be sent without one). Nothing while
+/// the server is out of reach.
 pub(super) fn next_job(shared: &Shared, stopping: bool) -> Option<Job> {
+    if !shared.reachable.load(Relaxed) {
+        return None;
+    }
     let ob = shared.outbox();
     let pending = ob.pending_len() > 0;
     if stopping && !pending {
