@@ -11,10 +11,13 @@
 //!   stop it with SIGTERM then SIGKILL; CPU lists.
 //! - [`tokens`]: the per-agent tokens file the server checks and the agents
 //!   read their own token from.
+//! - [`seal`]: the tag a robot puts on its observations under its token, so
+//!   another robot can carry them to the server unaltered.
 
 pub mod address;
 pub mod child;
 pub mod health;
 pub mod logging;
+pub mod seal;
 pub mod shutdown;
 pub mod tokens;

@@ -38,7 +38,14 @@ pub struct TeamObservation {
     pub landmarks: Vec<LandmarkId>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tick: Option<u64>,
+    /// Its maker's tag (`lcx_common::seal`): lets any robot relay it to a
+    /// server that checks tokens. At most [`MAX_TAG_LEN`] hex digits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tag: Option<String>,
 }
+
+/// Longest tag an observation may carry, hex digits.
+pub const MAX_TAG_LEN: usize = 64;
 
 impl TeamObservation {
     /// Bytes this observation adds to an [`TeamMessage::Observations`]
@@ -56,6 +63,9 @@ impl TeamObservation {
             .saturating_sub(1);
         if let Some(t) = self.tick {
             n += r#","tick":"#.len() + digits(t);
+        }
+        if let Some(tag) = &self.tag {
+            n += r#","tag":"""#.len() + tag.len();
         }
         n
     }
@@ -168,6 +178,8 @@ pub enum TeamError {
         seq: u64,
         source: ComplexError,
     },
+    #[error("observation ({origin}, {seq}): a tag is at most {MAX_TAG_LEN} hex digits")]
+    BadTag { origin: u64, seq: u64 },
     #[error("{got} {what}, at most {max}")]
     TooLarge {
         what: &'static str,
@@ -188,6 +200,7 @@ struct OriginLog {
 struct Held {
     landmarks: Vec<LandmarkId>,
     tick: Option<u64>,
+    tag: Option<String>,
 }
 
 /// A grow-only set of observations keyed by `(origin, seq)`.
@@ -229,6 +242,11 @@ impl ObservationSet {
         {
             return Err(TeamError::OutOfRange { origin, seq });
         }
+        let tag_ok =
+            |t: &String| t.len() <= MAX_TAG_LEN && t.bytes().all(|b| b.is_ascii_hexdigit());
+        if !obs.tag.as_ref().is_none_or(tag_ok) {
+            return Err(TeamError::BadTag { origin, seq });
+        }
         let landmarks =
             LandmarkComplex::validate_observation(&obs.landmarks).map_err(|source| {
                 TeamError::Landmarks {
@@ -250,6 +268,7 @@ impl ObservationSet {
             Held {
                 landmarks,
                 tick: obs.tick,
+                tag: obs.tag,
             },
         );
         while log.held.contains_key(&(log.contiguous + 1)) {
@@ -277,6 +296,7 @@ impl ObservationSet {
                 seq,
                 landmarks: held.landmarks.clone(),
                 tick: held.tick,
+                tag: held.tag.clone(),
             })
         })
     }
@@ -295,6 +315,7 @@ impl ObservationSet {
                     seq,
                     landmarks: held.landmarks.clone(),
                     tick: held.tick,
+                    tag: held.tag.clone(),
                 })
         })
     }
@@ -349,6 +370,7 @@ impl ObservationSet {
                     seq,
                     landmarks: held.landmarks.clone(),
                     tick: held.tick,
+                    tag: held.tag.clone(),
                 };
                 let cost = obs.wire_len();
                 if spent + cost > budget || out.len() == MAX_MESSAGE_OBSERVATIONS {

@@ -15,13 +15,15 @@
 //!   connection's socket adds (the write timeout, JSON bodies on hyper's
 //!   own refusals);
 //!   [`cli`] the flags of `lcx-server`, each numeric one checked where it
-//!   is parsed.
+//!   is parsed; [`relay`] the checks of observations one robot carries for
+//!   others (`POST /v1/relay`).
 
 pub mod cli;
 pub mod connection;
 pub mod error;
 pub mod ingest;
 pub mod lcca;
+pub mod relay;
 pub mod routes;
 pub mod serve;
 pub mod snapshot;

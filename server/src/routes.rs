@@ -13,6 +13,7 @@ use lcx_proto::server_api::{
     Curve, DEFAULT_OBSERVATION_PAGE, HEALTH_DEGRADED, HEALTH_OK, Health, HomologyReport,
     MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_DELTA_SIMPLICES,
     MAX_OBSERVATION_PAGE, MAX_SEQ, MAX_TICK, ObservationAck, ObservationBatch, ObservationPage,
+    RelayAck, RelayBatch,
 };
 use serde::Deserialize;
 use tokio::sync::oneshot;
@@ -20,6 +21,7 @@ use tokio::sync::oneshot;
 use crate::error::AppError;
 use crate::ingest::WriteJob;
 use crate::lcca;
+use crate::relay::{RelayRows, relay_rows};
 use crate::serve::ReservedPlace;
 use crate::state::AppState;
 use crate::store::{Reader, StoredObservation};
@@ -29,6 +31,7 @@ use crate::telemetry;
 pub fn app(state: AppState) -> Router {
     Router::new()
         .route("/v1/observations", post(post_observations))
+        .route("/v1/relay", post(post_relay))
         .route("/complex", get(crate::snapshot::get_complex))
         .route("/complex/curve", get(get_curve))
         .route("/complex/homology", get(get_homology))
@@ -301,6 +304,56 @@ async fn post_observations(
         added: outcome.added.new.into(),
         more: update.to < version,
         update,
+    }))
+}
+
+/// `POST /v1/relay`: stores what checks out of another robot's
+/// observations; a row that conflicts with a stored one is refused and the
+/// rest committed.
+async fn post_relay(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    body: Body,
+) -> Result<Json<RelayAck>, AppError> {
+    let body = read_body(&headers, body, state.body_timeout()).await?;
+    let batch = parse_json::<RelayBatch>(&headers, &body)?;
+    state.authorize(&headers, batch.relayer)?;
+    let RelayRows {
+        mut rows,
+        mut refused,
+        repeated,
+    } = relay_rows(&state, batch)?;
+    let mut outcome = None;
+    while !rows.is_empty() {
+        let (reply, answer) = oneshot::channel();
+        let job = WriteJob {
+            observations: rows.clone(),
+            bytes: body.len() as u64,
+            reply,
+        };
+        state
+            .writer()
+            .send(job)
+            .await
+            .map_err(|_| AppError::ShuttingDown)?;
+        match answer.await.map_err(|_| AppError::ShuttingDown)? {
+            Ok(done) => {
+                outcome = Some(done);
+                break;
+            }
+            Err(crate::ingest::WriteFailure::Conflict(c)) => {
+                rows.retain(|r| (r.agent, r.seq) != (c.agent, c.seq));
+                refused += 1;
+            }
+            Err(failure) => return Err(failure.into()),
+        }
+    }
+    let version = state.global().complex.version();
+    Ok(Json(RelayAck {
+        version: outcome.map_or(version, |o| o.version.max(version)),
+        accepted: outcome.map_or(0, |o| o.accepted),
+        duplicates: outcome.map_or(0, |o| o.duplicates) + repeated,
+        refused,
     }))
 }
 

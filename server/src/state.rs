@@ -182,6 +182,27 @@ impl AppState {
 
     /// Whether a request carries a token this server knows (never, on a
     /// server without tokens).
+    /// Whether a relayed observation may be stored: its `tag` is its
+    /// maker's under the maker's token (always, on a server without tokens).
+    pub(crate) fn tag_checks(
+        &self,
+        origin: u64,
+        seq: u64,
+        landmarks: &[u32],
+        tick: Option<u64>,
+        tag: Option<&str>,
+    ) -> bool {
+        let Some(tokens) = &self.inner.tokens else {
+            return true;
+        };
+        match (tokens.get(origin), tag) {
+            (Some(token), Some(tag)) => {
+                lcx_common::seal::tag_matches(tag, token, origin, seq, landmarks, tick)
+            }
+            _ => false,
+        }
+    }
+
     pub(crate) fn is_agent(&self, headers: &axum::http::HeaderMap) -> bool {
         let Some(tokens) = &self.inner.tokens else {
             return false;

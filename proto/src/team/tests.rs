@@ -10,6 +10,7 @@ fn obs(origin: u64, seq: u64, landmarks: &[LandmarkId]) -> TeamObservation {
         seq,
         landmarks: landmarks.to_vec(),
         tick: Some(seq * 3),
+        tag: None,
     }
 }
 
@@ -74,6 +75,18 @@ fn bad_observations_are_refused_with_what_is_wrong() {
     let err = set.insert(obs(1, 1, &many)).unwrap_err();
     assert!(err.to_string().contains("(1, 1)"), "{err}");
     assert!(set.is_empty());
+    let tagged = |tag: &str| TeamObservation {
+        tag: Some(tag.into()),
+        ..obs(2, 1, &[1])
+    };
+    assert!(matches!(
+        set.insert(tagged("xyz")),
+        Err(TeamError::BadTag { .. })
+    ));
+    assert!(matches!(
+        set.insert(tagged(&"a".repeat(65))),
+        Err(TeamError::BadTag { .. })
+    ));
     let too_many = TeamMessage::Observations {
         items: (1..=MAX_MESSAGE_OBSERVATIONS as u64 + 1)
             .map(|s| obs(0, s, &[]))
@@ -99,6 +112,10 @@ fn messages_have_a_tagged_json_shape_and_wire_len_is_exact() {
         obs(0, 1, &[]),
         TeamObservation {
             tick: None,
+            ..obs(1, 99, &[7])
+        },
+        TeamObservation {
+            tag: Some("0123456789abcdef".into()),
             ..obs(1, 99, &[7])
         },
     ] {
@@ -157,6 +174,7 @@ fn observations() -> impl Strategy<Value = Vec<TeamObservation>> {
                         seq,
                         landmarks,
                         tick: Some(i as u64),
+                        tag: None,
                     }
                 })
                 .collect()
