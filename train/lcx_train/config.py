@@ -15,12 +15,18 @@ becomes a float, and a string that reads as a number (PyYAML reads ``1e-4``
 without a dot as a string) becomes that number. ``curriculum: null``
 disables the curriculum (then ``obstacles``/``destroy`` hold); a mapping
 given where the default is null starts from that section's defaults.
+Every numeric field is then checked against its valid range (:data:`RANGES`:
+a learning rate above 0, gamma in (0, 1], counts of 1 or more,
+probabilities in [0, 1], at most the sim's 64 agents, ...); a value outside
+it is a :class:`ConfigError` naming the key, the value and the range
+(``config key 'poca.gamma' = 1.5 is outside (0, 1]``).
 Checkpoints and ``config.json`` hold :func:`to_dict`'s plain dict.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -30,7 +36,7 @@ import yaml
 
 
 class ConfigError(ValueError):
-    """An unknown key or a value of the wrong type in a trainer config."""
+    """An unknown key, a value of the wrong type or a value out of its range in a trainer config."""
 
 
 def _fill_from(obj, defaults: dict):
@@ -257,6 +263,159 @@ def _deep_merge(base: dict, over: dict, prefix: str = "") -> dict:
     return out
 
 
+# --- valid ranges ------------------------------------------------------------------
+
+MAX_AGENTS = 64  # agents one world takes: the sim's MAX_AGENTS (sim/src/scenario/mod.rs)
+MAX_OBSTACLES = 200  # the most obstacles a count asks for, as lcx-sim's and lcx's --obstacles (a world places as many as fit)
+MIN_FOOTPRINT = 1.0  # the smallest footprint radius, metres: the sim's MIN_FOOTPRINT
+MAX_SEED = 2**64 // 1_000_003 - 1  # the envs' seeds are seed * 1_000_003 + the update count, 64-bit integers
+
+
+@dataclass(frozen=True)
+class Range:
+    """An interval of valid values; a bound of None is no bound. Every value in it is finite."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def __contains__(self, x) -> bool:
+        if isinstance(x, float) and not math.isfinite(x):
+            return False
+        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
+            return False
+        return self.hi is None or (x < self.hi if self.hi_open else x <= self.hi)
+
+    def __str__(self) -> str:
+        if self.hi is None:
+            return "a finite number" if self.lo is None else f"{'>' if self.lo_open else '>='} {self.lo}"
+        return f"{'(' if self.lo_open else '['}{self.lo}, {self.hi}{')' if self.hi_open else ']'}"
+
+
+_ANY = Range()
+_POSITIVE = Range(0, lo_open=True)
+_COUNT = Range(1)
+_NON_NEGATIVE = Range(0)
+_PROBABILITY = Range(0, 1)
+
+# Every numeric field by its key; a list's range is each item's. A field of type int or float (or a list of them)
+# missing here fails test_config_ranges.py.
+RANGES: dict[str, Range] = {
+    "seed": Range(0, MAX_SEED),
+    "max_steps": _COUNT,
+    "checkpoint_minutes": _POSITIVE,
+    "log_every_updates": _COUNT,
+    "torch_threads": _NON_NEGATIVE,  # 0 (or null): torch's default
+    "obstacles": Range(0, MAX_OBSTACLES),
+    "destroy": _PROBABILITY,
+    "env.worlds": _COUNT,
+    "env.agents": Range(1, MAX_AGENTS),
+    "env.max_steps": _COUNT,
+    "env.threads": _NON_NEGATIVE,  # 0: all cores
+    "env.arena": _ANY,  # [x_min, y_min, x_max, y_max], x_min < x_max and y_min < y_max
+    "env.footprints": Range(MIN_FOOTPRINT),
+    "env.reward.simplex_weights": _ANY,
+    "env.reward.comm": _ANY,
+    "env.reward.collision": _ANY,
+    "env.reward.completion": _ANY,
+    "env.reward.per_step": _ANY,
+    "env.reward.completion_fraction": Range(0, 1, lo_open=True),
+    "curriculum.stage_steps": _COUNT,
+    "curriculum.n_o": _COUNT,
+    "curriculum.n_l": _COUNT,
+    "curriculum.max_obstacles": Range(0, MAX_OBSTACLES),
+    "curriculum.p_start": _PROBABILITY,
+    "curriculum.p_step": _PROBABILITY,
+    "curriculum.p_max": _PROBABILITY,
+    "network.hidden_units": _COUNT,
+    "network.num_layers": _COUNT,
+    "poca.batch_size": _COUNT,
+    "poca.time_horizon": _COUNT,
+    "poca.learning_rate": _POSITIVE,
+    "poca.beta": _NON_NEGATIVE,
+    "poca.epsilon": Range(0, 1, lo_open=True, hi_open=True),
+    "poca.lambd": _PROBABILITY,
+    "poca.gamma": Range(0, 1, lo_open=True),
+    "poca.num_epoch": _COUNT,
+    "poca.reward_strength": _POSITIVE,
+    "poca.max_grad_norm": _POSITIVE,
+    "bc.teacher_speed": _POSITIVE,
+    "bc.samples": _COUNT,
+    "bc.worlds": _COUNT,
+    "bc.episode_decisions": _COUNT,
+    "bc.obstacles": Range(0, MAX_OBSTACLES),  # [lowest, highest]
+    "bc.action_noise": _NON_NEGATIVE,
+    "bc.observe_flip": _PROBABILITY,
+    "bc.dagger_fraction": Range(0, 1, hi_open=True),  # 1 would leave no teacher-driven samples to fit first
+    "bc.epochs": _COUNT,
+    "bc.batch_size": _COUNT,
+    "bc.learning_rate": _POSITIVE,
+    "bc.observe_weight": _POSITIVE,  # or "auto"
+    "bc.log_sigma": _ANY,
+    "bc.critic_warmup_updates": _NON_NEGATIVE,
+    "bc.keep_weight": _NON_NEGATIVE,
+    "bc.keep_steps": _COUNT,
+    "bc.log_every": _COUNT,
+}
+# lists of a fixed length
+_LENGTHS = {"env.arena": 4, "env.reward.simplex_weights": 3, "bc.obstacles": 2}
+SCHEDULES = ("linear", "constant")  # poca.learning_rate_schedule
+
+
+def _out_of_range(path: str, value, expected) -> ConfigError:
+    return ConfigError(f"config key {path!r} = {value!r} is outside {expected}")
+
+
+def _check_value(path: str, value):
+    """``value`` (a number, a list of them, or anything else) against ``RANGES[path]``."""
+    if path not in RANGES or value is None or isinstance(value, (str, bool)):
+        return
+    if isinstance(value, list):
+        if path in _LENGTHS and len(value) != _LENGTHS[path]:
+            raise ConfigError(f"config key {path!r} = {value!r} is not a list of {_LENGTHS[path]}")
+        if not value:
+            raise ConfigError(f"config key {path!r} is an empty list")
+        for i, v in enumerate(value):
+            _check_value_item(f"{path}[{i}]", path, v)
+    else:
+        _check_value_item(path, path, value)
+
+
+def _check_value_item(where: str, path: str, value):
+    if value not in RANGES[path]:
+        raise _out_of_range(where, value, RANGES[path])
+
+
+def _check_section(obj, prefix: str = ""):
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            _check_section(value, f"{prefix}{f.name}.")
+        else:
+            _check_value(prefix + f.name, value)
+
+
+def _check(cfg: Config) -> Config:
+    """``cfg`` when every numeric field is in its range and the fields that go together agree; else a ConfigError."""
+    _check_section(cfg)
+    if cfg.env.arena is not None:
+        x_min, y_min, x_max, y_max = cfg.env.arena
+        if not (x_min < x_max and y_min < y_max):
+            raise ConfigError(f"config key 'env.arena' = {cfg.env.arena!r}: [x_min, y_min, x_max, y_max] needs "
+                              "x_min < x_max and y_min < y_max")
+    lo, hi = cfg.bc.obstacles
+    if lo > hi:
+        raise ConfigError(f"config key 'bc.obstacles' = {cfg.bc.obstacles!r}: the lowest count is above the highest")
+    if cfg.curriculum is not None and cfg.curriculum.p_start > cfg.curriculum.p_max:
+        raise ConfigError(f"config keys 'curriculum.p_start' = {cfg.curriculum.p_start!r} and 'curriculum.p_max' = "
+                          f"{cfg.curriculum.p_max!r}: p_l starts above its maximum")
+    if cfg.poca.learning_rate_schedule not in SCHEDULES:
+        raise ConfigError(f"config key 'poca.learning_rate_schedule' = {cfg.poca.learning_rate_schedule!r} is none of "
+                          + " | ".join(SCHEDULES))
+    return cfg
+
+
 # --- public -----------------------------------------------------------------------
 
 
@@ -275,12 +434,12 @@ def from_dict(data: dict | None) -> Config:
 
 
 def merge(cfg: Config, overrides: dict | None) -> Config:
-    """A new Config: ``overrides`` (nested dict) over ``cfg``. ``cfg`` is left unchanged."""
+    """A new Config: ``overrides`` (nested dict) over ``cfg``, every value checked. ``cfg`` is left unchanged."""
     if not overrides:
-        return _build(Config, to_dict(cfg))
+        return _check(_build(Config, to_dict(cfg)))
     if not isinstance(overrides, dict):
         raise ConfigError(f"config overrides are a mapping, got {overrides!r}")
-    return _build(Config, _deep_merge(to_dict(cfg), overrides))
+    return _check(_build(Config, _deep_merge(to_dict(cfg), overrides)))
 
 
 def coerce(cfg: Config | dict | None) -> Config:
