@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::drive::Drive;
 use crate::grid_sensor::EncoderLayout;
+use crate::radio::RadioSettings;
 use crate::sensor::Scan;
 use crate::team::TeamMessage;
 
@@ -343,6 +344,42 @@ pub struct WorldState {
     pub agents: Vec<AgentState>,
     pub landmarks: Vec<LandmarkInfo>,
     pub obstacles: Vec<Rect>,
+    /// `--comms radio` only: the radio's settings, who reaches whom now
+    /// and what it carried so far.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radio: Option<RadioState>,
+}
+
+/// The radio in `/world` (ground truth, `--comms radio`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RadioState {
+    pub settings: RadioSettings,
+    /// Pairs of live agents `[a, b]`, `a < b`, in reach of each other at
+    /// the world's tick, in order.
+    pub links: Vec<[u32; 2]>,
+    /// Live agents that reach the base station at the world's tick, in order.
+    pub base_reach: Vec<u32>,
+    pub counters: RadioCounters,
+}
+
+/// What the radio carried since the world began.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RadioCounters {
+    /// Messages the sim took from acts and sent, and their bytes (JSON).
+    pub sent_messages: u64,
+    pub sent_bytes: u64,
+    /// Frames that reached a receiver's inbox, and their bytes (each
+    /// receiver counts its copy).
+    pub delivered_frames: u64,
+    pub delivered_bytes: u64,
+    /// Frames to a receiver in reach that the loss model dropped.
+    pub lost_frames: u64,
+    /// Messages refused for the sender's budget.
+    pub refused_messages: u64,
+    /// Frames dropped from a full inbox (the oldest first).
+    pub overflowed_frames: u64,
+    /// Times a pair of agents came into reach of each other.
+    pub contacts: u64,
 }
 
 /// How the sim's world advances (`lcx-sim serve --clock`).

@@ -8,6 +8,7 @@ use lcx_proto::sim_api::{
     RegisterResponse, WakeOn,
 };
 
+use super::radio::{self, Mark, Radio};
 use super::{ApiError, Inner, SimServer};
 use crate::world::World;
 
@@ -66,15 +67,28 @@ pub(super) struct Wake {
     /// Landmarks `landmark_enters_range` ignores (bitset): the agent's known
     /// ones plus those in range when the hold began.
     known: Vec<u32>,
+    /// `radio_change` in a radio world: the agent's radio when the hold began.
+    radio: Option<Mark>,
 }
 
 impl Wake {
-    pub(super) fn fired(&self, world: &World, agent: usize) -> bool {
+    /// Whether a condition of the hold of `agent` holds at `tick`.
+    pub(super) fn fired(
+        &self,
+        world: &World,
+        agents: &[AgentSlot],
+        radio: Option<&mut Radio>,
+        agent: usize,
+        tick: u64,
+    ) -> bool {
         self.on
             .obstacle_within_m
             .is_some_and(|r| world.obstacle_distance(agent) <= r)
             || (self.on.landmark_enters_range
                 && world.landmark_in_range_outside(agent, &self.known))
+            || radio
+                .zip(self.radio.as_ref())
+                .is_some_and(|(radio, mark)| radio.changed(world, agents, agent, tick, mark))
     }
 }
 
@@ -182,7 +196,7 @@ impl SimServer {
             clock: self.cfg.clock.as_str().into(),
             drive: self.cfg.world.drive,
             encoder: self.cfg.world.encoder,
-            radio: None,
+            radio: self.cfg.radio.as_ref().map(Radio::link),
         })
     }
 
@@ -211,11 +225,15 @@ impl SimServer {
         a.due = tick;
         a.wake = None;
         a.claimed = true;
+        if let Some(radio) = &mut g.radio {
+            radio.claim(idx, tick);
+        }
         start
     }
 
     pub async fn act(&self, mut req: ActRequest) -> Result<ActResponse, ApiError> {
         check_act(&req)?;
+        let sizes = radio::check_messages(&req.radio, self.cfg.radio.is_some())?;
         let idx = req.agent as usize;
         let _in_flight = {
             let mut g = self.lock();
@@ -225,23 +243,7 @@ impl SimServer {
             if g.done {
                 return Err(ApiError::WorldDone);
             }
-            g.world.set_action(idx, req.action);
-            let tick = g.tick;
-            let wake = (!req.wake.is_never()).then(|| {
-                let mut known = std::mem::take(&mut req.known_landmarks);
-                if req.wake.landmark_enters_range {
-                    g.world.insert_in_range(idx, &mut known);
-                }
-                Wake {
-                    on: req.wake,
-                    known,
-                }
-            });
-            let a = &mut g.agents[idx];
-            a.last_seen = Instant::now();
-            a.live = true;
-            a.due = tick + u64::from(req.hold);
-            a.wake = wake;
+            Self::begin_act(&mut g, &mut req, &sizes);
             self.try_advance(&mut g);
             self.in_flight(&mut g, idx)
         };
@@ -255,15 +257,63 @@ impl SimServer {
         let limit = self.cfg.timeout * 4 + Duration::from_secs(1) + held;
         self.wait_turn(idx, req.in_turn, limit).await;
         let mut g = self.lock();
-        g.agents[idx].last_seen = Instant::now();
-        let collisions = g.world.drain_events(idx);
+        let Inner {
+            world,
+            agents,
+            radio,
+            tick,
+            done,
+            ..
+        } = &mut *g;
+        agents[idx].last_seen = Instant::now();
         Ok(ActResponse {
-            tick: g.tick,
-            scan: g.world.scan(idx),
-            collisions,
-            done: g.done,
-            radio: None,
+            tick: *tick,
+            scan: world.scan(idx),
+            collisions: world.drain_events(idx),
+            done: *done,
+            radio: radio.as_mut().map(|r| r.inbox(world, agents, idx, *tick)),
         })
+    }
+
+    /// Applies a checked act of a registered agent at the current tick: its
+    /// action, its hold and what ends it, its radio messages.
+    fn begin_act(g: &mut Inner, req: &mut ActRequest, sizes: &[u32]) {
+        let idx = req.agent as usize;
+        let Inner {
+            world,
+            agents,
+            radio,
+            tick,
+            ..
+        } = g;
+        let tick = *tick;
+        world.set_action(idx, req.action);
+        if let Some(r) = radio.as_mut().filter(|_| !agents[idx].live) {
+            r.live_changed();
+        }
+        let a = &mut agents[idx];
+        a.last_seen = Instant::now();
+        a.live = true;
+        a.due = tick + u64::from(req.hold);
+        let wake = (!req.wake.is_never()).then(|| {
+            let mut known = std::mem::take(&mut req.known_landmarks);
+            if req.wake.landmark_enters_range {
+                world.insert_in_range(idx, &mut known);
+            }
+            let radio = match radio.as_mut() {
+                Some(r) if req.wake.radio_change => Some(r.mark(world, agents, idx, tick)),
+                _ => None,
+            };
+            Wake {
+                on: req.wake,
+                known,
+                radio,
+            }
+        });
+        agents[idx].wake = wake;
+        if let Some(r) = radio {
+            r.send(idx, tick, std::mem::take(&mut req.radio), sizes);
+        }
     }
 }
 

@@ -66,7 +66,8 @@ impl SimServer {
         .await;
     }
 
-    /// One tick passed: count it, end holds whose wake condition fired.
+    /// One tick passed: count it, deliver the radio's frames of the tick
+    /// that ended, end holds whose wake condition fired.
     fn next_tick(cfg: &ServerConfig, g: &mut Inner) {
         g.tick += 1;
         if let Some(max) = cfg.max_ticks
@@ -75,9 +76,23 @@ impl SimServer {
             g.done = true;
         }
         let tick = g.tick;
-        let Inner { world, agents, .. } = g;
-        for (i, a) in agents.iter_mut().enumerate() {
-            if a.due > tick && a.wake.as_ref().is_some_and(|w| w.fired(world, i)) {
+        let Inner {
+            world,
+            agents,
+            radio,
+            ..
+        } = g;
+        if let Some(r) = radio.as_mut() {
+            r.deliver(world, agents, tick);
+        }
+        for i in 0..agents.len() {
+            let a = &agents[i];
+            let fired = a.due > tick
+                && a.wake
+                    .as_ref()
+                    .is_some_and(|w| w.fired(world, agents, radio.as_mut(), i, tick));
+            let a = &mut agents[i];
+            if fired {
                 a.due = tick;
             }
             if a.due <= tick {
@@ -112,6 +127,9 @@ impl SimServer {
                 g.agents[i].live = false;
                 g.world.set_action(i, [0.0; 3]);
                 changed = true;
+                if let Some(r) = &mut g.radio {
+                    r.live_changed();
+                }
             }
         }
         // Also re-checked at tick 0, where `start_grace` may just have run out.

@@ -10,7 +10,10 @@ use axum::Json;
 use axum::extract::rejection::JsonRejection;
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use lcx_proto::sim_api::{ErrorBody, MAX_HOLD_TICKS, MAX_KNOWN_WORDS};
+use lcx_proto::sim_api::{
+    ErrorBody, MAX_HOLD_TICKS, MAX_KNOWN_WORDS, MAX_RADIO_MESSAGE_BYTES, MAX_RADIO_MESSAGES,
+};
+use lcx_proto::team::TeamError;
 
 use super::agents::MAX_NAME_BYTES;
 
@@ -33,6 +36,18 @@ pub enum ApiError {
     TooManyKnownWords,
     #[error("no agent {0}")]
     NoAgent(u32),
+    #[error("radio messages need a world served with --comms radio")]
+    RadioOff,
+    #[error("an act carries at most {MAX_RADIO_MESSAGES} radio messages, got {0}")]
+    TooManyRadioMessages(usize),
+    #[error("radio message {index} is longer than {MAX_RADIO_MESSAGE_BYTES} bytes of JSON")]
+    RadioMessageTooLarge { index: usize },
+    #[error("radio message {index}")]
+    BadRadioMessage {
+        index: usize,
+        #[source]
+        source: TeamError,
+    },
     /// A binary message on the act stream that is not UTF-8.
     #[error("act messages are UTF-8 JSON")]
     NotUtf8,
@@ -89,6 +104,10 @@ impl ApiError {
             | ApiError::BadHold(_)
             | ApiError::BadWakeDistance(_)
             | ApiError::TooManyKnownWords
+            | ApiError::RadioOff
+            | ApiError::TooManyRadioMessages(_)
+            | ApiError::RadioMessageTooLarge { .. }
+            | ApiError::BadRadioMessage { .. }
             | ApiError::BadActRequest(_) => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::Rejected { status, .. } => *status,
             ApiError::NoAgent(_) | ApiError::NotFound => StatusCode::NOT_FOUND,

@@ -9,7 +9,8 @@
 //! - `GET /v1/stream` -> a WebSocket: each text message is an act request,
 //!   answered in order by the act response (or a status + error); the same
 //!   exchange as `POST /v1/act` without an HTTP request per tick
-//! - `GET /world` -> ground truth (for viewers and benchmarks only)
+//! - `GET /world` -> ground truth (for viewers and benchmarks only), with
+//!   the radio's links and counters in a radio world
 //! - `GET /healthz`
 //!
 //! Clocks:
@@ -47,16 +48,27 @@
 //! registration order and any client may act for any agent (the training
 //! bindings and ad-hoc use).
 //!
+//! Radio ([`ServerConfig::radio`], `--comms radio`): the sim lends every
+//! robot a radio. An act's `radio` messages leave at its tick within the
+//! robot's budget and reach the live robots in reach at the tick's end
+//! (range, obstacles, seeded loss: [`lcx_proto::radio`]); every act answer
+//! carries the robot's inbox, the peers it hears and the base station's
+//! reach, and a hold may end on `wake.radio_change`. Without a radio
+//! (`--comms global`) an act with messages is refused and no answer has a
+//! radio field.
+//!
 //! Files: `agents` (registering and acting, the places), `clock` (the
-//! lockstep advance, turns, the watchdog, the clock task), `routes` (the
-//! router, body limits), `stream` (the act stream), `auth` (tokens),
-//! `serve` (the accept loop and its limits), `error`.
+//! lockstep advance, turns, the watchdog, the clock task), `radio` (the
+//! radio and its reach table), `routes` (the router, body limits),
+//! `stream` (the act stream), `auth` (tokens), `serve` (the accept loop
+//! and its limits), `error`.
 
 use std::sync::atomic::AtomicUsize;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use lcx_common::tokens::Tokens;
+use lcx_proto::radio::RadioSettings;
 use lcx_proto::sim_api::{AgentState, Health, WorldState};
 use tokio::sync::watch;
 
@@ -67,6 +79,7 @@ mod agents;
 mod auth;
 mod clock;
 mod error;
+mod radio;
 mod routes;
 mod serve;
 mod stream;
@@ -102,6 +115,10 @@ pub struct ServerConfig {
     pub tokens: Option<Tokens>,
     /// Connection limits and timeouts.
     pub limits: Limits,
+    /// `--comms radio`: the radio the sim lends every robot (see the
+    /// module docs). `None` (`--comms global`): no radio, and no answer
+    /// carries a radio field.
+    pub radio: Option<RadioSettings>,
 }
 
 impl Default for ServerConfig {
@@ -116,6 +133,7 @@ impl Default for ServerConfig {
             world: WorldConfig::default(),
             tokens: None,
             limits: Limits::default(),
+            radio: None,
         }
     }
 }
@@ -128,6 +146,8 @@ struct Inner {
     done: bool,
     /// When the server was made (for `start_grace`).
     started: Instant,
+    /// The radio, in a `--comms radio` world.
+    radio: Option<radio::Radio>,
 }
 
 /// The shared server state (cheap to clone).
@@ -144,6 +164,7 @@ pub struct SimServer {
 
 impl SimServer {
     pub fn new(map: MapFile, cfg: ServerConfig) -> SimServer {
+        let radio = cfg.radio.map(|s| radio::Radio::new(s, map.seed));
         let world = World::new(map, cfg.world.clone());
         let (tx, _rx) = watch::channel(0u64);
         SimServer {
@@ -153,6 +174,7 @@ impl SimServer {
                 tick: 0,
                 done: false,
                 started: Instant::now(),
+                radio,
             })),
             progress_tx: Arc::new(tx),
             cfg: Arc::new(cfg),
@@ -184,7 +206,12 @@ impl SimServer {
 
     /// Ground truth: every body, registered or not.
     pub fn world_state(&self) -> WorldState {
-        let g = self.lock();
+        let mut g = self.lock();
+        let g = &mut *g;
+        let radio = g
+            .radio
+            .as_mut()
+            .map(|r| r.state(&g.world, &g.agents, g.tick));
         let map = g.world.map();
         WorldState {
             tick: g.tick,
@@ -210,6 +237,7 @@ impl SimServer {
                 .collect(),
             landmarks: map.landmarks.clone(),
             obstacles: map.obstacles.clone(),
+            radio,
         }
     }
 
