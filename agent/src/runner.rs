@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use lcx_proto::LandmarkId;
 use lcx_proto::agent_api::{
-    ObservationRecord, ReplicaFile, RunSummary, SimTransport, StopReason, SummaryEvent,
+    ObservationRecord, ReplicaFile, RunSummary, SimTransport, StopReason, SummaryEvent, TeamSummary,
 };
 use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sensor::{OBS_LEN, Scan};
@@ -273,7 +273,8 @@ impl<'a> Robot<'a> {
             uplink_cfg.acks_log = Some(Arc::new(std::sync::Mutex::new(file)));
         }
         let uplink = Uplink::start(Outbox::new(agent), uplink_cfg, metrics.clone());
-        let team = reg.radio.map(|link| Team::new(agent, link));
+        let token = config.token.get().cloned();
+        let team = reg.radio.map(|link| Team::new(agent, token, link));
         if team.is_some() {
             // out of the base's reach until an answer says otherwise
             uplink.set_reachable(false);
@@ -468,6 +469,7 @@ impl<'a> Robot<'a> {
         if let (Some(team), Some(inbox)) = (&mut self.team, resp.radio) {
             team.take_inbox(inbox);
             team.count_decision();
+            self.uplink.queue_relay(team.take_new_from_peers());
             self.uplink.set_reachable(team.base_in_reach());
         }
         resp.done
@@ -538,7 +540,14 @@ impl<'a> Robot<'a> {
             self.policy.as_ref(),
             replica_counts,
         );
-        s.team = self.team.as_ref().map(Team::summary);
+        s.team = self.team.as_ref().map(|team| {
+            let (relayed, relay_refused) = self.uplink.relay_counts();
+            TeamSummary {
+                relayed,
+                relay_refused,
+                ..team.summary()
+            }
+        });
         s
     }
 }

@@ -18,6 +18,7 @@
 
 use std::collections::BTreeMap;
 
+use lcx_common::seal::observation_tag;
 use lcx_proto::agent_api::{TeamFile, TeamSummary};
 use lcx_proto::complex::{LandmarkComplex, LandmarkId, Simplex};
 use lcx_proto::sim_api::{MAX_RADIO_MESSAGE_BYTES, RadioInbox, RadioLink, bitset_insert};
@@ -46,6 +47,11 @@ struct PeerView {
 pub struct Team {
     /// This robot's id (the origin of its own observations).
     origin: u64,
+    /// Its token, which tags its own observations.
+    token: Option<String>,
+    /// Peers' observations that became new here since the last
+    /// [`Team::take_new_from_peers`]: what this robot may carry to the base.
+    new_from_peers: Vec<TeamObservation>,
     set: ObservationSet,
     /// The complex of `set`, grown as observations arrive.
     complex: LandmarkComplex,
@@ -67,10 +73,13 @@ pub struct Team {
 }
 
 impl Team {
-    /// An empty replica for robot `origin` with the radio the sim lent it.
-    pub fn new(origin: u64, link: RadioLink) -> Self {
+    /// An empty replica for robot `origin` (whose token is `token`) with
+    /// the radio the sim lent it.
+    pub fn new(origin: u64, token: Option<String>, link: RadioLink) -> Self {
         Self {
             origin,
+            token,
+            new_from_peers: Vec::new(),
             set: ObservationSet::new(),
             complex: LandmarkComplex::new(),
             vertex_bits: Vec::new(),
@@ -112,13 +121,27 @@ impl Team {
         }
     }
 
-    /// Adds one of this robot's own observations (queued in the outbox as `seq`).
+    /// Adds one of this robot's own observations (queued in the outbox as
+    /// `seq`), tagged under its token when it has one
+    /// ([`lcx_common::seal`]), so any peer can relay it to the server.
     pub fn record_own(&mut self, seq: u64, landmarks: &[LandmarkId], tick: Option<u64>) {
+        let Ok(landmarks) = LandmarkComplex::validate_observation(landmarks) else {
+            tracing::warn!(
+                seq,
+                "own observation not taken into the team replica: invalid"
+            );
+            return;
+        };
+        let tag = self
+            .token
+            .as_deref()
+            .map(|token| observation_tag(token, self.origin, seq, &landmarks, tick));
         let obs = TeamObservation {
             origin: self.origin,
             seq,
-            landmarks: landmarks.to_vec(),
+            landmarks,
             tick,
+            tag,
         };
         if let Err(e) = self.insert(obs) {
             tracing::warn!(error = %e, "own observation not taken into the team replica");
@@ -126,16 +149,23 @@ impl Team {
     }
 
     fn insert(&mut self, obs: TeamObservation) -> Result<bool, TeamError> {
-        let landmarks = obs.landmarks.clone();
         let from_peer = obs.origin != self.origin;
+        let kept = from_peer.then(|| obs.clone());
+        let landmarks = obs.landmarks.clone();
         let new = self.set.insert(obs)?;
         if new {
             self.complex
                 .insert_observation(&landmarks)
                 .expect("the set validated the observation");
             self.stats.from_peers += u64::from(from_peer);
+            self.new_from_peers.extend(kept);
         }
         Ok(new)
+    }
+
+    /// Peers' observations that became new here since the last call.
+    pub fn take_new_from_peers(&mut self) -> Vec<TeamObservation> {
+        std::mem::take(&mut self.new_from_peers)
     }
 
     /// Takes in what the radio heard since the previous answer.

@@ -30,6 +30,7 @@ use std::time::{Duration, Instant};
 
 use lcx_proto::agent_api::ServerCondition;
 use lcx_proto::complex::{ComplexError, LandmarkId};
+use lcx_proto::team::TeamObservation;
 use tokio::sync::{Notify, watch};
 
 use crate::answer::AnswerError;
@@ -170,11 +171,33 @@ struct Shared {
     /// while the base station is in reach). Out of reach the uplink starts
     /// no exchange and there is nothing to settle.
     reachable: AtomicBool,
+    /// Radio mode: peers' observations to hand to the server
+    /// (`POST /v1/relay`), after this agent's own.
+    relay: Mutex<RelayQueue>,
 }
+
+/// Peers' observations waiting for the server, and what became of those sent.
+#[derive(Debug, Default)]
+pub(crate) struct RelayQueue {
+    pub(crate) waiting: std::collections::VecDeque<TeamObservation>,
+    /// Stored by the server as new.
+    pub(crate) accepted: u64,
+    /// Refused by the server (a tag that is not the maker's, a conflict,
+    /// a batch it would not take).
+    pub(crate) refused: u64,
+}
+
+/// Most peers' observations waiting for the server; past it the oldest are
+/// dropped (they stay in the team replica and travel on by radio).
+pub const MAX_RELAY_WAITING: usize = 1 << 20;
 
 impl Shared {
     fn outbox(&self) -> std::sync::MutexGuard<'_, Outbox> {
         self.outbox.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn relay(&self) -> std::sync::MutexGuard<'_, RelayQueue> {
+        self.relay.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     fn bump(&self) {
@@ -207,6 +230,7 @@ impl Uplink {
             failing: AtomicBool::new(false),
             pages_spent_at: AtomicU64::new(0),
             reachable: AtomicBool::new(true),
+            relay: Mutex::new(RelayQueue::default()),
         });
         let (stop, stop_rx) = watch::channel(false);
         let client = reqwest::Client::builder()
@@ -239,6 +263,27 @@ impl Uplink {
         if !self.shared.reachable.swap(reachable, Relaxed) && reachable {
             self.shared.notify.notify_one();
         }
+    }
+
+    /// Queues peers' observations for the server (radio mode); they go once
+    /// the server is in reach and this agent's own are sent.
+    pub fn queue_relay(&self, items: Vec<TeamObservation>) {
+        if items.is_empty() {
+            return;
+        }
+        let mut relay = self.shared.relay();
+        relay.waiting.extend(items);
+        while relay.waiting.len() > MAX_RELAY_WAITING {
+            relay.waiting.pop_front();
+        }
+        drop(relay);
+        self.shared.notify.notify_one();
+    }
+
+    /// Peers' observations the server stored as new, and those it refused.
+    pub fn relay_counts(&self) -> (u64, u64) {
+        let relay = self.shared.relay();
+        (relay.accepted, relay.refused)
     }
 
     /// Offers an observation and wakes the task to flush it.
@@ -292,7 +337,8 @@ impl Uplink {
             let step = self.shared.metrics.decisions.load(Relaxed);
             let spent = self.shared.pages_spent_at.load(Relaxed) == step.wrapping_add(1);
             let ob = self.shared.outbox();
-            ob.pending_len() == 0 && !ob.needs_resync() && (!ob.is_behind() || spent)
+            let relayed = self.shared.relay().waiting.is_empty();
+            ob.pending_len() == 0 && relayed && !ob.needs_resync() && (!ob.is_behind() || spent)
         };
         let waited = tokio::time::timeout(limit, async {
             loop {
@@ -377,6 +423,7 @@ async fn run_uplink(
                 exchange::flush_once(&shared, &config, &client, batch_no).await
             }
             Job::Page => exchange::pull_page(&shared, &config, &client, false).await,
+            Job::Relay => exchange::relay_once(&shared, &config, &client).await,
         };
         shared.failing.store(result.is_err(), Relaxed);
         shared.bump();

@@ -61,6 +61,7 @@ pub fn radio_report(
         frames_received: sum(|t| t.frames_received),
         contacts: sum(|t| t.contacts),
         base_contacts: sum(|t| t.base_contacts),
+        relayed: sum(|t| t.relayed),
         bytes_per_observation: bytes_sent as f64 / (union.len().max(1)) as f64,
     }
 }

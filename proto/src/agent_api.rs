@@ -148,6 +148,12 @@ pub struct TeamSummary {
     /// from a full inbox.
     pub refused: u64,
     pub overflowed: u64,
+    /// Peers' observations this robot carried to the base that the server
+    /// stored as new, and those it refused.
+    #[serde(default)]
+    pub relayed: u64,
+    #[serde(default)]
+    pub relay_refused: u64,
 }
 
 /// The `--team-out` file: a robot's team replica at exit, every

@@ -1,4 +1,4 @@
-//! The radio model (docs/design.md#13-radio): how the robots and the base
+//! The radio model (docs/design.md#15-radio): how the robots and the base
 //! station reach each other when `--comms radio`, and the settings that
 //! describe it. The sim owns the radio: it knows the positions, applies this
 //! model at every tick and tells each robot only what a real radio would

@@ -95,6 +95,8 @@ pub struct RadioReport {
     pub frames_received: u64,
     pub contacts: u64,
     pub base_contacts: u64,
+    /// Peers' observations robots carried to the base that it stored as new.
+    pub relayed: u64,
     /// Radio bytes sent per observation the team made.
     pub bytes_per_observation: f64,
 }

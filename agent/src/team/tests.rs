@@ -33,7 +33,7 @@ fn frames(from: u32, tick: u64, messages: Vec<TeamMessage>) -> Vec<RadioFrame> {
 
 #[test]
 fn alone_it_says_nothing_and_detects_its_own_landmarks() {
-    let mut t = Team::new(3, LINK);
+    let mut t = Team::new(3, None, LINK);
     t.record_own(1, &[5, 9], Some(10));
     assert!(t.is_detected(5) && t.is_detected(9) && !t.is_detected(6));
     assert!(t.outgoing(11).is_empty(), "nobody hears it");
@@ -45,7 +45,7 @@ fn alone_it_says_nothing_and_detects_its_own_landmarks() {
 
 #[test]
 fn a_new_peer_gets_a_digest_and_then_what_its_digest_lacks() {
-    let mut a = Team::new(0, LINK);
+    let mut a = Team::new(0, None, LINK);
     for seq in 1..=3 {
         a.record_own(seq, &[seq as u32, 100], Some(seq));
     }
@@ -77,7 +77,7 @@ fn a_new_peer_gets_a_digest_and_then_what_its_digest_lacks() {
 
 #[test]
 fn messages_fit_the_budget() {
-    let mut a = Team::new(0, LINK);
+    let mut a = Team::new(0, None, LINK);
     for seq in 1..=200 {
         a.record_own(seq, &[1, 2, 3, (seq % 50) as u32 + 10], Some(seq));
     }
@@ -100,7 +100,7 @@ fn messages_fit_the_budget() {
 /// as a lossless radio would, both replicas end equal to the union.
 #[test]
 fn two_robots_that_meet_converge() {
-    let mut robots = [Team::new(0, LINK), Team::new(1, LINK)];
+    let mut robots = [Team::new(0, None, LINK), Team::new(1, None, LINK)];
     for seq in 1..=150 {
         robots[0].record_own(seq, &[seq as u32 % 40, 200], Some(seq));
         robots[1].record_own(seq, &[seq as u32 % 60 + 40, 201], Some(seq));

@@ -1,5 +1,6 @@
 //! One exchange with the server each: a flush of the outbox
-//! (`POST /v1/observations`) or a page of `GET /complex?since=V`. Every
+//! (`POST /v1/observations`), a page of `GET /complex?since=V`, or peers'
+//! observations handed over (`POST /v1/relay`). Every
 //! answer is read within its cap ([`read_answer`]) and checked before the
 //! outbox or the replica takes anything from it.
 
@@ -8,7 +9,10 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
 use lcx_proto::agent_api::ServerCondition;
-use lcx_proto::server_api::{CODE_SEQ_CONFLICT, ComplexSnapshot, ErrorBody, ObservationAck};
+use lcx_proto::server_api::{
+    CODE_SEQ_CONFLICT, ComplexSnapshot, ErrorBody, MAX_BATCH_OBSERVATIONS, ObservationAck,
+    RelayAck, RelayBatch,
+};
 
 use super::{Shared, UplinkConfig, UplinkError};
 use crate::answer::{Answer, read_answer};
@@ -243,4 +247,73 @@ fn log_ack(config: &UplinkConfig, agent: u64, acked_through: u64) {
     if let Err(e) = file.write_all(&line) {
         tracing::warn!(error = %e, "cannot append to the acknowledgements log");
     }
+}
+
+/// One `POST /v1/relay` of the oldest waiting peers' observations (at most
+/// a batch). Answered, they leave the queue, counted as accepted or
+/// refused; a batch the server calls malformed (422) or conflicting (409)
+/// leaves it too, counted as refused, so one bad observation cannot stall
+/// the rest.
+pub(super) async fn relay_once(
+    shared: &Shared,
+    config: &UplinkConfig,
+    client: &reqwest::Client,
+) -> Result<(), UplinkError> {
+    let observations: Vec<_> = {
+        let relay = shared.relay();
+        relay
+            .waiting
+            .iter()
+            .take(MAX_BATCH_OBSERVATIONS)
+            .cloned()
+            .collect()
+    };
+    let sent = observations.len();
+    if sent == 0 {
+        return Ok(());
+    }
+    let batch = RelayBatch {
+        relayer: shared.outbox().agent(),
+        observations,
+    };
+    let body = serde_json::to_vec(&batch)?;
+    let m = &shared.metrics;
+    AgentMetrics::add(&m.requests, 1);
+    AgentMetrics::add(&m.bytes_up, body.len() as u64);
+    let request = with_token(
+        client.post(format!("{}/v1/relay", config.server)),
+        &config.token,
+    )
+    .timeout(config.request_timeout)
+    .header(reqwest::header::CONTENT_TYPE, "application/json")
+    .body(body);
+    let answer = exchange(shared, request).await?;
+    let status = answer.status;
+    let (accepted, refused) = if status == reqwest::StatusCode::CONFLICT
+        || status == reqwest::StatusCode::UNPROCESSABLE_ENTITY
+    {
+        tracing::warn!(%status, body = %body_text(&answer.body), "the server would not take relayed observations; dropped");
+        (0, sent as u64)
+    } else {
+        check_post_status(shared, &answer)?;
+        let ack: RelayAck = serde_json::from_slice(&answer.body)?;
+        let counted = ack
+            .accepted
+            .checked_add(ack.duplicates)
+            .and_then(|n| n.checked_add(ack.refused));
+        if counted != Some(sent as u64) {
+            return Err(UplinkError::Inconsistent {
+                accepted: ack.accepted,
+                duplicates: ack.duplicates,
+                sent,
+            });
+        }
+        (ack.accepted, ack.refused)
+    };
+    let mut relay = shared.relay();
+    let done = sent.min(relay.waiting.len());
+    relay.waiting.drain(..done);
+    relay.accepted += accepted;
+    relay.refused += refused;
+    Ok(())
 }

@@ -22,6 +22,8 @@ pub(super) enum Job {
     Flush,
     /// Pull the next page after the replica's version.
     Page,
+    /// Hand peers' observations to the server (radio mode).
+    Relay,
 }
 
 /// What is owed, if anything. While stopping only the outbox counts (a
@@ -39,6 +41,8 @@ pub(super) fn next_job(shared: &Shared, stopping: bool) -> Option<Job> {
         Some(Job::Resync)
     } else if pending {
         Some(Job::Flush)
+    } else if !shared.relay().waiting.is_empty() {
+        Some(Job::Relay)
     } else if ob.is_behind() && !stopping {
         Some(Job::Page)
     } else {
