@@ -177,6 +177,16 @@ pub fn team_out_args(out: &Path, i: u32) -> Vec<String> {
     ]
 }
 
+/// `lcx-agent` flags that make agent `i` log its observations into `out`
+/// (`agent-N.jsonl`; radio mode, where they are what its team replica is
+/// checked against).
+pub fn observations_log_args(out: &Path, i: u32) -> Vec<String> {
+    vec![
+        "--observations-log".into(),
+        out.join(format!("agent-{i}.jsonl")).display().to_string(),
+    ]
+}
+
 /// `lcx-agent` flags that make agent `i` keep its records in `out`: its
 /// observation log, its acknowledgements log, its replica at exit, and a
 /// final flush of up to 30 s.

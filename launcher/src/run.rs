@@ -188,6 +188,9 @@ impl Run {
         }
         if self.settings.radio.is_some() {
             argv.extend(command_lines::team_out_args(&self.out, index));
+            if !self.settings.agent_records {
+                argv.extend(command_lines::observations_log_args(&self.out, index));
+            }
         }
         let name = format!("agent-{index}");
         let log = format!("{name}.log");

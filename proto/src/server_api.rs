@@ -112,35 +112,6 @@ pub struct ObservationAck {
     pub more: bool,
 }
 
-/// `POST /v1/relay`: observations other robots made, carried to the server
-/// by `relayer` (radio mode: a robot at the base hands over what its peers
-/// gave it). Each carries its maker's tag; a server with tokens stores only
-/// those whose tag checks out under their maker's token.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RelayBatch {
-    /// The robot that carries them (its token authorizes the request).
-    pub relayer: u64,
-    /// At least one, at most [`MAX_BATCH_OBSERVATIONS`].
-    pub observations: Vec<crate::team::TeamObservation>,
-}
-
-/// `POST /v1/relay` answer, sent once the new ones are committed.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RelayAck {
-    /// The complex's version after this batch.
-    pub version: u64,
-    /// Observations that were new.
-    pub accepted: u64,
-    /// Observations the server held already.
-    pub duplicates: u64,
-    /// Observations not stored: no tag, a tag that is not their maker's, a
-    /// maker with no token, or another observation under the same
-    /// `(origin, seq)`. Resending them changes nothing.
-    pub refused: u64,
-}
-
 /// `GET /complex` and `GET /complex?since=V`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ComplexSnapshot {

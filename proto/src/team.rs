@@ -14,6 +14,10 @@
 //! (its version vector); a robot that holds observations a digest lacks
 //! broadcasts them in [`TeamMessage::Observations`], chosen by
 //! [`ObservationSet::select_missing`] within its radio budget.
+//!
+//! A robot in reach of the base hands the server what its peers gave it
+//! ([`RelayBatch`], `POST /v1/relay`); each observation carries its maker's
+//! tag, so the server stores only what its maker made.
 
 use std::collections::BTreeMap;
 
@@ -161,6 +165,35 @@ impl TeamMessage {
             _ => Ok(()),
         }
     }
+}
+
+/// `POST /v1/relay`: observations other robots made, carried to the server
+/// by `relayer` (radio mode: a robot at the base hands over what its peers
+/// gave it). Each carries its maker's tag; a server with tokens stores only
+/// those whose tag checks out under their maker's token.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RelayBatch {
+    /// The robot that carries them (its token authorizes the request).
+    pub relayer: u64,
+    /// At least one, at most [`MAX_BATCH_OBSERVATIONS`](crate::server_api::MAX_BATCH_OBSERVATIONS).
+    pub observations: Vec<TeamObservation>,
+}
+
+/// `POST /v1/relay` answer, sent once the new ones are committed.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RelayAck {
+    /// The complex's version after this batch.
+    pub version: u64,
+    /// Observations that were new.
+    pub accepted: u64,
+    /// Observations the server held already.
+    pub duplicates: u64,
+    /// Observations not stored: no tag, a tag that is not their maker's, a
+    /// maker with no token, or another observation under the same
+    /// `(origin, seq)`. Resending them changes nothing.
+    pub refused: u64,
 }
 
 /// An observation a replica cannot take.

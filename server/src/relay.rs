@@ -9,7 +9,8 @@
 use std::collections::HashSet;
 
 use lcx_proto::LandmarkComplex;
-use lcx_proto::server_api::{MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_SEQ, MAX_TICK, RelayBatch};
+use lcx_proto::server_api::{MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_SEQ, MAX_TICK};
+use lcx_proto::team::RelayBatch;
 
 use crate::error::AppError;
 use crate::state::AppState;

@@ -13,8 +13,8 @@ use lcx_proto::server_api::{
     Curve, DEFAULT_OBSERVATION_PAGE, HEALTH_DEGRADED, HEALTH_OK, Health, HomologyReport,
     MAX_AGENT_ID, MAX_BATCH_OBSERVATIONS, MAX_BODY_BYTES, MAX_DELTA_SIMPLICES,
     MAX_OBSERVATION_PAGE, MAX_SEQ, MAX_TICK, ObservationAck, ObservationBatch, ObservationPage,
-    RelayAck, RelayBatch,
 };
+use lcx_proto::team::{RelayAck, RelayBatch};
 use serde::Deserialize;
 use tokio::sync::oneshot;
 

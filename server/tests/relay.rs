@@ -7,8 +7,8 @@ mod common;
 
 use lcx_common::seal::observation_tag;
 use lcx_common::tokens::Tokens;
-use lcx_proto::server_api::{ErrorBody, ObservationPage, RelayAck};
-use lcx_proto::team::TeamObservation;
+use lcx_proto::server_api::{ErrorBody, ObservationPage};
+use lcx_proto::team::{RelayAck, TeamObservation};
 use serde_json::json;
 
 fn tagged(tokens: &Tokens, origin: u64, seq: u64, landmarks: &[u32]) -> TeamObservation {

@@ -11,8 +11,8 @@ use std::time::Duration;
 use lcx_proto::agent_api::ServerCondition;
 use lcx_proto::server_api::{
     CODE_SEQ_CONFLICT, ComplexSnapshot, ErrorBody, MAX_BATCH_OBSERVATIONS, ObservationAck,
-    RelayAck, RelayBatch,
 };
+use lcx_proto::team::{RelayAck, RelayBatch};
 
 use super::{Shared, UplinkConfig, UplinkError};
 use crate::answer::{Answer, read_answer};
