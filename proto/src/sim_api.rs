@@ -378,7 +378,9 @@ pub struct RadioCounters {
     pub refused_messages: u64,
     /// Frames dropped from a full inbox (the oldest first).
     pub overflowed_frames: u64,
-    /// Times a pair of agents came into reach of each other.
+    /// Times a pair of live agents came into reach of each other (seen at
+    /// the ticks the sim looked at reach: those with an answer, a frame in
+    /// flight or a `radio_change` hold).
     pub contacts: u64,
 }
 

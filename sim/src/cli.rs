@@ -1,7 +1,8 @@
 //! The `lcx-sim` command line (feature `cli`): clap's argument structs for
 //! `scenario`, `grid` and `serve`, and what each turns into
-//! ([`ScenarioConfig`], [`WorldPreset`], [`Limits`]). Every numeric flag
-//! is checked where it is parsed ([`ranges`]), with its range in `--help`.
+//! ([`ScenarioConfig`], [`WorldPreset`], [`Limits`], the radio's
+//! settings: [`radio`]). Every numeric flag is checked where it is parsed
+//! ([`ranges`]), with its range in `--help`.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -14,7 +15,10 @@ use lcx_proto::preset::WorldPreset;
 use crate::server::{Clock, Limits};
 use crate::{LandmarkMode, ObstacleSpec, ScenarioConfig, WorldConfig};
 
+pub mod radio;
 pub mod ranges;
+
+pub use radio::RadioArgs;
 
 #[derive(Parser)]
 #[command(
@@ -122,11 +126,14 @@ pub struct ServeArgs {
     pub limits: LimitArgs,
     #[command(flatten)]
     pub preset: PresetArgs,
+    #[command(flatten)]
+    pub radio: RadioArgs,
 }
 
 impl ServeArgs {
     /// The flags checked together: `--wait-for` no more than `--agents`
-    /// (more could never register, and tick 0 would wait its 30 s).
+    /// (more could never register, and tick 0 would wait its 30 s); the
+    /// radio's flags only with `--comms radio`.
     pub fn check(&self) -> anyhow::Result<()> {
         anyhow::ensure!(
             self.wait_for <= self.agents,
@@ -134,6 +141,7 @@ impl ServeArgs {
             self.wait_for,
             self.agents
         );
+        self.radio.settings()?;
         Ok(())
     }
 }

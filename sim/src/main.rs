@@ -142,7 +142,7 @@ fn server_config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
         },
         tokens,
         limits: args.limits.limits(),
-        radio: None,
+        radio: args.radio.settings()?,
     })
 }
 

@@ -1,5 +1,6 @@
 //! The real `lcx-sim` binary: `scenario` writes a map and a PNG; `serve`
-//! answers on a port-0 socket and loads a map file.
+//! answers on a port-0 socket and loads a map file; `serve --comms radio`
+//! lends a radio, and a radio flag without it is refused.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
@@ -149,4 +150,60 @@ fn grid_draws_either_layout_and_refuses_an_unknown_preset() {
         assert!(err.contains(bad[1]) && err.contains("expected"), "{err}");
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn serve_with_comms_radio_lends_the_radio_its_flags_describe() {
+    let refused = Command::new(env!("CARGO_BIN_EXE_lcx-sim"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--radio-loss", "0.2"])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("--radio-loss needs --comms radio"), "{err}");
+    assert!(refused.stdout.is_empty(), "announced something");
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_lcx-sim"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--seed", "4"])
+        .args([
+            "--comms",
+            "radio",
+            "--radio-range",
+            "inf",
+            "--radio-loss",
+            "0",
+        ])
+        .args(["--radio-bytes-per-tick", "256", "--base=-10,5"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let url = line.trim().rsplit(' ').next().unwrap().to_string();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let res: Result<(serde_json::Value, serde_json::Value), reqwest::Error> = rt.block_on(async {
+        let c = reqwest::Client::new();
+        let reg = c
+            .post(format!("{url}/v1/register"))
+            .json(&serde_json::json!({}));
+        let reg = reg.send().await?.json().await?;
+        let world = c.get(format!("{url}/world")).send().await?.json().await?;
+        Ok((reg, world))
+    });
+    child.kill().ok();
+    child.wait().ok();
+    let (reg, world) = res.unwrap();
+    assert_eq!(
+        reg["radio"],
+        serde_json::json!({"bytes_per_tick": 256, "burst_ticks": 10})
+    );
+    assert_eq!(
+        world["radio"]["settings"],
+        serde_json::json!({"range_m": null, "obstacle_factor": 0.5, "loss": 0.0,
+                           "bytes_per_tick": 256, "base": [-10.0, 5.0]})
+    );
+    assert_eq!(world["radio"]["base_reach"], serde_json::json!([0]));
 }

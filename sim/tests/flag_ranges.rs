@@ -1,7 +1,8 @@
 //! Every numeric flag of `lcx-sim scenario`, `grid` and `serve` at the
 //! edges of its range: the values inside are taken as given, the ones
 //! outside are refused at parse time with a message naming the flag and
-//! the range, and the range is in the flag's `--help`.
+//! the range, and the range is in the flag's `--help`; the radio's flags
+//! make the radio's settings and are refused without `--comms radio`.
 
 use clap::{CommandFactory, Parser};
 use lcx_sim::cli::{Cli, Cmd};
@@ -91,6 +92,29 @@ const CASES: &[(&str, &str, &str, bool)] = &[
     ("serve", "--write-timeout", "-10", false),
     ("serve", "--seed", "-1", false),
     ("serve", "--occupancy", "2", false),
+    ("serve", "--radio-range", "40", true),
+    ("serve", "--radio-range", "100000", true),
+    ("serve", "--radio-range", "inf", true),
+    ("serve", "--radio-range", "0", false),
+    ("serve", "--radio-range", "-5", false),
+    ("serve", "--radio-range", "100001", false),
+    ("serve", "--radio-range", "NaN", false),
+    ("serve", "--radio-obstacle-factor", "0", true),
+    ("serve", "--radio-obstacle-factor", "1", true),
+    ("serve", "--radio-obstacle-factor", "1.5", false),
+    ("serve", "--radio-obstacle-factor", "-0.1", false),
+    ("serve", "--radio-loss", "0", true),
+    ("serve", "--radio-loss", "0.99", true),
+    ("serve", "--radio-loss", "1", false),
+    ("serve", "--radio-loss", "-0.1", false),
+    ("serve", "--radio-bytes-per-tick", "1", true),
+    ("serve", "--radio-bytes-per-tick", "1048576", true),
+    ("serve", "--radio-bytes-per-tick", "0", false),
+    ("serve", "--radio-bytes-per-tick", "1048577", false),
+    ("serve", "--base", "-10.5,20", true),
+    ("serve", "--base", "10", false),
+    ("serve", "--base", "1,2,3", false),
+    ("serve", "--base", "inf,0", false),
 ];
 
 /// The range each flag's refusal and help name.
@@ -110,6 +134,11 @@ fn range(flag: &str) -> &'static str {
         "--solver-iterations" => "1 to 100",
         "--wait-for" => "0 to 64",
         "--max-connections" => "1 to 1048576",
+        "--radio-range" => "(0, 100000]",
+        "--radio-obstacle-factor" => "[0, 1]",
+        "--radio-loss" => "[0, 1)",
+        "--radio-bytes-per-tick" => "1 to 1048576",
+        "--base" => "X,Y",
         other => panic!("no range for {other}"),
     }
 }
@@ -245,4 +274,70 @@ fn the_binary_refuses_a_value_out_of_range_before_doing_anything() {
         "{stderr}"
     );
     assert!(out.stdout.is_empty(), "announced something");
+}
+
+/// `lcx-sim serve` with these flags after `serve`.
+fn serve_args(flags: &[&str]) -> lcx_sim::cli::ServeArgs {
+    let argv = ["lcx-sim", "serve"].iter().chain(flags);
+    match Cli::try_parse_from(argv) {
+        Ok(Cli {
+            cmd: Cmd::Serve(args),
+        }) => args,
+        Err(e) => panic!("{flags:?}: {e}"),
+        Ok(_) => unreachable!(),
+    }
+}
+
+#[test]
+fn the_radio_flags_make_the_radio_and_need_comms_radio() {
+    use lcx_proto::radio::RadioSettings;
+
+    assert_eq!(serve_args(&[]).radio.settings().unwrap(), None);
+    assert_eq!(
+        serve_args(&["--comms", "radio"]).radio.settings().unwrap(),
+        Some(RadioSettings::default())
+    );
+    let given = serve_args(&[
+        "--comms",
+        "radio",
+        "--radio-range",
+        "inf",
+        "--radio-obstacle-factor",
+        "0",
+        "--radio-loss",
+        "0.25",
+        "--radio-bytes-per-tick",
+        "64",
+        "--base=-10.5,20",
+    ]);
+    assert_eq!(
+        given.radio.settings().unwrap(),
+        Some(RadioSettings {
+            range_m: None,
+            obstacle_factor: 0.0,
+            loss: 0.25,
+            bytes_per_tick: 64,
+            base: [-10.5, 20.0],
+        })
+    );
+    for (flag, value) in [
+        ("--radio-range", "20"),
+        ("--radio-obstacle-factor", "1"),
+        ("--radio-loss", "0"),
+        ("--radio-bytes-per-tick", "10"),
+        ("--base", "1,1"),
+    ] {
+        let args = serve_args(&[flag, value]);
+        let e = args.check().unwrap_err().to_string();
+        assert_eq!(e, format!("{flag} needs --comms radio"));
+        let args = serve_args(&["--comms", "global", flag, value]);
+        assert!(args.check().is_err(), "{flag} with --comms global");
+        serve_args(&["--comms", "radio", flag, value])
+            .check()
+            .unwrap();
+    }
+    let Err(e) = Cli::try_parse_from(["lcx-sim", "serve", "--comms", "mesh"]) else {
+        panic!("an unknown --comms is refused");
+    };
+    assert!(e.to_string().contains("expected global or radio"), "{e}");
 }

@@ -2,13 +2,16 @@
 //! command line is parsed: a value outside it is refused with a message
 //! naming the range, never turned into another world. The limits are the
 //! library's where it has one ([`MAX_AGENTS`], [`MAX_OCCUPANCY`],
-//! [`MIN_FOOTPRINT`]).
+//! [`MIN_FOOTPRINT`], the radio's [`MAX_RANGE_M`] and
+//! [`MAX_BYTES_PER_TICK`]).
 //!
 //! Each function is a clap `value_parser`; the ranges are repeated in the
 //! flags' help (and checked against it by `sim/tests/flag_ranges.rs`).
 
 use std::fmt::Display;
 use std::str::FromStr;
+
+use lcx_proto::radio::{MAX_BYTES_PER_TICK, MAX_RANGE_M};
 
 use crate::scenario::{MAX_AGENTS, MAX_OCCUPANCY, MIN_FOOTPRINT};
 
@@ -127,6 +130,55 @@ pub fn seconds(text: &str) -> Result<f64, String> {
         _ => Err(format!(
             "a duration is in (0, {MAX_SECONDS}] seconds (a day), got `{text}`"
         )),
+    }
+}
+
+/// `--radio-range`: metres in (0, [`MAX_RANGE_M`]], or `inf` (unlimited,
+/// as `f32::INFINITY`).
+pub fn radio_range(text: &str) -> Result<f32, String> {
+    if matches!(
+        text.trim().to_ascii_lowercase().as_str(),
+        "inf" | "infinity"
+    ) {
+        return Ok(f32::INFINITY);
+    }
+    match number::<f32>(text) {
+        Some(value) if value > 0.0 && value <= MAX_RANGE_M => Ok(value),
+        _ => Err(format!(
+            "a radio range is in (0, {MAX_RANGE_M}] metres, or inf, got `{text}`"
+        )),
+    }
+}
+
+/// `--radio-obstacle-factor`: a fraction in [0, 1].
+pub fn factor(text: &str) -> Result<f32, String> {
+    match number::<f32>(text) {
+        Some(value) if (0.0..=1.0).contains(&value) => Ok(value),
+        _ => Err(format!("a range factor is in [0, 1], got `{text}`")),
+    }
+}
+
+/// `--radio-loss`: a probability in [0, 1) (a radio that loses every frame
+/// is no radio).
+pub fn loss(text: &str) -> Result<f32, String> {
+    match number::<f32>(text) {
+        Some(value) if (0.0..1.0).contains(&value) => Ok(value),
+        _ => Err(format!("a loss probability is in [0, 1), got `{text}`")),
+    }
+}
+
+/// `--radio-bytes-per-tick`: 1 to [`MAX_BYTES_PER_TICK`].
+pub fn bytes_per_tick(text: &str) -> Result<u32, String> {
+    integer(text, 1, MAX_BYTES_PER_TICK)
+}
+
+/// `--base`: a point `X,Y`, two finite numbers of metres.
+pub fn point(text: &str) -> Result<[f32; 2], String> {
+    let refuse = || format!("a point is X,Y, two finite numbers of metres, got `{text}`");
+    let (x, y) = text.split_once(',').ok_or_else(refuse)?;
+    match (number::<f32>(x), number::<f32>(y)) {
+        (Some(x), Some(y)) => Ok([x, y]),
+        _ => Err(refuse()),
     }
 }
 

@@ -142,10 +142,17 @@ fn the_radio_per_tick_at_4_and_64_robots() {
             }
             let per_tick = started.elapsed().as_secs_f64() / ticks as f64;
             let links = radio.state(&world, &agents, ticks).links.len();
+            let started = Instant::now();
+            for t in ticks + 1..=2 * ticks {
+                radio.ensure_reach(&world, &agents, t);
+            }
+            let table = started.elapsed().as_secs_f64() / ticks as f64;
             println!(
-                "radio, {n} robots, range {range:?}: {:.1} us per tick ({links} links, {:.0} frames per tick)",
+                "radio, {n} robots, range {range:?}: {:.1} us per tick ({links} links, \
+                 {:.0} frames per tick), of which the reach table {:.1} us",
                 per_tick * 1e6,
-                frames as f64 / ticks as f64
+                frames as f64 / ticks as f64,
+                table * 1e6
             );
         }
     }

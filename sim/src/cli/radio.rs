@@ -1,0 +1,82 @@
+//! `lcx-sim serve`'s `--comms` and the radio's flags, and the
+//! [`RadioSettings`] they make (docs/sim.md, "The radio").
+
+use clap::Args;
+use lcx_proto::radio::{
+    Comms, DEFAULT_BASE, DEFAULT_BYTES_PER_TICK, DEFAULT_LOSS, DEFAULT_OBSTACLE_FACTOR,
+    DEFAULT_RANGE_M, RadioSettings,
+};
+
+use super::ranges;
+
+/// How the team's knowledge travels, and the radio the sim lends every
+/// robot when it is by radio.
+#[derive(Args, Clone, Copy, Debug)]
+pub struct RadioArgs {
+    /// `global` (no radio: every robot reaches the server from anywhere)
+    /// or `radio` (the sim lends each robot a radio: acts carry messages,
+    /// answers the frames heard, the peers in reach and the base's reach).
+    #[arg(long, default_value_t = Comms::Global)]
+    pub comms: Comms,
+    /// Radio range on a clear line, metres, in (0, 100000], or `inf`
+    /// (default 40).
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::radio_range)]
+    pub radio_range: Option<f32>,
+    /// Range factor per obstacle the line between two radios crosses, in
+    /// [0, 1]; 0 makes obstacles opaque (default 0.5).
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::factor)]
+    pub radio_obstacle_factor: Option<f32>,
+    /// Probability that one frame is lost at one receiver, in [0, 1)
+    /// (default 0.1).
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::loss)]
+    pub radio_loss: Option<f32>,
+    /// Bytes a robot may send per tick, 1 to 1048576 (default 1024).
+    #[arg(long, allow_negative_numbers = true, value_parser = ranges::bytes_per_tick)]
+    pub radio_bytes_per_tick: Option<u32>,
+    /// Where the base station (the server's radio) stands, X,Y in metres
+    /// (default 0,0, the arena's centre).
+    #[arg(long, allow_hyphen_values = true, value_parser = ranges::point)]
+    pub base: Option<[f32; 2]>,
+}
+
+impl RadioArgs {
+    /// The radio's settings with `--comms radio` (`None` in a global
+    /// world). A radio flag without `--comms radio` is refused: it would
+    /// change nothing.
+    pub fn settings(&self) -> anyhow::Result<Option<RadioSettings>> {
+        if self.comms == Comms::Global {
+            let given = [
+                ("--radio-range", self.radio_range.is_some()),
+                (
+                    "--radio-obstacle-factor",
+                    self.radio_obstacle_factor.is_some(),
+                ),
+                ("--radio-loss", self.radio_loss.is_some()),
+                (
+                    "--radio-bytes-per-tick",
+                    self.radio_bytes_per_tick.is_some(),
+                ),
+                ("--base", self.base.is_some()),
+            ];
+            if let Some((flag, _)) = given.iter().find(|(_, set)| *set) {
+                anyhow::bail!("{flag} needs --comms radio");
+            }
+            return Ok(None);
+        }
+        let settings = RadioSettings {
+            range_m: match self.radio_range {
+                Some(r) if r.is_infinite() => None,
+                Some(r) => Some(r),
+                None => Some(DEFAULT_RANGE_M),
+            },
+            obstacle_factor: self
+                .radio_obstacle_factor
+                .unwrap_or(DEFAULT_OBSTACLE_FACTOR),
+            loss: self.radio_loss.unwrap_or(DEFAULT_LOSS),
+            bytes_per_tick: self.radio_bytes_per_tick.unwrap_or(DEFAULT_BYTES_PER_TICK),
+            base: self.base.unwrap_or(DEFAULT_BASE),
+        };
+        settings.validate()?;
+        Ok(Some(settings))
+    }
+}
