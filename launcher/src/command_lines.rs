@@ -94,6 +94,12 @@ impl SimPlan<'_> {
         argv.extend(preset_args(&s.preset));
         if let Some(radio) = &s.radio {
             argv.extend(radio_args(radio));
+            // the world itself ends at the tick limit, so every robot stops
+            // at the same tick and a lockstep radio run ends as a function
+            // of its seed
+            if let Some(ticks) = s.ticks {
+                argv.extend(["--max-ticks".into(), ticks.to_string()]);
+            }
         }
         argv
     }

@@ -56,12 +56,17 @@ pub async fn watch(run: &mut Run, started: Instant) -> Watched {
         if settings.restart_server {
             watched.failures.extend(run.restart_dead_server().await);
         }
+        let polled = run.poll().await;
+        watched.ticks = polled.tick.unwrap_or(watched.ticks);
+        // a radio world ends itself at the tick limit and its agents stop
+        // there: their exits then are the run's end, not failures
+        if settings.radio.is_some() && settings.ticks.is_some_and(|t| watched.ticks >= t) {
+            break;
+        }
         watched.failures.extend(run.exited());
         if !watched.failures.is_empty() {
             break;
         }
-        let polled = run.poll().await;
-        watched.ticks = polled.tick.unwrap_or(watched.ticks);
         if curve_read.elapsed() >= CURVE_EVERY {
             curve_read = Instant::now();
             let url = format!("{}/complex/curve", run.server_url);
