@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use lcx_proto::run_report::RunReport;
+use lcx_proto::run_report::{RadioReport, RunReport};
 
 /// Prints the run's figures as a markdown table; `policy` is its short name.
 pub fn print_summary(r: &RunReport, policy: &str, target: u64, out: &Path) {
@@ -43,6 +43,9 @@ pub fn print_summary(r: &RunReport, policy: &str, target: u64, out: &Path) {
     if r.server_restarts > 0 {
         println!("| server restarts                | {} |", r.server_restarts);
     }
+    if let Some(radio) = &r.radio {
+        print_radio(radio);
+    }
     if let Some(t) = &r.topology {
         let from =
             |o: Option<u64>| o.map_or_else(|| "not by the end".to_owned(), |n| n.to_string());
@@ -74,4 +77,36 @@ pub fn print_summary(r: &RunReport, policy: &str, target: u64, out: &Path) {
         println!("| warning                        | {w} |");
     }
     println!("| results                        | {} |", out.display());
+}
+
+/// The radio rows: what the team knew beside what reached the base (the
+/// rows above).
+fn print_radio(radio: &RadioReport) {
+    let range = radio
+        .settings
+        .range_m
+        .map_or_else(|| "unlimited".to_owned(), |r| format!("{r} m"));
+    println!(
+        "| radio: range, loss, budget     | {range}, {}, {} B/tick |",
+        radio.settings.loss, radio.settings.bytes_per_tick
+    );
+    let u = radio.union_counts;
+    println!(
+        "| team union: obs, 0/1/2-simplices | {}, {} / {} / {} |",
+        radio.union_observations, u[0], u[1], u[2]
+    );
+    let c0: Vec<String> = radio
+        .replica_counts
+        .iter()
+        .map(|c| c[0].to_string())
+        .collect();
+    println!("| each replica's 0-simplices     | {} |", c0.join(", "));
+    println!(
+        "| contacts, base contacts, relayed | {}, {}, {} |",
+        radio.contacts, radio.base_contacts, radio.relayed
+    );
+    println!(
+        "| radio bytes per observation    | {:.0} |",
+        radio.bytes_per_observation
+    );
 }
