@@ -12,6 +12,7 @@ use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::preset::WorldPreset;
 use lcx_proto::sim_api::Clock;
 
+use crate::bench::radio::{self as range_sweep, RangeSweep};
 use crate::bench::{BenchSettings, Sweep};
 use crate::ranges::{self, MAX_AGENTS, MAX_OBSTACLES, MAX_SEED};
 use crate::settings::{
@@ -154,11 +155,7 @@ impl UpArgs {
         };
         let (_, radio) = self.radio.settings().map_err(SettingsError::Radio)?;
         if radio.is_some() && policy == PolicyChoice::Lcca {
-            return Err(SettingsError::Radio(
-                "lcca plans on the server, which --comms radio puts out of reach: \
-                 use --policy learned or greedy"
-                    .into(),
-            ));
+            return Err(SettingsError::Radio(LCCA_UNDER_RADIO.into()));
         }
         let settings = RunSettings {
             policy,
@@ -194,6 +191,10 @@ impl UpArgs {
     }
 }
 
+/// Why `lcca` cannot run under `--comms radio`.
+pub const LCCA_UNDER_RADIO: &str = "lcca plans on the server, which --comms radio puts out of reach: \
+                                    use --policy learned or greedy";
+
 /// Ticks a radio run lasts when no `--ticks` is given: what the shipped
 /// policy needs for 1500 observations with global comms, doubled.
 pub const RADIO_RUN_TICKS: u64 = 8000;
@@ -220,23 +221,26 @@ pub struct BenchArgs {
     /// Results folder.
     #[arg(long, default_value = "results/sweep")]
     pub out: PathBuf,
-    /// 2 seeds, 3 conditions: small enough for CI.
+    /// 2 seeds, 3 conditions (with --comms radio: ranges 40 and inf):
+    /// small enough for CI.
     #[arg(long)]
     pub quick: bool,
     /// Seeds per condition, 1 or more (default 10, or 2 with --quick).
     #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u64).range(1..))]
     pub seeds: Option<u64>,
-    /// Which sweeps.
-    #[arg(long, value_enum, default_value_t = Sweep::Both)]
-    pub sweep: Sweep,
+    /// Which sweeps (default both; not with --comms radio, which sweeps
+    /// the radio range).
+    #[arg(long, value_enum)]
+    pub sweep: Option<Sweep>,
     /// Only these conditions of the chosen sweeps, by label, comma separated
     /// (e.g. `occ-0.227,pl-0`; default: all of them).
     #[arg(long, value_delimiter = ',')]
     pub conditions: Vec<String>,
     /// Policies, comma separated: learned (models/policy.onnx), lcca, greedy,
-    /// or paths of ONNX files.
-    #[arg(long, value_delimiter = ',', default_value = "learned,lcca,greedy")]
-    pub policies: Vec<String>,
+    /// or paths of ONNX files (default learned,lcca,greedy; with --comms
+    /// radio learned,greedy, and lcca is refused).
+    #[arg(long, value_delimiter = ',')]
+    pub policies: Option<Vec<String>>,
     /// Stop each run at this many observations (1 or more).
     #[arg(long, allow_negative_numbers = true, default_value_t = 1500, value_parser = clap::value_parser!(u64).range(1..))]
     pub observations: u64,
@@ -268,18 +272,77 @@ pub struct BenchArgs {
     pub budgets: Vec<u64>,
     #[command(flatten)]
     pub preset: PresetArgs,
+    /// With --comms radio, every run's radio (--radio-range excepted: the
+    /// sweep sets it per condition).
+    #[command(flatten)]
+    pub radio: RadioArgs,
+    /// The radio ranges of the range sweep, comma separated, each in (0,
+    /// 100000] metres or `inf` (only with --comms radio; default
+    /// 20,40,80,inf, or 40,inf with --quick).
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, value_parser = ranges::radio_range)]
+    pub radio_ranges: Vec<f32>,
+    /// Ticks each run of the range sweep lasts, 1 or more (only with
+    /// --comms radio; default 6000).
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u64).range(1..))]
+    pub radio_ticks: Option<u64>,
 }
 
 impl BenchArgs {
+    /// The range sweep `--comms radio` asks for (`None` with global comms);
+    /// a flag that would change nothing is refused.
+    fn range_sweep(&self) -> Result<Option<RangeSweep>, SettingsError> {
+        let (_, radio) = self.radio.settings().map_err(SettingsError::Radio)?;
+        let refuse = |text: &str| Err(SettingsError::Radio(text.into()));
+        let Some(radio) = radio else {
+            if !self.radio_ranges.is_empty() {
+                return refuse("--radio-ranges needs --comms radio");
+            }
+            if self.radio_ticks.is_some() {
+                return refuse("--radio-ticks needs --comms radio");
+            }
+            return Ok(None);
+        };
+        if self.radio.radio_range.is_some() {
+            return refuse(
+                "--radio-range sets one range; the range sweep of --comms radio takes --radio-ranges",
+            );
+        }
+        if self.sweep.is_some() {
+            return refuse(
+                "--sweep chooses a global-comms sweep; --comms radio sweeps the radio range",
+            );
+        }
+        let lcca = self.policies.iter().flatten().any(|name| {
+            PolicyChoice::parse(name, Path::new("")).is_ok_and(|p| p == PolicyChoice::Lcca)
+        });
+        if lcca {
+            return refuse(LCCA_UNDER_RADIO);
+        }
+        Ok(Some(RangeSweep {
+            radio,
+            ranges: self.radio_ranges.clone(),
+            ticks: self.radio_ticks.unwrap_or(range_sweep::DEFAULT_TICKS),
+        }))
+    }
+
     /// The sweep's settings.
-    pub fn settings(self) -> BenchSettings {
-        BenchSettings {
+    pub fn settings(self) -> Result<BenchSettings, SettingsError> {
+        let radio = self.range_sweep()?;
+        let policies = self.policies.unwrap_or_else(|| {
+            let names: &[&str] = if radio.is_some() {
+                &range_sweep::DEFAULT_POLICIES
+            } else {
+                &["learned", "lcca", "greedy"]
+            };
+            names.iter().map(|&n| n.to_owned()).collect()
+        });
+        Ok(BenchSettings {
             out: self.out,
             quick: self.quick,
             seeds: self.seeds,
-            sweep: self.sweep,
+            sweep: self.sweep.unwrap_or(Sweep::Both),
             conditions: self.conditions,
-            policies: self.policies,
+            policies,
             observations: self.observations,
             jobs: self.jobs,
             pin: !self.no_pin,
@@ -288,7 +351,8 @@ impl BenchArgs {
             max_ticks: self.max_ticks,
             budgets: self.budgets,
             preset: self.preset.into(),
-        }
+            radio,
+        })
     }
 }
 

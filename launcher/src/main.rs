@@ -36,9 +36,11 @@ async fn main() -> anyhow::Result<()> {
             lcx::soak::soak(&settings, &out).await?;
         }
         Command::Bench(args) => {
-            let out = lcx::bench::bench(&args.settings()).await?;
+            let settings = args.settings()?;
+            let out = lcx::bench::bench(&settings).await?;
             println!("results in {}", out.display());
-            if let Ok(summary) = std::fs::read_to_string(out.join("summary.md")) {
+            let summary = out.join(lcx::bench::summary_file(&settings));
+            if let Ok(summary) = std::fs::read_to_string(summary) {
                 println!("{summary}");
             }
         }

@@ -42,6 +42,7 @@ impl Sweep {
             Sweep::Occupancy => "occupancy",
             Sweep::Destruction => "destruction",
             Sweep::Both => "both",
+            Sweep::Range => "range",
         }
     }
 }

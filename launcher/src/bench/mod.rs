@@ -19,10 +19,15 @@
 //!   topology section (b1 against the world's holes, see [`topology`]);
 //! - `topology.csv`, `<condition>-topology.png`: the topology figures per run
 //!   and b1 vs observations per policy.
+//!
+//! With `--comms radio` the sweep is a range sweep instead ([`radio`]): one
+//! condition per radio range, in the same `runs/` layout, aggregated into
+//! `radio-aggregate.csv`, `radio-summary.md` and the `radio-*.png` plots.
 
 pub mod aggregate;
 pub mod budget;
 pub mod plots;
+pub mod radio;
 pub mod topology;
 
 use std::path::{Path, PathBuf};
@@ -67,6 +72,9 @@ pub struct BenchSettings {
     /// Observation budgets of the budget tables (`observations` is the last).
     pub budgets: Vec<u64>,
     pub preset: WorldPreset,
+    /// `Some`: `--comms radio`, a range sweep (the sweep, conditions'
+    /// obstacles, observations, budgets and tick cap above do not apply).
+    pub radio: Option<radio::RangeSweep>,
 }
 
 /// Which conditions a sweep varies.
@@ -78,6 +86,9 @@ pub enum Sweep {
     Destruction,
     /// Both.
     Both,
+    /// Radio range under `--comms radio`, 22.7% occupancy ([`radio`]).
+    #[value(skip)]
+    Range,
 }
 
 /// One world setting of a sweep.
@@ -90,6 +101,9 @@ pub struct Condition {
     pub x: f64,
     pub obstacles: Obstacles,
     pub destroy: f64,
+    /// The radio range of a range sweep's condition, metres
+    /// (`f32::INFINITY`: unlimited); `None` with global comms.
+    pub radio_range: Option<f32>,
 }
 
 /// The conditions of `sweep` (fewer with `quick`).
@@ -114,6 +128,7 @@ pub fn conditions(sweep: Sweep, quick: bool) -> Vec<Condition> {
             Obstacles::Count(0)
         },
         destroy: 0.0,
+        radio_range: None,
     });
     let des = destruction.iter().map(|&p| Condition {
         sweep: Sweep::Destruction,
@@ -121,11 +136,17 @@ pub fn conditions(sweep: Sweep, quick: bool) -> Vec<Condition> {
         x: p,
         obstacles: Obstacles::Count(10),
         destroy: p,
+        radio_range: None,
     });
     match sweep {
         Sweep::Both => occ.chain(des).collect(),
         Sweep::Occupancy => occ.collect(),
         Sweep::Destruction => des.collect(),
+        Sweep::Range => radio::range_conditions(if quick {
+            &radio::QUICK_RANGES
+        } else {
+            &radio::DEFAULT_RANGES
+        }),
     }
 }
 
@@ -160,7 +181,7 @@ pub struct Plan {
 
 impl Plan {
     fn of(settings: &BenchSettings) -> anyhow::Result<Self> {
-        let mut conds = conditions(settings.sweep, settings.quick);
+        let mut conds = sweep_conditions(settings);
         if !settings.conditions.is_empty() {
             let known: Vec<String> = conds.iter().map(|c| c.label.clone()).collect();
             if let Some(unknown) = settings.conditions.iter().find(|l| !known.contains(l)) {
@@ -171,13 +192,36 @@ impl Plan {
             }
             conds.retain(|c| settings.conditions.contains(&c.label));
         }
+        let policies = policies(&settings.policies)?;
+        if settings.radio.is_some() && policies.contains(&PolicyChoice::Lcca) {
+            bail!("{}", crate::cli::LCCA_UNDER_RADIO);
+        }
         Ok(Self {
             conditions: conds,
-            policies: policies(&settings.policies)?,
+            policies,
             seeds: settings
                 .seeds
                 .unwrap_or(if settings.quick { 2 } else { 10 }),
         })
+    }
+}
+
+/// The conditions `settings` ask for, before `--conditions` picks among
+/// them: the range sweep's under `--comms radio`, else those of the sweep.
+pub fn sweep_conditions(settings: &BenchSettings) -> Vec<Condition> {
+    match &settings.radio {
+        Some(sweep) => radio::range_conditions(&sweep.ranges(settings.quick)),
+        None => conditions(settings.sweep, settings.quick),
+    }
+}
+
+/// The file `lcx bench` prints at the end: `radio-summary.md` for a range
+/// sweep, else `summary.md`.
+pub fn summary_file(settings: &BenchSettings) -> &'static str {
+    if settings.radio.is_some() {
+        "radio-summary.md"
+    } else {
+        "summary.md"
     }
 }
 
@@ -200,7 +244,7 @@ impl RunSpec {
     }
 
     fn settings(&self, bench: &BenchSettings, cpus: Option<CpuList>) -> RunSettings {
-        RunSettings {
+        let run = RunSettings {
             policy: self.policy.clone(),
             seed: self.seed,
             obstacles: self.condition.obstacles,
@@ -217,6 +261,10 @@ impl RunSpec {
             progress: Progress::Silent,
             preset: bench.preset,
             ..RunSettings::default()
+        };
+        match (&bench.radio, self.condition.radio_range) {
+            (Some(sweep), Some(range)) => radio::run_settings(run, sweep, range),
+            _ => run,
         }
     }
 }
@@ -261,7 +309,10 @@ pub async fn bench(settings: &BenchSettings) -> anyhow::Result<PathBuf> {
     let total = plan.conditions.len() * plan.policies.len() * plan.seeds as usize;
     tracing::info!(runs = total, already_done = total - todo.len(), pinned = settings.pin, out = %settings.out.display(), "sweep");
     let failures = run_all(settings, todo).await?;
-    aggregate::aggregate(settings, &plan)?;
+    match &settings.radio {
+        Some(sweep) => radio::aggregate(settings, &plan, sweep)?,
+        None => aggregate::aggregate(settings, &plan)?,
+    }
     if !failures.is_empty() {
         bail!(
             "{} run(s) failed (rerun the same command to retry them): {}",
@@ -306,6 +357,10 @@ async fn run_all(settings: &BenchSettings, todo: Vec<RunSpec>) -> anyhow::Result
         let (name, slot, result) = done.context("a run task panicked")?;
         free_slots.push(slot);
         match result {
+            Ok(r) if settings.radio.is_some() => bar.set_message(format!(
+                "{name}: base c0 {} at tick {}",
+                r.counts_final[0], r.ticks
+            )),
             Ok(r) => bar.set_message(format!(
                 "{name}: c0 {} at {}",
                 r.counts_at_target[0], settings.observations
