@@ -244,8 +244,9 @@ impl Outbox {
         bits
     }
 
-    /// Whether every face (up to dimension 2) of the observation is in the replica.
-    fn known_to_replica(&self, ids: &[LandmarkId]) -> bool {
+    /// Whether every face (up to dimension 2) of the observation (sorted
+    /// ids, each once) is in the replica.
+    pub fn known_to_replica(&self, ids: &[LandmarkId]) -> bool {
         let k = ids.len();
         match k {
             0 => true,

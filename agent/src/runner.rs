@@ -541,10 +541,11 @@ impl<'a> Robot<'a> {
             replica_counts,
         );
         s.team = self.team.as_ref().map(|team| {
-            let (relayed, relay_refused) = self.uplink.relay_counts();
+            let [relayed, relay_refused, relay_skipped] = self.uplink.relay_counts();
             TeamSummary {
                 relayed,
                 relay_refused,
+                relay_skipped,
                 ..team.summary()
             }
         });

@@ -185,6 +185,8 @@ pub(crate) struct RelayQueue {
     /// Refused by the server (a tag that is not the maker's, a conflict,
     /// a batch it would not take).
     pub(crate) refused: u64,
+    /// Not sent: the base's complex held every face already.
+    pub(crate) skipped: u64,
 }
 
 /// Most peers' observations waiting for the server; past it the oldest are
@@ -280,10 +282,11 @@ impl Uplink {
         self.shared.notify.notify_one();
     }
 
-    /// Peers' observations the server stored as new, and those it refused.
-    pub fn relay_counts(&self) -> (u64, u64) {
+    /// Peers' observations the server stored as new, those it refused, and
+    /// those not sent because the base's complex held them already.
+    pub fn relay_counts(&self) -> [u64; 3] {
         let relay = self.shared.relay();
-        (relay.accepted, relay.refused)
+        [relay.accepted, relay.refused, relay.skipped]
     }
 
     /// Offers an observation and wakes the task to flush it.

@@ -154,6 +154,10 @@ pub struct TeamSummary {
     pub relayed: u64,
     #[serde(default)]
     pub relay_refused: u64,
+    /// Peers' observations not carried because the base's complex held
+    /// every face of them already.
+    #[serde(default)]
+    pub relay_skipped: u64,
 }
 
 /// The `--team-out` file: a robot's team replica at exit, every

@@ -250,17 +250,24 @@ fn log_ack(config: &UplinkConfig, agent: u64, acked_through: u64) {
 }
 
 /// One `POST /v1/relay` of the oldest waiting peers' observations (at most
-/// a batch). Answered, they leave the queue, counted as accepted or
-/// refused; a batch the server calls malformed (422) or conflicting (409)
-/// leaves it too, counted as refused, so one bad observation cannot stall
-/// the rest.
+/// a batch). Those whose every face the replica (the base's complex, as
+/// the last answers brought it) holds already add nothing at the base and
+/// leave the queue unsent, counted as skipped, as the outbox drops an own
+/// observation that adds nothing. Answered, the rest leave the queue,
+/// counted as accepted or refused; a batch the server calls malformed (422)
+/// or conflicting (409) leaves it too, counted as refused, so one bad
+/// observation cannot stall the rest.
 pub(super) async fn relay_once(
     shared: &Shared,
     config: &UplinkConfig,
     client: &reqwest::Client,
 ) -> Result<(), UplinkError> {
     let observations: Vec<_> = {
-        let relay = shared.relay();
+        let ob = shared.outbox();
+        let mut relay = shared.relay();
+        let before = relay.waiting.len();
+        relay.waiting.retain(|o| !ob.known_to_replica(&o.landmarks));
+        relay.skipped += (before - relay.waiting.len()) as u64;
         relay
             .waiting
             .iter()
