@@ -176,6 +176,54 @@ impl RadioSettings {
     }
 }
 
+/// The radio as a command line names it: the mode and each setting given,
+/// `None` for one left at its default. `lcx up`, `lcx bench` and
+/// `lcx-sim serve` turn their flags into the settings through it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RadioFlags {
+    pub comms: Comms,
+    /// Metres; infinite: unlimited.
+    pub range_m: Option<f32>,
+    pub obstacle_factor: Option<f32>,
+    pub loss: Option<f32>,
+    pub bytes_per_tick: Option<u32>,
+    pub base: Option<[f32; 2]>,
+}
+
+impl RadioFlags {
+    /// The settings in radio mode, `None` with global comms. A radio flag
+    /// without radio comms is refused, naming the flag: it would change
+    /// nothing.
+    pub fn settings(&self) -> Result<Option<RadioSettings>, BadRadioSetting> {
+        if self.comms == Comms::Global {
+            let given = [
+                ("--radio-range", self.range_m.is_some()),
+                ("--radio-obstacle-factor", self.obstacle_factor.is_some()),
+                ("--radio-loss", self.loss.is_some()),
+                ("--radio-bytes-per-tick", self.bytes_per_tick.is_some()),
+                ("--base", self.base.is_some()),
+            ];
+            return match given.iter().find(|(_, set)| *set) {
+                Some((flag, _)) => Err(BadRadioSetting(format!("{flag} needs --comms radio"))),
+                None => Ok(None),
+            };
+        }
+        let settings = RadioSettings {
+            range_m: match self.range_m {
+                Some(r) if r.is_infinite() => None,
+                Some(r) => Some(r),
+                None => Some(DEFAULT_RANGE_M),
+            },
+            obstacle_factor: self.obstacle_factor.unwrap_or(DEFAULT_OBSTACLE_FACTOR),
+            loss: self.loss.unwrap_or(DEFAULT_LOSS),
+            bytes_per_tick: self.bytes_per_tick.unwrap_or(DEFAULT_BYTES_PER_TICK),
+            base: self.base.unwrap_or(DEFAULT_BASE),
+        };
+        settings.validate()?;
+        Ok(Some(settings))
+    }
+}
+
 fn splitmix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -220,6 +268,34 @@ mod tests {
         assert!(differs, "the seed changes the draws");
         let none = RadioSettings { loss: 0.0, ..s };
         assert!((0..1000).all(|t| !none.lost(1, t, 0, 1, 0)));
+    }
+
+    #[test]
+    fn flags_take_their_defaults_and_need_radio_comms() {
+        let radio = RadioFlags {
+            comms: Comms::Radio,
+            ..Default::default()
+        };
+        assert_eq!(radio.settings(), Ok(Some(RadioSettings::default())));
+        let inf = RadioFlags {
+            range_m: Some(f32::INFINITY),
+            ..radio
+        };
+        assert_eq!(inf.settings().unwrap().unwrap().range_m, None);
+        assert_eq!(RadioFlags::default().settings(), Ok(None));
+        let stray = RadioFlags {
+            loss: Some(0.2),
+            ..Default::default()
+        };
+        assert_eq!(
+            stray.settings().unwrap_err().0,
+            "--radio-loss needs --comms radio"
+        );
+        let bad = RadioFlags {
+            loss: Some(1.0),
+            ..radio
+        };
+        assert!(bad.settings().is_err());
     }
 
     #[test]

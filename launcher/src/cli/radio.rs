@@ -1,9 +1,6 @@
 //! `--comms` and the radio's flags, shared by `lcx up` and `lcx bench`.
 
-use lcx_proto::radio::{
-    Comms, DEFAULT_BASE, DEFAULT_BYTES_PER_TICK, DEFAULT_LOSS, DEFAULT_OBSTACLE_FACTOR,
-    DEFAULT_RANGE_M, RadioSettings,
-};
+use lcx_proto::radio::{Comms, RadioFlags, RadioSettings};
 
 use crate::ranges;
 
@@ -42,39 +39,15 @@ impl RadioArgs {
     /// The comms mode and, in radio mode, the radio's settings. A radio
     /// flag without `--comms radio` is refused: it would change nothing.
     pub fn settings(&self) -> Result<(Comms, Option<RadioSettings>), String> {
-        if self.comms == Comms::Global {
-            let given = [
-                ("--radio-range", self.radio_range.is_some()),
-                (
-                    "--radio-obstacle-factor",
-                    self.radio_obstacle_factor.is_some(),
-                ),
-                ("--radio-loss", self.radio_loss.is_some()),
-                (
-                    "--radio-bytes-per-tick",
-                    self.radio_bytes_per_tick.is_some(),
-                ),
-                ("--base", self.base.is_some()),
-            ];
-            if let Some((flag, _)) = given.iter().find(|(_, set)| *set) {
-                return Err(format!("{flag} needs --comms radio"));
-            }
-            return Ok((Comms::Global, None));
-        }
-        let settings = RadioSettings {
-            range_m: match self.radio_range {
-                Some(r) if r.is_infinite() => None,
-                Some(r) => Some(r),
-                None => Some(DEFAULT_RANGE_M),
-            },
-            obstacle_factor: self
-                .radio_obstacle_factor
-                .unwrap_or(DEFAULT_OBSTACLE_FACTOR),
-            loss: self.radio_loss.unwrap_or(DEFAULT_LOSS),
-            bytes_per_tick: self.radio_bytes_per_tick.unwrap_or(DEFAULT_BYTES_PER_TICK),
-            base: self.base.unwrap_or(DEFAULT_BASE),
+        let flags = RadioFlags {
+            comms: self.comms,
+            range_m: self.radio_range,
+            obstacle_factor: self.radio_obstacle_factor,
+            loss: self.radio_loss,
+            bytes_per_tick: self.radio_bytes_per_tick,
+            base: self.base,
         };
-        settings.validate().map_err(|e| e.to_string())?;
-        Ok((Comms::Radio, Some(settings)))
+        let settings = flags.settings().map_err(|e| e.to_string())?;
+        Ok((self.comms, settings))
     }
 }

@@ -2,10 +2,7 @@
 //! [`RadioSettings`] they make (docs/sim.md, "The radio").
 
 use clap::Args;
-use lcx_proto::radio::{
-    Comms, DEFAULT_BASE, DEFAULT_BYTES_PER_TICK, DEFAULT_LOSS, DEFAULT_OBSTACLE_FACTOR,
-    DEFAULT_RANGE_M, RadioSettings,
-};
+use lcx_proto::radio::{Comms, RadioFlags, RadioSettings};
 
 use super::ranges;
 
@@ -44,39 +41,17 @@ impl RadioArgs {
     /// world). A radio flag without `--comms radio` is refused: it would
     /// change nothing.
     pub fn settings(&self) -> anyhow::Result<Option<RadioSettings>> {
-        if self.comms == Comms::Global {
-            let given = [
-                ("--radio-range", self.radio_range.is_some()),
-                (
-                    "--radio-obstacle-factor",
-                    self.radio_obstacle_factor.is_some(),
-                ),
-                ("--radio-loss", self.radio_loss.is_some()),
-                (
-                    "--radio-bytes-per-tick",
-                    self.radio_bytes_per_tick.is_some(),
-                ),
-                ("--base", self.base.is_some()),
-            ];
-            if let Some((flag, _)) = given.iter().find(|(_, set)| *set) {
-                anyhow::bail!("{flag} needs --comms radio");
-            }
-            return Ok(None);
+        Ok(self.flags().settings()?)
+    }
+
+    fn flags(&self) -> RadioFlags {
+        RadioFlags {
+            comms: self.comms,
+            range_m: self.radio_range,
+            obstacle_factor: self.radio_obstacle_factor,
+            loss: self.radio_loss,
+            bytes_per_tick: self.radio_bytes_per_tick,
+            base: self.base,
         }
-        let settings = RadioSettings {
-            range_m: match self.radio_range {
-                Some(r) if r.is_infinite() => None,
-                Some(r) => Some(r),
-                None => Some(DEFAULT_RANGE_M),
-            },
-            obstacle_factor: self
-                .radio_obstacle_factor
-                .unwrap_or(DEFAULT_OBSTACLE_FACTOR),
-            loss: self.radio_loss.unwrap_or(DEFAULT_LOSS),
-            bytes_per_tick: self.radio_bytes_per_tick.unwrap_or(DEFAULT_BYTES_PER_TICK),
-            base: self.base.unwrap_or(DEFAULT_BASE),
-        };
-        settings.validate()?;
-        Ok(Some(settings))
     }
 }
