@@ -16,7 +16,8 @@ use crate::bench::radio::{self as range_sweep, RangeSweep};
 use crate::bench::{BenchSettings, Sweep};
 use crate::ranges::{self, MAX_AGENTS, MAX_OBSTACLES, MAX_SEED};
 use crate::settings::{
-    Obstacles, PolicyChoice, PolicyError, Progress, RunSettings, STALL_TICKS, Transport,
+    LCCA_UNDER_RADIO, Obstacles, PolicyChoice, PolicyError, Progress, RunSettings, STALL_TICKS,
+    Transport,
 };
 use crate::soak::SoakSettings;
 
@@ -190,10 +191,6 @@ impl UpArgs {
         Ok((settings, out))
     }
 }
-
-/// Why `lcca` cannot run under `--comms radio`.
-pub const LCCA_UNDER_RADIO: &str = "lcca plans on the server, which --comms radio puts out of reach: \
-                                    use --policy learned or greedy";
 
 /// Ticks a radio run lasts when no `--ticks` is given: what the shipped
 /// policy needs for 1500 observations with global comms, doubled.

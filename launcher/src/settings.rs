@@ -21,6 +21,10 @@ pub const SHIPPED_POLICY: &str = "models/policy.onnx";
 /// once every few hundred ticks).
 pub const STALL_TICKS: u64 = 10_000;
 
+/// Why `lcca` cannot run under `--comms radio`.
+pub const LCCA_UNDER_RADIO: &str = "lcca plans on the server, which --comms radio puts out of reach: \
+                                    use --policy learned or greedy";
+
 /// Everything one run needs to know. `Default` is `lcx up` with no flags,
 /// except the policy: [`PolicyChoice::default_for`] picks that.
 #[derive(Debug, Clone)]

@@ -194,7 +194,7 @@ impl Plan {
         }
         let policies = policies(&settings.policies)?;
         if settings.radio.is_some() && policies.contains(&PolicyChoice::Lcca) {
-            bail!("{}", crate::cli::LCCA_UNDER_RADIO);
+            bail!("{}", crate::settings::LCCA_UNDER_RADIO);
         }
         Ok(Self {
             conditions: conds,
