@@ -224,6 +224,11 @@ async fn stream_clients_that_never_read_are_cut_and_free_their_connection_places
         // the non-readers are cut, and a reader gets a general place again
         until_cut(&addr, 8 * u64::from(wave + 1)).await;
         until_served(&addr, "/complex?since=0&limit=1").await;
+        // the count can run ahead of the clients cut (a stalled answer and
+        // its stalled stream may both count one client); a client still
+        // stalled is cut within two write timeouts, and only then is it
+        // read (reading earlier would let its stream flow on)
+        tokio::time::sleep(Duration::from_secs(3)).await;
         for client in &mut wave_clients {
             read_until_closed(client).await;
         }
