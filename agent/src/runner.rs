@@ -3,15 +3,13 @@
 //! the run's settings and its summary.
 
 use std::error::Error;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
-use lcx_proto::LandmarkId;
 use lcx_proto::agent_api::{
-    ObservationRecord, ReplicaFile, RunSummary, SimTransport, StopReason, SummaryEvent, TeamSummary,
+    ReplicaFile, RunSummary, SimTransport, StopReason, SummaryEvent, TeamSummary,
 };
 use lcx_proto::grid_sensor::EncoderLayout;
 use lcx_proto::sensor::{OBS_LEN, Scan};
@@ -24,6 +22,10 @@ use crate::policy::{Action, ActionMask, Policy, PolicyError, Registration, Sense
 use crate::sim_link::{ActOutcome, RegisterError, SimCallError, SimLink};
 use crate::team::Team;
 use crate::uplink::{Uplink, UplinkConfig};
+
+mod records;
+
+use records::{ObservationsLog, append_file, write_json_file, write_replica_file};
 
 /// Settings of one robot run.
 #[derive(Clone, Debug)]
@@ -550,82 +552,6 @@ impl<'a> Robot<'a> {
             }
         });
         s
-    }
-}
-
-/// Writes a `--replica-out` file.
-fn write_replica_file(path: &Path, file: &ReplicaFile) -> Result<(), RunError> {
-    write_json_file(path, file)
-}
-
-/// Writes `value` as the JSON of file `path`.
-fn write_json_file(path: &Path, value: &impl serde::Serialize) -> Result<(), RunError> {
-    let written = serde_json::to_vec(value)
-        .map_err(std::io::Error::from)
-        .and_then(|body| std::fs::write(path, body));
-    written.map_err(|source| RunError::Output {
-        path: path.to_path_buf(),
-        source,
-    })
-}
-
-/// The `--observations-log` file: one JSON line per queued observation.
-///
-/// Each line is one `write` of its own, made right after the observation is
-/// queued and before the uplink can send it (the agent's runtime has one
-/// thread, and nothing awaits in between): a log of an agent killed by
-/// SIGKILL still holds everything it ever sent.
-/// `path` opened for appending (created when missing).
-fn append_file(path: &Path) -> Result<std::fs::File, RunError> {
-    std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)
-        .map_err(|source| RunError::Output {
-            path: path.to_path_buf(),
-            source,
-        })
-}
-
-struct ObservationsLog {
-    path: PathBuf,
-    w: std::fs::File,
-}
-
-impl ObservationsLog {
-    fn open(path: &Path) -> Result<Self, RunError> {
-        let file = append_file(path)?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            w: file,
-        })
-    }
-
-    /// Appends one [`ObservationRecord`] line; false (after a
-    /// warning) when the file cannot be written, so the caller stops logging.
-    fn append(&mut self, agent: u64, seq: u64, landmarks: &[LandmarkId]) -> bool {
-        let record = ObservationRecord {
-            agent,
-            landmarks: landmarks.to_vec(),
-            seq,
-        };
-        let written = serde_json::to_vec(&record)
-            .map_err(std::io::Error::from)
-            .and_then(|mut line| {
-                line.push(b'\n');
-                self.w.write_all(&line)
-            });
-        match written {
-            Ok(()) => true,
-            Err(e) => {
-                tracing::warn!(path = %self.path.display(), error = &e as &dyn Error, "cannot write the observations log; not logging further");
-                false
-            }
-        }
-    }
-
-    fn close(mut self) {
-        let _ = self.w.flush();
     }
 }
 
