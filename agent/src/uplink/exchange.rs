@@ -36,6 +36,29 @@ async fn exchange(
     Ok(read?)
 }
 
+/// POSTs `body` as JSON to the server's `path` with the agent's token and
+/// the request timeout, counting the request and its bytes up.
+async fn post_json(
+    shared: &Shared,
+    config: &UplinkConfig,
+    client: &reqwest::Client,
+    path: &str,
+    body: &impl serde::Serialize,
+) -> Result<Answer, UplinkError> {
+    let body = serde_json::to_vec(body)?;
+    let m = &shared.metrics;
+    AgentMetrics::add(&m.requests, 1);
+    AgentMetrics::add(&m.bytes_up, body.len() as u64);
+    let request = with_token(
+        client.post(format!("{}{path}", config.server)),
+        &config.token,
+    )
+    .timeout(config.request_timeout)
+    .header(reqwest::header::CONTENT_TYPE, "application/json")
+    .body(body);
+    exchange(shared, request).await
+}
+
 /// An error's body for a message: its first 300 bytes.
 fn body_text(body: &[u8]) -> String {
     String::from_utf8_lossy(&body[..body.len().min(300)]).into_owned()
@@ -97,18 +120,8 @@ pub(super) async fn flush_once(
         .filter(|o| o.seq <= prev_sent)
         .count() as u64;
     let since = batch.since;
-    let body = serde_json::to_vec(&batch)?;
     let m = &shared.metrics;
-    AgentMetrics::add(&m.requests, 1);
-    AgentMetrics::add(&m.bytes_up, body.len() as u64);
-    let request = with_token(
-        client.post(format!("{}/v1/observations", config.server)),
-        &config.token,
-    )
-    .timeout(config.request_timeout)
-    .header(reqwest::header::CONTENT_TYPE, "application/json")
-    .body(body);
-    let answer = exchange(shared, request).await?;
+    let answer = post_json(shared, config, client, "/v1/observations", &batch).await?;
     check_post_status(shared, &answer)?;
     let ack: ObservationAck = serde_json::from_slice(&answer.body)?;
     if ack.accepted.checked_add(ack.duplicates) != Some(sent as u64) {
@@ -283,18 +296,7 @@ pub(super) async fn relay_once(
         relayer: shared.outbox().agent(),
         observations,
     };
-    let body = serde_json::to_vec(&batch)?;
-    let m = &shared.metrics;
-    AgentMetrics::add(&m.requests, 1);
-    AgentMetrics::add(&m.bytes_up, body.len() as u64);
-    let request = with_token(
-        client.post(format!("{}/v1/relay", config.server)),
-        &config.token,
-    )
-    .timeout(config.request_timeout)
-    .header(reqwest::header::CONTENT_TYPE, "application/json")
-    .body(body);
-    let answer = exchange(shared, request).await?;
+    let answer = post_json(shared, config, client, "/v1/relay", &batch).await?;
     let status = answer.status;
     let (accepted, refused) = if status == reqwest::StatusCode::CONFLICT
         || status == reqwest::StatusCode::UNPROCESSABLE_ENTITY
